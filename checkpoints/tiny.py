@@ -1,0 +1,169 @@
+"""Build tiny, randomly initialised checkpoints of the real Qwen3-VL and Qwen2.5-VL architectures.
+
+No weights can be downloaded on our machines, so tests and the first-run demo use checkpoints this
+module writes: the real config and model classes (a few million parameters), the real processor
+configs (patch 16 / merge 2 for Qwen3-VL, 14 / 2 for Qwen2.5-VL), a locally trained tokenizer with
+the real special tokens, a Qwen-style chat template and a generation config whose end-of-sequence
+ids stop generation after ``<|im_end|>``. The directory loads through exactly the code path of a
+real checkpoint (``engine.backends.transformers_backend``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from .chat_template import qwen_chat_template
+from .tiny_tokenizer import train_tiny_tokenizer
+
+TINY_ARCHES = ("qwen3_vl", "qwen2_5_vl")
+QWEN3_VL_MEAN_STD = ([0.5, 0.5, 0.5], [0.5, 0.5, 0.5])
+CLIP_MEAN_STD = ([0.48145466, 0.4578275, 0.40821073], [0.26862954, 0.26130258, 0.27577711])
+
+
+@dataclass(frozen=True)
+class TinyConfig:
+    """Sizes of a tiny checkpoint. Defaults give about 3 M parameters, fast on two CPU cores."""
+
+    arch: str = "qwen3_vl"
+    seed: int = 0
+    thinking: bool = False
+    text_hidden: int = 64
+    text_layers: int = 2
+    text_heads: int = 4
+    text_kv_heads: int = 2
+    text_intermediate: int = 128
+    vision_hidden: int = 64
+    vision_layers: int = 2
+    vision_heads: int = 2
+    vision_intermediate: int = 128
+    vocab_size: int = 2048
+    max_pixels: int = 640 * 480
+    init_range: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.arch not in TINY_ARCHES:
+            raise ValueError(f"TinyConfig.arch must be one of {TINY_ARCHES}, got {self.arch!r}")
+
+
+def _rope(head_dim: int, theta: float) -> dict:
+    """Multimodal RoPE split over (t, h, w) summing to head_dim / 2, as the real configs do."""
+    half = head_dim // 2
+    section = [half - 2 * (half // 3), half // 3, half // 3]
+    return {"rope_type": "default", "rope_theta": theta, "mrope_section": section, "mrope_interleaved": True}
+
+
+def _model_config(cfg: TinyConfig, token_ids: dict[str, int], vocab_size: int):
+    head_dim = cfg.text_hidden // cfg.text_heads
+    text = dict(
+        vocab_size=vocab_size,
+        hidden_size=cfg.text_hidden,
+        intermediate_size=cfg.text_intermediate,
+        num_hidden_layers=cfg.text_layers,
+        num_attention_heads=cfg.text_heads,
+        num_key_value_heads=cfg.text_kv_heads,
+        max_position_embeddings=8192,
+        rms_norm_eps=1e-6,
+        # A wider init than the real 0.02 so a random tiny model's greedy output depends on its
+        # input (at 0.02 it repeats one token), which makes engine parity tests meaningful.
+        initializer_range=cfg.init_range,
+        bos_token_id=None,
+        eos_token_id=token_ids["<|im_end|>"],
+        pad_token_id=token_ids["<|endoftext|>"],
+    )
+    ids = dict(
+        image_token_id=token_ids["<|image_pad|>"],
+        video_token_id=token_ids["<|video_pad|>"],
+        vision_start_token_id=token_ids["<|vision_start|>"],
+        vision_end_token_id=token_ids["<|vision_end|>"],
+    )
+    if cfg.arch == "qwen3_vl":
+        from transformers import Qwen3VLConfig
+
+        text.update(head_dim=head_dim, rope_parameters=_rope(head_dim, 5_000_000.0), tie_word_embeddings=True)
+        vision = dict(
+            depth=cfg.vision_layers,
+            hidden_size=cfg.vision_hidden,
+            intermediate_size=cfg.vision_intermediate,
+            num_heads=cfg.vision_heads,
+            patch_size=16,
+            spatial_merge_size=2,
+            temporal_patch_size=2,
+            out_hidden_size=cfg.text_hidden,
+            num_position_embeddings=576,
+            deepstack_visual_indexes=[cfg.vision_layers - 1],
+        )
+        return Qwen3VLConfig(text_config=text, vision_config=vision, tie_word_embeddings=True, **ids)
+    from transformers import Qwen2_5_VLConfig
+
+    rope = _rope(head_dim, 1_000_000.0)
+    rope.pop("mrope_interleaved")
+    rope["type"] = "mrope"
+    text.update(rope_parameters=rope, tie_word_embeddings=True)
+    vision = dict(
+        depth=cfg.vision_layers,
+        hidden_size=cfg.vision_hidden,
+        intermediate_size=cfg.vision_intermediate,
+        num_heads=cfg.vision_heads,
+        patch_size=14,
+        spatial_merge_size=2,
+        temporal_patch_size=2,
+        window_size=112,
+        out_hidden_size=cfg.text_hidden,
+        fullatt_block_indexes=[cfg.vision_layers - 1],
+    )
+    return Qwen2_5_VLConfig(text_config=text, vision_config=vision, tie_word_embeddings=True, **ids)
+
+
+def _processor(cfg: TinyConfig, tokenizer):
+    from transformers import Qwen2VLImageProcessor
+
+    template = qwen_chat_template(cfg.thinking)
+    if cfg.arch == "qwen3_vl":
+        from transformers import Qwen3VLProcessor, Qwen3VLVideoProcessor
+
+        mean, std = QWEN3_VL_MEAN_STD
+        size = {"shortest_edge": 32 * 32 * 4, "longest_edge": cfg.max_pixels}
+        image = Qwen2VLImageProcessor(
+            patch_size=16, merge_size=2, temporal_patch_size=2, image_mean=mean, image_std=std, size=size
+        )
+        video = Qwen3VLVideoProcessor(patch_size=16, merge_size=2, temporal_patch_size=2, size=size)
+        return Qwen3VLProcessor(image_processor=image, tokenizer=tokenizer, video_processor=video, chat_template=template)
+    from transformers import Qwen2_5_VLProcessor, Qwen2VLVideoProcessor
+
+    mean, std = CLIP_MEAN_STD
+    size = {"shortest_edge": 28 * 28 * 4, "longest_edge": cfg.max_pixels}
+    image = Qwen2VLImageProcessor(
+        patch_size=14, merge_size=2, temporal_patch_size=2, image_mean=mean, image_std=std, size=size
+    )
+    video = Qwen2VLVideoProcessor(patch_size=14, merge_size=2, temporal_patch_size=2, size=size)
+    return Qwen2_5_VLProcessor(image_processor=image, tokenizer=tokenizer, video_processor=video, chat_template=template)
+
+
+def make_tiny_checkpoint(out_dir: str | Path, cfg: TinyConfig = TinyConfig()) -> Path:
+    """Write a complete checkpoint directory (safetensors, config, processor, tokenizer) to ``out_dir``."""
+    import torch
+    from transformers import GenerationConfig, Qwen2_5_VLForConditionalGeneration, Qwen3VLForConditionalGeneration
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tokenizer = train_tiny_tokenizer(cfg.vocab_size)
+    from .tiny_tokenizer import ADDED_TOKENS, SPECIAL_TOKENS
+
+    token_ids = {t: tokenizer.convert_tokens_to_ids(t) for t in SPECIAL_TOKENS + ADDED_TOKENS}
+    vocab_size = ((len(tokenizer) + 63) // 64) * 64
+    model_config = _model_config(cfg, token_ids, vocab_size)
+    torch.manual_seed(cfg.seed)
+    model_class = Qwen3VLForConditionalGeneration if cfg.arch == "qwen3_vl" else Qwen2_5_VLForConditionalGeneration
+    model = model_class(model_config).eval()
+    eos = [token_ids["<|im_end|>"], token_ids["<|endoftext|>"]]
+    model.generation_config = GenerationConfig(
+        eos_token_id=eos, pad_token_id=token_ids["<|endoftext|>"], do_sample=False, max_new_tokens=128
+    )
+    model.save_pretrained(out, safe_serialization=True)
+    _processor(cfg, tokenizer).save_pretrained(out)
+    metadata = {"grammar": "qwen3-vl" if cfg.arch == "qwen3_vl" else "qwen2.5-vl", "thinking": cfg.thinking,
+                "tiny_config": asdict(cfg)}
+    (out / "unilm_nav.json").write_text(json.dumps(metadata, indent=2) + "\n")
+    return out

@@ -1,0 +1,101 @@
+"""The one interface every backend implements, and the lazy registry that finds them.
+
+A backend turns ``Request`` objects into ``Generation`` objects. ``generate`` takes a list so that
+backends that can batch (transformers, vLLM) do; the pipeline batches across episodes through it.
+The registry maps a name to ``"module:Class"`` and imports on first use, so ``import
+unilm_nav.engine`` never imports torch, transformers or vLLM.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+from ..types import Generation, Request
+
+
+class BackendError(RuntimeError):
+    """A backend could not serve a request (bad configuration, missing dependency, missing answer)."""
+
+
+@dataclass(frozen=True)
+class BackendConfig:
+    """What every backend may be told; each backend reads only the fields it uses.
+
+    ``model`` is a registry name, a Hugging Face id in the local cache, or a directory;
+    ``answers`` is the replay backend's recorded-answers file.
+    """
+
+    model: str = ""
+    adapter: str | None = None
+    device: str = "auto"  # "auto" | "cpu" | "cuda" | "cuda:N"
+    dtype: str = "auto"  # "auto" | "float32" | "bfloat16" | "float16"
+    attn_implementation: str = "sdpa"
+    max_batch_size: int = 8
+    min_pixels: int | None = None
+    max_pixels: int | None = None
+    allow_pickle_weights: bool = False
+    trust_remote_code: bool = False
+    answers: str | None = None
+    extra: tuple[tuple[str, Any], ...] = ()
+
+
+class Backend(ABC):
+    """Serves requests. Subclasses set ``name`` and implement ``generate``."""
+
+    name: str = "abstract"
+
+    @property
+    def coordinate_format(self) -> str | None:
+        """The grounding grammar this backend's model speaks natively (registry name), if known."""
+        return None
+
+    @abstractmethod
+    def generate(self, requests: Sequence[Request]) -> list[Generation]:
+        """Answer every request, in order."""
+
+    def generate_one(self, request: Request) -> Generation:
+        return self.generate([request])[0]
+
+    def close(self) -> None:
+        """Release model memory; the default does nothing."""
+
+    def __enter__(self) -> "Backend":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+BACKENDS: dict[str, str] = {
+    "transformers": "unilm_nav.engine.backends.transformers_backend:TransformersBackend",
+    "replay": "unilm_nav.engine.backends.replay:ReplayBackend",
+    "vllm": "unilm_nav.engine.backends.vllm_backend:VLLMBackend",
+}
+
+
+def resolve_registry_name(name: str, registry: dict[str, Any], kind: str) -> str:
+    """Return ``name`` if registered, else raise ``KeyError`` listing valid names and the nearest."""
+    if name in registry:
+        return name
+    close = difflib.get_close_matches(name, list(registry), n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    raise KeyError(f"unknown {kind} {name!r}{hint} Valid names: {', '.join(sorted(registry))}")
+
+
+def load_backend_class(name: str) -> type[Backend]:
+    target = BACKENDS[resolve_registry_name(name, BACKENDS, "backend")]
+    module_name, class_name = target.split(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        raise BackendError(f"backend {name!r} needs a package that is not installed: {error}") from error
+    return getattr(module, class_name)
+
+
+def create_backend(name: str, config: BackendConfig) -> Backend:
+    """Build the backend registered as ``name`` with ``config``."""
+    return load_backend_class(name)(config)

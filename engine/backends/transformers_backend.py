@@ -1,0 +1,255 @@
+"""In-process serving with Hugging Face transformers: CPU or GPU, batched, greedy or sampled.
+
+Requests with equal sampling settings are batched together (left padding, one ``generate`` call per
+batch); each row may carry its own output grammar. Images are resized once by ``engine.images`` and
+the processor is told not to resize again. Thinking checkpoints with a constrained answer decode in
+two phases: free reasoning up to ``</think>`` (capped by ``thinking_budget``), then the answer under
+the grammar.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+from ..images import PixelBudget, prepare_image
+from ..types import Generation, Request, SamplingParams
+from .base import Backend, BackendConfig, BackendError
+
+THINK_CLOSE = "</think>"
+MODEL_CLASSES = {
+    "qwen3_vl": "Qwen3VLForConditionalGeneration",
+    "qwen3_vl_moe": "Qwen3VLMoeForConditionalGeneration",
+    "qwen2_5_vl": "Qwen2_5_VLForConditionalGeneration",
+}
+
+
+def pick_device_and_dtype(device: str, dtype: str):
+    import torch
+
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    if dtype == "auto":
+        on_gpu = device.startswith("cuda")
+        dtype = "bfloat16" if on_gpu and torch.cuda.is_bf16_supported() else ("float16" if on_gpu else "float32")
+    if not hasattr(torch, dtype):
+        raise BackendError(f"unknown dtype {dtype!r}; use float32, bfloat16 or float16")
+    return device, getattr(torch, dtype)
+
+
+@dataclass(frozen=True)
+class _Encoded:
+    """A request rendered to prompt text, with its prepared images."""
+
+    prompt: str
+    images: tuple
+    original_sizes: tuple
+    resized_sizes: tuple
+
+
+class TransformersBackend(Backend):
+    name = "transformers"
+
+    def __init__(self, config: BackendConfig, grammar: str | None = None):
+        import torch
+        import transformers
+        from transformers import AutoProcessor
+
+        from unilm_nav.checkpoints.resolve import resolve_checkpoint
+
+        self.config = config
+        self.checkpoint = resolve_checkpoint(config.model, config.allow_pickle_weights, grammar=grammar)
+        self.device, self.torch_dtype = pick_device_and_dtype(config.device, config.dtype)
+        path = str(self.checkpoint.path)
+        self.processor = AutoProcessor.from_pretrained(
+            path, local_files_only=True, trust_remote_code=config.trust_remote_code
+        )
+        self.tokenizer = self.processor.tokenizer
+        self.tokenizer.padding_side = "left"
+        model_class = getattr(transformers, MODEL_CLASSES[self.checkpoint.arch])
+        self.model = model_class.from_pretrained(
+            path,
+            dtype=self.torch_dtype,
+            attn_implementation=config.attn_implementation,
+            local_files_only=True,
+            trust_remote_code=config.trust_remote_code,
+            use_safetensors=not config.allow_pickle_weights or None,
+        )
+        if config.adapter:
+            from unilm_nav.engine.adapters import attach_adapter
+
+            self.model = attach_adapter(self.model, config.adapter)
+        self.model.to(self.device).eval()
+        self.budget = self._pixel_budget()
+        self.stop_token_ids = self._stop_token_ids()
+        self.pad_token_id = self.tokenizer.pad_token_id if self.tokenizer.pad_token_id is not None else self.stop_token_ids[0]
+        self.think_close_id = self.tokenizer.convert_tokens_to_ids(THINK_CLOSE)
+        self._grammar_compiler = None
+        self.model_time_s = 0.0
+        torch.set_grad_enabled(False)
+
+    @property
+    def coordinate_format(self) -> str:
+        return self.checkpoint.grammar
+
+    @property
+    def thinking(self) -> bool:
+        return self.checkpoint.thinking
+
+    def _pixel_budget(self) -> PixelBudget:
+        entry = self.checkpoint.entry
+        size = getattr(self.processor.image_processor, "size", {}) or {}
+        min_pixels = self.config.min_pixels or (entry.min_pixels if entry else None) or size.get("shortest_edge")
+        max_pixels = self.config.max_pixels or (entry.max_pixels if entry else None) or size.get("longest_edge")
+        return PixelBudget(int(min_pixels), int(max_pixels))
+
+    def _stop_token_ids(self) -> list[int]:
+        ids = self.model.generation_config.eos_token_id
+        ids = [ids] if isinstance(ids, int) else list(ids or [])
+        im_end = self.tokenizer.convert_tokens_to_ids("<|im_end|>")
+        if im_end is not None and im_end not in ids:
+            ids.insert(0, im_end)
+        if not ids:
+            raise BackendError(f"{self.checkpoint.path}: no end-of-sequence token id (generation_config.json)")
+        return ids
+
+    @property
+    def grammar_compiler(self):
+        if self._grammar_compiler is None:
+            from ..constrained import GrammarCompiler
+
+            vocab = self.model.get_output_embeddings().weight.shape[0]
+            self._grammar_compiler = GrammarCompiler(self.tokenizer, vocab, self.stop_token_ids)
+        return self._grammar_compiler
+
+    # -- prompt rendering ---------------------------------------------------------------------
+    def encode(self, request: Request) -> _Encoded:
+        prepared = [prepare_image(image, self.checkpoint.arch, self.budget) for image in request.images]
+        content = [{"type": "image"} for _ in prepared] + [{"type": "text", "text": request.text}]
+        messages = [{"role": "system", "content": request.system}] if request.system else []
+        messages.append({"role": "user", "content": content})
+        prompt = self.processor.apply_chat_template(messages, tokenize=False, add_generation_prompt=True)
+        return _Encoded(
+            prompt=prompt,
+            images=tuple(p.image for p in prepared),
+            original_sizes=tuple(p.original for p in prepared),
+            resized_sizes=tuple(p.resized for p in prepared),
+        )
+
+    def model_inputs(self, prompts: Sequence[str], images: Sequence):
+        """Tokenize a batch (left padded) with its images, without a second resize."""
+        flat = [image for row in images for image in row]
+        inputs = self.processor(
+            text=list(prompts), images=flat or None, padding=True, return_tensors="pt", do_resize=False
+        )
+        return inputs.to(self.device)
+
+    # -- generation ---------------------------------------------------------------------------
+    def _generate_batch(self, prompts, images, sampling: SamplingParams, grammars, max_new_tokens, extra_stop=()):
+        import torch
+        from transformers import GenerationConfig, LogitsProcessorList
+
+        inputs = self.model_inputs(prompts, images)
+        processors = LogitsProcessorList()
+        if any(g is not None for g in grammars):
+            from ..constrained import BatchGrammarLogitsProcessor
+
+            compiled = [self.grammar_compiler.compile(g) if g is not None else None for g in grammars]
+            processors.append(BatchGrammarLogitsProcessor(compiled, self.grammar_compiler.vocab_size))
+        generation = GenerationConfig(
+            max_new_tokens=max_new_tokens,
+            do_sample=not sampling.greedy,
+            temperature=sampling.temperature if not sampling.greedy else None,
+            top_p=sampling.top_p if not sampling.greedy else None,
+            top_k=(sampling.top_k or None) if not sampling.greedy else None,
+            eos_token_id=list(self.stop_token_ids) + list(extra_stop),
+            pad_token_id=self.pad_token_id,
+        )
+        if not sampling.greedy:
+            torch.manual_seed(sampling.seed)
+        start = time.perf_counter()
+        output = self.model.generate(**inputs, generation_config=generation, logits_processor=processors)
+        elapsed = time.perf_counter() - start
+        self.model_time_s += elapsed
+        prompt_len = inputs["input_ids"].shape[1]
+        prompt_tokens = inputs["attention_mask"].sum(dim=1).tolist()
+        rows = []
+        for i in range(output.shape[0]):
+            completion = output[i, prompt_len:].tolist()
+            stops = set(self.stop_token_ids) | set(extra_stop)
+            end = next((k + 1 for k, t in enumerate(completion) if t in stops), len(completion))
+            rows.append((completion[:end], int(prompt_tokens[i])))
+        return rows, elapsed
+
+    def _decode(self, token_ids: list[int]) -> str:
+        return self.tokenizer.decode(token_ids, skip_special_tokens=True)
+
+    def _finish(self, tokens: list[int], limit: int) -> str:
+        return "stop" if tokens and tokens[-1] in self.stop_token_ids else ("length" if len(tokens) >= limit else "stop")
+
+    def _run_group(self, requests: Sequence[Request]) -> list[Generation]:
+        start = time.perf_counter()
+        encoded = [self.encode(r) for r in requests]
+        sampling = requests[0].sampling
+        grammars = [r.grammar for r in requests]
+        prompts = [e.prompt for e in encoded]
+        images = [e.images for e in encoded]
+        reasoning_tokens = [[] for _ in requests]
+        model_time = 0.0
+        two_phase = self.thinking and any(g is not None for g in grammars)
+        if two_phase:
+            rows, elapsed = self._generate_batch(
+                prompts, images, sampling, [None] * len(requests), sampling.thinking_budget, [self.think_close_id]
+            )
+            model_time += elapsed
+            for i, (tokens, _) in enumerate(rows):
+                reasoning_tokens[i] = tokens
+                thought = self._decode([t for t in tokens if t not in self.stop_token_ids])
+                if THINK_CLOSE not in thought:
+                    thought = thought + "\n" + THINK_CLOSE
+                prompts[i] = prompts[i] + thought + "\n\n"
+            budget = sampling.max_new_tokens
+        else:
+            budget = sampling.max_new_tokens + (sampling.thinking_budget if self.thinking else 0)
+        rows, elapsed = self._generate_batch(prompts, images, sampling, grammars, budget)
+        model_time += elapsed
+        latency = time.perf_counter() - start
+        results = []
+        for i, (tokens, prompt_tokens) in enumerate(rows):
+            answer = self._decode(tokens)
+            thought = prompts[i][len(encoded[i].prompt):] if two_phase else ""
+            full = thought + answer
+            reasoning = full.split(THINK_CLOSE)[0] if THINK_CLOSE in full else ""
+            results.append(
+                Generation(
+                    text=full,
+                    prompt_tokens=prompt_tokens - len(reasoning_tokens[i]) if two_phase else prompt_tokens,
+                    completion_tokens=len(tokens) + len(reasoning_tokens[i]),
+                    original_sizes=encoded[i].original_sizes,
+                    resized_sizes=encoded[i].resized_sizes,
+                    finish_reason=self._finish(tokens, budget),
+                    latency_s=latency,
+                    model_time_s=model_time,
+                    reasoning=reasoning.replace("<think>", "").strip(),
+                    token_ids=tuple(reasoning_tokens[i] + tokens),
+                )
+            )
+        return results
+
+    def generate(self, requests: Sequence[Request]) -> list[Generation]:
+        """Answer every request; equal sampling settings share batches of ``max_batch_size``."""
+        results: list[Generation | None] = [None] * len(requests)
+        groups: dict[SamplingParams, list[int]] = {}
+        for index, request in enumerate(requests):
+            groups.setdefault(request.sampling, []).append(index)
+        for indices in groups.values():
+            for start in range(0, len(indices), max(1, self.config.max_batch_size)):
+                chunk = indices[start : start + self.config.max_batch_size]
+                for index, generation in zip(chunk, self._run_group([requests[i] for i in chunk])):
+                    results[index] = generation
+        return results  # type: ignore[return-value]
+
+    def close(self) -> None:
+        self.model = None
+        self.processor = None

@@ -1,0 +1,102 @@
+"""Frozen dataclasses at the engine's boundaries: what a backend is asked and what it answers.
+
+Images travel as ``numpy`` arrays (H x W x 3, uint8, RGB) in the size the caller stored them; the
+engine resizes once (``engine.images``) and records both sizes in every ``Generation`` so that answers
+in absolute pixels of the *resized* image map back exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ImageSize:
+    """Width and height in pixels."""
+
+    width: int
+    height: int
+
+
+@dataclass(frozen=True)
+class SamplingParams:
+    """Decoding settings. ``temperature == 0`` means greedy decoding.
+
+    ``max_new_tokens`` is a hard cap on the answer; ``thinking_budget`` caps the free reasoning phase
+    of Thinking models (tokens before ``</think>``) when a constrained answer follows.
+    """
+
+    temperature: float = 0.0
+    top_p: float = 1.0
+    top_k: int = 0
+    max_new_tokens: int = 128
+    thinking_budget: int = 512
+    seed: int = 0
+
+    @property
+    def greedy(self) -> bool:
+        return self.temperature <= 0.0
+
+
+@dataclass(frozen=True)
+class Grammar:
+    """An output constraint: a JSON schema (dict), a regular expression or an EBNF grammar (str)."""
+
+    kind: str  # "json_schema" | "regex" | "ebnf"
+    value: Any
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("json_schema", "regex", "ebnf"):
+            raise ValueError(f"Grammar.kind must be json_schema, regex or ebnf, got {self.kind!r}")
+
+
+@dataclass(frozen=True)
+class Request:
+    """One model call: zero or more images (in prompt order) and the user text.
+
+    ``stage`` names the pipeline stage (view_selection, affordance, base_pose, ...) for logs and the
+    replay backend; ``grammar`` optionally constrains the answer.
+    """
+
+    text: str
+    images: tuple[np.ndarray, ...] = ()
+    stage: str = "generic"
+    sampling: SamplingParams = field(default_factory=SamplingParams)
+    grammar: Grammar | None = None
+    system: str | None = None
+    request_id: str = ""
+
+    def __post_init__(self) -> None:
+        for index, image in enumerate(self.images):
+            if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3:
+                shape = getattr(image, "shape", type(image).__name__)
+                raise ValueError(f"Request.images[{index}] must be an H x W x 3 array, got {shape}")
+            if image.dtype != np.uint8:
+                raise ValueError(f"Request.images[{index}] must be uint8 RGB, got dtype {image.dtype}")
+
+    def with_text(self, text: str) -> "Request":
+        return dataclasses.replace(self, text=text)
+
+
+@dataclass(frozen=True)
+class Generation:
+    """A backend's answer with the facts needed to interpret it.
+
+    ``original_sizes``/``resized_sizes`` are per image, in prompt order; ``resized_sizes`` is what the
+    vision encoder saw (absolute-pixel grammars answer in it). Times are seconds.
+    """
+
+    text: str
+    prompt_tokens: int
+    completion_tokens: int
+    original_sizes: tuple[ImageSize, ...] = ()
+    resized_sizes: tuple[ImageSize, ...] = ()
+    finish_reason: str = "stop"  # "stop" | "length"
+    latency_s: float = 0.0
+    model_time_s: float = 0.0
+    reasoning: str = ""
+    token_ids: tuple[int, ...] = ()
