@@ -1,0 +1,78 @@
+"""``unilm-nav checkpoints list|make-tiny``: what the registry knows and what is on this disk."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class ListConfig:
+    """``checkpoints list``: print every registry entry and whether its weights are local."""
+
+    show_paths: bool = False
+
+
+@dataclass(frozen=True)
+class MakeTinyConfig:
+    """``checkpoints make-tiny``: write a random tiny checkpoint of a real architecture."""
+
+    arch: str
+    out: str
+    seed: int = 0
+    thinking: bool = False
+
+
+def run_list(cfg: ListConfig) -> list[dict]:
+    from .registry import MODELS
+    from .resolve import CheckpointError, locate
+
+    rows = []
+    for entry in MODELS.values():
+        try:
+            path, _ = locate(entry.name)
+            present = str(path)
+        except CheckpointError:
+            present = ""
+        rows.append(
+            {
+                "name": entry.name,
+                "hf_id": entry.hf_id,
+                "arch": entry.arch,
+                "grammar": entry.grammar,
+                "thinking": entry.thinking,
+                "local": present,
+            }
+        )
+    width = max(len(r["name"]) for r in rows)
+    print(f"{'name':<{width}}  {'hf id':<30}  {'arch':<12}  {'grammar':<12}  think  local")
+    for r in rows:
+        where = (r["local"] if cfg.show_paths else "yes") if r["local"] else "no"
+        think = "yes" if r["thinking"] else "no"
+        print(f"{r['name']:<{width}}  {r['hf_id']:<30}  {r['arch']:<12}  {r['grammar']:<12}  {think:<5}  {where}")
+    return rows
+
+
+def run_make_tiny(cfg: MakeTinyConfig) -> Path:
+    from .tiny import TinyConfig, make_tiny_checkpoint
+
+    out = make_tiny_checkpoint(cfg.out, TinyConfig(arch=cfg.arch, seed=cfg.seed, thinking=cfg.thinking))
+    print(f"wrote tiny {cfg.arch} checkpoint to {out}")
+    return out
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("checkpoints", help="list the model registry; build tiny checkpoints")
+    sub = parser.add_subparsers(dest="checkpoints_command", required=True)
+    listing = sub.add_parser("list", help="registry entries and which are present locally")
+    listing.add_argument("--paths", action="store_true", help="print where each local checkpoint is")
+    listing.set_defaults(handler=lambda a: run_list(ListConfig(show_paths=a.paths)))
+    tiny = sub.add_parser("make-tiny", help="write a randomly initialised tiny checkpoint")
+    tiny.add_argument("--arch", required=True, choices=["qwen3_vl", "qwen2_5_vl"])
+    tiny.add_argument("--out", required=True)
+    tiny.add_argument("--seed", type=int, default=0)
+    tiny.add_argument("--thinking", action="store_true", help="chat template opens <think> (Thinking model)")
+    tiny.set_defaults(
+        handler=lambda a: run_make_tiny(MakeTinyConfig(arch=a.arch, out=a.out, seed=a.seed, thinking=a.thinking))
+    )

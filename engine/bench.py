@@ -1,0 +1,178 @@
+"""Engine benchmark: the batched backend vs a plain sequential ``model.generate`` loop.
+
+Both paths get identical inputs (the engine's resized images and prompts) and greedy decoding, so
+their outputs must be equal token for token; the figure is requests/s and their ratio. A second
+measurement times the same batched workload with and without a JSON-schema constraint.
+
+    python -m unilm_nav.engine.bench --requests 32
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+
+
+@dataclass(frozen=True)
+class EngineBenchConfig:
+    """``model`` empty means: build a tiny Qwen3-VL checkpoint in a temporary directory."""
+
+    model: str = ""
+    requests: int = 32
+    max_new_tokens: int = 32
+    batch_size: int = 32
+    image_width: int = 160
+    image_height: int = 224
+    seed: int = 0
+    repeats: int = 3
+    out: str | None = None
+
+
+def _workload(cfg: EngineBenchConfig):
+    """Mixed requests: text-only, one image, and K=5 images, as the pipeline's stages send."""
+    import numpy as np
+
+    from .types import Grammar, Request, SamplingParams
+
+    rng = np.random.default_rng(cfg.seed)
+    sampling = SamplingParams(max_new_tokens=cfg.max_new_tokens)
+    requests = []
+    for i in range(cfg.requests):
+        kind = i % 3
+        n_images = (0, 1, 5)[kind]
+        images = tuple(rng.integers(0, 256, (cfg.image_height, cfg.image_width, 3), dtype=np.uint8) for _ in range(n_images))
+        requests.append(Request(text=f"Request {i}: point to the cup on the table.", images=images, sampling=sampling))
+    # Qwen3-VL's single-point answer with bounded integers, so a random model's answer terminates.
+    coordinate = {"type": "integer", "minimum": 0, "maximum": 1000}
+    point = {"type": "array", "items": coordinate, "minItems": 2, "maxItems": 2}
+    schema = {
+        "type": "array",
+        "minItems": 1,
+        "maxItems": 1,
+        "items": {"type": "object", "properties": {"point_2d": point}, "required": ["point_2d"], "additionalProperties": False},
+    }
+    constrained = [
+        Request(text=r.text, images=r.images, sampling=r.sampling, grammar=Grammar("json_schema", schema)) for r in requests
+    ]
+    return requests, constrained
+
+
+def _timed(function, *args):
+    start = time.perf_counter()
+    result = function(*args)
+    return result, time.perf_counter() - start
+
+
+def _is_json(text: str) -> bool:
+    try:
+        json.loads(text)
+        return True
+    except json.JSONDecodeError:
+        return False
+
+
+def _sequential_generate(backend, requests):
+    """The naive path: one ``model.generate`` per request, nothing batched."""
+    from transformers import GenerationConfig
+
+    outputs = []
+    for request in requests:
+        encoded = backend.encode(request)
+        inputs = backend.model_inputs([encoded.prompt], [encoded.images])
+        config = GenerationConfig(max_new_tokens=request.sampling.max_new_tokens, do_sample=False,
+                                  eos_token_id=backend.stop_token_ids, pad_token_id=backend.pad_token_id)
+        generated = backend.model.generate(**inputs, generation_config=config)
+        tokens = generated[0, inputs["input_ids"].shape[1]:].tolist()
+        end = next((k + 1 for k, t in enumerate(tokens) if t in backend.stop_token_ids), len(tokens))
+        outputs.append(tuple(tokens[:end]))
+    return outputs
+
+
+def run(cfg: EngineBenchConfig) -> dict:
+    import torch
+
+    from .backends import BackendConfig, create_backend
+
+    with tempfile.TemporaryDirectory() as tmp:
+        model = cfg.model
+        if not model:
+            from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
+
+            model = str(make_tiny_checkpoint(f"{tmp}/tiny", TinyConfig(arch="qwen3_vl", seed=cfg.seed)))
+        backend = create_backend("transformers", BackendConfig(model=model, max_batch_size=cfg.batch_size))
+        requests, constrained = _workload(cfg)
+        backend.generate(requests[:3])  # warm-up: first-call allocations and kernel selection
+
+        backend.generate(constrained[:3])  # compile the grammar outside the timed region
+        # A constrained answer ends when its JSON closes; time the free run over as many steps.
+        steps = max(g.completion_tokens for g in backend.generate(constrained))
+        matched = [dataclasses.replace(r, sampling=dataclasses.replace(r.sampling, max_new_tokens=steps)) for r in requests]
+        naive_s = batched_s = constrained_s = matched_s = float("inf")
+        for _ in range(cfg.repeats):  # interleaved, best of N: robust to load from other processes
+            naive, elapsed = _timed(_sequential_generate, backend, requests)
+            naive_s = min(naive_s, elapsed)
+            batched, elapsed = _timed(backend.generate, requests)
+            batched_s = min(batched_s, elapsed)
+            constrained_out, elapsed = _timed(backend.generate, constrained)
+            constrained_s = min(constrained_s, elapsed)
+            _, elapsed = _timed(backend.generate, matched)
+            matched_s = min(matched_s, elapsed)
+
+    same = [g.token_ids == n for g, n in zip(batched, naive)]
+    result = {
+        "config": asdict(cfg),
+        "torch_threads": torch.get_num_threads(),
+        "sequential_requests_per_s": cfg.requests / naive_s,
+        "batched_requests_per_s": cfg.requests / batched_s,
+        "speedup": naive_s / batched_s,
+        "outputs_identical": all(same),
+        "identical_count": sum(same),
+        "constrained_requests_per_s": cfg.requests / constrained_s,
+        "constraint_overhead": constrained_s / matched_s - 1.0,
+        "constrained_steps": steps,
+        "constrained_outputs_valid_json": sum(_is_json(g.text) for g in constrained_out),
+    }
+    print(
+        f"sequential {result['sequential_requests_per_s']:.2f} req/s | batched {result['batched_requests_per_s']:.2f} req/s"
+        f" | speedup {result['speedup']:.2f}x | identical outputs {result['identical_count']}/{cfg.requests}"
+        f" | constrained {result['constrained_requests_per_s']:.2f} req/s (overhead {100 * result['constraint_overhead']:+.1f} % vs free decoding of {steps} tokens, "
+        f"valid JSON {result['constrained_outputs_valid_json']}/{cfg.requests})"
+    )
+    if cfg.out:
+        with open(cfg.out, "w") as handle:
+            json.dump(result, handle, indent=2)
+    return result
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    defaults = EngineBenchConfig()
+    parser.add_argument("--model", default=defaults.model, help="checkpoint (default: a fresh tiny Qwen3-VL)")
+    parser.add_argument("--requests", type=int, default=defaults.requests)
+    parser.add_argument("--max-new-tokens", type=int, default=defaults.max_new_tokens)
+    parser.add_argument("--batch-size", type=int, default=defaults.batch_size)
+    parser.add_argument("--image-width", type=int, default=defaults.image_width)
+    parser.add_argument("--image-height", type=int, default=defaults.image_height)
+    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--repeats", type=int, default=defaults.repeats, help="best of N timings")
+    parser.add_argument("--out", help="write the figures as JSON here")
+
+
+def config_from_args(args: argparse.Namespace) -> EngineBenchConfig:
+    return EngineBenchConfig(model=args.model, requests=args.requests, max_new_tokens=args.max_new_tokens,
+                             batch_size=args.batch_size, image_width=args.image_width,
+                             image_height=args.image_height, seed=args.seed, repeats=args.repeats,
+                             out=args.out)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(config_from_args(parser.parse_args(argv)))
+
+
+if __name__ == "__main__":
+    main()

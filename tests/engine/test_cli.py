@@ -1,0 +1,60 @@
+"""The ``unilm-nav`` console script, called as users call it."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+from PIL import Image
+
+from unilm_nav.engine.cli import main
+
+
+def _cli(*args, stdin: str = ""):
+    env = dict(os.environ, HF_HUB_OFFLINE="1")
+    return subprocess.run(
+        [sys.executable, "-m", "unilm_nav.engine.cli", *args], input=stdin, capture_output=True, text=True, env=env,
+        timeout=300,
+    )
+
+
+def test_importing_the_engine_loads_no_heavy_library():
+    code = (
+        "import sys, unilm_nav.engine, unilm_nav.engine.backends, unilm_nav.engine.formats, unilm_nav.checkpoints.registry;"
+        "heavy = [m for m in ('torch', 'transformers', 'vllm', 'mujoco') if m in sys.modules];"
+        "print(','.join(heavy))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == ""
+
+
+def test_parse_prints_pixels_and_fails_with_a_typed_error():
+    ok = _cli("parse", "--format", "qwen3-vl", "--width", "480", "--height", "640",
+              stdin='```json\n[{"point_2d": [500, 250], "label": "cup"}]\n```')
+    assert ok.returncode == 0, ok.stderr
+    result = json.loads(ok.stdout)
+    assert result["points"] == [[240.0, 160.0]]
+    bad = _cli("parse", "--format", "view-id", "--num-views", "5", stdin="I cannot tell.")
+    assert bad.returncode != 0
+    assert "FormatParseError" in bad.stderr or "reason" in bad.stderr
+
+
+def test_checkpoints_list_and_make_tiny_and_generate(tmp_path, capsys):
+    assert main(["checkpoints", "list"]) == 0
+    listing = capsys.readouterr().out
+    assert "qwen3-vl-8b-thinking" in listing and "robobrain2.5-4b" in listing
+    out = tmp_path / "tiny"
+    assert main(["checkpoints", "make-tiny", "--arch", "qwen3_vl", "--out", str(out), "--seed", "3"]) == 0
+    assert (out / "model.safetensors").exists() and (out / "tokenizer.json").exists()
+    image = tmp_path / "view.png"
+    Image.fromarray(np.random.default_rng(0).integers(0, 256, (120, 90, 3), dtype=np.uint8)).save(image)
+    schema = tmp_path / "schema.json"
+    schema.write_text(json.dumps({"type": "object", "properties": {"ID": {"enum": [0, 1, 2]}}, "required": ["ID"],
+                                  "additionalProperties": False}))
+    capsys.readouterr()
+    main(["generate", "--model", str(out), "--image", str(image), "--prompt", "Which view?", "--schema", str(schema)])
+    assert json.loads(capsys.readouterr().out.strip())["ID"] in (0, 1, 2)
