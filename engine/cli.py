@@ -15,6 +15,7 @@ import sys
 COMMAND_MODULES = (
     "unilm_nav.checkpoints.cli",
     "unilm_nav.engine.commands",
+    "unilm_nav.engine.run_command",
 )
 
 

@@ -99,17 +99,18 @@ class BasePoseFormat(AnswerFormat):
         return json.dumps(out)
 
     def grammar(self, num_views: int | None = None, geometry: ImageGeometry | None = None) -> Grammar:
-        """All five numbers, theta within [-pi, pi] as written with 3 decimals (3.142)."""
-        number = {"type": "number"}
-        properties = {name: dict(number) for name in FIELDS}
-        properties["theta"] = {"type": "number", "minimum": -3.142, "maximum": 3.142}
-        schema = {
-            "type": "object",
-            "properties": properties,
-            "required": list(FIELDS),
-            "additionalProperties": False,
-        }
-        return Grammar(kind="json_schema", value=schema)
+        """All five numbers in ``format_answer``'s order, each with bounded digits.
+
+        A regex rather than a JSON schema: a schema's ``number`` admits unbounded digits, and a weak
+        model then writes digits until ``max_new_tokens`` cuts the answer off. Positions within
+        +-99.999 m, theta and arm values within 0-9.999 (theta signed); 3 decimals as written here.
+        """
+        signed = r"-?\d{1,2}(?:\.\d{1,3})?"
+        angle = r"-?[0-3](?:\.\d{1,3})?"
+        unsigned = r"\d(?:\.\d{1,3})?"
+        parts = [("x", signed), ("y", signed), ("theta", angle), ("arm_reach", unsigned), ("arm_lift", unsigned)]
+        body = ", ".join(f'"{name}": {pattern}' for name, pattern in parts)
+        return Grammar(kind="regex", value=r"\{" + body + r"\}")
 
     def instruction(self, num_views: int | None = None) -> str:
         return (

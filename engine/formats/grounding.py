@@ -20,6 +20,9 @@ from .base import AnswerFormat, answer_part
 from .conventions import CoordinateConvention, from_pixels, model_extent, to_pixels
 from .coordinate_extraction import extract_items
 from .errors import AnswerRejected
+
+# Constrained answers bound the label so a weak model cannot spend its token budget inside it.
+MAX_LABEL_LENGTH = 32
 from .types import GroundingAnswer, ImageGeometry, PixelBox, PixelPoint
 
 Numbers = Sequence[float]
@@ -118,7 +121,7 @@ class JsonListGroundingFormat(GroundingFormat):
         point = {"type": "array", "items": coordinate, "minItems": 2, "maxItems": 2}
         entry = {
             "type": "object",
-            "properties": {"point_2d": point, "label": {"type": "string"}},
+            "properties": {"point_2d": point, "label": {"type": "string", "maxLength": MAX_LABEL_LENGTH}},
             "required": ["point_2d", "label"],
             "additionalProperties": False,
         }

@@ -29,14 +29,10 @@ class NormalizedFormat(GroundingFormat):
         return json.dumps(entries[0] if len(entries) == 1 else entries)
 
     def grammar(self, num_views: int | None = None, geometry: ImageGeometry | None = None) -> Grammar:
-        fraction = {"type": "number", "minimum": 0, "maximum": 1}
-        schema = {
-            "type": "object",
-            "properties": {"u": fraction, "v": fraction},
-            "required": ["u", "v"],
-            "additionalProperties": False,
-        }
-        return Grammar(kind="json_schema", value=schema)
+        """``{"u": u, "v": v}`` with at most 3 decimals in [0, 1] (a regex: a schema ``number`` admits
+        unbounded digits, which a weak model writes until its token budget runs out)."""
+        fraction = r"(?:0(?:\.\d{1,3})?|1(?:\.0{1,3})?)"
+        return Grammar(kind="regex", value=r'\{"u": ' + fraction + r', "v": ' + fraction + r"\}")
 
     def instruction(self, num_views: int | None = None) -> str:
         return (

@@ -322,6 +322,7 @@ ALLOWED_SCHEMA_KEYS = {
     "items",
     "minItems",
     "maxItems",
+    "maxLength",
     "minimum",
     "maximum",
     "enum",

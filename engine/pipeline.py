@@ -1,0 +1,360 @@
+"""The UniLM-Nav pipeline: view selection → affordance grounding → lifting → base pose → world goal.
+
+The only module that knows every part (backends, formats, prompts, geometry, robots). It runs a
+list of episodes stage by stage, so each stage is one batched backend call for all episodes; every
+stage is timed and recorded, and a stage that cannot produce a usable answer after its retries ends
+that episode with a typed failure in its result, never an exception.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from . import prompts
+from .backends.base import Backend
+from .episode import Episode, Observation
+from .formats import ImageGeometry, get_format
+from .formats.types import PixelPoint
+from .geometry import (
+    DepthUnavailableError,
+    heading_to_face,
+    lift_pixel_to_base_frame,
+    lift_pixel_to_world,
+    local_pose_to_world,
+    transform_point,
+    world_to_base,
+)
+from .geometry.frames import base_pose_to_matrix
+from .overlay import draw_red_dot, draw_view_id
+from .pipeline_config import PipelineConfig
+from .pipeline_result import PipelineResult, StageRecord
+from .pose_check import OccupancyGrid, grid_from_depth, pose_problems
+from .stage_asker import AnswerRecord, Question, ask
+from .types import Generation, Request
+
+Reobserve = Callable[[Episode, tuple[float, float, float]], Observation]
+
+
+@dataclass
+class _State:
+    """One episode in flight."""
+
+    episode: Episode
+    result: PipelineResult
+    view: int | None = None
+    pixel: tuple[float, float] | None = None
+    target_base: np.ndarray | None = None
+    target_world: np.ndarray | None = None
+    pose_answer: Any = None
+    alive: bool = True
+    extras: dict = field(default_factory=dict)
+
+    @property
+    def robot(self):
+        return self.episode.robot_config
+
+    @property
+    def selected(self) -> Observation:
+        return self.episode.observations[self.view]
+
+    def fail(self, stage: str, reason: str) -> None:
+        self.alive, self.result.status, self.result.failed_stage, self.result.failure = False, "failed", stage, reason
+
+
+def _geometry(image: np.ndarray, generation: Generation, index: int = 0) -> ImageGeometry:
+    height, width = image.shape[:2]
+    if index < len(generation.resized_sizes):
+        size = generation.resized_sizes[index]
+        return ImageGeometry(width, height, size.width, size.height)
+    return ImageGeometry(width, height)
+
+
+def _majority(values: list[int]) -> int:
+    return collections.Counter(values).most_common(1)[0][0]
+
+
+def _medoid(points: list[tuple[float, ...]]) -> tuple[float, ...]:
+    array = np.asarray([p[:2] for p in points], dtype=np.float64)
+    costs = np.linalg.norm(array[:, None, :] - array[None, :, :], axis=2).sum(axis=1)
+    return points[int(np.argmin(costs))]
+
+
+class Pipeline:
+    """Runs episodes through the configured stages with one backend per stage."""
+
+    def __init__(self, backends: Backend | Mapping[str, Backend], config: PipelineConfig = PipelineConfig()):
+        self.backends = {"default": backends} if isinstance(backends, Backend) else dict(backends)
+        self.config = config
+        if "default" not in self.backends:
+            raise KeyError(f"Pipeline needs a 'default' backend; got {sorted(self.backends)}")
+        for stage, key in config.stage_backends:
+            if key not in self.backends:
+                raise KeyError(f"stage {stage!r} is assigned backend {key!r}, but only {sorted(self.backends)} were given")
+        self.view_format = get_format("view-id")
+        self.pose_format = get_format("base-pose")
+
+    # -- plumbing ------------------------------------------------------------------------------
+    def backend(self, stage: str) -> Backend:
+        return self.backends[self.config.backend_key(stage)]
+
+    def point_format(self, stage: str):
+        return get_format(self.config.point_format or self.backend(stage).coordinate_format or "normalized")
+
+    def _request(self, state: _State, stage: str, text: str, images: tuple, answer_format, num_views=None) -> Request:
+        constrained = self.config.constrained and not self.config.cot
+        grammar = answer_format.grammar(num_views=num_views) if constrained and answer_format is not None else None
+        return Request(text=text, images=images, stage=stage, sampling=self.config.sampling, grammar=grammar,
+                       request_id=f"{state.episode.episode_id}/{stage}")
+
+    def _ask(self, stage: str, states: list[_State], questions: list[Question], aggregate) -> list[AnswerRecord]:
+        records = ask(self.backend(stage), questions, self.config.max_retries, samples=self.config.self_consistency,
+                      aggregate=aggregate, temperature=self.config.self_consistency_temperature)
+        for state, record in zip(states, records):
+            state.result.stages.append(StageRecord(
+                name=stage, status="ok" if record.ok else "failed", raw_texts=record.raw_texts,
+                parsed=record.value if record.ok else None, error=record.error, retries=record.retries,
+                latency_s=record.latency_s, model_time_s=record.model_time_s, backend=self.config.backend_key(stage)))
+            if not record.ok:
+                state.fail(stage, record.error or "no usable answer")
+        return records
+
+    # -- stages --------------------------------------------------------------------------------
+    def _select_views(self, states: list[_State]) -> None:
+        if not self.config.view_selection:
+            for s in states:
+                s.view = s.episode.num_views - 1
+                s.result.stages.append(StageRecord("view_selection", status="skipped", parsed=s.view))
+            return
+        questions = []
+        for s in states:
+            k = s.episode.num_views
+            images = tuple(draw_view_id(o.rgb, i) for i, o in enumerate(s.episode.observations))
+            text = prompts.view_selection_prompt(s.episode.task, k, self.view_format, cot=self.config.cot)
+            questions.append(Question(
+                self._request(s, "view_selection", text, images, self.view_format, num_views=k),
+                parse=lambda g, k=k: self.view_format.parse(g.text, num_views=k).view_id,
+                reminder=lambda e, k=k: prompts.format_reminder(self.view_format, e, k)))
+        for s, record in zip(states, self._ask("view_selection", states, questions, _majority)):
+            if record.ok:
+                s.view = int(record.value)
+
+    def _ground_affordance(self, states: list[_State]) -> None:
+        fmt = self.point_format("affordance")
+        questions = []
+        for s in states:
+            image = s.selected.rgb
+            text = prompts.affordance_prompt(s.episode.task, fmt, cot=self.config.cot)
+            questions.append(Question(
+                self._request(s, "affordance", text, (image,), fmt),
+                parse=lambda g, image=image: self._pixel(fmt, g, image, 0),
+                reminder=lambda e: prompts.format_reminder(fmt, e)))
+        for s, record in zip(states, self._ask("affordance", states, questions, _medoid)):
+            if record.ok:
+                s.pixel = record.value
+                s.result.affordance_raw = record.raw_texts[-1]
+
+    def _merged(self, states: list[_State]) -> None:
+        fmt = self.point_format("merged")
+        questions = []
+        for s in states:
+            k = s.episode.num_views
+            images = tuple(draw_view_id(o.rgb, i) for i, o in enumerate(s.episode.observations))
+            text = prompts.merged_view_affordance_prompt(s.episode.task, k, self.view_format, fmt, cot=self.config.cot)
+
+            def parse(g, s=s, k=k):
+                view = self.view_format.parse(g.text, num_views=k).view_id
+                return (view, *self._pixel(fmt, g, s.episode.observations[view].rgb, view))
+
+            request = Request(text=text, images=images, stage="merged", sampling=self.config.sampling,
+                              grammar=self._merged_grammar(fmt, k), request_id=f"{s.episode.episode_id}/merged")
+            questions.append(Question(request, parse=parse, reminder=lambda e: prompts.format_reminder(fmt, e)))
+        aggregate = lambda values: _medoid([(u, v, view) for view, u, v in values])  # noqa: E731
+        for s, record in zip(states, self._ask("merged", states, questions, aggregate)):
+            if record.ok:
+                u, v, view = record.value
+                s.view, s.pixel = int(view), (u, v)
+                s.result.affordance_raw = record.raw_texts[-1]
+
+    def _merged_grammar(self, fmt, num_views: int):
+        if not self.config.constrained or self.config.cot:
+            return None
+        from .grammar_ops import concat_grammars
+
+        return concat_grammars([self.view_format.grammar(num_views=num_views), fmt.grammar()])
+
+    @staticmethod
+    def _pixel(fmt, generation: Generation, image: np.ndarray, index: int) -> tuple[float, float]:
+        point: PixelPoint = fmt.parse(generation.text, _geometry(image, generation, index)).target_point()
+        return float(point.u), float(point.v)
+
+    def _lift(self, states: list[_State]) -> None:
+        for s in states:
+            obs = s.selected
+            try:
+                s.target_base = lift_pixel_to_base_frame(*s.pixel, obs.depth, obs.intrinsics, obs.T_base_cam,
+                                                         window=self.config.depth_window)
+            except (DepthUnavailableError, ValueError) as error:
+                s.result.stages.append(StageRecord("lifting", status="failed", error=str(error)))
+                s.fail("lifting", str(error))
+                continue
+            s.target_world = transform_point(obs.T_world_base, s.target_base)
+            s.result.stages.append(StageRecord("lifting", parsed=[float(v) for v in s.target_base]))
+
+    def _face(self, s: _State, x: float, y: float) -> float:
+        return heading_to_face((x, y), s.target_base[:2], s.robot.arm.mount_angle)
+
+    def _base_pose(self, states: list[_State], grids: Sequence[OccupancyGrid | None], feedback: dict[int, str]) -> None:
+        cfg = self.config
+        if not cfg.last_mile:
+            for s in states:
+                s.result.local_pose = (0.0, 0.0, self._face(s, 0.0, 0.0))
+                s.result.stages.append(StageRecord("base_pose", status="skipped", parsed=list(s.result.local_pose)))
+            return
+        if not cfg.base_pose_reasoning:
+            self._floor_point(states)
+            return
+        questions = []
+        for s in states:
+            image = draw_red_dot(s.selected.rgb, *s.pixel)
+            text = prompts.base_pose_prompt(s.episode.task, s.robot, s.target_base, self.pose_format, cot=cfg.cot,
+                                            feedback=feedback.get(id(s), ""))
+            questions.append(Question(self._request(s, "base_pose", text, (image,), self.pose_format),
+                                      parse=lambda g: self.pose_format.parse(g.text),
+                                      reminder=lambda e: prompts.format_reminder(self.pose_format, e)))
+        aggregate = lambda answers: _medoid([(a.x, a.y, a) for a in answers])[2]  # noqa: E731
+        for s, record in zip(states, self._ask("base_pose", states, questions, aggregate)):
+            if not record.ok:
+                continue
+            answer = s.pose_answer = record.value
+            try:
+                theta = answer.theta if cfg.heading == "mllm" and answer.theta is not None else self._face(s, answer.x, answer.y)
+            except ValueError as error:
+                s.fail("base_pose", str(error))
+                continue
+            s.result.local_pose = (float(answer.x), float(answer.y), float(theta))
+
+    def _floor_point(self, states: list[_State]) -> None:
+        fmt = self.point_format("floor_point")
+        questions = []
+        for s in states:
+            image = s.selected.rgb
+            text = prompts.floor_point_prompt(s.episode.task, fmt, cot=self.config.cot)
+            questions.append(Question(self._request(s, "floor_point", text, (image,), fmt),
+                                      parse=lambda g, image=image: self._pixel(fmt, g, image, 0),
+                                      reminder=lambda e: prompts.format_reminder(fmt, e)))
+        for s, record in zip(states, self._ask("floor_point", states, questions, _medoid)):
+            if not record.ok:
+                continue
+            obs = s.selected
+            try:
+                floor = lift_pixel_to_base_frame(*record.value, obs.depth, obs.intrinsics, obs.T_base_cam,
+                                                 window=self.config.depth_window)
+                s.result.local_pose = (float(floor[0]), float(floor[1]), self._face(s, floor[0], floor[1]))
+            except (DepthUnavailableError, ValueError) as error:
+                s.fail("floor_point", str(error))
+
+    def _finish_pose(self, s: _State) -> None:
+        """World pose, and the arm settings: the model's where given, else from the geometry."""
+        obs = s.selected
+        s.result.world_pose = local_pose_to_world(obs.T_world_base, *s.result.local_pose)
+        goal_target = world_to_base(base_pose_to_matrix(*s.result.world_pose), s.target_world)
+        answer = s.pose_answer
+        reach = getattr(answer, "arm_reach", None)
+        lift = getattr(answer, "arm_lift", None)
+        s.result.arm_reach = float(reach) if reach is not None else s.robot.reach_of(goal_target)
+        s.result.arm_lift = float(lift) if lift is not None else float(s.target_world[2] + s.robot.arm.gripper_offset)
+
+    def _verify(self, states: list[_State], grids) -> list[_State]:
+        """States whose pose fails the checks (their problems recorded); only these are re-asked."""
+        rejected = []
+        for s, grid in zip(states, grids):
+            problems = pose_problems(s.robot, grid, s.result.world_pose, s.target_world)
+            s.result.pose_problems = problems
+            if problems:
+                rejected.append(s)
+        return rejected
+
+    def _refine(self, states: list[_State], reobserve: Reobserve | None) -> None:
+        if reobserve is None:
+            for s in states:
+                s.result.stages.append(StageRecord("refinement", status="skipped",
+                                                   error="no re-observation source (offline episode)"))
+            return
+        fmt = self.point_format("refinement")
+        views = [reobserve(s.episode, s.result.world_pose) for s in states]
+        questions = [Question(self._request(s, "refinement", prompts.affordance_prompt(s.episode.task, fmt), (v.rgb,), fmt),
+                              parse=lambda g, image=v.rgb: self._pixel(fmt, g, image, 0),
+                              reminder=lambda e: prompts.format_reminder(fmt, e)) for s, v in zip(states, views)]
+        for s, view, record in zip(states, views, ask(self.backend("refinement"), questions, self.config.max_retries)):
+            stage = StageRecord("refinement", status="ok" if record.ok else "failed", raw_texts=record.raw_texts,
+                                parsed=record.value, error=record.error, retries=record.retries,
+                                latency_s=record.latency_s, model_time_s=record.model_time_s)
+            s.result.stages.append(stage)
+            if not record.ok:
+                continue  # refinement is best effort: keep the first target
+            try:
+                s.target_world = lift_pixel_to_world(*record.value, view.depth, view.intrinsics, view.T_world_cam)
+            except (DepthUnavailableError, ValueError) as error:
+                stage.status, stage.error = "failed", str(error)
+                continue
+            s.result.target_world = tuple(float(v) for v in s.target_world)
+            goal_target = world_to_base(base_pose_to_matrix(*s.result.world_pose), s.target_world)
+            s.result.arm_reach = s.robot.reach_of(goal_target)
+            s.result.arm_lift = float(s.target_world[2] + s.robot.arm.gripper_offset)
+
+    # -- entry points --------------------------------------------------------------------------
+    def run(self, episode: Episode, **kwargs) -> PipelineResult:
+        return self.run_batch([episode], **kwargs)[0]
+
+    def run_batch(self, episodes: Sequence[Episode], reobserve: Reobserve | None = None,
+                  occupancy: Sequence[OccupancyGrid | None] | None = None) -> list[PipelineResult]:
+        """Run every episode; ``occupancy`` (per episode) replaces the depth-built map for verify_pose."""
+        start = time.perf_counter()
+        cfg = self.config
+        states = [_State(e, PipelineResult(episode_id=e.episode_id, preset=cfg.name, robot=e.robot,
+                                           task=dict(vars(e.task)), prompt_version=prompts.PROMPT_VERSION))
+                  for e in episodes]
+        alive = lambda: [s for s in states if s.alive]  # noqa: E731
+        if cfg.merged_view_affordance:
+            self._merged(alive())
+        else:
+            self._select_views(alive())
+            self._ground_affordance(alive())
+        self._lift(alive())
+        grids = self._grids(states, occupancy) if cfg.verify_pose else [None] * len(states)
+        grid_of = {id(s): g for s, g in zip(states, grids)}
+        self._base_pose(alive(), grids, {})
+        for s in alive():
+            self._finish_pose(s)
+        if cfg.verify_pose and cfg.last_mile and cfg.base_pose_reasoning:
+            rejected = self._verify(alive(), [grid_of[id(s)] for s in alive()])
+            if rejected:
+                feedback = {id(s): prompts.pose_feedback(s.result.pose_problems) for s in rejected}
+                self._base_pose(rejected, [grid_of[id(s)] for s in rejected], feedback)
+                for s in [s for s in rejected if s.alive]:
+                    self._finish_pose(s)
+                self._verify([s for s in rejected if s.alive], [grid_of[id(s)] for s in rejected if s.alive])
+        if cfg.affordance_refinement:
+            self._refine(alive(), reobserve)
+        elapsed = time.perf_counter() - start
+        for s in states:
+            r = s.result
+            r.selected_view = s.view
+            r.affordance_pixel = s.pixel
+            if s.target_base is not None:
+                r.target_base = tuple(float(v) for v in s.target_base)
+                if r.target_world is None:
+                    r.target_world = tuple(float(v) for v in s.target_world)
+            r.total_latency_s = elapsed
+        return [s.result for s in states]
+
+    @staticmethod
+    def _grids(states, occupancy):
+        if occupancy is not None:
+            return list(occupancy)
+        return [grid_from_depth([(o.depth, o.intrinsics, o.T_world_cam) for o in s.episode.observations]) for s in states]

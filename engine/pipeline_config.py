@@ -1,0 +1,98 @@
+"""The pipeline's switches as one frozen config, with the paper's ablations as named presets.
+
+``get_preset("no_view_selection")`` etc.; a typo lists the valid names with the nearest one. Each
+preset is the full method with one switch changed, so results compare one design choice at a time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from dataclasses import dataclass, field
+
+from .types import SamplingParams
+
+STAGES = ("view_selection", "affordance", "base_pose", "floor_point", "merged", "refinement")
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Switches of the UniLM-Nav pipeline.
+
+    - ``view_selection``: ask the model for the best of the K views (off: use the last view).
+    - ``base_pose_reasoning``: ask for the base pose (off: the model grounds a floor point, lifted
+      into the base frame, and that is the base position).
+    - ``last_mile``: move at all (off: stay where object navigation ended and only turn to face).
+    - ``heading``: ``"geometric"`` (face the lifted point) or ``"mllm"`` (use the model's theta).
+    - ``merged_view_affordance``: one call returns the view ID and the point.
+    - ``cot``: add an explicit "think step by step" to every prompt (answers are then parsed from
+      free text, so constrained decoding is switched off for those calls).
+    - ``stage_backends``: ``(stage, backend key)`` pairs; stages not named use ``"default"``.
+    - ``affordance_refinement``: after reaching the pose, ground the target again in the new view
+      (needs a re-observation source: the simulator in ``eval``).
+    - ``verify_pose``: check the pose against an obstacle map and the arm's reach; re-ask once with
+      the problems named.
+    - ``self_consistency``: sample N answers per stage and take the majority (view) or medoid.
+    """
+
+    name: str = "default"
+    view_selection: bool = True
+    base_pose_reasoning: bool = True
+    last_mile: bool = True
+    heading: str = "geometric"
+    merged_view_affordance: bool = False
+    cot: bool = False
+    affordance_refinement: bool = False
+    verify_pose: bool = False
+    self_consistency: int = 1
+    self_consistency_temperature: float = 0.7
+    stage_backends: tuple[tuple[str, str], ...] = ()
+    point_format: str | None = None
+    constrained: bool = True
+    max_retries: int = 2
+    depth_window: int = 5
+    sampling: SamplingParams = field(default_factory=lambda: SamplingParams(max_new_tokens=96))
+
+    def __post_init__(self) -> None:
+        if self.heading not in ("geometric", "mllm"):
+            raise ValueError(f"PipelineConfig.heading must be 'geometric' or 'mllm', got {self.heading!r}")
+        if self.self_consistency < 1:
+            raise ValueError(f"PipelineConfig.self_consistency must be >= 1, got {self.self_consistency}")
+        if self.max_retries < 0:
+            raise ValueError(f"PipelineConfig.max_retries must be >= 0, got {self.max_retries}")
+        for stage, _ in self.stage_backends:
+            if stage not in STAGES:
+                raise ValueError(f"PipelineConfig.stage_backends: unknown stage {stage!r}; stages: {STAGES}")
+
+    def backend_key(self, stage: str) -> str:
+        return dict(self.stage_backends).get(stage, "default")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+_BASE = PipelineConfig()
+PRESETS: dict[str, PipelineConfig] = {
+    "default": _BASE,
+    "no_view_selection": dataclasses.replace(_BASE, name="no_view_selection", view_selection=False),
+    "no_base_pose_reasoning": dataclasses.replace(_BASE, name="no_base_pose_reasoning", base_pose_reasoning=False),
+    "no_last_mile": dataclasses.replace(_BASE, name="no_last_mile", last_mile=False),
+    "mllm_heading": dataclasses.replace(_BASE, name="mllm_heading", heading="mllm"),
+    "merged_view_affordance": dataclasses.replace(_BASE, name="merged_view_affordance", merged_view_affordance=True),
+    "cot": dataclasses.replace(_BASE, name="cot", cot=True, sampling=SamplingParams(max_new_tokens=384)),
+    "thinking_base_pose": dataclasses.replace(
+        _BASE, name="thinking_base_pose", stage_backends=(("base_pose", "thinking"),)
+    ),
+    "affordance_refinement": dataclasses.replace(_BASE, name="affordance_refinement", affordance_refinement=True),
+    "verify_pose": dataclasses.replace(_BASE, name="verify_pose", verify_pose=True),
+    "self_consistency": dataclasses.replace(_BASE, name="self_consistency", self_consistency=5),
+}
+
+
+def get_preset(name: str) -> PipelineConfig:
+    """The named preset; an unknown name raises ``KeyError`` with the valid names and the nearest."""
+    if name in PRESETS:
+        return PRESETS[name]
+    close = difflib.get_close_matches(name, list(PRESETS), n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    raise KeyError(f"unknown pipeline preset {name!r}{hint} Presets: {', '.join(PRESETS)}")

@@ -1,0 +1,75 @@
+"""``unilm-nav run EPISODE_DIR``: one episode through the pipeline; writes result.json and result.png."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Which episode, which model/backend, which preset, and where to write."""
+
+    episode_dir: str
+    model: str = ""
+    backend: str = "transformers"
+    answers: str | None = None
+    preset: str = "default"
+    out: str = "runs/latest"
+    adapter: str | None = None
+    thinking_model: str | None = None
+    device: str = "auto"
+    picture: bool = True
+
+
+def build_backends(cfg: RunConfig):
+    from .backends import BackendConfig, create_backend
+
+    backends = {"default": create_backend(cfg.backend, BackendConfig(model=cfg.model, answers=cfg.answers,
+                                                                     adapter=cfg.adapter, device=cfg.device))}
+    if cfg.thinking_model:
+        backends["thinking"] = create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))
+    return backends
+
+
+def run(cfg: RunConfig):
+    from .episode import load_episode
+    from .pipeline import Pipeline
+    from .pipeline_config import get_preset
+    from .visualize import draw_result
+
+    episode = load_episode(cfg.episode_dir)
+    preset = get_preset(cfg.preset)
+    backends = build_backends(cfg)
+    if "thinking" not in backends and any(key == "thinking" for _, key in preset.stage_backends):
+        backends["thinking"] = backends["default"]  # no Thinking checkpoint given: same model for every stage
+    result = Pipeline(backends, preset).run(episode)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result.write_json(out / "result.json")
+    (out / "config.json").write_text(json.dumps({"run": vars(cfg), "pipeline": preset.to_dict()}, indent=2, default=str))
+    if cfg.picture:
+        draw_result(episode, result, out / "result.png")
+    pose = "" if result.world_pose is None else " goal (x, y, theta) = ({:.3f}, {:.3f}, {:.3f})".format(*result.world_pose)
+    print(f"{result.status}: view {result.selected_view}, pixel {result.affordance_pixel}{pose}"
+          + (f" [{result.failed_stage}: {result.failure}]" if not result.ok else "") + f" -> {out}/result.json")
+    return result
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("run", help="run the pipeline on one episode folder")
+    parser.add_argument("episode_dir")
+    parser.add_argument("--model", default="", help="registry name, Hugging Face id (local cache) or directory")
+    parser.add_argument("--backend", default="transformers", choices=["transformers", "replay", "vllm"])
+    parser.add_argument("--answers", help="recorded answers (replay backend)")
+    parser.add_argument("--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection")
+    parser.add_argument("--out", default="runs/latest")
+    parser.add_argument("--adapter", help="LoRA adapter directory")
+    parser.add_argument("--thinking-model", help="checkpoint for stages assigned to 'thinking' (thinking_base_pose)")
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--no-picture", action="store_true")
+    parser.set_defaults(handler=lambda a: 0 if run(RunConfig(
+        episode_dir=a.episode_dir, model=a.model, backend=a.backend, answers=a.answers, preset=a.preset, out=a.out,
+        adapter=a.adapter, thinking_model=a.thinking_model, device=a.device, picture=not a.no_picture)).ok else 3)
