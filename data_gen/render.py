@@ -19,7 +19,9 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from unilm_nav.engine.offscreen import prepare_offscreen_rendering
+
+prepare_offscreen_rendering()  # MUJOCO_GL=egl, and Triton before any GL context (see engine.offscreen)
 
 import mujoco
 import numpy as np

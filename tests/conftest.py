@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from unilm_nav.engine.offscreen import prepare_offscreen_rendering  # noqa: E402
+
+prepare_offscreen_rendering()  # MUJOCO_GL=egl and Triton before any GL context, for every test module
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 

@@ -12,7 +12,9 @@ from __future__ import annotations
 import math
 import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscreen, no display
+from unilm_nav.engine.offscreen import prepare_offscreen_rendering
+
+prepare_offscreen_rendering()  # before mujoco is imported: EGL offscreen, and Triton loaded first
 
 import numpy as np
 import pytest
