@@ -16,6 +16,9 @@ COMMAND_MODULES = (
     "unilm_nav.checkpoints.cli",
     "unilm_nav.engine.commands",
     "unilm_nav.engine.run_command",
+    "unilm_nav.data_gen.cli",
+    "unilm_nav.eval.cli",
+    "unilm_nav.finetune.cli",
 )
 
 
@@ -25,8 +28,10 @@ def build_parser() -> argparse.ArgumentParser:
     for name in COMMAND_MODULES:
         try:
             module = importlib.import_module(name)
-        except ImportError:
-            continue  # a part that is not installed simply offers no subcommands
+        except ModuleNotFoundError as error:
+            if error.name != name:
+                raise  # a real missing dependency inside the module: say so, do not hide the command
+            continue  # that part has no commands yet
         module.register(subparsers)
     return parser
 
