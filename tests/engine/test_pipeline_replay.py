@@ -13,7 +13,7 @@ from unilm_nav.engine.pipeline import Pipeline
 from unilm_nav.engine.pipeline_config import PipelineConfig, get_preset
 from unilm_nav.engine.robots import get_robot
 
-from synthetic import VIEW_YAW, expected_point_in_base, make_episode, view_base_pose
+from unilm_nav.engine.synthetic_episode import VIEW_YAW, expected_point_in_base, make_episode, view_base_pose
 
 POSE = {"x": 0.5, "y": 0.8, "theta": 0.3, "arm_reach": 0.4, "arm_lift": 0.9}
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from synthetic import make_episode
+from unilm_nav.engine.synthetic_episode import make_episode
 
 from unilm_nav.engine.backends import BackendConfig, create_backend
 from unilm_nav.engine.episode import save_episode

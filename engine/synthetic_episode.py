@@ -1,4 +1,4 @@
-"""Synthetic episodes with exactly known geometry, for pipeline tests that assert exact numbers.
+"""Synthetic episodes with exactly known geometry: for tests that assert exact numbers and benchmarks.
 
 The camera sits where the robot config mounts it; depth is a fronto-parallel plane ``plane_depth``
 metres in front of the camera, so the 3D point under any pixel has a closed form.
@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from unilm_nav.engine.episode import Episode, Observation, Task
-from unilm_nav.engine.geometry.frames import base_pose_to_matrix
-from unilm_nav.engine.robots import get_robot
+from .episode import Episode, Observation, Task
+from .geometry.frames import base_pose_to_matrix
+from .robots import get_robot
 
 VIEW_YAW = 0.4
 
