@@ -1,0 +1,89 @@
+"""Benchmark metrics: pure functions of a list of ``EpisodeOutcome`` (no simulation, no I/O).
+
+Success rates follow HomeRobot OVMM's stage-wise convention: each stage's rate counts episodes that
+succeeded at that stage *and every stage before it*, over all episodes; ``Average SR`` is the mean of
+the four cumulative rates (OVMM calls it partial success). Single-task episodes contribute to the
+``pick`` / ``place`` rates only.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import Counter
+from typing import Iterable
+
+from .outcome import FAILURE_STAGES, EpisodeOutcome
+
+
+def _rate(flags: Iterable[bool | None]) -> float | None:
+    """Fraction of True among the non-None values; None when none ran."""
+    values = [bool(f) for f in flags if f is not None]
+    return sum(values) / len(values) if values else None
+
+
+def _cumulative(o: EpisodeOutcome, stages: tuple[str, ...]) -> bool:
+    return all(bool(getattr(o, s)) for s in stages)
+
+
+def chained_success_rates(outcomes: list[EpisodeOutcome]) -> dict[str, float | None]:
+    """FindObj, Pick, FindRec, Overall and Average SR over pick-and-place episodes."""
+    chained = [o for o in outcomes if o.kind == "pick_and_place"]
+    if not chained:
+        return {"find_obj": None, "pick": None, "find_rec": None, "overall": None, "average": None}
+    n = len(chained)
+    order = ("find_obj", "pick", "find_rec", "place")
+    rates = {name: sum(_cumulative(o, order[: i + 1]) for o in chained) / n for i, name in enumerate(order)}
+    result = {"find_obj": rates["find_obj"], "pick": rates["pick"], "find_rec": rates["find_rec"],
+              "overall": rates["place"]}
+    result["average"] = sum(result.values()) / 4
+    return result
+
+
+def task_success_rates(outcomes: list[EpisodeOutcome]) -> dict[str, float | None]:
+    """Success rate of single-task episodes by kind, and of relational place episodes."""
+    by_kind = {kind: [o.success for o in outcomes if o.kind == kind] for kind in ("pick", "place")}
+    return {
+        "pick": _rate(by_kind["pick"]),
+        "place": _rate(by_kind["place"]),
+        "place_relational": _rate(o.success for o in outcomes if o.kind == "place" and o.relational),
+        "all": _rate(o.success for o in outcomes),
+    }
+
+
+def diagnostics(outcomes: list[EpisodeOutcome]) -> dict[str, float | None]:
+    """Per-stage diagnostics: view accuracy, affordance hit rate and pixel error, pose feasibility."""
+    errors = [o.affordance_pixel_error for o in outcomes if o.affordance_pixel_error is not None]
+    distances = [o.pose_distance_to_feasible for o in outcomes if o.pose_distance_to_feasible is not None]
+    return {
+        "view_accuracy": _rate(o.view_correct for o in outcomes),
+        "affordance_hit_rate": _rate(o.affordance_hit for o in outcomes),
+        "affordance_pixel_error_median": statistics.median(errors) if errors else None,
+        "pose_feasibility": _rate(o.pose_feasible for o in outcomes),
+        "pose_distance_to_feasible_median_m": statistics.median(distances) if distances else None,
+        "parse_failures_per_episode": (sum(o.parse_failures for o in outcomes) / len(outcomes)) if outcomes else None,
+        "retries_per_episode": (sum(o.retries for o in outcomes) / len(outcomes)) if outcomes else None,
+    }
+
+
+def failure_breakdown(outcomes: list[EpisodeOutcome]) -> dict[str, int]:
+    """How many failed episodes each stage was first to break (the paper's error analysis, automatic)."""
+    counts = Counter(o.failure_stage for o in outcomes if not o.success and o.failure_stage)
+    return {stage: counts.get(stage, 0) for stage in FAILURE_STAGES}
+
+
+def latency(outcomes: list[EpisodeOutcome]) -> dict[str, float]:
+    """Mean seconds per stage over the episodes where the stage ran."""
+    stages = sorted({s for o in outcomes for s in o.stage_latency_s})
+    return {s: statistics.fmean(o.stage_latency_s[s] for o in outcomes if s in o.stage_latency_s) for s in stages}
+
+
+def compute_metrics(outcomes: list[EpisodeOutcome]) -> dict:
+    """Everything ``metrics.json`` holds, for one method's run."""
+    return {
+        "episodes": len(outcomes),
+        "success_rates": task_success_rates(outcomes),
+        "chained": chained_success_rates(outcomes),
+        "diagnostics": diagnostics(outcomes),
+        "failure_breakdown": failure_breakdown(outcomes),
+        "latency_s": latency(outcomes),
+    }
