@@ -156,3 +156,27 @@ def test_absolute_pixel_backend_maps_back_through_the_resized_size(tmp_path):
     result = Pipeline(backend).run(make_episode())
     # 480 x 640 is resized to 476 x 644 by Qwen2.5-VL's factor 28.
     assert result.affordance_pixel == pytest.approx((238 * 480 / 476, 322 * 640 / 644))
+
+
+def test_affordance_refinement_regrounds_in_the_new_view(tmp_path):
+    from unilm_nav.engine.episode import Observation
+    from unilm_nav.engine.geometry.frames import base_pose_to_matrix
+
+    robot = get_robot("stretch")
+    episode = make_episode()
+    backend = _replay(tmp_path, [("view_selection", '{"ID": 2}'), ("affordance", '[{"point_2d": [500, 500]}]'),
+                                 ("base_pose", json.dumps(POSE)), ("refinement", '[{"point_2d": [500, 250]}]')])
+    seen = []
+
+    def reobserve(ep, pose):
+        seen.append(pose)
+        view = ep.observations[0]
+        return Observation(rgb=view.rgb, depth=view.depth, intrinsics=view.intrinsics,
+                           T_world_cam=base_pose_to_matrix(*pose) @ robot.T_base_cam(), base_pose=pose)
+
+    result = Pipeline(backend, get_preset("affordance_refinement")).run(episode, reobserve=reobserve)
+    assert seen == [result.world_pose] and result.stage("refinement").status == "ok"
+    expected = base_pose_to_matrix(*result.world_pose) @ np.append(expected_point_in_base("stretch", 240.0, 160.0), 1)
+    assert result.target_world == pytest.approx(tuple(expected[:3]), abs=1e-9)
+    goal_target = expected_point_in_base("stretch", 240.0, 160.0)
+    assert result.arm_reach == pytest.approx(robot.reach_of(goal_target))
