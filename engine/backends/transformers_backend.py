@@ -196,6 +196,7 @@ class TransformersBackend(Backend):
         prompts = [e.prompt for e in encoded]
         images = [e.images for e in encoded]
         reasoning_tokens = [[] for _ in requests]
+        first_prompt_tokens: list[int] = []
         model_time = 0.0
         two_phase = self.thinking and any(g is not None for g in grammars)
         if two_phase:
@@ -203,6 +204,7 @@ class TransformersBackend(Backend):
                 prompts, images, sampling, [None] * len(requests), sampling.thinking_budget, [self.think_close_id]
             )
             model_time += elapsed
+            first_prompt_tokens = [prompt_tokens for _, prompt_tokens in rows]
             for i, (tokens, _) in enumerate(rows):
                 reasoning_tokens[i] = tokens
                 thought = self._decode([t for t in tokens if t not in self.stop_token_ids])
@@ -224,7 +226,7 @@ class TransformersBackend(Backend):
             results.append(
                 Generation(
                     text=full,
-                    prompt_tokens=prompt_tokens - len(reasoning_tokens[i]) if two_phase else prompt_tokens,
+                    prompt_tokens=first_prompt_tokens[i] if two_phase else prompt_tokens,
                     completion_tokens=len(tokens) + len(reasoning_tokens[i]),
                     original_sizes=encoded[i].original_sizes,
                     resized_sizes=encoded[i].resized_sizes,
