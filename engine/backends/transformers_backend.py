@@ -87,7 +87,6 @@ class TransformersBackend(Backend):
         self.think_close_id = self.tokenizer.convert_tokens_to_ids(THINK_CLOSE)
         self._grammar_compiler = None
         self.model_time_s = 0.0
-        torch.set_grad_enabled(False)
 
     @property
     def coordinate_format(self) -> str:

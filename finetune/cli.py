@@ -1,0 +1,127 @@
+"""``unilm-nav tune`` (train an adapter or a full model) and ``unilm-nav tune merge`` (fold an adapter in).
+
+Parsing only; the work is ``train.run(TuneConfig)`` and ``export.run_merge(MergeConfig)``. Options
+left out keep the preset's value (``resolve_config`` skips ``None``). Cheap to import: torch,
+transformers and peft load inside the handlers.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+DEFAULT_PRESET = "lora-qwen3vl-4b"
+
+
+def _stage_weight(text: str) -> tuple[str, float]:
+    stage, sep, weight = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"--stage-weight expects STAGE=WEIGHT (e.g. affordance=2), got {text!r}")
+    try:
+        return stage.strip(), float(weight)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--stage-weight {text!r}: {weight!r} is not a number") from None
+
+
+def overrides_from_args(args: argparse.Namespace) -> dict:
+    """CLI options → ``resolve_config`` overrides (``None`` = keep the preset's value)."""
+    return {
+        "model": args.model, "data_dir": args.data, "out": args.out, "resume": args.resume or None,
+        "adapter.method": args.method, "adapter.r": args.lora_r, "adapter.alpha": args.lora_alpha,
+        "adapter.dropout": args.lora_dropout, "adapter.tune_vision": args.tune_vision or None,
+        "adapter.tune_merger": args.tune_merger or None,
+        "optim.lr": args.lr, "optim.schedule": args.schedule, "optim.warmup_steps": args.warmup_steps,
+        "loop.epochs": args.epochs, "loop.max_steps": args.max_steps, "loop.stop_after_steps": args.stop_after_steps,
+        "loop.batch_size": args.batch_size, "loop.grad_accum": args.grad_accum, "loop.precision": args.precision,
+        "loop.gradient_checkpointing": args.gradient_checkpointing, "loop.seed": args.seed, "loop.device": args.device,
+        "loop.eval_every": args.eval_every, "loop.save_every": args.save_every, "loop.eval_records": args.eval_records,
+        "loop.progress": False if args.no_progress else None,
+        "data.stage_weights": tuple(args.stage_weight) if args.stage_weight else None,
+        "data.max_records": args.max_records, "data.num_workers": args.num_workers,
+        "data.train_split": args.train_split, "data.val_split": args.val_split,
+    }
+
+
+def _run_tune(args: argparse.Namespace) -> int:
+    from .presets import PRESETS, preset_names, resolve_config
+
+    if args.list_presets:
+        for name in preset_names():
+            preset = PRESETS[name]
+            print(f"{name:22s} {preset.adapter.method:4s} model={preset.model or '(give --model)'} "
+                  f"r={preset.adapter.r} lr={preset.optim.lr:g} {preset.loop.precision}")
+        return 0
+    missing = [flag for flag, value in (("--data", args.data), ("--out", args.out)) if not value]
+    if missing:
+        raise SystemExit(f"unilm-nav tune: {' and '.join(missing)} required (or --list-presets)")
+    try:
+        cfg = resolve_config(args.preset, overrides_from_args(args))
+    except (KeyError, ValueError) as error:
+        raise SystemExit(f"unilm-nav tune: {error}") from None
+    from .train import TuneError, run
+
+    try:
+        result = run(cfg)
+    except TuneError as error:
+        raise SystemExit(f"unilm-nav tune: {error}") from None
+    where = result.export_dir or f"{result.out}/checkpoints (stopped at step {result.step}; --resume to continue)"
+    print(f"tune: step {result.step}/{result.total_steps}, last loss {result.last_loss} -> {where}")
+    return 0
+
+
+def _run_merge(args: argparse.Namespace) -> int:
+    from unilm_nav.engine.adapters import AdapterError
+
+    from .export import MergeConfig, run_merge
+
+    try:
+        run_merge(MergeConfig(adapter=args.adapter, out=args.out, base=args.base, dtype=args.dtype))
+    except (AdapterError, ValueError) as error:
+        raise SystemExit(f"unilm-nav tune merge: {error}") from None
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    tune = subparsers.add_parser("tune", help="fine-tune a backend (LoRA or full) on data_gen supervision records")
+    tune.add_argument("--data", help="dataset directory (Parquet record shards per split)")
+    tune.add_argument("--model", help="base checkpoint: registry name, Hugging Face id (local cache) or directory")
+    tune.add_argument("--out", help="output directory (config, checkpoints, adapter/ or model/)")
+    tune.add_argument("--preset", default=DEFAULT_PRESET, help=f"named preset (default {DEFAULT_PRESET}); "
+                      "see --list-presets")
+    tune.add_argument("--list-presets", action="store_true")
+    tune.add_argument("--resume", action="store_true", help="continue from OUT/checkpoints/latest")
+    tune.add_argument("--method", choices=["lora", "full"])
+    tune.add_argument("--lora-r", type=int)
+    tune.add_argument("--lora-alpha", type=float)
+    tune.add_argument("--lora-dropout", type=float)
+    tune.add_argument("--tune-vision", action="store_true", help="also tune the vision tower (LoRA on its blocks)")
+    tune.add_argument("--tune-merger", action="store_true", help="also train the vision-language merger in full")
+    tune.add_argument("--epochs", type=float)
+    tune.add_argument("--max-steps", type=int, help="optimizer steps (wins over --epochs)")
+    tune.add_argument("--stop-after-steps", type=int, help="stop early with a checkpoint, keeping the schedule")
+    tune.add_argument("--batch-size", type=int)
+    tune.add_argument("--grad-accum", type=int)
+    tune.add_argument("--lr", type=float)
+    tune.add_argument("--schedule", choices=["cosine", "linear", "constant"])
+    tune.add_argument("--warmup-steps", type=int)
+    tune.add_argument("--precision", choices=["fp32", "bf16"])
+    tune.add_argument("--gradient-checkpointing", action="store_true", default=None)
+    tune.add_argument("--seed", type=int)
+    tune.add_argument("--device", help="auto | cpu (under accelerate launch the launcher decides)")
+    tune.add_argument("--eval-every", type=int)
+    tune.add_argument("--eval-records", type=int, help="val records to generate answers for at each evaluation")
+    tune.add_argument("--save-every", type=int)
+    tune.add_argument("--stage-weight", action="append", type=_stage_weight, metavar="STAGE=W",
+                      help="repeat factor per epoch for a stage, e.g. affordance=2 (repeatable)")
+    tune.add_argument("--max-records", type=int)
+    tune.add_argument("--train-split", help="split to train on (default train)")
+    tune.add_argument("--val-split", help="split to evaluate on (default val; a missing split skips evaluation)")
+    tune.add_argument("--num-workers", type=int)
+    tune.add_argument("--no-progress", action="store_true")
+    tune.set_defaults(handler=_run_tune)
+    actions = tune.add_subparsers(dest="tune_action", metavar="merge")
+    merge = actions.add_parser("merge", help="fold a LoRA adapter into its base: a full checkpoint the engine loads")
+    merge.add_argument("adapter", help="adapter directory (OUT/adapter)")
+    merge.add_argument("--out", required=True, help="where to write the merged checkpoint")
+    merge.add_argument("--base", help="base checkpoint (default: the one the adapter was tuned on)")
+    merge.add_argument("--dtype", default="float32", choices=["float32", "bfloat16", "float16"])
+    merge.set_defaults(handler=_run_merge)

@@ -1,0 +1,191 @@
+"""Tuning configuration: frozen dataclasses, one per component, and named presets picked by name.
+
+``TuneConfig`` holds everything a run needs; each part of the kit receives only its own sub-config
+(``DataConfig`` for reading and batching, ``AdapterConfig`` for what is tuned, ``OptimConfig`` for the
+optimiser and schedule, ``LoopConfig`` for steps, evaluation and checkpoints). The resolved config is
+written as JSON beside every adapter and checkpoint, and ``--resume`` refuses to continue a run
+whose config differs in anything that changes the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from unilm_nav.data_gen.records import RECORD_STAGES
+
+LORA_MODULES = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
+VISION_LORA_MODULES = ("qkv", "proj", "linear_fc1", "linear_fc2", "gate_proj", "up_proj", "down_proj")
+METHODS = ("lora", "full")
+PRECISIONS = ("fp32", "bf16")
+SCHEDULES = ("cosine", "linear", "constant")
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Where the records are and how they become batches.
+
+    ``stage_weights`` are repeat factors per epoch (2.0: each record of that stage twice; 0.5: a
+    random half; 0: left out); stages not named weigh 1. ``group_size`` batches per length group
+    (longer groups waste less padding but shuffle less). ``cache`` keeps encoded samples in memory
+    after their first use: right for small datasets, wrong for large images with many records.
+    """
+
+    train_split: str = "train"
+    val_split: str = "val"
+    stage_weights: tuple[tuple[str, float], ...] = ()
+    max_records: int | None = None
+    max_length: int = 8192
+    group_size: int = 16
+    cache: bool = True
+    num_workers: int = 0
+
+    def weights(self) -> dict[str, float]:
+        weights = {stage: 1.0 for stage in RECORD_STAGES}
+        for stage, weight in self.stage_weights:
+            if stage not in weights:
+                raise ValueError(f"DataConfig.stage_weights: unknown stage {stage!r}; stages: {RECORD_STAGES}")
+            if weight < 0:
+                raise ValueError(f"DataConfig.stage_weights: {stage} weight must be >= 0, got {weight}")
+            weights[stage] = float(weight)
+        return weights
+
+
+@dataclass(frozen=True)
+class AdapterConfig:
+    """What is tuned. LoRA targets only the language model's linear layers unless told otherwise.
+
+    ``tune_vision`` adds the vision blocks (LoRA) or unfreezes them (full); ``tune_merger`` trains
+    the vision-to-language merger in full (saved inside the adapter as peft ``modules_to_save``).
+    """
+
+    method: str = "lora"
+    r: int = 16
+    alpha: float = 32.0
+    dropout: float = 0.05
+    modules: tuple[str, ...] = LORA_MODULES
+    tune_vision: bool = False
+    tune_merger: bool = False
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"AdapterConfig.method must be one of {METHODS}, got {self.method!r}")
+        if self.r <= 0:
+            raise ValueError(f"AdapterConfig.r must be positive, got {self.r}")
+
+    def target_regex(self) -> str:
+        """peft ``target_modules`` (full match): the language model's linears, and the vision blocks'."""
+        language = rf".*\.language_model\..*\.({'|'.join(self.modules)})"
+        if not self.tune_vision:
+            return language
+        return rf"{language}|.*\.visual\.blocks\.\d+\..*\.({'|'.join(VISION_LORA_MODULES)})"
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """AdamW and its schedule; ``warmup_steps`` wins over ``warmup_ratio`` when set."""
+
+    lr: float = 2e-4
+    weight_decay: float = 0.0
+    betas: tuple[float, float] = (0.9, 0.999)
+    schedule: str = "cosine"
+    warmup_ratio: float = 0.03
+    warmup_steps: int | None = None
+    max_grad_norm: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"OptimConfig.schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+
+    def warmup(self, total_steps: int) -> int:
+        return self.warmup_steps if self.warmup_steps is not None else round(self.warmup_ratio * total_steps)
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Steps, precision, evaluation and checkpoints.
+
+    ``max_steps`` (optimizer steps) wins over ``epochs``. ``stop_after_steps`` ends the run early
+    with a checkpoint while keeping the schedule of the full run: a planned preemption, continued by
+    ``resume``. ``eval_every``/``save_every`` of 0 mean "at the end only". ``point_tolerance_px`` is
+    the radius within which a predicted affordance pixel counts as a hit.
+    """
+
+    batch_size: int = 4
+    grad_accum: int = 1
+    epochs: float = 1.0
+    max_steps: int | None = None
+    stop_after_steps: int | None = None
+    precision: str = "bf16"
+    gradient_checkpointing: bool = False
+    seed: int = 0
+    device: str = "auto"
+    eval_every: int = 0
+    eval_records: int = 32
+    eval_max_new_tokens: int = 64
+    point_tolerance_px: float = 10.0
+    pose_tolerance_m: float = 0.10
+    save_every: int = 0
+    keep_checkpoints: int = 2
+    log_every: int = 10
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"LoopConfig.precision must be one of {PRECISIONS}, got {self.precision!r}")
+
+
+# Fields that may change between a run and its ``--resume`` without changing what is computed.
+RESUMABLE_FIELDS = {"resume", "loop.stop_after_steps", "loop.eval_every", "loop.save_every", "loop.log_every",
+                    "loop.progress", "loop.keep_checkpoints", "loop.eval_records", "data.num_workers", "data.cache"}
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    """One tuning run: base model, records, output folder and the four component configs."""
+
+    model: str = ""
+    data_dir: str = ""
+    out: str = ""
+    preset: str = ""
+    resume: bool = False
+    data: DataConfig = field(default_factory=DataConfig)
+    adapter: AdapterConfig = field(default_factory=AdapterConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> TuneConfig:
+        parts = {"data": DataConfig, "adapter": AdapterConfig, "optim": OptimConfig, "loop": LoopConfig}
+        kwargs = {k: v for k, v in values.items() if k not in parts}
+        for name, part in parts.items():
+            raw = dict(values.get(name, {}))
+            for f in dataclasses.fields(part):
+                if f.name in raw and isinstance(raw[f.name], list):
+                    raw[f.name] = tuple(tuple(x) if isinstance(x, list) else x for x in raw[f.name])
+            kwargs[name] = part(**raw)
+        return cls(**kwargs)
+
+
+def config_differences(old: TuneConfig, new: TuneConfig) -> list[str]:
+    """``section.field: old -> new`` for every field that differs and matters to the result."""
+    def flat(config: TuneConfig) -> dict[str, Any]:
+        out = {}
+        for key, value in json.loads(config.to_json()).items():
+            if isinstance(value, dict):
+                out.update({f"{key}.{k}": v for k, v in value.items()})
+            else:
+                out[key] = value
+        return out
+
+    a, b = flat(old), flat(new)
+    return [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in sorted(set(a) | set(b))
+            if a.get(k) != b.get(k) and k not in RESUMABLE_FIELDS]

@@ -1,0 +1,122 @@
+"""Load the base model for tuning with the engine's class, and decide what trains.
+
+The class is the one the engine serves (``Qwen3VLForConditionalGeneration``,
+``Qwen2_5_VLForConditionalGeneration``), so module paths, and with them adapter keys, carry
+``model.language_model`` / ``model.visual``; an adapter trained on a text-only class would not.
+LoRA (peft) wraps the language model's linear layers by a full-match regex, so the vision blocks'
+own ``gate_proj``/``up_proj`` (Qwen2.5-VL) stay untouched unless ``tune_vision`` is set; full tuning
+freezes the vision tower and merger unless told otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .config import AdapterConfig
+from .engine_view import model_class_for
+
+MERGER_MODULES = ("merger", "deepstack_merger_list")  # Qwen3-VL also merges at intermediate vision layers
+
+
+@dataclass(frozen=True)
+class TrainableSummary:
+    """Parameter counts after ``prepare_for_tuning``; ``names`` are the trainable parameters."""
+
+    trainable: int
+    total: int
+    names: tuple[str, ...]
+
+    def describe(self) -> str:
+        return f"{self.trainable:,} of {self.total:,} parameters trainable ({100 * self.trainable / self.total:.2f} %)"
+
+
+def load_base_model(checkpoint, dtype: str = "float32", attn_implementation: str = "sdpa"):
+    """The checkpoint in the engine's architecture class, on CPU, in ``dtype``."""
+    import torch
+
+    cls = model_class_for(checkpoint.arch)
+    return cls.from_pretrained(str(checkpoint.path), dtype=getattr(torch, dtype), local_files_only=True,
+                               attn_implementation=attn_implementation, use_safetensors=True)
+
+
+def _is_vision(name: str) -> bool:
+    return ".visual." in f".{name}"
+
+
+def _is_merger(name: str) -> bool:
+    return _is_vision(name) and any(f".{m}." in f".{name}." for m in MERGER_MODULES)
+
+
+def merger_modules(model) -> list[str]:
+    """Name suffixes of the merger modules (peft ``modules_to_save`` matches by suffix and cannot wrap a
+    ``ModuleList``, so Qwen3-VL's deepstack mergers are listed one by one)."""
+    import torch
+
+    found = []
+    for name, module in model.named_modules():
+        if not _is_vision(name) or isinstance(module, torch.nn.ModuleList):
+            continue
+        parts = name.split(".")
+        if parts[-1] == "merger":
+            found.append("merger")
+        elif len(parts) >= 2 and parts[-2] == "deepstack_merger_list":
+            found.append(".".join(parts[-2:]))
+    return sorted(set(found))
+
+
+def prepare_for_tuning(model, cfg: AdapterConfig, gradient_checkpointing: bool = False):
+    """Apply LoRA or full tuning per ``cfg``; returns the model to train (a ``PeftModel`` for LoRA)."""
+    if gradient_checkpointing:
+        # Non-reentrant: frozen embeddings give inputs without grad, which the reentrant variant needs.
+        enable = getattr(model, "activation_checkpointing_enable", None)  # transformers >= 5.2x name
+        if enable is not None:
+            enable(activation_checkpointing_kwargs={"use_reentrant": False})
+        else:
+            model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+        model.config.use_cache = False
+    if cfg.method == "lora":
+        from peft import LoraConfig, get_peft_model
+
+        lora = LoraConfig(
+            r=cfg.r,
+            lora_alpha=cfg.alpha,
+            lora_dropout=cfg.dropout,
+            target_modules=cfg.target_regex(),
+            modules_to_save=merger_modules(model) if cfg.tune_merger else None,
+            bias="none",
+            task_type="CAUSAL_LM",
+        )
+        model = get_peft_model(model, lora)
+        return model
+    for name, parameter in model.named_parameters():
+        frozen = (_is_merger(name) and not cfg.tune_merger) or (
+            _is_vision(name) and not _is_merger(name) and not cfg.tune_vision
+        )
+        parameter.requires_grad_(not frozen)
+    return model
+
+
+def trainable_summary(model) -> TrainableSummary:
+    names, trainable, total = [], 0, 0
+    seen = set()
+    for name, parameter in model.named_parameters():
+        if id(parameter) in seen:
+            continue
+        seen.add(id(parameter))
+        total += parameter.numel()
+        if parameter.requires_grad:
+            trainable += parameter.numel()
+            names.append(name)
+    return TrainableSummary(trainable=trainable, total=total, names=tuple(names))
+
+
+def check_language_model_targets(model) -> None:
+    """LoRA layers must sit in the language model (or, deliberately, the vision tower): fail loudly."""
+    from peft.tuners.lora import LoraLayer
+
+    wrapped = [name for name, module in model.named_modules() if isinstance(module, LoraLayer)]
+    if not wrapped:
+        raise ValueError("LoRA matched no module: the target regex found no language-model linear layer")
+    stray = [n for n in wrapped if "language_model" not in n and not _is_vision(n)]
+    if stray:
+        raise ValueError(f"LoRA wrapped modules outside the language model and vision tower: {stray[:3]}")

@@ -1,0 +1,132 @@
+"""Small synthetic record sets in the ``data_gen`` record format, for tests, the benchmark and demos.
+
+Real supervision comes from ``data_gen`` (MuJoCo scenes). These records are the same shape: real
+RGB images (a coloured square on a plain floor, drawn with numpy), the engine's own prompts and
+answer formats, a structured label, Parquet shards per split written with ``record_features``. The
+affordance label is the square's centre; the view label the one view that shows the square; the
+base pose label a pose in front of the target at 75 % of the arm's reach.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+SHAPES = (("red cube", (220, 30, 30)), ("blue ball", (30, 60, 220)), ("green box", (30, 170, 60)),
+          ("yellow cup", (230, 200, 30)), ("purple block", (140, 50, 170)), ("orange can", (245, 130, 20)),
+          ("black mug", (20, 20, 20)), ("white bottle", (250, 250, 250)))
+RECEPTACLES = ("table", "shelf", "counter", "desk")
+
+
+@dataclass(frozen=True)
+class SyntheticConfig:
+    """How many records per split and stage, image size, and the grounding format answers use."""
+
+    train: int = 8
+    val: int = 4
+    stages: tuple[str, ...] = ("affordance",)
+    image_size: tuple[int, int] = (128, 96)  # width, height
+    num_views: int = 3
+    grounding_format: str = "qwen3-vl"
+    robot: str = "stretch"
+    seed: int = 0
+
+
+def _canvas(rng: np.random.Generator, size: tuple[int, int]) -> np.ndarray:
+    width, height = size
+    base = rng.integers(90, 160, 3)
+    image = np.broadcast_to(base, (height, width, 3)).astype(np.int16)
+    image = image + rng.integers(-6, 7, (height, width, 1))
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+def _draw_square(image: np.ndarray, colour, centre: tuple[int, int], half: int) -> None:
+    u, v = centre
+    image[max(0, v - half) : v + half, max(0, u - half) : u + half] = colour
+
+
+def _record(stage, index, split, cfg, rng, shape_index):
+    from unilm_nav.data_gen.records import SupervisionRecord
+    from unilm_nav.engine.episode import Task
+    from unilm_nav.engine.formats import get_format
+    from unilm_nav.engine.formats.types import BasePoseAnswer, GroundingAnswer, ImageGeometry, PixelPoint
+    from unilm_nav.engine.prompts import (
+        PROMPT_VERSION,
+        affordance_prompt,
+        base_pose_prompt,
+        view_selection_prompt,
+    )
+    from unilm_nav.engine.robots import get_robot
+
+    name, colour = SHAPES[shape_index % len(SHAPES)]
+    task = Task("pick", name, RECEPTACLES[index % len(RECEPTACLES)])
+    width, height = cfg.image_size
+    half = max(4, min(width, height) // 10)
+    centre = (int(rng.integers(half, width - half)), int(rng.integers(half, height - half)))
+    image = _canvas(rng, cfg.image_size)
+    _draw_square(image, colour, centre, half)
+    label: dict = {"pixel": [float(centre[0]), float(centre[1])],
+                   "region": [centre[0] - half, centre[1] - half, centre[0] + half, centre[1] + half]}
+    if stage == "affordance":
+        fmt = get_format(cfg.grounding_format)
+        geometry = ImageGeometry(width, height, *_resized(cfg, width, height))
+        point = PixelPoint(float(centre[0]), float(centre[1]))
+        answer = fmt.format_answer(GroundingAnswer(points=(point,), boxes=(), labels=(name,)), geometry)
+        prompt, images, answer_format = affordance_prompt(task, fmt), (image,), fmt.name
+    elif stage == "view_selection":
+        best = int(rng.integers(0, cfg.num_views))
+        images = tuple(image if k == best else _canvas(rng, cfg.image_size) for k in range(cfg.num_views))
+        fmt = get_format("view-id")
+        prompt, answer, answer_format = view_selection_prompt(task, cfg.num_views, fmt), fmt.format_answer(best), fmt.name
+        label = {"best_view": best, "scores": [1.0 if k == best else 0.0 for k in range(cfg.num_views)]}
+    else:
+        robot = get_robot(cfg.robot)
+        target = (float(rng.uniform(0.8, 2.0)), float(rng.uniform(-0.6, 0.6)), float(rng.uniform(0.4, 0.9)))
+        reach = 0.75 * robot.arm.max_reach
+        bearing = math.atan2(target[1], target[0])
+        pose = BasePoseAnswer(x=round(target[0] - reach * math.cos(bearing), 3),
+                              y=round(target[1] - reach * math.sin(bearing), 3), theta=round(bearing, 3),
+                              arm_reach=round(reach, 3), arm_lift=round(target[2] + robot.arm.gripper_offset, 3))
+        fmt = get_format("base-pose")
+        prompt, images = base_pose_prompt(task, robot, target, fmt), (image,)
+        answer, answer_format = fmt.format_answer(pose), fmt.name
+        label = {"pose": [pose.x, pose.y, pose.theta], "target_base": list(target)}
+    return SupervisionRecord(
+        stage=stage, images=images, prompt=prompt, answer=answer, answer_format=answer_format, label=label,
+        episode_id=f"synthetic-{split}-{index:05d}", robot=cfg.robot, task_kind=task.kind, scene_family="synthetic",
+        scene_seed=cfg.seed, scene_index=index, generator_version="finetune-synthetic-1", prompt_version=PROMPT_VERSION,
+    )
+
+
+def _resized(cfg: SyntheticConfig, width: int, height: int) -> tuple[int | None, int | None]:
+    """Absolute-pixel formats answer in the resized image: the tiny checkpoints' default budget."""
+    from unilm_nav.engine.formats import get_format
+    from unilm_nav.engine.formats.conventions import CoordinateConvention
+
+    if get_format(cfg.grounding_format).convention is not CoordinateConvention.ABSOLUTE_RESIZED:
+        return None, None
+    from unilm_nav.engine.images import PixelBudget, resized_size
+
+    size = resized_size(width, height, "qwen2_5_vl", PixelBudget(28 * 28 * 4, 640 * 480))
+    return size.width, size.height
+
+
+def write_synthetic_records(out_dir: str | Path, cfg: SyntheticConfig = SyntheticConfig()) -> Path:
+    """Write ``train-00000.parquet`` and ``val-00000.parquet`` under ``out_dir``; returns it."""
+    import datasets
+    from unilm_nav.data_gen.records import record_features
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(cfg.seed)
+    offset = 0
+    for split, count in (("train", cfg.train), ("val", cfg.val)):
+        rows = [_record(cfg.stages[i % len(cfg.stages)], offset + i, split, cfg, rng, offset + i).to_row()
+                for i in range(count)]
+        offset += count
+        if rows:
+            datasets.Dataset.from_list(rows, features=record_features()).to_parquet(str(out / f"{split}-00000.parquet"))
+    return out

@@ -1,0 +1,256 @@
+"""The tuning loop: ``run(cfg)``, our own few dozen lines over accelerate.
+
+accelerate owns devices, DDP/FSDP/DeepSpeed wrapping, mixed precision, gradient accumulation and
+state saving; we own the data order (``BatchPlan``), the schedule length, evaluation and export.
+Started plainly it runs on one device; started by ``accelerate launch`` it runs on all of them with
+no change. Output folder (``OUT``):
+
+- ``config.json`` (resolved ``TuneConfig``), ``data_manifest.json``, ``metrics.jsonl``, ``loss_curve.png``
+- ``checkpoints/step-N/`` + ``checkpoints/latest`` (see ``checkpointing``); ``--resume`` continues there
+- ``adapter/`` (LoRA) or ``model/`` (full tuning), each with ``tune_config.json`` (see ``export``)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .checkpointing import TrainingProgress, install_trainable_only_hooks, latest_checkpoint, save_checkpoint
+from .config import TuneConfig, config_differences
+
+
+class TuneError(RuntimeError):
+    """A run cannot start or continue (missing inputs, a resume that does not match)."""
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    """Where a run left its outputs and how it ended."""
+
+    out: str
+    step: int
+    total_steps: int
+    finished: bool
+    export_dir: str | None
+    last_loss: float | None
+    evals: list = field(default_factory=list)
+
+
+def _check_inputs(cfg: TuneConfig) -> Path:
+    for name in ("model", "data_dir", "out"):
+        if not getattr(cfg, name):
+            raise TuneError(f"TuneConfig.{name} is empty; pass --{name.replace('_dir', '')}")
+    out = Path(cfg.out)
+    saved = out / "config.json"
+    if cfg.resume:
+        if not saved.exists() or latest_checkpoint(out) is None:
+            raise TuneError(f"--resume: {out} holds no checkpoint to continue from")
+        differences = config_differences(TuneConfig.from_dict(json.loads(saved.read_text())), cfg)
+        if differences:
+            raise TuneError(f"--resume: the config differs from {saved} in: " + "; ".join(differences))
+    elif latest_checkpoint(out) is not None:
+        raise TuneError(f"{out} already holds checkpoints; pass --resume to continue or choose another --out")
+    return out
+
+
+def _base_dtype(cfg: TuneConfig) -> str:
+    """Frozen base weights may live in bf16 under LoRA; tuned weights stay fp32 (autocast does bf16)."""
+    return "bfloat16" if cfg.loop.precision == "bf16" and cfg.adapter.method == "lora" else "float32"
+
+
+def _evaluate(cfg, accelerator, model, data, checkpoint, processor) -> dict:
+    from accelerate.utils import DistributedType, gather_object
+
+    from .engine_view import EngineView
+    from .evaluate import answer_accuracy, eval_loss, merge_counts
+
+    rank, world = accelerator.process_index, accelerator.num_processes
+    metrics = {"eval_loss": eval_loss(model, data.val_batches(cfg.loop.batch_size, rank, world), accelerator)}
+    sharded = accelerator.distributed_type in (DistributedType.FSDP, DistributedType.DEEPSPEED)
+    if data.val is not None and cfg.loop.eval_records > 0 and not sharded:
+        rows = [data.val[i] for i in range(rank, min(len(data.val), cfg.loop.eval_records), world)]
+        view = EngineView(checkpoint, processor, model=accelerator.unwrap_model(model), device=str(accelerator.device))
+        counts = answer_accuracy(view, rows, cfg.loop.eval_max_new_tokens, cfg.loop.point_tolerance_px,
+                                 cfg.loop.pose_tolerance_m)
+        stages = merge_counts(gather_object([counts]))
+        metrics["answers"] = stages
+        total = sum(s["n"] for s in stages.values())
+        metrics["answer_accuracy"] = sum(s["hits"] for s in stages.values()) / total if total else None
+        if "affordance" in stages:
+            metrics["point_accuracy"] = stages["affordance"]["accuracy"]
+    return metrics
+
+
+def _export(cfg, accelerator, model, checkpoint, processor, data, progress) -> Path:
+    from .export import save_adapter, write_checkpoint_dir, write_run_files
+
+    state = accelerator.get_state_dict(model)  # every process: gathers FSDP / ZeRO-3 shards
+    folder = Path(cfg.out) / ("adapter" if cfg.adapter.method == "lora" else "model")
+    if accelerator.is_main_process:
+        unwrapped = accelerator.unwrap_model(model)
+        if cfg.adapter.method == "lora":
+            save_adapter(unwrapped, folder, state_dict=state)
+        else:
+            write_checkpoint_dir(unwrapped, processor, checkpoint, folder,
+                                 {"tuned_from": {"base": str(checkpoint.path), "method": "full"}}, state_dict=state)
+        record = {"tune": cfg.to_dict(), "base_checkpoint": str(checkpoint.path), "arch": checkpoint.arch,
+                  "grammar": checkpoint.grammar, "step": progress.step, "samples_seen": progress.samples_seen}
+        write_run_files(folder, json.dumps(record, indent=2, sort_keys=True), data.manifest)
+    accelerator.wait_for_everyone()
+    return folder
+
+
+def _prepare(accelerator, model, cfg: TuneConfig):
+    """Wrap model and AdamW for the launcher's strategy.
+
+    FSDP shards the model first and the optimizer must see the sharded parameters, so the model is
+    prepared before the optimizer exists; DeepSpeed insists on both in one call and, since we hand it
+    no dataloader, on being told the micro-batch size.
+    """
+    import torch
+
+    def adamw(parameters):
+        trainable = [p for p in parameters if p.requires_grad]
+        return torch.optim.AdamW(trainable, lr=cfg.optim.lr, betas=cfg.optim.betas, weight_decay=cfg.optim.weight_decay)
+
+    plugin = accelerator.state.deepspeed_plugin
+    if plugin is not None:
+        plugin.deepspeed_config["train_micro_batch_size_per_gpu"] = cfg.loop.batch_size
+        plugin.deepspeed_config["gradient_accumulation_steps"] = cfg.loop.grad_accum
+        return accelerator.prepare(model, adamw(model.parameters()))
+    model = accelerator.prepare(model)
+    return model, accelerator.prepare(adamw(model.parameters()))
+
+
+def run(cfg: TuneConfig) -> TuneResult:
+    """Tune ``cfg.model`` on ``cfg.data_dir`` into ``cfg.out``; resumes from the latest checkpoint."""
+    try:
+        return _run(cfg)
+    finally:
+        _forget_accelerator_settings()
+
+
+def _forget_accelerator_settings() -> None:
+    """accelerate keeps mixed precision and accumulation in process-wide singletons, so a second run in
+    the same process (tests, notebooks) with another precision would be refused; clear them. The
+    process group (``PartialState``) is kept."""
+    from accelerate.state import AcceleratorState, GradientState
+
+    AcceleratorState._reset_state(reset_partial_state=False)
+    GradientState._reset_state()
+
+
+def _run(cfg: TuneConfig) -> TuneResult:
+    import torch
+    from accelerate import Accelerator
+    from accelerate.utils import DistributedDataParallelKwargs, set_seed
+    from tqdm.auto import tqdm
+    from transformers import get_scheduler
+    from unilm_nav.checkpoints.resolve import resolve_checkpoint
+
+    from .engine_view import EngineView, load_processor
+    from .model import check_language_model_targets, load_base_model, prepare_for_tuning, trainable_summary
+    from .plots import write_loss_curve
+    from .run_data import build_run_data
+
+    out = _check_inputs(cfg)
+    loop = cfg.loop
+    # A vision LoRA / merger gets no gradient from a text-only batch; DDP must then look for unused ones.
+    unused = DistributedDataParallelKwargs(find_unused_parameters=cfg.adapter.tune_vision or cfg.adapter.tune_merger)
+    accelerator = Accelerator(mixed_precision="bf16" if loop.precision == "bf16" else "no",
+                              gradient_accumulation_steps=loop.grad_accum, cpu=loop.device == "cpu",
+                              kwargs_handlers=[unused])
+    set_seed(loop.seed)
+    checkpoint = resolve_checkpoint(cfg.model)
+    processor = load_processor(checkpoint)
+    data = build_run_data(cfg.data_dir, cfg.data, loop, EngineView(checkpoint, processor),
+                          accelerator.process_index, accelerator.num_processes)
+    model = prepare_for_tuning(load_base_model(checkpoint, _base_dtype(cfg)), cfg.adapter, loop.gradient_checkpointing)
+    if cfg.adapter.method == "lora":
+        check_language_model_targets(model)
+    summary = trainable_summary(model)
+    steps_per_epoch = data.plan.batches_per_epoch() / accelerator.num_processes / loop.grad_accum
+    total_steps = loop.max_steps or max(1, math.ceil(loop.epochs * steps_per_epoch))
+    model, optimizer = _prepare(accelerator, model, cfg)
+    scheduler = get_scheduler(cfg.optim.schedule, getattr(optimizer, "optimizer", optimizer),
+                              num_warmup_steps=cfg.optim.warmup(total_steps), num_training_steps=total_steps)
+    progress = TrainingProgress()
+    install_trainable_only_hooks(accelerator)
+    accelerator.register_for_checkpointing(scheduler)
+    accelerator.register_for_checkpointing(progress)
+    if cfg.resume:
+        accelerator.load_state(str(latest_checkpoint(out)))
+    if accelerator.is_main_process:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(cfg.to_json() + "\n")
+        (out / "data_manifest.json").write_text(json.dumps(data.manifest, indent=2) + "\n")
+        print(f"unilm-nav tune: {checkpoint.path.name} ({checkpoint.arch}), {cfg.adapter.method}, {summary.describe()}; "
+              f"{len(data.train)} train records, {total_steps} steps, on {accelerator.device} x{accelerator.num_processes}")
+    metrics_file = out / "metrics.jsonl"
+
+    def log(entry: dict) -> None:
+        if accelerator.is_main_process:
+            with metrics_file.open("a") as handle:
+                handle.write(json.dumps(entry) + "\n")
+
+    stop_at = min(total_steps, loop.stop_after_steps or total_steps)
+    bar = tqdm(total=total_steps, initial=progress.step, disable=not (loop.progress and accelerator.is_main_process),
+               desc="tune", unit="step")
+    model.train()
+    first_samples = progress.samples_seen  # throughput counts this session only (a resume starts anew)
+    micro_losses, started, cpu_started, last_loss = [], time.perf_counter(), time.process_time(), None
+    real_tokens = padded_tokens = 0  # this session's padding overhead (length grouping keeps it low)
+    batches = data.batches(progress.epoch, progress.batches_done, cfg.data.num_workers)
+    with torch.enable_grad():  # the engine's backend switches autograd off globally when it loads
+        while progress.step < stop_at:
+            epoch, index, indices, batch = next(batches)
+            real_tokens += int(batch["attention_mask"].sum())
+            padded_tokens += batch["attention_mask"].numel()
+            batch = {k: v.to(accelerator.device) for k, v in batch.items()}
+            with accelerator.accumulate(model):
+                loss = model(**batch).loss
+                accelerator.backward(loss)
+                if accelerator.sync_gradients and cfg.optim.max_grad_norm:
+                    accelerator.clip_grad_norm_(model.parameters(), cfg.optim.max_grad_norm)
+                optimizer.step()
+                if accelerator.sync_gradients:
+                    scheduler.step()
+                optimizer.zero_grad(set_to_none=True)
+            micro_losses.append(loss.detach().float())
+            progress.epoch, progress.batches_done = epoch, index - data.plan.rank + data.plan.world_size
+            progress.samples_seen += len(indices) * accelerator.num_processes
+            if not accelerator.sync_gradients:
+                continue
+            progress.step += 1
+            last_loss = float(accelerator.reduce(torch.stack(micro_losses).mean(), "mean"))
+            micro_losses = []
+            lr = scheduler.get_last_lr()[0]
+            progress.losses.append((progress.step, last_loss, lr))
+            bar.update(1)
+            bar.set_postfix(loss=f"{last_loss:.4f}", lr=f"{lr:.2e}")
+            if progress.step % max(1, loop.log_every) == 0:
+                elapsed = time.perf_counter() - started
+                log({"step": progress.step, "loss": last_loss, "lr": lr, "epoch": epoch,
+                     "samples_per_s": (progress.samples_seen - first_samples) / max(1e-9, elapsed),
+                     "elapsed_s": elapsed, "cpu_s": time.process_time() - cpu_started,
+                     "pad_fraction": 1.0 - real_tokens / max(1, padded_tokens)})
+            done = progress.step >= stop_at
+            if (loop.eval_every and progress.step % loop.eval_every == 0) or progress.step >= total_steps:
+                metrics = _evaluate(cfg, accelerator, model, data, checkpoint, processor)
+                progress.evals.append((progress.step, metrics))
+                log({"step": progress.step, **metrics})
+                bar.write(f"step {progress.step}: " + ", ".join(f"{k}={v:.4f}" for k, v in metrics.items()
+                                                               if isinstance(v, float)))
+            if done or (loop.save_every and progress.step % loop.save_every == 0):
+                save_checkpoint(accelerator, out, progress.step, loop.keep_checkpoints)
+    bar.close()
+    finished = progress.step >= total_steps
+    export_dir = _export(cfg, accelerator, model, checkpoint, processor, data, progress) if finished else None
+    if accelerator.is_main_process:
+        write_loss_curve(progress.losses, progress.evals, out / "loss_curve.png", f"{cfg.preset or 'tune'}: {cfg.model}")
+    accelerator.end_training()
+    return TuneResult(out=str(out), step=progress.step, total_steps=total_steps, finished=finished,
+                      export_dir=str(export_dir) if export_dir else None, last_loss=last_loss, evals=progress.evals)

@@ -1,0 +1,91 @@
+"""Presets, overrides, the config round trip, the data reader and the ``unilm-nav tune`` command line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from unilm_nav.engine.cli import build_parser, main
+from unilm_nav.finetune.cli import overrides_from_args
+from unilm_nav.finetune.config import AdapterConfig, TuneConfig, config_differences
+from unilm_nav.finetune.data import DataError, load_split, split_files
+from unilm_nav.finetune.presets import PRESETS, get_preset, resolve_config
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_every_preset_resolves_round_trips_and_targets_the_language_model(name):
+    config = get_preset(name)
+    assert config.preset == name
+    assert TuneConfig.from_dict(json.loads(config.to_json())) == config
+    regex = config.adapter.target_regex()
+    import re
+
+    assert re.fullmatch(regex, "model.language_model.layers.3.self_attn.q_proj")
+    assert not re.fullmatch(regex, "model.visual.blocks.0.mlp.gate_proj"), "Qwen2.5-VL's vision MLP stays frozen"
+    assert not re.fullmatch(regex, "model.layers.3.self_attn.q_proj"), "text-only class keys are never produced"
+
+
+def test_a_preset_typo_suggests_the_name_and_unknown_fields_are_named():
+    with pytest.raises(KeyError, match="did you mean 'lora-qwen3vl-4b'"):
+        get_preset("lora-qwen3-vl-4b")
+    with pytest.raises(KeyError, match=r"unknown adapter field\(s\) \['rank'\]"):
+        resolve_config("lora-tiny", {"adapter.rank": 4})
+    with pytest.raises(ValueError, match="unknown stage 'affordances'"):
+        resolve_config("lora-tiny", {"data.stage_weights": (("affordances", 2.0),)}).data.weights()
+
+
+def test_vision_tuning_extends_the_regex_to_vision_blocks():
+    import re
+
+    regex = AdapterConfig(tune_vision=True).target_regex()
+    assert re.fullmatch(regex, "model.visual.blocks.0.attn.qkv")
+    assert not re.fullmatch(regex, "model.visual.merger.linear_fc1")
+
+
+def test_cli_options_override_only_what_is_given():
+    args = build_parser().parse_args(["tune", "--data", "d", "--model", "m", "--out", "o", "--preset", "lora-tiny",
+                                      "--lora-r", "8", "--max-steps", "3", "--stage-weight", "affordance=2"])
+    config = resolve_config(args.preset, overrides_from_args(args))
+    assert (config.adapter.r, config.adapter.alpha, config.loop.max_steps) == (8, 64.0, 3)
+    assert config.data.weights()["affordance"] == 2.0 and config.model == "m" and not config.resume
+    merge = build_parser().parse_args(["tune", "merge", "adapter_dir", "--out", "merged"])
+    assert (merge.tune_action, merge.adapter, merge.out) == ("merge", "adapter_dir", "merged")
+
+
+def test_resume_only_compares_fields_that_change_the_result():
+    old = resolve_config("lora-tiny", {"model": "m"})
+    new = resolve_config("lora-tiny", {"model": "m", "resume": True, "loop.eval_every": 5, "adapter.r": 4})
+    assert config_differences(old, new) == ["adapter.r: 32 -> 4"]
+
+
+def test_the_reader_finds_split_shards_and_names_what_is_missing(affordance_records, tmp_path):
+    assert [p.name for p in split_files(affordance_records, "train")] == ["train-00000.parquet"]
+    assert len(load_split(affordance_records, "val")) == 2
+    assert load_split(affordance_records, "test", required=False) is None
+    with pytest.raises(DataError, match="no Parquet shards for split 'test'"):
+        load_split(affordance_records, "test")
+    with pytest.raises(DataError, match="does not exist"):
+        split_files(tmp_path / "nowhere", "train")
+    (tmp_path / "manifests").mkdir()
+    (tmp_path / "data" / "train").mkdir(parents=True)
+    (tmp_path / "data" / "train" / "shard-000010-000020.parquet").write_bytes(b"")  # no manifest: incomplete
+    assert split_files(tmp_path, "train") == []
+    manifest = {"files": {"train": {"path": "data/train/shard-000000-000010.parquet"}}}
+    (tmp_path / "manifests" / "shard-000000-000010.json").write_text(json.dumps(manifest))
+    with pytest.raises(DataError, match="a shard manifest lists .*shard-000000-000010.parquet"):
+        split_files(tmp_path, "train")
+
+
+def test_unilm_nav_tune_runs_from_the_command_line(tiny_qwen3_vl, affordance_records, tmp_path, capsys):
+    out = tmp_path / "cli"
+    argv = ["tune", "--data", affordance_records, "--model", tiny_qwen3_vl, "--out", str(out), "--preset",
+            "lora-tiny", "--max-steps", "2", "--lora-r", "4", "--no-progress", "--eval-records", "1"]
+    assert main(argv) == 0
+    assert "tune: step 2/2" in capsys.readouterr().out
+    assert json.loads((out / "config.json").read_text())["adapter"]["r"] == 4
+    assert (Path(out) / "adapter" / "adapter_model.safetensors").exists()
+    with pytest.raises(SystemExit, match="already holds checkpoints"):
+        main(argv)
+    assert main(["tune", "--list-presets"]) == 0
+    assert "lora-robobrain25-4b" in capsys.readouterr().out

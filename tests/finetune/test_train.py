@@ -1,0 +1,147 @@
+"""End to end on a tiny checkpoint: tune, export, serve through the engine, resume exactly."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+from unilm_nav.engine.backends import BackendConfig, create_backend
+from unilm_nav.engine.formats import get_format
+from unilm_nav.engine.formats.types import ImageGeometry
+from unilm_nav.engine.types import Request, SamplingParams
+from unilm_nav.finetune.data import load_split
+from unilm_nav.finetune.presets import resolve_config
+from unilm_nav.finetune.samples import label_of, record_text
+from unilm_nav.finetune.train import TuneError, run
+
+
+def _config(preset, model, data, out, **overrides):
+    values = {"model": model, "data_dir": data, "out": str(out), "loop.progress": False, "loop.log_every": 10}
+    values.update(overrides)
+    return resolve_config(preset, values)
+
+
+def _engine_answers(backend_config, data_dir):
+    """Greedy answers of the engine backend to the train records, with each record."""
+    backend = create_backend("transformers", backend_config)
+    rows = list(load_split(data_dir, "train"))
+    requests = [Request(text=r["prompt"], images=record_text(r).images, sampling=SamplingParams(max_new_tokens=48))
+                for r in rows]
+    generations = backend.generate(requests)
+    torch.set_grad_enabled(True)  # the backend turned autograd off process-wide
+    return list(zip(rows, generations))
+
+
+def _assert_exact_and_parsed(answers):
+    for row, generation in answers:
+        assert generation.text == row["answer"], (generation.text, row["answer"])
+        geometry = ImageGeometry.from_sizes(generation.original_sizes[0], generation.resized_sizes[0])
+        point = get_format(row["answer_format"]).parse(generation.text, geometry).target_point()
+        label_u, label_v = label_of(row)["pixel"]
+        assert math.dist((point.u, point.v), (label_u, label_v)) <= 0.5, "within the 0-1000 grid's rounding"
+
+
+@pytest.fixture(scope="module")
+def full_run(tiny_qwen3_vl, memorise_records, tmp_path_factory):
+    out = tmp_path_factory.mktemp("tune") / "full"
+    return run(_config("full-tiny", tiny_qwen3_vl, memorise_records, out, **{"loop.max_steps": 100}))
+
+
+def test_full_tuning_loss_falls_and_the_engine_answers_exactly(full_run, memorise_records):
+    metrics = [json.loads(line) for line in (Path(full_run.out) / "metrics.jsonl").read_text().splitlines()]
+    train_losses = [m["loss"] for m in metrics if "loss" in m]
+    assert train_losses[0] > 20 * train_losses[-1], train_losses
+    final = full_run.evals[-1][1]
+    assert final["point_accuracy"] == 1.0 and final["answers"]["affordance"]["parsed"] == 4
+    model_dir = Path(full_run.export_dir)
+    assert (model_dir / "unilm_nav.json").exists() and (model_dir / "tokenizer.json").exists()
+    _assert_exact_and_parsed(_engine_answers(BackendConfig(model=str(model_dir), device="cpu"), memorise_records))
+
+
+def test_run_outputs_config_manifest_curve_and_checkpoint(full_run, memorise_records):
+    out = Path(full_run.out)
+    config = json.loads((out / "config.json").read_text())
+    assert config["preset"] == "full-tiny" and config["loop"]["max_steps"] == 100
+    manifest = json.loads((out / "data_manifest.json").read_text())
+    assert manifest["splits"]["train"]["records"] == 4 and len(manifest["splits"]["train"]["files"][0]["sha256"]) == 64
+    assert (out / "loss_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "checkpoints" / "latest").read_text().strip() == "step-0000100"
+    tune = json.loads((Path(full_run.export_dir) / "tune_config.json").read_text())
+    assert tune["tune"] == config and tune["arch"] == "qwen3_vl"
+
+
+def test_lora_adapter_and_its_merge_serve_the_memorised_answers(tiny_qwen3_vl, affordance_records, tmp_path):
+    from unilm_nav.engine.cli import main
+
+    result = run(_config("lora-tiny", tiny_qwen3_vl, affordance_records, tmp_path / "lora",
+                         **{"loop.max_steps": 150, "loop.eval_records": 0}))
+    adapter = Path(result.export_dir)
+    assert {"adapter_config.json", "adapter_model.safetensors", "tune_config.json"} <= {p.name for p in adapter.iterdir()}
+    assert all("language_model" in k for k in load_file(str(adapter / "adapter_model.safetensors")))
+    _assert_exact_and_parsed(_engine_answers(BackendConfig(model=tiny_qwen3_vl, adapter=str(adapter), device="cpu"),
+                                             affordance_records))
+    assert main(["tune", "merge", str(adapter), "--out", str(tmp_path / "merged")]) == 0
+    merged = json.loads((tmp_path / "merged" / "unilm_nav.json").read_text())
+    assert merged["grammar"] == "qwen3-vl" and merged["tuned_from"]["method"] == "lora-merged"
+    _assert_exact_and_parsed(_engine_answers(BackendConfig(model=str(tmp_path / "merged"), device="cpu"),
+                                             affordance_records))
+
+
+def _adapter_tensors(out):
+    return load_file(str(Path(out) / "adapter" / "adapter_model.safetensors"))
+
+
+def test_stop_and_resume_equals_training_straight_through(tiny_qwen3_vl, mixed_records, tmp_path):
+    """Dropout on, 3 stages, batches crossing epochs: 4 steps, stop, resume to 8 == 8 straight."""
+    overrides = {"loop.max_steps": 8, "loop.batch_size": 2, "loop.log_every": 1, "adapter.dropout": 0.1, "loop.eval_records": 0,
+                 "data.stage_weights": (("view_selection", 2.0),)}
+    stopped = run(_config("lora-tiny", tiny_qwen3_vl, mixed_records, tmp_path / "a",
+                          **overrides, **{"loop.stop_after_steps": 4}))
+    assert not stopped.finished and stopped.step == 4 and stopped.export_dir is None
+    resumed = run(_config("lora-tiny", tiny_qwen3_vl, mixed_records, tmp_path / "a", resume=True, **overrides))
+    straight = run(_config("lora-tiny", tiny_qwen3_vl, mixed_records, tmp_path / "b", **overrides))
+    assert resumed.finished and resumed.step == straight.step == 8
+    a, b = _adapter_tensors(tmp_path / "a"), _adapter_tensors(tmp_path / "b")
+    assert a.keys() == b.keys()
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], atol=1e-6, rtol=1e-5)
+    def losses(out):
+        entries = [json.loads(line) for line in (Path(out) / "metrics.jsonl").read_text().splitlines()]
+        return [(e["step"], e["loss"]) for e in entries if "loss" in e]
+
+    assert [s for s, _ in losses(tmp_path / "a")] == [s for s, _ in losses(tmp_path / "b")]
+    assert [v for _, v in losses(tmp_path / "a")] == pytest.approx([v for _, v in losses(tmp_path / "b")], rel=1e-5)
+
+
+def test_resume_refuses_a_changed_config_and_a_fresh_run_refuses_old_checkpoints(full_run, tiny_qwen3_vl,
+                                                                                  memorise_records):
+    changed = _config("full-tiny", tiny_qwen3_vl, memorise_records, full_run.out, resume=True,
+                      **{"loop.max_steps": 100, "optim.lr": 1e-4})
+    with pytest.raises(TuneError, match=r"optim.lr: 0.002 -> 0.0001"):
+        run(changed)
+    with pytest.raises(TuneError, match="already holds checkpoints; pass --resume"):
+        run(_config("full-tiny", tiny_qwen3_vl, memorise_records, full_run.out, **{"loop.max_steps": 100}))
+
+
+def test_bf16_lora_on_qwen2_5_vl_trains_and_serves(tiny_qwen2_5_vl, tmp_path):
+    """The other architecture class, mixed precision, the absolute-pixel answer format."""
+    from transformers import Qwen2_5_VLForConditionalGeneration
+    from unilm_nav.engine.adapters import validate_adapter
+    from unilm_nav.finetune.synthetic import SyntheticConfig, write_synthetic_records
+
+    data = write_synthetic_records(tmp_path / "records", SyntheticConfig(train=4, val=2, grounding_format="qwen2.5-vl",
+                                                                         stages=("affordance", "view_selection")))
+    result = run(_config("lora-tiny", tiny_qwen2_5_vl, str(data), tmp_path / "bf16",
+                         **{"loop.max_steps": 3, "loop.precision": "bf16", "loop.eval_records": 2}))
+    assert result.finished and math.isfinite(result.last_loss)
+    assert result.evals[-1][1]["answers"]["affordance"]["n"] == 1
+    model = Qwen2_5_VLForConditionalGeneration.from_pretrained(tiny_qwen2_5_vl)
+    report = validate_adapter(result.export_dir, model)
+    assert report.language_modules and not report.vision_modules
+    backend = create_backend("transformers", BackendConfig(model=tiny_qwen2_5_vl, adapter=result.export_dir, device="cpu"))
+    torch.set_grad_enabled(True)
+    assert backend.coordinate_format == "qwen2.5-vl"
