@@ -52,7 +52,6 @@ class TransformersBackend(Backend):
     name = "transformers"
 
     def __init__(self, config: BackendConfig, grammar: str | None = None):
-        import torch
         import transformers
         from transformers import AutoProcessor
 
