@@ -6,7 +6,8 @@ overwrites the scene's GL camera (position, forward, up, and the near-plane frus
 projection equals the pinhole ``u = fx X/Z + cx``, ``v = fy Y/Z + cy`` for any fx, fy, cx, cy and any
 image shape (portrait 480x640 included), and points the headlight along the new view. Pixel
 coordinates are continuous from the top-left image corner (pixel (0, 0) spans [0, 1) x [0, 1)), so a
-centred principal point is ``cx = W / 2``, ``cy = H / 2``.
+centred principal point is ``cx = W / 2``, ``cy = H / 2``: the convention of the engine's
+``CameraIntrinsics`` (``unilm_nav.engine.geometry.camera``), which is the intrinsics type used here.
 
 Outputs: ``rgb`` H x W x 3 uint8; ``depth`` H x W float32 metres along the optical axis (z-depth,
 what ``mujoco.Renderer`` returns after undoing its reversed-z projection), 0 where nothing was hit;
@@ -25,34 +26,10 @@ prepare_offscreen_rendering()  # MUJOCO_GL=egl, and Triton before any GL context
 
 import mujoco
 import numpy as np
+from unilm_nav.engine.geometry.camera import CameraIntrinsics
 from unilm_nav.engine.geometry.frames import opencv_camera_rotation_to_mujoco
 
-
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    """Pinhole intrinsics in pixels of a ``width`` x ``height`` image."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-
-    @classmethod
-    def from_fovy(cls, width: int, height: int, fovy_deg: float) -> CameraIntrinsics:
-        """Square pixels, centred principal point, vertical field of view ``fovy_deg`` (MuJoCo's fovy)."""
-        f = 0.5 * height / np.tan(np.radians(fovy_deg) / 2)
-        return cls(float(f), float(f), width / 2, height / 2, int(width), int(height))
-
-    @property
-    def fovy_deg(self) -> float:
-        """Vertical field of view (degrees) of a centred principal point with this fy."""
-        return float(np.degrees(2 * np.arctan(0.5 * self.height / self.fy)))
-
-    @property
-    def matrix(self) -> np.ndarray:
-        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
+__all__ = ["CameraIntrinsics", "RenderedView", "SceneRenderer", "look_at", "project_points"]
 
 
 @dataclass(frozen=True)

@@ -8,36 +8,16 @@ the robot has seen, it does not make unseen space safe.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from .geometry import transform_point, valid_depth_mask, world_to_base
 from .geometry.camera import CameraIntrinsics
 from .geometry.frames import base_pose_to_matrix
+from .geometry.occupancy import OccupancyGrid, footprints_collide
 
-
-@dataclass(frozen=True)
-class OccupancyGrid:
-    """A 2D world-frame grid: ``occupied[row, col]`` for the cell at ``origin + (col, row) * resolution``.
-
-    ``origin`` is the world (x, y) of cell (0, 0)'s corner, metres; ``resolution`` metres per cell.
-    """
-
-    occupied: np.ndarray
-    origin: tuple[float, float]
-    resolution: float
-
-    def cell_of(self, x: float, y: float) -> tuple[int, int]:
-        return int(math.floor((y - self.origin[1]) / self.resolution)), int(math.floor((x - self.origin[0]) / self.resolution))
-
-    def is_occupied(self, x: float, y: float) -> bool:
-        row, col = self.cell_of(x, y)
-        if 0 <= row < self.occupied.shape[0] and 0 <= col < self.occupied.shape[1]:
-            return bool(self.occupied[row, col])
-        return False
+__all__ = ["OccupancyGrid", "footprint_collides", "grid_from_depth", "pose_problems"]
 
 
 def grid_from_depth(
@@ -78,16 +58,9 @@ def grid_from_depth(
 
 def footprint_collides(grid: OccupancyGrid, pose: tuple[float, float, float], length: float, width: float,
                        margin: float = 0.02) -> bool:
-    """Whether the ``length`` x ``width`` rectangle at world ``pose`` covers an occupied cell."""
-    x, y, theta = pose
-    c, s = math.cos(theta), math.sin(theta)
-    step = grid.resolution / 2
-    half_l, half_w = length / 2 + margin, width / 2 + margin
-    for a in np.arange(-half_l, half_l + 1e-9, step):
-        for b in np.arange(-half_w, half_w + 1e-9, step):
-            if grid.is_occupied(x + c * a - s * b, y + s * a + c * b):
-                return True
-    return False
+    """Whether the ``length`` x ``width`` rectangle at world ``pose`` covers an occupied cell (cells
+    off the grid were never seen and count as free)."""
+    return bool(footprints_collide(grid, np.asarray(pose, dtype=np.float64)[None], length, width, margin)[0])
 
 
 def pose_problems(robot, grid: OccupancyGrid | None, pose_world: tuple[float, float, float],

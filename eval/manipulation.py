@@ -3,7 +3,8 @@
 Pick (HomeRobot OVMM's baseline uses a snap grasp): the grasp point must be on the target object,
 the arm must reach it by IK within its joint limits from the goal pose, and the straight sweep from
 the arm's shoulder to the point must not pass through anything but the target (a ray cast: our
-stand-in for arm–scene collision checking). Place: the held object is released just above the
+stand-in for arm–scene collision checking). Place first checks the same reach, and a sweep that may
+lift the held object over the clutter before lowering it onto the point (``check_place_reach``). Place: the held object is released just above the
 predicted point and simulated; success when it rests in contact with the goal receptacle's surface
 (contact above 0.05 m, penetration under 1 cm) with linear speed < 0.005 m/s and angular speed
 < 0.05 rad/s held for 50 control steps at 30 Hz, as OVMM's stability check does.
@@ -15,7 +16,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
 from unilm_nav.engine.geometry import world_to_base
 from unilm_nav.engine.geometry.frames import base_pose_to_matrix
 
@@ -44,35 +44,112 @@ def _shoulder_world(robot, pose_world, point_world) -> np.ndarray:
     return (T @ np.append(shoulder, 1.0))[:3]
 
 
-def check_pick(scene, robot, pose_world, grasp_world, target_name: str) -> ManipulationResult:
-    """Whether the robot at ``pose_world`` can snap-grasp ``target_name`` at ``grasp_world`` (metres)."""
+def _point_to_geom(model, data, geom: int, point: np.ndarray) -> float:
+    """Distance (m) from a world point to one primitive geom's surface, 0 inside it (ellipsoids:
+    scaled-sphere approximation, exact on their axes)."""
     import mujoco
 
-    from unilm_nav.engine.geometry.ik import solve_position_ik
+    p = data.geom_xmat[geom].reshape(3, 3).T @ (point - data.geom_xpos[geom])
+    size, kind = model.geom_size[geom], int(model.geom_type[geom])
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        return float(np.linalg.norm(np.maximum(np.abs(p) - size, 0.0)))
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return max(float(np.linalg.norm(p)) - size[0], 0.0)
+    if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        return float(np.hypot(max(np.hypot(p[0], p[1]) - size[0], 0.0), max(abs(p[2]) - size[1], 0.0)))
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return max(float(np.hypot(np.hypot(p[0], p[1]), max(abs(p[2]) - size[1], 0.0))) - size[0], 0.0)
+    if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+        scaled = float(np.linalg.norm(p / size))
+        return max(scaled - 1.0, 0.0) * float(size.min())
+    return float(np.linalg.norm(p))  # other types do not occur in generated scenes
 
-    info, model, data = scene.info, scene.model, scene.data
-    target = info.entity(target_name)
-    grasp = np.asarray(grasp_world, dtype=np.float64)
-    in_base = world_to_base(base_pose_to_matrix(*pose_world), grasp)
-    ik = solve_position_ik(robot, in_base)
-    if not ik.success:
-        return ManipulationResult(False, f"IK cannot reach the grasp point from the goal pose ({ik.message})",
-                                  {"ik_error_m": ik.error_m, "target_base": in_base.tolist()})
-    start = _shoulder_world(robot, pose_world, grasp)
-    offset = grasp - start
+
+def distance_to_entity(scene, entity_name: str, point_world) -> float:
+    """How far (m) ``point_world`` lies from the entity's colliding geoms (0 on or inside one), at
+    their poses in ``scene.data``."""
+    model, data = scene.model, scene.data
+    point = np.asarray(point_world, dtype=np.float64)
+    geoms = [g for g in scene.info.entity(entity_name).geom_ids if model.geom_contype[g] or model.geom_conaffinity[g]]
+    return min(_point_to_geom(model, data, g, point) for g in geoms)
+
+
+def _ray_hit(scene, start: np.ndarray, end: np.ndarray, exclude_body: int = -1):
+    """``(distance to the first geom hit along start -> end or -1, its entity or None, |end - start|)``."""
+    import mujoco
+
+    offset = end - start
     distance = float(np.linalg.norm(offset))
     geom = np.array([-1], dtype=np.int32)
-    reach = distance + ON_TARGET_TOLERANCE
-    hit = mujoco.mj_ray(model, data, start, offset / max(distance, 1e-9), None, 1, -1, geom)
-    hit_entity = info.entity_of_geom(int(geom[0])) if geom[0] >= 0 else None
-    if hit < 0 or hit > reach:
-        return ManipulationResult(False, "the grasp point is not on the target (nothing there to grasp)",
-                                  {"ray_hit_m": float(hit), "distance_m": distance})
-    if hit_entity is None or hit_entity.name != target.name:
+    hit = mujoco.mj_ray(scene.model, scene.data, start, offset / max(distance, 1e-9), None, 1, exclude_body, geom)
+    return float(hit), (scene.info.entity_of_geom(int(geom[0])) if geom[0] >= 0 else None), distance
+
+
+def _reach(robot, pose_world, point: np.ndarray, what: str):
+    """IK from the base pose to ``point`` (world); a failed ``ManipulationResult`` or the IK result."""
+    from unilm_nav.engine.geometry.ik import solve_position_ik
+
+    in_base = world_to_base(base_pose_to_matrix(*pose_world), point)
+    ik = solve_position_ik(robot, in_base)
+    if not ik.success:
+        return ManipulationResult(False, f"IK cannot reach the {what} from the goal pose ({ik.message})",
+                                  {"ik_error_m": ik.error_m, "target_base": in_base.tolist(), "stage": "base_pose"})
+    return ik
+
+
+def check_pick(scene, robot, pose_world, grasp_world, target_name: str) -> ManipulationResult:
+    """Whether the robot at ``pose_world`` can snap-grasp ``target_name`` at ``grasp_world`` (metres).
+
+    Checked in order, each failure naming the stage it belongs to in ``details["stage"]``: the point
+    is on the target (within ``ON_TARGET_TOLERANCE`` of one of its geoms: affordance), IK reaches it
+    (base_pose), and the shoulder-to-point sweep meets nothing but the target on the way
+    (manipulation)."""
+    target = scene.info.entity(target_name)
+    grasp = np.asarray(grasp_world, dtype=np.float64)
+    off = distance_to_entity(scene, target_name, grasp)
+    if off > ON_TARGET_TOLERANCE:
+        return ManipulationResult(False, f"the grasp point is not on the target ({100 * off:.0f} cm from {target.name})",
+                                  {"off_target_m": off, "stage": "affordance"})
+    ik = _reach(robot, pose_world, grasp, "grasp point")
+    if isinstance(ik, ManipulationResult):
+        return ik
+    start = _shoulder_world(robot, pose_world, grasp)
+    hit, hit_entity, distance = _ray_hit(scene, start, grasp)
+    if 0 <= hit < distance - ON_TARGET_TOLERANCE and (hit_entity is None or hit_entity.name != target.name):
         name = hit_entity.name if hit_entity is not None else "the scene"
         return ManipulationResult(False, f"the arm's path to the grasp point is blocked by {name}",
-                                  {"ray_hit_m": float(hit), "distance_m": distance})
+                                  {"ray_hit_m": hit, "distance_m": distance, "stage": "manipulation"})
     return ManipulationResult(True, "", {"ik_q": [float(q) for q in ik.q]})
+
+
+def check_place_reach(scene, robot, pose_world, point_world, held_name: str, clearance: float = 0.02,
+                      max_carry: float = 0.4, step: float = 0.02):
+    """Whether the arm at ``pose_world`` can bring the held object over ``point_world`` (m) and lower
+    it there: IK reaches the point, and for some carry height ``H`` from ``clearance`` to
+    ``max_carry`` m above it, the sweep from the shoulder to ``H`` above the point and the descent
+    from there are free of the scene (the held body excluded): lift over the clutter, extend, lower."""
+    point = np.asarray(point_world, dtype=np.float64)
+    ik = _reach(robot, pose_world, point, "placement point")
+    if isinstance(ik, ManipulationResult):
+        return ik
+    held = scene.info.entity(held_name).body_id
+    low = point + np.array([0.0, 0.0, clearance])
+    blocker = None
+    for lift in np.arange(clearance, max_carry + 1e-9, step):
+        above = point + np.array([0.0, 0.0, lift])
+        start = _shoulder_world(robot, pose_world, above)
+        hit, entity, distance = _ray_hit(scene, start, above, held)
+        if 0 <= hit < distance - 1e-3:
+            blocker = blocker or entity
+            continue
+        down, below, drop = _ray_hit(scene, above, low, held) if lift > clearance else (-1.0, None, 0.0)
+        if 0 <= down < drop - 1e-3:
+            blocker = blocker or below
+            continue
+        return ManipulationResult(True, "", {"ik_q": [float(q) for q in ik.q], "carry_height_m": float(lift)})
+    name = blocker.name if blocker is not None else "the scene"
+    return ManipulationResult(False, f"the arm's path to the placement point is blocked by {name}",
+                              {"stage": "manipulation"})
 
 
 def _free_joint_address(model, body_id: int) -> tuple[int, int]:
@@ -89,9 +166,9 @@ def _supported_by(model, data, body_id: int, receptacle_geoms: set[int]) -> bool
         contact = data.contact[i]
         g1, g2 = int(contact.geom1), int(contact.geom2)
         bodies = {int(model.geom_bodyid[g1]), int(model.geom_bodyid[g2])}
-        if body_id in bodies and ({g1, g2} & receptacle_geoms):
-            if contact.pos[2] > MIN_CONTACT_HEIGHT and contact.dist > -MAX_PENETRATION:
-                return True
+        if (body_id in bodies and ({g1, g2} & receptacle_geoms) and contact.pos[2] > MIN_CONTACT_HEIGHT
+                and contact.dist > -MAX_PENETRATION):
+            return True
     return False
 
 
@@ -110,7 +187,7 @@ def simulate_place(scene, object_name: str, point_world, receptacle_name: str, d
     data.qpos[qadr : qadr + 3] = [point[0], point[1], point[2] + held.half_extents[2] + drop_height]
     data.qpos[qadr + 3 : qadr + 7] = [math.cos(held.yaw / 2), 0.0, 0.0, math.sin(held.yaw / 2)]
     mujoco.mj_forward(model, data)
-    steps_per_control = max(1, int(round(1.0 / (CONTROL_HZ * model.opt.timestep))))
+    steps_per_control = max(1, round(1.0 / (CONTROL_HZ * model.opt.timestep)))
     receptacle_geoms = set(receptacle.geom_ids)
     stable = 0
     for _ in range(int(max_seconds * CONTROL_HZ)):

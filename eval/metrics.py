@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import statistics
 from collections import Counter
-from typing import Iterable
+from collections.abc import Iterable
 
 from .outcome import FAILURE_STAGES, EpisodeOutcome
 
@@ -50,15 +50,32 @@ def task_success_rates(outcomes: list[EpisodeOutcome]) -> dict[str, float | None
     }
 
 
+_DIAGNOSTIC_FIELDS = ("view_correct", "affordance_hit", "affordance_pixel_error", "pose_feasible",
+                      "pose_distance_to_feasible")
+
+
+def _diagnostic_rows(outcomes: list[EpisodeOutcome]) -> list[dict]:
+    """One row per leg: a chained episode's two leg records, else the outcome's own fields."""
+    rows = []
+    for o in outcomes:
+        if o.kind == "pick_and_place" and o.legs:
+            rows += [{f: leg.get(f) for f in _DIAGNOSTIC_FIELDS} for leg in o.legs]
+        else:
+            rows.append({f: getattr(o, f) for f in _DIAGNOSTIC_FIELDS})
+    return rows
+
+
 def diagnostics(outcomes: list[EpisodeOutcome]) -> dict[str, float | None]:
-    """Per-stage diagnostics: view accuracy, affordance hit rate and pixel error, pose feasibility."""
-    errors = [o.affordance_pixel_error for o in outcomes if o.affordance_pixel_error is not None]
-    distances = [o.pose_distance_to_feasible for o in outcomes if o.pose_distance_to_feasible is not None]
+    """Per-stage diagnostics over legs: view accuracy, affordance hit rate and pixel error, pose
+    feasibility and distance to the nearest feasible pose; parse failures and retries per episode."""
+    rows = _diagnostic_rows(outcomes)
+    errors = [r["affordance_pixel_error"] for r in rows if r["affordance_pixel_error"] is not None]
+    distances = [r["pose_distance_to_feasible"] for r in rows if r["pose_distance_to_feasible"] is not None]
     return {
-        "view_accuracy": _rate(o.view_correct for o in outcomes),
-        "affordance_hit_rate": _rate(o.affordance_hit for o in outcomes),
+        "view_accuracy": _rate(r["view_correct"] for r in rows),
+        "affordance_hit_rate": _rate(r["affordance_hit"] for r in rows),
         "affordance_pixel_error_median": statistics.median(errors) if errors else None,
-        "pose_feasibility": _rate(o.pose_feasible for o in outcomes),
+        "pose_feasibility": _rate(r["pose_feasible"] for r in rows),
         "pose_distance_to_feasible_median_m": statistics.median(distances) if distances else None,
         "parse_failures_per_episode": (sum(o.parse_failures for o in outcomes) / len(outcomes)) if outcomes else None,
         "retries_per_episode": (sum(o.retries for o in outcomes) / len(outcomes)) if outcomes else None,

@@ -19,6 +19,8 @@ class EpisodeOutcome:
     ``kind`` is ``pick``, ``place`` or ``pick_and_place``. For ``pick_and_place``, ``find_obj``,
     ``pick``, ``find_rec`` and ``place`` are the chained stage results; single-task episodes fill
     only their own. ``failure_stage`` is the first stage that went wrong (automatic attribution).
+    ``legs`` holds one record per leg (goal, label, diagnostics, execution); a ``pick_and_place``
+    episode's diagnostics live there only (two legs), single-task ones also in the top-level fields.
     """
 
     key: str
@@ -43,6 +45,7 @@ class EpisodeOutcome:
     stage_latency_s: dict[str, float] = field(default_factory=dict)
     goal_pose: list[float] | None = None
     details: dict[str, Any] = field(default_factory=dict)
+    legs: list[dict[str, Any]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.kind not in ("pick", "place", "pick_and_place"):
@@ -54,6 +57,6 @@ class EpisodeOutcome:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "EpisodeOutcome":
+    def from_dict(cls, data: dict[str, Any]) -> EpisodeOutcome:
         known = {k: v for k, v in data.items() if k in cls.__dataclass_fields__}
         return cls(**known)

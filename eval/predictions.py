@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 from .outcome import EpisodeOutcome
 
@@ -43,8 +43,7 @@ def read_outcomes(path: str | Path, repair: bool = True) -> list[EpisodeOutcome]
 def append_outcomes(path: str | Path, outcomes: Iterable[EpisodeOutcome]) -> None:
     """Append one JSON line per outcome and make it durable before returning."""
     with open(path, "a") as handle:
-        for outcome in outcomes:
-            handle.write(json.dumps(outcome.to_dict(), sort_keys=True) + "\n")
+        handle.writelines(json.dumps(outcome.to_dict(), sort_keys=True) + "\n" for outcome in outcomes)
         handle.flush()
         os.fsync(handle.fileno())
 

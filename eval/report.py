@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
 
 def _pct(value) -> str:
@@ -97,3 +97,69 @@ def plot_failure_breakdown(runs: Mapping[str, dict], path: str | Path) -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _details_markdown(metrics: dict) -> str:
+    diag, lines = metrics.get("diagnostics", {}), []
+    for key, value in diag.items():
+        shown = "–" if value is None else (f"{value:.3f}" if isinstance(value, float) else str(value))
+        lines.append(f"| {key} | {shown} |")
+    latency = [f"| {stage} | {seconds:.3f} |" for stage, seconds in metrics.get("latency_s", {}).items()]
+    out = "| Diagnostic | Value |\n|---|---|\n" + "\n".join(lines) + "\n"
+    if latency:
+        out += "\n| Stage | Mean latency (s, batched call) |\n|---|---|\n" + "\n".join(latency) + "\n"
+    return out
+
+
+def write_run_report(out: str | Path, method: str, outcomes: list, resolved: dict) -> dict:
+    """``metrics.json``, ``report.md``, ``stage_rates.png``, ``failure_breakdown.png`` and
+    ``failure_gallery.png`` of one run; returns the metrics. Episodes the generator could not build
+    (``details.unavailable``) are counted, not scored."""
+    import json
+
+    from .gallery import card_name, plot_gallery
+    from .metrics import compute_metrics
+    from .predictions import write_json_atomic
+
+    out = Path(out)
+    scored = [o for o in outcomes if not o.details.get("unavailable")]
+    metrics = compute_metrics(scored)
+    metrics.update(method=method, split=resolved.get("split"), split_version=resolved.get("split_version"),
+                   unavailable=[o.key for o in outcomes if o.details.get("unavailable")])
+    write_json_atomic(out / "metrics.json", metrics)
+    runs = {method: metrics}
+    plot_stage_rates(runs, out / "stage_rates.png")
+    plot_failure_breakdown(runs, out / "failure_breakdown.png")
+    failed = [o for o in scored if not o.success and (out / "cards" / card_name(o.key)).exists()]
+    gallery = plot_gallery([(out / "cards" / card_name(o.key), f"{o.key}: {o.failure_stage}: {o.failure_reason[:90]}")
+                            for o in failed[:8]], out / "failure_gallery.png")
+    text = [f"# Benchmark: {method} on {resolved.get('split')} (split v{resolved.get('split_version')})", "",
+            f"{metrics['episodes']} episodes scored" + (f", {len(metrics['unavailable'])} unavailable" if metrics["unavailable"] else "")
+            + ". Success rates in %; FindObj/Pick/FindRec/Overall/Average are chained over pick-and-place episodes "
+            "(OVMM convention).", "", markdown_table(runs), "## Failures by first wrong stage", "", failure_table(runs),
+            "## Diagnostics", "", _details_markdown(metrics),
+            "![stage success rates](stage_rates.png)", "", "![failure breakdown](failure_breakdown.png)", ""]
+    if gallery is not None:
+        text += ["![failure gallery](failure_gallery.png)", ""]
+    text += ["## Resolved config", "", "```json", json.dumps(resolved, indent=2, sort_keys=True), "```", ""]
+    (out / "report.md").write_text("\n".join(text))
+    return metrics
+
+
+def compare_runs(run_dirs: list[str | Path], out: str | Path | None = None) -> str:
+    """One table (and, with ``out``, ``compare.md`` and ``compare_stage_rates.png``) for several runs."""
+    import json
+
+    runs = {}
+    for run_dir in run_dirs:
+        metrics = json.loads((Path(run_dir) / "metrics.json").read_text())
+        name = metrics.get("method") or Path(run_dir).name
+        runs[name if name not in runs else f"{name} ({Path(run_dir).name})"] = metrics
+    table = markdown_table(runs) + "\n" + failure_table(runs)
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "compare.md").write_text("# Benchmark comparison\n\n" + table + "\n![stage success rates](compare_stage_rates.png)\n")
+        plot_stage_rates(runs, out / "compare_stage_rates.png")
+        plot_failure_breakdown(runs, out / "compare_failure_breakdown.png")
+    return table

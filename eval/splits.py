@@ -3,6 +3,13 @@
 Benchmark scenes use base seeds reserved for them (``RESERVED_BASE_SEEDS``); ``unilm-nav gen``
 refuses these, so no training scene can appear in the benchmark. Changing a split's content means a
 new ``SPLIT_VERSION``; reports record it.
+
+A spec's ``index`` is a slot: slot ``i`` regenerates from the first of the scenes
+``i * ATTEMPT_STRIDE + a`` (``a = 0, 1, ...``) whose episode labels (``episodes.regenerate``), so
+slots never share a scene and a scene the labeller rejects does not leave a hole in the split.
+
+Versions: 1 indexed scenes directly; 2 made the index a slot (``ATTEMPT_STRIDE`` scenes each) and
+gave B2+Z1 place cells only families with surfaces below its camera (``families_for``).
 """
 
 from __future__ import annotations
@@ -10,14 +17,26 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass
 
-SPLIT_VERSION = 1
+SPLIT_VERSION = 2
+ATTEMPT_STRIDE = 16  # scenes per slot: slot i owns scene indices 16 i .. 16 i + 15
 RESERVED_BASE_SEEDS = {"smoke": 900_001, "val": 900_002, "test": 900_003}
 FAMILIES = ("room", "kitchen", "living_room", "bedroom")
+# The B2+Z1's camera is 0.7 m up and a place surface must lie 0.1 m below it (else no view shows the
+# top): kitchens hold only counters and cabinets (0.8-0.9 m) and under half the plain rooms have a
+# coffee table or sofa, so its place episodes use living rooms and bedrooms (~80 % have one).
+LOW_SURFACE_FAMILIES = ("living_room", "bedroom")
+
+
+def families_for(robot: str, kind: str) -> tuple[str, ...]:
+    """Scene families an episode of ``kind`` for ``robot`` can be generated in."""
+    if robot == "b2z1" and kind in ("place", "pick_and_place"):
+        return LOW_SURFACE_FAMILIES
+    return FAMILIES
 
 
 @dataclass(frozen=True)
 class EpisodeSpec:
-    """One benchmark episode: regenerated from ``(family, base_seed, index)`` for ``robot`` and ``kind``."""
+    """One benchmark episode: regenerated from ``(family, base_seed, slot index)`` for ``robot`` and ``kind``."""
 
     split: str
     robot: str
@@ -41,7 +60,8 @@ def _grid(split: str, per_cell: int) -> tuple[EpisodeSpec, ...]:
     for i in range(per_cell):
         for robot in ("stretch", "b2z1"):
             for kind, relational in cells:
-                specs.append(EpisodeSpec(split, robot, kind, relational, FAMILIES[index % len(FAMILIES)], seed, index))
+                families = families_for(robot, kind)
+                specs.append(EpisodeSpec(split, robot, kind, relational, families[index % len(families)], seed, index))
                 index += 1
     return tuple(specs)
 

@@ -4,44 +4,16 @@ Occupied: walls, receptacle footprints, obstacles and anything standing on the f
 clutter). Objects on surfaces are inside their receptacle's footprint already. Marking is
 conservative: a cell counts as occupied if any footprint touches it (each rectangle is grown by half
 a cell diagonal before testing cell centres), which is what a collision check of a base wants.
+The grid type is the engine's ``OccupancyGrid`` (``unilm_nav.engine.geometry.occupancy``); it spans
+the room including its walls, so everything off the grid is outside the walls.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
+from unilm_nav.engine.geometry.occupancy import OccupancyGrid
 
 from .types import FLOOR, Entity, Scene, SceneInfo
-
-
-class OccupancyGrid(NamedTuple):
-    """``grid[i, j]`` is True where occupied; cell (i, j) spans x in ``origin_xy[0] + [j, j+1] * resolution``
-    and y in ``origin_xy[1] + [i, i+1] * resolution`` (rows go along +y), metres, world frame."""
-
-    grid: np.ndarray
-    origin_xy: tuple[float, float]
-    resolution: float
-
-    def cell_of(self, x: float, y: float) -> tuple[int, int]:
-        """(row, column) of the cell containing world point (x, y); may be outside the grid."""
-        return (
-            int(np.floor((y - self.origin_xy[1]) / self.resolution)),
-            int(np.floor((x - self.origin_xy[0]) / self.resolution)),
-        )
-
-    def is_free(self, x: float, y: float) -> bool:
-        """False for occupied cells and for points outside the grid."""
-        i, j = self.cell_of(x, y)
-        h, w = self.grid.shape
-        return 0 <= i < h and 0 <= j < w and not bool(self.grid[i, j])
-
-    def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
-        """World x (W,) and y (H,) of the cell centres."""
-        h, w = self.grid.shape
-        xs = self.origin_xy[0] + (np.arange(w) + 0.5) * self.resolution
-        ys = self.origin_xy[1] + (np.arange(h) + 0.5) * self.resolution
-        return xs, ys
 
 
 def blocks_floor(entity: Entity) -> bool:
@@ -65,6 +37,7 @@ def occupancy_grid(scene: SceneInfo | Scene, resolution: float = 0.05) -> Occupa
     w = int(np.ceil((room.x_max - room.x_min + 2 * t) / resolution))
     h = int(np.ceil((room.y_max - room.y_min + 2 * t) / resolution))
     grid = OccupancyGrid(np.zeros((h, w), dtype=bool), origin, float(resolution))
+    occupied = grid.occupied  # filled in place: the dataclass is frozen, its array is not
     xs, ys = grid.cell_centres()
     grow = resolution * np.sqrt(0.5)
     for entity in scene.entities:
@@ -79,5 +52,5 @@ def occupancy_grid(scene: SceneInfo | Scene, resolution: float = 0.05) -> Occupa
             continue
         gx, gy = np.meshgrid(xs[j0:j1], ys[i0:i1])
         inside = rect.contains(np.stack([gx.ravel(), gy.ravel()], axis=1)).reshape(gx.shape)
-        grid.grid[i0:i1, j0:j1] |= inside
+        occupied[i0:i1, j0:j1] |= inside
     return grid

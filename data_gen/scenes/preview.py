@@ -36,11 +36,11 @@ def overview_views(info: SceneInfo, width: int, height: int):
     from ..render import CameraIntrinsics, look_at
 
     eye, target = corner_view(info)
-    corner = (look_at(eye, target), CameraIntrinsics.from_fovy(width, height, 60.0), (0, 1, 2, 3))
+    corner = (look_at(eye, target), CameraIntrinsics.from_fovy(np.radians(60.0), width, height), (0, 1, 2, 3))
     span = max(info.room.size[0] * height / width, info.room.size[1]) + 2 * info.room.wall_thickness
     fovy = 30.0  # narrow, from high up: little perspective, so furniture tops stay over their footprints
     top_z = 0.5 * span / np.tan(np.radians(fovy / 2)) * 1.05 + info.room.wall_height
-    top_intr = CameraIntrinsics.from_fovy(width, height, fovy)
+    top_intr = CameraIntrinsics.from_fovy(np.radians(fovy), width, height)
     top = (look_at((0.0, 0.0, top_z), (0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0)), top_intr, (0, 1, 2))
     return [corner, top]
 

@@ -5,6 +5,7 @@
 - ``depth``: ``sample_depth`` (robust median) and ``DepthUnavailableError``.
 - ``lifting``: pixel + depth -> camera / base / world points; ``world_to_base``.
 - ``planar``: ``wrap_angle``, ``heading_to_face``, local <-> world base poses.
+- ``occupancy``: ``OccupancyGrid`` (the one floor grid type) and vectorised footprint checks.
 - ``serial_arm``: a revolute chain as data, its URDF and numpy FK.
 - ``ik``: ``solve_position_ik`` (not re-exported here: it lazily imports Pinocchio and takes a
   ``RobotConfig``; import it from ``unilm_nav.engine.geometry.ik``).
@@ -32,6 +33,7 @@ from .lifting import (
     lift_pixel_to_world,
     world_to_base,
 )
+from .occupancy import OccupancyGrid, footprints_collide
 from .planar import (
     base_pose_from_matrix,
     compose_planar,
@@ -44,11 +46,13 @@ from .planar import (
 __all__ = [
     "CameraIntrinsics",
     "DepthUnavailableError",
+    "OccupancyGrid",
     "base_pose_from_matrix",
     "base_pose_to_matrix",
     "base_to_world",
     "camera_in_base",
     "compose_planar",
+    "footprints_collide",
     "heading_to_face",
     "invert_pose",
     "lift_pixel_to_base_frame",

@@ -23,8 +23,8 @@ def scene_and_render():
 
 
 INTRINSICS = [
-    ("landscape", lambda r: r.CameraIntrinsics.from_fovy(160, 120, 60.0)),
-    ("portrait", lambda r: r.CameraIntrinsics.from_fovy(120, 160, 60.0)),
+    ("landscape", lambda r: r.CameraIntrinsics.from_fovy(np.radians(60.0), 160, 120)),
+    ("portrait", lambda r: r.CameraIntrinsics.from_fovy(np.radians(60.0), 120, 160)),
     ("off_centre", lambda r: r.CameraIntrinsics(150.0, 130.0, 60.0, 70.0, 160, 120)),
 ]
 
@@ -55,7 +55,7 @@ def test_unprojected_depth_lands_on_floor_and_walls(name, make, scene_and_render
 
 def test_point_projects_to_rendered_pixel_and_depth(scene_and_render):
     scene, render = scene_and_render
-    K = render.CameraIntrinsics.from_fovy(120, 160, 55.0)  # portrait, 480x640-like aspect
+    K = render.CameraIntrinsics.from_fovy(np.radians(55.0), 120, 160)  # portrait, 480x640-like aspect
     T = render.look_at((0.0, 0.0, 1.2), (2.0, 0.5, 0.6))
     with render.SceneRenderer(scene.model, K.width, K.height) as renderer:
         view = renderer.render(scene.data, T, K, rgb=False, segmentation=False)
@@ -68,10 +68,24 @@ def test_point_projects_to_rendered_pixel_and_depth(scene_and_render):
 
 def test_intrinsics_and_errors(scene_and_render):
     scene, render = scene_and_render
-    K = render.CameraIntrinsics.from_fovy(480, 640, 60.0)
-    assert K.cx == 240 and K.cy == 320 and K.fx == K.fy and K.fovy_deg == pytest.approx(60.0)
+    K = render.CameraIntrinsics.from_fovy(np.radians(60.0), 480, 640)
+    assert K.cx == 240 and K.cy == 320 and K.fx == K.fy and np.degrees(K.fovy) == pytest.approx(60.0)
     with render.SceneRenderer(scene.model, 32, 24) as renderer, pytest.raises(ValueError, match="32 x 24"):
         renderer.render(scene.data, np.eye(4), K)
     renderer.close()  # idempotent
     with pytest.raises(RuntimeError, match="after close"):
-        renderer.render(scene.data, np.eye(4), render.CameraIntrinsics.from_fovy(32, 24, 60.0))
+        renderer.render(scene.data, np.eye(4), render.CameraIntrinsics.from_fovy(np.radians(60.0), 32, 24))
+
+
+def test_one_intrinsics_type_and_one_pixel_convention(scene_and_render):
+    from unilm_nav.engine.geometry import CameraIntrinsics, project_point
+
+    _, render = scene_and_render
+    assert render.CameraIntrinsics is CameraIntrinsics
+    K = CameraIntrinsics(150.0, 130.0, 60.0, 70.0, 160, 120)
+    T = render.look_at((0.3, -0.2, 1.6), (1.5, 0.8, 0.0))
+    points = np.array([[1.5, 0.8, 0.0], [2.0, 0.1, 0.5], [1.0, 1.0, 1.0]])
+    T_cam_world = np.linalg.inv(T)
+    for point, (u, v, z) in zip(points, render.project_points(points, T, K)):
+        p_cam = T_cam_world[:3, :3] @ point + T_cam_world[:3, 3]
+        assert (u, v) == pytest.approx(project_point(p_cam, K)) and z == pytest.approx(p_cam[2])

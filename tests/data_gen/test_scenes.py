@@ -54,7 +54,7 @@ def _fresh_data(scene):
 def _overview(info, render):
     room = info.room
     eye = (room.x_min + 0.3, room.y_min + 0.3, room.wall_height - 0.3)
-    return render.look_at(eye, (0.0, 0.0, 0.5)), render.CameraIntrinsics.from_fovy(W, H, 70.0)
+    return render.look_at(eye, (0.0, 0.0, 0.5)), render.CameraIntrinsics.from_fovy(np.radians(70.0), W, H)
 
 
 def test_registry_lists_families_and_suggests_on_typo():
@@ -166,7 +166,7 @@ def test_occupancy_grid_marks_furniture_and_walls_and_keeps_centre_free(scenes):
     for scene in scenes.values():
         info = scene.info
         grid = occupancy_grid(info, resolution=0.05)
-        assert grid.grid.dtype == bool and grid.resolution == 0.05
+        assert grid.occupied.dtype == bool and grid.resolution == 0.05
         for entity in info.receptacles + info.obstacles:
             assert not grid.is_free(*entity.footprint.centre), entity.name
             for corner in entity.footprint.corners():
@@ -179,7 +179,7 @@ def test_occupancy_grid_marks_furniture_and_walls_and_keeps_centre_free(scenes):
         clear = get_family(info.family).spawn_clearance - 0.1
         for x, y in [(0, 0), (clear, 0), (0, -clear), (-clear, clear)]:
             assert grid.is_free(x, y), f"{info.family}/{info.base_seed}: ({x}, {y}) should be free"
-        free_fraction = 1 - grid.grid.mean()
+        free_fraction = 1 - grid.occupied.mean()
         assert 0.3 < free_fraction < 0.97
 
 

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
 from unilm_nav.data_gen.scenes import build_scene
 from unilm_nav.engine.robots import get_robot
 from unilm_nav.eval.manipulation import check_pick, simulate_place
@@ -47,7 +46,7 @@ def _stretch_pose_facing(target_xyz, away_from_xy, reach):
 
 def test_place_on_free_surface_succeeds_and_off_the_edge_fails(scene):
     obj, receptacle = _object_on_receptacle(scene)
-    point, (hx, hy, yaw) = _free_surface_point(scene, receptacle)
+    point, (hx, _, yaw) = _free_surface_point(scene, receptacle)
     ok = simulate_place(scene, obj.name, point, receptacle.name)
     assert ok.success, ok.reason
     outward = np.array([math.cos(yaw), math.sin(yaw), 0.0]) * (hx + 0.15)

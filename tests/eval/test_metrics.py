@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-
 from unilm_nav.eval.metrics import compute_metrics
 from unilm_nav.eval.outcome import EpisodeOutcome
 

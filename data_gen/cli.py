@@ -1,0 +1,138 @@
+"""``unilm-nav gen`` and ``unilm-nav episode``: argument parsing only; each handler builds a frozen
+config and calls a ``run(cfg)`` (``gen.run``, ``episode_command.run``). Cheap to import."""
+
+from __future__ import annotations
+
+import argparse
+
+FORMAT_CHOICES = ("qwen3-vl", "robobrain2.5", "pixels", "normalized", "qwen2.5-vl", "robobrain2.0")
+
+
+def _shard(text: str) -> tuple[int, int]:
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--shard must look like i/n (e.g. 3/16), got {text!r}") from None
+    if not (n >= 1 and 0 <= i < n):
+        raise argparse.ArgumentTypeError(f"--shard i/n needs 0 <= i < n, got {text!r}")
+    return i, n
+
+
+def _tasks(text: str) -> tuple[str, ...]:
+    tasks = tuple(t.strip() for t in text.split(",") if t.strip())
+    bad = [t for t in tasks if t not in ("pick", "place")]
+    if bad or not tasks:
+        raise argparse.ArgumentTypeError(f"--tasks takes pick and/or place, comma separated; got {text!r}")
+    return tasks
+
+
+def _scale(text: str) -> float:
+    value = float(text)
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"--image-scale must be in (0, 1], got {text}")
+    return value
+
+
+def gen_config(args: argparse.Namespace):
+    from .config import DatasetConfig, GenConfig
+    from .episodes import RenderConfig
+
+    dataset = DatasetConfig(
+        scenes=args.scenes,
+        seed=args.seed,
+        robot=args.robot,
+        point_format=args.format,
+        tasks=args.tasks,
+        families=tuple(args.families.split(",")) if args.families else (),
+        shard_size=args.shard_size,
+        render=RenderConfig(image_scale=args.image_scale),
+    )
+    return GenConfig(
+        dataset=dataset,
+        out=args.out,
+        shard=args.shard,
+        workers=args.workers,
+        preview=args.preview,
+        progress=not args.no_progress,
+    )
+
+
+def _gen(args: argparse.Namespace) -> int:
+    from .gen import run
+
+    report = run(gen_config(args))
+    if args.preview:
+        print(f"preview -> {args.out}/preview.png")
+        return 0
+    summary = report.summary
+    print(
+        f"{report.shards_written} shards written, {report.shards_skipped} already complete; "
+        f"{report.records} records from {report.episodes} episodes in {report.wall_seconds:.1f} s; "
+        f"rejected {report.rejected or 'none'}; dataset {summary['shards_complete']}/{summary['shards_total']} "
+        f"shards, {summary['records_per_split']}"
+    )
+    return 0
+
+
+def _episode(args: argparse.Namespace) -> int:
+    from .episode_command import EpisodeCommandConfig, run
+    from .labels.errors import LabelError
+
+    cfg = EpisodeCommandConfig(
+        out=args.out,
+        seed=args.seed,
+        robot=args.robot,
+        task=args.task,
+        index=args.index,
+        family=args.family,
+        image_scale=args.image_scale,
+        point_format=args.format,
+    )
+    try:
+        run(cfg)
+    except LabelError as error:
+        print(f"no episode could be labelled: {error}")
+        return 2
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    gen = subparsers.add_parser("gen", help="generate labelled supervision records (Parquet shards)")
+    gen.add_argument(
+        "--out", required=True, help="dataset folder (created; rerun the same command to resume)"
+    )
+    gen.add_argument("--scenes", type=int, required=True, help="number of scenes (indices 0..N-1)")
+    gen.add_argument("--seed", type=int, default=0, help="base seed of the scene indices")
+    gen.add_argument("--robot", default="stretch", choices=["stretch", "b2z1"])
+    gen.add_argument("--workers", type=int, default=1, help="worker processes on this machine")
+    gen.add_argument(
+        "--format",
+        default="qwen3-vl",
+        choices=FORMAT_CHOICES,
+        help="affordance answer format (pixels = absolute pixels of the resized image, Qwen2.5-VL)",
+    )
+    gen.add_argument("--tasks", type=_tasks, default=("pick", "place"), help="pick,place (default both)")
+    gen.add_argument("--families", default="", help="scene families, comma separated (default all)")
+    gen.add_argument(
+        "--shard", type=_shard, default=(0, 1), help="i/n: write only shards numbered i modulo n"
+    )
+    gen.add_argument("--shard-size", type=int, default=16, help="scenes per shard")
+    gen.add_argument(
+        "--image-scale", type=_scale, default=1.0, help="render images this much smaller (tests)"
+    )
+    gen.add_argument(
+        "--preview", action="store_true", help="write OUT/preview.png of the first scenes and stop"
+    )
+    gen.add_argument("--no-progress", action="store_true")
+    gen.set_defaults(handler=_gen)
+
+    episode = subparsers.add_parser("episode", help="write one generated episode folder with its labels")
+    episode.add_argument("--out", required=True)
+    episode.add_argument("--seed", type=int, default=0)
+    episode.add_argument("--robot", default="stretch", choices=["stretch", "b2z1"])
+    episode.add_argument("--task", default="pick", choices=["pick", "place"])
+    episode.add_argument("--index", type=int, default=None, help="scene index (default: first that labels)")
+    episode.add_argument("--family", default=None, help="scene family (default: by index)")
+    episode.add_argument("--image-scale", type=_scale, default=1.0)
+    episode.add_argument("--format", default="qwen3-vl", choices=FORMAT_CHOICES)
+    episode.set_defaults(handler=_episode)

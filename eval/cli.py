@@ -1,0 +1,77 @@
+"""``unilm-nav eval`` and ``unilm-nav eval compare``: argument parsing only; the handlers build an
+``EvalConfig`` and call ``runner.run``, or call ``report.compare_runs``. Cheap to import."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def _scale(text: str) -> float:
+    value = float(text)
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"--image-scale must be in (0, 1], got {text}")
+    return value
+
+
+def eval_config(args: argparse.Namespace):
+    from .episodes import EpisodeSettings
+    from .methods import MethodConfig
+    from .runner import EvalConfig
+
+    if bool(args.baseline) == bool(args.model or args.answers):
+        raise SystemExit("unilm-nav eval: give either --baseline NAME or --model M (or --backend replay --answers FILE)")
+    if not args.out:
+        raise SystemExit("unilm-nav eval: --out DIR is required")
+    method = MethodConfig(baseline=args.baseline, model=args.model or "", backend=args.backend, adapter=args.adapter,
+                          answers=args.answers, preset=args.preset, thinking_model=args.thinking_model,
+                          device=args.device, dtype=args.dtype, max_batch_size=max(args.batch, 1))
+    settings = EpisodeSettings(image_scale=args.image_scale, point_format=args.format)
+    return EvalConfig(method=method, out=args.out, split=args.split, episodes=args.episodes, workers=args.workers,
+                      batch=args.batch, settings=settings, progress=not args.no_progress)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from .report import markdown_table
+    from .runner import run
+
+    cfg = eval_config(args)
+    metrics = run(cfg)
+    print(markdown_table({cfg.method.name: metrics}), end="")
+    print(f"-> {cfg.out}/report.md, metrics.json, predictions.jsonl")
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from .report import compare_runs
+
+    print(compare_runs(args.run_dirs, args.out), end="")
+    if args.out:
+        print(f"-> {args.out}/compare.md, compare_stage_rates.png")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("eval", help="run the MuJoCo last-mile benchmark (or compare runs)")
+    parser.add_argument("--baseline", help="oracle | heuristic | no_last_mile | random")
+    parser.add_argument("--model", help="checkpoint: registry name, Hugging Face id (local cache) or directory")
+    parser.add_argument("--backend", default="transformers", choices=["transformers", "vllm", "replay"])
+    parser.add_argument("--answers", help="recorded answers (replay backend)")
+    parser.add_argument("--adapter", help="LoRA adapter directory")
+    parser.add_argument("--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection")
+    parser.add_argument("--thinking-model", help="checkpoint for stages assigned to 'thinking' (thinking_base_pose)")
+    parser.add_argument("--split", default="smoke", choices=["smoke", "val", "test"])
+    parser.add_argument("--episodes", type=int, help="only the first N episodes of the split")
+    parser.add_argument("--workers", type=int, default=1, help="worker processes (each loads its own backend)")
+    parser.add_argument("--batch", type=int, default=4, help="episodes per batched pipeline call")
+    parser.add_argument("--out", help="run folder (rerun the same command to resume)")
+    parser.add_argument("--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]")
+    parser.add_argument("--format", default="qwen3-vl", help="answer format the label pixel is quantised through")
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--dtype", default="auto")
+    parser.add_argument("--no-progress", action="store_true")
+    parser.set_defaults(handler=_eval)
+    commands = parser.add_subparsers(dest="eval_command")
+    compare = commands.add_parser("compare", help="put several runs side by side in one table and plot")
+    compare.add_argument("run_dirs", nargs="+", help="run folders (each with metrics.json)")
+    compare.add_argument("--out", help="write compare.md and the plots here")
+    compare.set_defaults(handler=_compare)

@@ -1,0 +1,110 @@
+"""Which method a benchmark run evaluates: a baseline by name, or the pipeline (any preset) on any
+backend, model and adapter. ``create_method`` builds it inside the process that runs it (each worker
+has its own backend), so a ``MethodConfig`` is all that crosses process boundaries.
+
+The pipeline gets a whole batch of legs in one ``Pipeline.run_batch`` call, so each stage is one
+batched backend request across episodes. ``affordance_refinement`` re-observes from the simulator:
+the robot's camera rendered at the goal pose in the leg's scene (``observe``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .baselines import BASELINES, Method, get_baseline
+from .goal import Goal, goal_from_pipeline
+
+
+@dataclass(frozen=True)
+class MethodConfig:
+    """``baseline`` (oracle | heuristic | no_last_mile | random) or a pipeline run: ``model`` on
+    ``backend`` (transformers | vllm | replay with ``answers``), optional LoRA ``adapter``, the
+    pipeline ``preset`` (an ablation) and, for ``thinking_base_pose``, a ``thinking_model``."""
+
+    baseline: str | None = None
+    model: str = ""
+    backend: str = "transformers"
+    adapter: str | None = None
+    answers: str | None = None
+    preset: str = "default"
+    thinking_model: str | None = None
+    device: str = "auto"
+    dtype: str = "auto"
+    max_batch_size: int = 8
+
+    def __post_init__(self) -> None:
+        if self.baseline is not None:
+            get_baseline(self.baseline)  # raises with the valid names
+        elif not (self.model or self.answers):
+            raise ValueError("MethodConfig needs a baseline, a model, or (replay backend) an answers file")
+        else:
+            from unilm_nav.engine.pipeline_config import get_preset
+
+            get_preset(self.preset)
+
+    @property
+    def name(self) -> str:
+        """The row name in reports: the baseline, or ``preset/model[+adapter]``."""
+        if self.baseline is not None:
+            return self.baseline
+        model = Path(self.model.rstrip("/")).name if self.model else self.backend
+        adapter = f"+{Path(self.adapter.rstrip('/')).name}" if self.adapter else ""
+        return f"{self.preset}/{model}{adapter}"
+
+
+def observe(leg, pose_world, settings):
+    """The robot camera's ``Observation`` at world ``pose_world`` in the leg's scene (a new view)."""
+    from unilm_nav.data_gen.episodes import ROBOT_VIEW_GROUPS, make_renderer
+    from unilm_nav.engine.episode import Observation
+    from unilm_nav.engine.geometry import base_pose_to_matrix
+
+    robot = leg.episode.robot_config
+    intrinsics = leg.episode.observations[0].intrinsics
+    T_world_cam = base_pose_to_matrix(*pose_world) @ robot.T_base_cam()
+    renderer = make_renderer(leg.scene.model, intrinsics, settings.render_config())
+    try:
+        view = renderer.render(leg.scene.data, T_world_cam, intrinsics, geom_groups=ROBOT_VIEW_GROUPS)
+    finally:
+        renderer.close()
+    return Observation(view.rgb, view.depth, intrinsics, T_world_cam, tuple(float(v) for v in pose_world))
+
+
+class PipelineMethod(Method):
+    def __init__(self, cfg: MethodConfig, settings):
+        from unilm_nav.engine.backends import BackendConfig, create_backend
+        from unilm_nav.engine.pipeline import Pipeline
+        from unilm_nav.engine.pipeline_config import get_preset
+
+        self.name, self.settings = cfg.name, settings
+        preset = get_preset(cfg.preset)
+        backend_cfg = BackendConfig(model=cfg.model, adapter=cfg.adapter, answers=cfg.answers, device=cfg.device,
+                                    dtype=cfg.dtype, max_batch_size=cfg.max_batch_size)
+        self.backends = {"default": create_backend(cfg.backend, backend_cfg)}
+        if any(key == "thinking" for _, key in preset.stage_backends):
+            self.backends["thinking"] = (create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))
+                                         if cfg.thinking_model else self.backends["default"])
+        self.pipeline = Pipeline(self.backends, preset)
+
+    def goals(self, legs) -> list[Goal]:
+        by_id = {leg.leg_id: leg for leg in legs}
+
+        def reobserve(episode, pose_world):
+            return observe(by_id[episode.episode_id], pose_world, self.settings)
+
+        results = self.pipeline.run_batch([leg.episode for leg in legs], reobserve=reobserve)
+        return [goal_from_pipeline(r) for r in results]
+
+    def close(self) -> None:
+        for backend in {id(b): b for b in self.backends.values()}.values():
+            backend.close()
+
+
+def create_method(cfg: MethodConfig, settings) -> Method:
+    """The method ``cfg`` names, built in this process."""
+    if cfg.baseline is not None:
+        return get_baseline(cfg.baseline)
+    return PipelineMethod(cfg, settings)
+
+
+__all__ = ["BASELINES", "MethodConfig", "PipelineMethod", "create_method", "observe"]

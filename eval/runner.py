@@ -1,0 +1,179 @@
+"""The benchmark runner: regenerate episodes, ask the method in batches, execute, write predictions,
+then metrics and the report.
+
+Outputs in ``out``: ``config.json`` (the resolved config; a rerun into the same folder must resolve
+the same method, split and episode settings), ``predictions.jsonl`` (one ``EpisodeOutcome`` per
+line, appended as batches finish: a killed run restarted skips the finished episodes),
+``metrics.json``, ``report.md`` and the PNGs (``report.write_run_report``), ``cards/`` (one per failed
+episode, for the gallery) and ``timing.json`` (episodes per second of this invocation).
+
+Batches and workers. The split is cut into fixed batches of ``batch`` specs in split order (the same
+cut whatever the worker count, finished episodes dropped from their batch on resume); each batch is
+one ``Method.goals`` call over all its legs, so the pipeline sends one batched request per stage.
+``workers > 1`` runs batches in spawned processes, each with its own method (backend) and renderer;
+every episode's randomness comes from its spec alone, so outcomes do not depend on the worker count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .episodes import EpisodeSettings
+from .methods import MethodConfig
+from .outcome import EpisodeOutcome
+
+_WORKER: dict = {}
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    method: MethodConfig
+    out: str
+    split: str = "smoke"
+    episodes: int | None = None  # the first N specs of the split
+    workers: int = 1
+    batch: int = 4
+    settings: EpisodeSettings = field(default_factory=EpisodeSettings)
+    progress: bool = True
+    cards: bool = True
+
+    def __post_init__(self) -> None:
+        from .splits import get_split
+
+        get_split(self.split)
+        if self.workers < 1 or self.batch < 1 or (self.episodes is not None and self.episodes < 1):
+            raise ValueError(f"--workers, --batch and --episodes must be >= 1; got {self.workers}, {self.batch}, "
+                             f"{self.episodes}")
+
+    def resolved(self) -> dict:
+        """What decides the outcomes (compared on resume); workers, batch and progress do not."""
+        from .splits import SPLIT_VERSION
+
+        return {"method": dataclasses.asdict(self.method), "method_name": self.method.name, "split": self.split,
+                "split_version": SPLIT_VERSION, "settings": self.settings.to_dict()}
+
+
+def specs_of(cfg: EvalConfig):
+    from .splits import get_split
+
+    specs = get_split(cfg.split)
+    return specs[: cfg.episodes] if cfg.episodes is not None else specs
+
+
+def _unavailable(spec, method: str, error) -> EpisodeOutcome:
+    return EpisodeOutcome(key=spec.key, method=method, robot=spec.robot, kind=spec.kind, relational=spec.relational,
+                          failure_reason=str(error), details={"unavailable": True, "rejected_scenes": error.rejected})
+
+
+def evaluate_batch(cfg: EvalConfig, method, specs) -> list[EpisodeOutcome]:
+    """Outcomes of ``specs`` (in order): regenerate, one ``goals`` call for all legs, execute, score."""
+    from .episodes import EpisodeUnavailable, regenerate
+    from .gallery import card_name, write_card
+    from .scoring import score_episode
+
+    tic = time.perf_counter()
+    episodes, outcomes = [], {}
+    for spec in specs:
+        try:
+            episodes.append(regenerate(spec, cfg.settings))
+        except EpisodeUnavailable as error:
+            outcomes[spec.key] = _unavailable(spec, cfg.method.name, error)
+    legs = [leg for episode in episodes for leg in episode.legs]
+    regenerated = time.perf_counter()
+    goals = method.goals(legs) if legs else []
+    answered = time.perf_counter()
+    start = 0
+    for episode in episodes:
+        n = len(episode.legs)
+        outcome = score_episode(episode, goals[start : start + n], cfg.method.name)
+        if cfg.cards and not outcome.success:
+            failed = next((i for i, leg in enumerate(outcome.legs) if leg["success"] is not True), n - 1)
+            write_card(Path(cfg.out) / "cards" / card_name(episode.spec.key), episode.legs[failed], goals[start + failed])
+        outcomes[episode.spec.key] = outcome
+        start += n
+    share = 1.0 / max(1, len(specs))
+    for outcome in outcomes.values():
+        outcome.details["seconds"] = {"regenerate": (regenerated - tic) * share, "method": (answered - regenerated) * share,
+                                      "execute": (time.perf_counter() - answered) * share}
+    return [outcomes[spec.key] for spec in specs]
+
+
+def _init_worker(cfg: EvalConfig) -> None:
+    from unilm_nav.data_gen.scene_job import worker_init
+
+    from .methods import create_method
+
+    worker_init(cfg.workers)
+    _WORKER["cfg"], _WORKER["method"] = cfg, create_method(cfg.method, cfg.settings)
+
+
+def _worker_batch(specs) -> list[dict]:
+    return [o.to_dict() for o in evaluate_batch(_WORKER["cfg"], _WORKER["method"], specs)]
+
+
+def _check_config(path: Path, resolved: dict) -> None:
+    if not path.exists():
+        return
+    saved = json.loads(path.read_text()).get("resolved")
+    if saved != json.loads(json.dumps(resolved)):
+        raise ValueError(f"{path}: this folder holds a run of {saved and saved.get('method_name')!r} with other settings "
+                         f"than this one ({resolved['method_name']!r}); use another --out, or the same settings to resume")
+
+
+def _batches(cfg: EvalConfig, done: set[str]) -> list:
+    specs = specs_of(cfg)
+    cut = [specs[i : i + cfg.batch] for i in range(0, len(specs), cfg.batch)]
+    return [todo for todo in ([s for s in chunk if s.key not in done] for chunk in cut) if todo]
+
+
+def run(cfg: EvalConfig) -> dict:
+    """Run (or resume) the benchmark of ``cfg`` and write every output; returns ``metrics.json``."""
+    from tqdm import tqdm
+
+    from .predictions import append_outcomes, read_outcomes, write_json_atomic
+    from .report import write_run_report
+
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_config(out / "config.json", cfg.resolved())
+    write_json_atomic(out / "config.json", {"resolved": cfg.resolved(), "run": {"workers": cfg.workers, "batch": cfg.batch,
+                                                                                "episodes": cfg.episodes}})
+    predictions = out / "predictions.jsonl"
+    keys = [s.key for s in specs_of(cfg)]
+    done = {o.key for o in read_outcomes(predictions)} & set(keys)
+    batches = _batches(cfg, done)
+    todo = sum(len(b) for b in batches)
+    bar = tqdm(total=len(keys), initial=len(done), desc=f"eval {cfg.method.name}", unit="ep", disable=not cfg.progress)
+    tic = time.perf_counter()
+    if batches and cfg.workers == 1:
+        from .methods import create_method
+
+        method = create_method(cfg.method, cfg.settings)
+        try:
+            for batch in batches:
+                outcomes = evaluate_batch(cfg, method, batch)
+                append_outcomes(predictions, outcomes)
+                bar.update(len(outcomes))
+        finally:
+            method.close()
+    elif batches:
+        import multiprocessing
+
+        with multiprocessing.get_context("spawn").Pool(cfg.workers, _init_worker, (cfg,)) as pool:
+            for rows in pool.imap(_worker_batch, batches):
+                append_outcomes(predictions, [EpisodeOutcome.from_dict(r) for r in rows])
+                bar.update(len(rows))
+    bar.close()
+    seconds = time.perf_counter() - tic
+    if todo:
+        write_json_atomic(out / "timing.json", {"episodes": todo, "seconds": seconds, "episodes_per_s": todo / seconds,
+                                                "workers": cfg.workers, "batch": cfg.batch})
+    by_key: dict[str, EpisodeOutcome] = {}
+    for outcome in read_outcomes(predictions):
+        by_key.setdefault(outcome.key, outcome)
+    outcomes = [by_key[k] for k in keys if k in by_key]
+    return write_run_report(out, cfg.method.name, outcomes, cfg.resolved())
