@@ -31,8 +31,8 @@ class TinyConfig:
     thinking: bool = False
     text_hidden: int = 64
     text_layers: int = 2
-    text_heads: int = 4
-    text_kv_heads: int = 2
+    text_heads: int = 2  # head size 32: the smallest vLLM's CPU attention accepts
+    text_kv_heads: int = 1
     text_intermediate: int = 128
     vision_hidden: int = 64
     vision_layers: int = 2

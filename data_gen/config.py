@@ -92,6 +92,14 @@ class GenConfig:
             raise ValueError(f"--shard i/n needs 0 <= i < n, got {i}/{n}")
         if self.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {self.workers}")
+        from unilm_nav.eval.splits import RESERVED_BASE_SEEDS
+
+        if self.dataset.seed in RESERVED_BASE_SEEDS.values():
+            split = next(k for k, v in RESERVED_BASE_SEEDS.items() if v == self.dataset.seed)
+            raise ValueError(
+                f"--seed {self.dataset.seed} is reserved for the {split!r} benchmark split; training data must "
+                f"come from other scenes (reserved: {sorted(RESERVED_BASE_SEEDS.values())})"
+            )
 
 
 def check_same(saved: dict, current: DatasetConfig, path: str) -> None:

@@ -21,8 +21,11 @@ from .conventions import CoordinateConvention, from_pixels, model_extent, to_pix
 from .coordinate_extraction import extract_items
 from .errors import AnswerRejected
 
-# Constrained answers bound the label so a weak model cannot spend its token budget inside it.
+# Constrained answers bound the label so a weak model cannot spend its token budget inside it, and
+# keep it to printable characters: xgrammar's bounded-length string rule admits control characters
+# (seen: a backspace) that strict JSON readers reject.
 MAX_LABEL_LENGTH = 32
+LABEL_PATTERN = r"^[A-Za-z0-9 ,.'/_()+&:-]{0,%d}$" % MAX_LABEL_LENGTH
 from .types import GroundingAnswer, ImageGeometry, PixelBox, PixelPoint
 
 Numbers = Sequence[float]
@@ -121,7 +124,7 @@ class JsonListGroundingFormat(GroundingFormat):
         point = {"type": "array", "items": coordinate, "minItems": 2, "maxItems": 2}
         entry = {
             "type": "object",
-            "properties": {"point_2d": point, "label": {"type": "string", "maxLength": MAX_LABEL_LENGTH}},
+            "properties": {"point_2d": point, "label": {"type": "string", "pattern": LABEL_PATTERN}},
             "required": ["point_2d", "label"],
             "additionalProperties": False,
         }

@@ -199,3 +199,11 @@ def test_preview_writes_a_contact_sheet(tmp_path):
     run(GenConfig(_dataset(scenes=1), str(tmp_path / "p"), preview=True, preview_scenes=1, progress=False))
     image = np.asarray(Image.open(tmp_path / "p" / "preview.png"))
     assert image.ndim == 3 and image.shape[0] > 20 and image.std() > 10
+
+
+def test_gen_refuses_the_benchmark_seeds(tmp_path):
+    from unilm_nav.data_gen.config import DatasetConfig, GenConfig
+    from unilm_nav.eval.splits import RESERVED_BASE_SEEDS
+
+    with pytest.raises(ValueError, match="reserved for the 'test' benchmark split"):
+        GenConfig(dataset=DatasetConfig(scenes=1, seed=RESERVED_BASE_SEEDS["test"]), out=str(tmp_path))

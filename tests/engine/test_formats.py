@@ -322,7 +322,7 @@ ALLOWED_SCHEMA_KEYS = {
     "items",
     "minItems",
     "maxItems",
-    "maxLength",
+    "pattern",
     "minimum",
     "maximum",
     "enum",

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from unilm_nav.engine.backends import BackendConfig, create_backend
+from unilm_nav.engine.formats import get_format
 from unilm_nav.engine.types import Grammar, ImageSize, Request, SamplingParams
 
 
@@ -86,25 +87,8 @@ def test_sampling_is_seeded(qwen3_backend):
     assert first.token_ids == again.token_ids
 
 
-POINT_SCHEMA = {
-    "type": "array",
-    "minItems": 1,
-    "maxItems": 1,
-    "items": {
-        "type": "object",
-        "properties": {
-            "point_2d": {
-                "type": "array",
-                "items": {"type": "integer", "minimum": 0, "maximum": 1000},
-                "minItems": 2,
-                "maxItems": 2,
-            },
-            "label": {"type": "string", "maxLength": 12},
-        },
-        "required": ["point_2d", "label"],
-        "additionalProperties": False,
-    },
-}
+# The engine's own qwen3-vl answer constraint (bounded integers, a printable bounded label).
+POINT_SCHEMA = get_format("qwen3-vl").grammar().value
 
 
 def _check_point_answer(text: str) -> None:
