@@ -10,12 +10,12 @@ the grammar.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Sequence
 
-from ..images import PixelBudget, prepare_image
+from ..images import PixelBudget
 from ..types import Generation, Request, SamplingParams
 from .base import Backend, BackendConfig, BackendError
+from .prompting import EncodedRequest, encode_request, pixel_budget, stop_token_ids
 
 THINK_CLOSE = "</think>"
 MODEL_CLASSES = {
@@ -38,23 +38,12 @@ def pick_device_and_dtype(device: str, dtype: str):
     return device, getattr(torch, dtype)
 
 
-@dataclass(frozen=True)
-class _Encoded:
-    """A request rendered to prompt text, with its prepared images."""
-
-    prompt: str
-    images: tuple
-    original_sizes: tuple
-    resized_sizes: tuple
-
-
 class TransformersBackend(Backend):
     name = "transformers"
 
     def __init__(self, config: BackendConfig, grammar: str | None = None):
         import transformers
         from transformers import AutoProcessor
-
         from unilm_nav.checkpoints.resolve import resolve_checkpoint
 
         self.config = config
@@ -96,21 +85,10 @@ class TransformersBackend(Backend):
         return self.checkpoint.thinking
 
     def _pixel_budget(self) -> PixelBudget:
-        entry = self.checkpoint.entry
-        size = getattr(self.processor.image_processor, "size", {}) or {}
-        min_pixels = self.config.min_pixels or (entry.min_pixels if entry else None) or size.get("shortest_edge")
-        max_pixels = self.config.max_pixels or (entry.max_pixels if entry else None) or size.get("longest_edge")
-        return PixelBudget(int(min_pixels), int(max_pixels))
+        return pixel_budget(self.checkpoint, self.config, self.processor)
 
     def _stop_token_ids(self) -> list[int]:
-        ids = self.model.generation_config.eos_token_id
-        ids = [ids] if isinstance(ids, int) else list(ids or [])
-        im_end = self.tokenizer.convert_tokens_to_ids("<|im_end|>")
-        if im_end is not None and im_end not in ids:
-            ids.insert(0, im_end)
-        if not ids:
-            raise BackendError(f"{self.checkpoint.path}: no end-of-sequence token id (generation_config.json)")
-        return ids
+        return stop_token_ids(self.tokenizer, self.model.generation_config.eos_token_id, str(self.checkpoint.path))
 
     @property
     def grammar_compiler(self):
@@ -122,18 +100,8 @@ class TransformersBackend(Backend):
         return self._grammar_compiler
 
     # -- prompt rendering ---------------------------------------------------------------------
-    def encode(self, request: Request) -> _Encoded:
-        prepared = [prepare_image(image, self.checkpoint.arch, self.budget) for image in request.images]
-        content = [{"type": "image"} for _ in prepared] + [{"type": "text", "text": request.text}]
-        messages = [{"role": "system", "content": request.system}] if request.system else []
-        messages.append({"role": "user", "content": content})
-        prompt = self.processor.apply_chat_template(messages, tokenize=False, add_generation_prompt=True)
-        return _Encoded(
-            prompt=prompt,
-            images=tuple(p.image for p in prepared),
-            original_sizes=tuple(p.original for p in prepared),
-            resized_sizes=tuple(p.resized for p in prepared),
-        )
+    def encode(self, request: Request) -> EncodedRequest:
+        return encode_request(self.processor, self.checkpoint.arch, self.budget, request)
 
     def model_inputs(self, prompts: Sequence[str], images: Sequence):
         """Tokenize a batch (left padded) with its images, without a second resize."""

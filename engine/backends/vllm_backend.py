@@ -22,25 +22,15 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
-from ..images import PixelBudget, prepare_image
+from ..images import PixelBudget
 from ..types import Generation, Request
 from .base import Backend, BackendConfig, BackendError
+from .prompting import EncodedRequest, encode_request, pixel_budget, stop_token_ids
 from .vllm_options import backend_options, check_llm_kwargs, default_llm_kwargs
 
 THINK_CLOSE = "</think>"
-
-
-@dataclass(frozen=True)
-class _Encoded:
-    """A request rendered to prompt text, with its prepared images and their sizes."""
-
-    prompt: str
-    images: tuple
-    original_sizes: tuple
-    resized_sizes: tuple
 
 
 class VLLMBackend(Backend):
@@ -101,16 +91,8 @@ class VLLMBackend(Backend):
         return self.checkpoint.thinking
 
     def _pixel_budget(self) -> PixelBudget:
-        """The transformers backend's rule: config, then registry entry, then the processor's size."""
-        entry = self.checkpoint.entry
-        size = getattr(self.processor.image_processor, "size", {}) or {}
-        min_pixels = (
-            self.config.min_pixels or (entry.min_pixels if entry else None) or size.get("shortest_edge")
-        )
-        max_pixels = (
-            self.config.max_pixels or (entry.max_pixels if entry else None) or size.get("longest_edge")
-        )
-        return PixelBudget(int(min_pixels), int(max_pixels))
+        """The transformers backend's rule (``prompting.pixel_budget``)."""
+        return pixel_budget(self.checkpoint, self.config, self.processor)
 
     def _stop_token_ids(self, path: str) -> list[int]:
         """``<|im_end|>`` first, then generation_config.json's end-of-sequence ids (as transformers)."""
@@ -120,13 +102,7 @@ class VLLMBackend(Backend):
             ids = GenerationConfig.from_pretrained(path, local_files_only=True).eos_token_id
         except OSError:
             ids = json.loads((Path(path) / "config.json").read_text()).get("eos_token_id")
-        ids = [ids] if isinstance(ids, int) else list(ids or [])
-        im_end = self.tokenizer.convert_tokens_to_ids("<|im_end|>")
-        if im_end is not None and im_end not in ids:
-            ids.insert(0, im_end)
-        if not ids:
-            raise BackendError(f"{path}: no end-of-sequence token id (generation_config.json)")
-        return ids
+        return stop_token_ids(self.tokenizer, ids, path)
 
     def _lora_kwargs(self, adapter: str) -> dict:
         from vllm.lora.request import LoRARequest
@@ -157,18 +133,8 @@ class VLLMBackend(Backend):
         return self._checker
 
     # -- prompt rendering (as TransformersBackend.encode) ----------------------------------------
-    def encode(self, request: Request) -> _Encoded:
-        prepared = [prepare_image(image, self.checkpoint.arch, self.budget) for image in request.images]
-        content = [{"type": "image"} for _ in prepared] + [{"type": "text", "text": request.text}]
-        messages = [{"role": "system", "content": request.system}] if request.system else []
-        messages.append({"role": "user", "content": content})
-        prompt = self.processor.apply_chat_template(messages, tokenize=False, add_generation_prompt=True)
-        return _Encoded(
-            prompt,
-            tuple(p.image for p in prepared),
-            tuple(p.original for p in prepared),
-            tuple(p.resized for p in prepared),
-        )
+    def encode(self, request: Request) -> EncodedRequest:
+        return encode_request(self.processor, self.checkpoint.arch, self.budget, request)
 
     def _prompt(self, text: str, images: tuple) -> dict:
         return {"prompt": text, "multi_modal_data": {"image": list(images)}} if images else {"prompt": text}
