@@ -32,8 +32,9 @@ class EngineBenchConfig:
     out: str | None = None
 
 
-def _workload(cfg: EngineBenchConfig):
-    """Mixed requests: text-only, one image, and K=5 images, as the pipeline's stages send."""
+def workload(cfg):
+    """Mixed requests: text-only, one image, and K=5 images, as the pipeline's stages send; free and
+    constrained. ``cfg`` needs ``seed``, ``requests``, ``max_new_tokens``, ``image_width``/``image_height``."""
     import numpy as np
 
     from .types import Grammar, Request, SamplingParams
@@ -104,7 +105,7 @@ def run(cfg: EngineBenchConfig) -> dict:
 
             model = str(make_tiny_checkpoint(f"{tmp}/tiny", TinyConfig(arch="qwen3_vl", seed=cfg.seed)))
         backend = create_backend("transformers", BackendConfig(model=model, max_batch_size=cfg.batch_size))
-        requests, constrained = _workload(cfg)
+        requests, constrained = workload(cfg)
         backend.generate(requests[:3])  # warm-up: first-call allocations and kernel selection
 
         backend.generate(constrained[:3])  # compile the grammar outside the timed region

@@ -39,32 +39,10 @@ class VLLMBenchConfig:
 
 
 def workload(cfg: VLLMBenchConfig):
-    """Free and constrained requests: every third has no image, one image, or five images."""
-    import numpy as np
+    """The engine benchmark's requests (``engine.bench.workload``), so both benchmarks measure the same."""
+    from ..bench import workload as engine_workload
 
-    from ..types import Grammar, Request, SamplingParams
-
-    rng = np.random.default_rng(cfg.seed)
-    sampling = SamplingParams(max_new_tokens=cfg.max_new_tokens)
-    # Qwen3-VL's one-point answer without a label (engine.bench's schema), so a random model's
-    # answer closes within max_new_tokens and "valid JSON" measures the constraint, not the budget.
-    coordinate = {"type": "integer", "minimum": 0, "maximum": 1000}
-    point_2d = {"type": "array", "items": coordinate, "minItems": 2, "maxItems": 2}
-    item = {
-        "type": "object",
-        "properties": {"point_2d": point_2d},
-        "required": ["point_2d"],
-        "additionalProperties": False,
-    }
-    point = Grammar("json_schema", {"type": "array", "minItems": 1, "maxItems": 1, "items": item})
-    free, constrained = [], []
-    for i in range(cfg.requests):
-        shape = (cfg.image_height, cfg.image_width, 3)
-        images = tuple(rng.integers(0, 256, shape, dtype=np.uint8) for _ in range((0, 1, 5)[i % 3]))
-        text = f"Request {i}: point to the cup on the table."
-        free.append(Request(text=text, images=images, sampling=sampling))
-        constrained.append(Request(text=text, images=images, sampling=sampling, grammar=point))
-    return free, constrained
+    return engine_workload(cfg)
 
 
 def _best_of(repeats: int, function, *args):
