@@ -125,6 +125,15 @@ def _prepare(accelerator, model, cfg: TuneConfig):
     return model, accelerator.prepare(adamw(model.parameters()))
 
 
+def _on_cpu(device: str) -> bool:
+    """Whether to tell accelerate ``cpu=True``: asked for, or "auto" without CUDA. accelerate only sets
+    up multi-process CPU training (gloo, under ``accelerate launch`` / ``torchrun``) with ``cpu=True``;
+    without it each process silently trains alone."""
+    import torch
+
+    return device == "cpu" or (device == "auto" and not torch.cuda.is_available())
+
+
 def run(cfg: TuneConfig) -> TuneResult:
     """Tune ``cfg.model`` on ``cfg.data_dir`` into ``cfg.out``; resumes from the latest checkpoint."""
     try:
@@ -161,7 +170,7 @@ def _run(cfg: TuneConfig) -> TuneResult:
     # A vision LoRA / merger gets no gradient from a text-only batch; DDP must then look for unused ones.
     unused = DistributedDataParallelKwargs(find_unused_parameters=cfg.adapter.tune_vision or cfg.adapter.tune_merger)
     accelerator = Accelerator(mixed_precision="bf16" if loop.precision == "bf16" else "no",
-                              gradient_accumulation_steps=loop.grad_accum, cpu=loop.device == "cpu",
+                              gradient_accumulation_steps=loop.grad_accum, cpu=_on_cpu(loop.device),
                               kwargs_handlers=[unused])
     set_seed(loop.seed)
     checkpoint = resolve_checkpoint(cfg.model)
