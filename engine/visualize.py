@@ -54,7 +54,8 @@ def draw_result(episode: Episode, result: PipelineResult, path: str | Path, note
         corners = np.array([[half_l, half_w], [-half_l, half_w], [-half_l, -half_w], [half_l, -half_w], [half_l, half_w]])
         world = corners @ np.array([[c, s], [-s, c]]) + [x, y]
         ax.plot(world[:, 0], world[:, 1], "b-", label="goal footprint")
-        _arrow(ax, x, y, theta, "blue", "goal heading")
+        _arrow(ax, x, y, theta, "blue", "goal heading (base forward)")
+        _arrow(ax, x, y, theta + robot.arm.mount_angle, "orange", "arm direction", length=robot.arm.max_reach)
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
