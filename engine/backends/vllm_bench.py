@@ -17,8 +17,6 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 
-# vLLM's CPU attention needs a head size of 32 or more: the tiny model for this benchmark has 2 heads.
-VLLM_TINY_FIELDS = {"text_heads": 2, "text_kv_heads": 1}
 
 
 @dataclass(frozen=True)
@@ -104,7 +102,7 @@ def run(cfg: VLLMBenchConfig) -> dict:
         if not model:
             from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 
-            tiny = TinyConfig(arch="qwen3_vl", seed=cfg.seed, **VLLM_TINY_FIELDS)
+            tiny = TinyConfig(arch="qwen3_vl", seed=cfg.seed)
             model = str(make_tiny_checkpoint(f"{tmp}/tiny", tiny))
         hf, hf_outputs = measure("transformers", model, cfg)
         vllm, vllm_outputs = measure("vllm", model, cfg)

@@ -1,23 +1,19 @@
 """Fixtures for the vLLM parity tests: tiny checkpoints vLLM's CPU kernels accept, LoRA adapters, and
 one vLLM engine alive at a time (each reserves a share of RAM and two CPU processes).
 
-Why these tiny sizes: vLLM's CPU attention supports head sizes 32, 64, 80, ... only; the default
-``TinyConfig`` has a text head size of 16 (hidden 64 / 4 heads), so these checkpoints use 2 query
-heads and 1 key/value head (head size 32), same hidden size and parameter count otherwise.
+vLLM's CPU attention supports head sizes 32, 64, 80, ... only; the default ``TinyConfig`` (hidden 64,
+2 query heads, 1 key/value head) has head size 32, so these are plain default tiny checkpoints.
 """
 
 from __future__ import annotations
 
 import pytest
 
-VLLM_TINY_FIELDS = {"text_heads": 2, "text_kv_heads": 1}
-
-
 def _tiny(tmp_path_factory, name: str, **fields) -> str:
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 
     path = tmp_path_factory.mktemp("vllm_tiny") / name
-    return str(make_tiny_checkpoint(path, TinyConfig(**VLLM_TINY_FIELDS, **fields)))
+    return str(make_tiny_checkpoint(path, TinyConfig(**fields)))
 
 
 @pytest.fixture(scope="session")
