@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,7 +64,7 @@ def run_make_tiny(cfg: MakeTinyConfig) -> Path:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("checkpoints", help="list the model registry; build tiny checkpoints")
+    parser = subparsers.add_parser("checkpoints", help="list the model registry; build tiny checkpoints and the default model")
     sub = parser.add_subparsers(dest="checkpoints_command", required=True)
     listing = sub.add_parser("list", help="registry entries and which are present locally")
     listing.add_argument("--paths", action="store_true", help="print where each local checkpoint is")
@@ -76,3 +77,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tiny.set_defaults(
         handler=lambda a: run_make_tiny(MakeTinyConfig(arch=a.arch, out=a.out, seed=a.seed, thinking=a.thinking))
     )
+    build = sub.add_parser("build-default", help="rebuild the embedded default model (its recipe, seeded)")
+    build.add_argument("--work", default="runs/default-model", help="folder for data, runs and models (resumes)")
+    build.add_argument("--base-steps", type=int, default=900)
+    build.add_argument("--tune-steps", type=int, default=300)
+    build.add_argument("--workers", type=int, default=2, help="data generation worker processes")
+    build.add_argument("--seed", type=int, default=0)
+    build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
+    build.set_defaults(handler=_build_default)
+
+
+def _build_default(args: argparse.Namespace) -> int:
+    from .default_model import RecipeConfig, run
+
+    report = run(RecipeConfig(work=args.work, base_steps=args.base_steps, tune_steps=args.tune_steps,
+                              workers=args.workers, seed=args.seed, install=args.install))
+    print(json.dumps(report["timings_s"]))
+    return 0

@@ -9,6 +9,7 @@ never on the entry name or path.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from unilm_nav.engine.types import SamplingParams
 
@@ -31,6 +32,11 @@ class ModelEntry:
     min_pixels: int = 64 * 32 * 32
     max_pixels: int = 1280 * 32 * 32
     notes: str = ""
+    embedded: str = ""  # a folder shipped inside this package (``checkpoints/<embedded>``), not downloaded
+
+
+EMBEDDED_ROOT = Path(__file__).resolve().parent
+DEFAULT_MODEL = "unilm-nav-tiny"  # the embedded default backend (see checkpoints/unilm-nav-tiny/README.md)
 
 
 # Qwen3-VL model cards: Instruct top_p 0.8, top_k 20, temperature 0.7; Thinking top_p 0.95, top_k 20,
@@ -90,6 +96,13 @@ MODELS: dict[str, ModelEntry] = {
                    sampling=_INSTRUCT, notes="Qwen3-VL backbone; [(x, y)] tuples in 0-1000.", **_Q3_PIXELS),
         ModelEntry("qwen2.5-vl-3b-instruct", "Qwen/Qwen2.5-VL-3B-Instruct", "qwen2_5_vl", "qwen2.5-vl",
                    params_b=3.8, sampling=_QWEN25, **_Q25_PIXELS),
+        # Our own: a small Qwen3-VL-architecture model trained from scratch with this kit
+        # (checkpoints/default_model.py); the base, and the base + LoRA adapter merged (the default).
+        *[ModelEntry(name, f"unilm-nav/{name}", "qwen3_vl", "qwen3-vl", params_b=0.003,
+                     sampling=SamplingParams(max_new_tokens=96), min_pixels=32 * 32 * 4, max_pixels=224 * 320,
+                     notes=note, embedded=name)
+          for name, note in ((DEFAULT_MODEL, "Embedded default (base + LoRA on more scenes, merged); a demo model."),
+                             (f"{DEFAULT_MODEL}-base", "The embedded default before its LoRA step."))],
         ModelEntry("qwen2.5-vl-7b-instruct", "Qwen/Qwen2.5-VL-7B-Instruct", "qwen2_5_vl", "qwen2.5-vl",
                    params_b=8.3, sampling=_QWEN25, **_Q25_PIXELS),
     ]

@@ -12,7 +12,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from .registry import DEFAULT_GRAMMAR_BY_ARCH, MODELS, ModelEntry, entry_by_hf_id
+from .registry import DEFAULT_GRAMMAR_BY_ARCH, EMBEDDED_ROOT, MODELS, ModelEntry, entry_by_hf_id
 
 METADATA_FILE = "unilm_nav.json"
 SUPPORTED_ARCHES = ("qwen3_vl", "qwen3_vl_moe", "qwen2_5_vl")
@@ -49,6 +49,12 @@ def _hf_cache_snapshot(hf_id: str) -> Path | None:
 
 
 def _where_to_put(spec: str, entry: ModelEntry | None) -> str:
+    if entry is not None and entry.embedded:
+        embedded = EMBEDDED_ROOT / entry.embedded
+        if (embedded / "config.json").exists():
+            return embedded, entry
+        raise CheckpointError(f"{spec!r} is the embedded default model, but {embedded} holds no checkpoint: "
+                              "reinstall the package, or rebuild it with the recipe in its model card")
     hf_id = entry.hf_id if entry else spec
     base = _model_dir_env() or Path("~/models")
     return (
@@ -74,6 +80,12 @@ def locate(spec: str) -> tuple[Path, ModelEntry | None]:
             f"{spec!r} is neither a directory, a registry name nor a Hugging Face id.{hint} "
             f"Registry names: {', '.join(sorted(MODELS))}"
         )
+    if entry is not None and entry.embedded:
+        embedded = EMBEDDED_ROOT / entry.embedded
+        if (embedded / "config.json").exists():
+            return embedded, entry
+        raise CheckpointError(f"{spec!r} is the embedded default model, but {embedded} holds no checkpoint: "
+                              "reinstall the package, or rebuild it with the recipe in its model card")
     hf_id = entry.hf_id if entry else spec
     base = _model_dir_env()
     if base is not None:

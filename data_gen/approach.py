@@ -113,8 +113,11 @@ def _pick_targets(info) -> list[Target]:
     return targets
 
 
-def _held_object(info, rng: np.random.Generator) -> tuple[str, float, float]:
-    """Words, bounding radius and half height (m) of an object the robot holds, not in the scene."""
+def draw_held_object(info, rng: np.random.Generator):
+    """``(kind, colour, shape)`` of an object the robot holds, of a colour and category not in the scene.
+
+    Public because executing a place (``eval.held_object``) rebuilds the very object the episode drew:
+    it replays this function on the same generator stream instead of mirroring its draws."""
     from .scenes import get_family
     from .scenes.catalog import objects_for
 
@@ -123,11 +126,15 @@ def _held_object(info, rng: np.random.Generator) -> tuple[str, float, float]:
     for _ in range(20):
         kind = kinds[int(rng.integers(len(kinds)))]
         colour = str(rng.choice(kind.colours))
-        words = object_words(colour, kind.category)
-        if words not in present:
-            shape = kind.build(rng, colour)
-            return words, float(shape.radius_xy), float(shape.half_extents[2])
+        if object_words(colour, kind.category) not in present:
+            return kind, colour, kind.build(rng, colour)
     raise LabelError("no_held_object", "every sampled object is already in the scene")
+
+
+def _held_object(info, rng: np.random.Generator) -> tuple[str, float, float]:
+    """Words, bounding radius and half height (m) of an object the robot holds, not in the scene."""
+    kind, colour, shape = draw_held_object(info, rng)
+    return object_words(colour, kind.category), float(shape.radius_xy), float(shape.half_extents[2])
 
 
 def _place_targets(

@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "unilm_nav.engine.run_command",
     "unilm_nav.data_gen.cli",
     "unilm_nav.eval.cli",
+    "unilm_nav.eval.demo",
     "unilm_nav.finetune.cli",
 )
 

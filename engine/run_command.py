@@ -61,7 +61,10 @@ def run(cfg: RunConfig):
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("run", help="run the pipeline on one episode folder")
     parser.add_argument("episode_dir")
-    parser.add_argument("--model", default="", help="registry name, Hugging Face id (local cache) or directory")
+    from unilm_nav.checkpoints.registry import DEFAULT_MODEL
+
+    parser.add_argument("--model", default=DEFAULT_MODEL,
+                        help=f"registry name, Hugging Face id (local cache) or directory (default: the embedded {DEFAULT_MODEL})")
     parser.add_argument("--backend", default="transformers", choices=["transformers", "replay", "vllm"])
     parser.add_argument("--answers", help="recorded answers (replay backend)")
     parser.add_argument("--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection")

@@ -5,8 +5,8 @@ colour that are not in the scene, and keeps only its words, bounding radius and 
 body itself never exists, since rendering the views does not need it. Executing the place does: the
 released object must fall and rest under MuJoCo physics. So this module
 
-1. replays the episode generator's draw of that object (same ``np.random.Generator`` stream, same
-   catalog) to get its exact ``Shape``, and checks that the replay gives the words, radius and half
+1. replays the episode generator's draw of that object (``data_gen.approach.draw_held_object`` on the
+   same ``np.random.Generator`` stream) to get its exact ``Shape``, and checks that the replay gives the words, radius and half
    height the episode recorded, raising if ``data_gen`` changed how it draws (never a guessed shape);
 2. adds it to a copy of the scene's ``MjSpec`` as a free body with the scene builder's parts,
    density and friction, parked outside the room, re-compiles, and copies the settled state of every
@@ -37,25 +37,12 @@ def replay_held_object(info, rng: np.random.Generator, receptacle: str):
 
     ``rng`` must be the episode's generator *before* ``plan_approach`` consumed it: the generator
     draws one held object per receptacle, in ``info.receptacles`` order, first thing
-    (``approach._place_targets``); this mirrors ``approach._held_object`` draw for draw.
+    (``approach._place_targets``), each with ``approach.draw_held_object``, which this replays.
     """
-    from unilm_nav.data_gen.approach import object_words
-    from unilm_nav.data_gen.labels.errors import LabelError
-    from unilm_nav.data_gen.scenes import get_family
-    from unilm_nav.data_gen.scenes.catalog import objects_for
+    from unilm_nav.data_gen.approach import draw_held_object
 
-    kinds = objects_for(get_family(info.family).rooms)
-    present = {object_words(e.colour, e.category) for e in info.objects + info.anchors}
     for entity in info.receptacles:
-        drawn = None
-        for _ in range(20):
-            kind = kinds[int(rng.integers(len(kinds)))]
-            colour = str(rng.choice(kind.colours))
-            if object_words(colour, kind.category) not in present:
-                drawn = (kind, colour, kind.build(rng, colour))
-                break
-        if drawn is None:
-            raise LabelError("no_held_object", "every sampled object is already in the scene")
+        drawn = draw_held_object(info, rng)
         if entity.name == receptacle:
             return drawn
     raise KeyError(f"replay_held_object: {receptacle!r} is not a receptacle of scene {info.family}/{info.index}")
@@ -72,14 +59,14 @@ def check_replay(target, kind, colour, shape) -> None:
             f"eval.held_object: replaying the held object gave {words!r} (radius {shape.radius_xy:.4f} m, half height "
             f"{shape.half_extents[2]:.4f} m) but the episode holds {target.object_words!r} (radius "
             f"{target.held_radius:.4f} m, half height {target.object_half_height:.4f} m): data_gen.approach."
-            "_held_object changed how it draws; update replay_held_object to match"
+            "_place_targets changed how it draws the held objects; update replay_held_object to match"
         )
 
 
 def add_free_object(scene, name: str, kind, colour: str, shape, position=None):
     """A new ``Scene``: ``scene`` plus a free body ``name`` of ``shape`` at ``position`` (default parked)."""
     import mujoco
-    from unilm_nav.data_gen.scenes.builder import GROUP_MOVABLE, _add_parts
+    from unilm_nav.data_gen.scenes.builder import GROUP_MOVABLE, add_parts
     from unilm_nav.data_gen.scenes.types import Entity, Rect2D, Scene
 
     info = scene.info
@@ -87,7 +74,7 @@ def add_free_object(scene, name: str, kind, colour: str, shape, position=None):
     spec = scene.spec.copy()
     body = spec.worldbody.add_body(name=name, pos=list(position), quat=[1.0, 0.0, 0.0, 0.0])
     body.add_freejoint(name=f"{name}/free")
-    geom_names = _add_parts(body, name, shape.parts, GROUP_MOVABLE, kind.density, kind.rolls)
+    geom_names = add_parts(body, name, shape.parts, GROUP_MOVABLE, kind.density, kind.rolls)
     model = spec.compile()
     data = mujoco.MjData(model)
     old = scene.model

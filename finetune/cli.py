@@ -38,6 +38,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict:
         "data.stage_weights": tuple(args.stage_weight) if args.stage_weight else None,
         "data.max_records": args.max_records, "data.num_workers": args.num_workers,
         "data.train_split": args.train_split, "data.val_split": args.val_split,
+        "pointer.weight": args.pointer_weight,
     }
 
 
@@ -116,6 +117,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--train-split", help="split to train on (default train)")
     tune.add_argument("--val-split", help="split to evaluate on (default val; a missing split skips evaluation)")
     tune.add_argument("--num-workers", type=int)
+    tune.add_argument("--pointer-weight", type=float,
+                      help="weight of the pointer-attention loss (finetune/pointer.py; 0 = off)")
     tune.add_argument("--no-progress", action="store_true")
     tune.set_defaults(handler=_run_tune)
     actions = tune.add_subparsers(dest="tune_action", metavar="merge")

@@ -16,6 +16,8 @@ from typing import Any
 
 from unilm_nav.data_gen.records import RECORD_STAGES
 
+from .pointer import PointerConfig
+
 LORA_MODULES = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 VISION_LORA_MODULES = ("qkv", "proj", "linear_fc1", "linear_fc2", "gate_proj", "up_proj", "down_proj")
 METHODS = ("lora", "full")
@@ -109,8 +111,10 @@ class LoopConfig:
 
     ``max_steps`` (optimizer steps) wins over ``epochs``. ``stop_after_steps`` ends the run early
     with a checkpoint while keeping the schedule of the full run: a planned preemption, continued by
-    ``resume``. ``eval_every``/``save_every`` of 0 mean "at the end only". ``point_tolerance_px`` is
-    the radius within which a predicted affordance pixel counts as a hit.
+    ``resume``. ``eval_every``/``save_every`` of 0 mean "at the end only". ``eval_records`` val
+    records are answered by generation; the eval loss uses the first ``eval_loss_records`` (all when
+    ``None``). ``point_tolerance_px`` is the radius within which a predicted affordance pixel counts
+    as a hit.
     """
 
     batch_size: int = 4
@@ -124,6 +128,7 @@ class LoopConfig:
     device: str = "auto"
     eval_every: int = 0
     eval_records: int = 32
+    eval_loss_records: int | None = None
     eval_max_new_tokens: int = 64
     point_tolerance_px: float = 10.0
     pose_tolerance_m: float = 0.10
@@ -139,12 +144,14 @@ class LoopConfig:
 
 # Fields that may change between a run and its ``--resume`` without changing what is computed.
 RESUMABLE_FIELDS = {"resume", "loop.stop_after_steps", "loop.eval_every", "loop.save_every", "loop.log_every",
-                    "loop.progress", "loop.keep_checkpoints", "loop.eval_records", "data.num_workers", "data.cache"}
+                    "loop.progress", "loop.keep_checkpoints", "loop.eval_records", "loop.eval_loss_records",
+                    "data.num_workers", "data.cache"}
 
 
 @dataclass(frozen=True)
 class TuneConfig:
-    """One tuning run: base model, records, output folder and the four component configs."""
+    """One tuning run: base model, records, output folder and the component configs (``pointer``: the
+auxiliary attention supervision of ``finetune.pointer``, off unless its weight is set)."""
 
     model: str = ""
     data_dir: str = ""
@@ -155,6 +162,7 @@ class TuneConfig:
     adapter: AdapterConfig = field(default_factory=AdapterConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
+    pointer: PointerConfig = field(default_factory=PointerConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -164,7 +172,8 @@ class TuneConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TuneConfig:
-        parts = {"data": DataConfig, "adapter": AdapterConfig, "optim": OptimConfig, "loop": LoopConfig}
+        parts = {"data": DataConfig, "adapter": AdapterConfig, "optim": OptimConfig, "loop": LoopConfig,
+                 "pointer": PointerConfig}
         kwargs = {k: v for k, v in values.items() if k not in parts}
         for name, part in parts.items():
             raw = dict(values.get(name, {}))

@@ -20,17 +20,28 @@ from .samples import label_of, record_text
 PIXEL_KEYS = ("pixel", "affordance_pixel", "point", "uv")
 
 
-def eval_loss(model, batches: Sequence[dict], accelerator) -> float | None:
-    """Token-weighted mean loss over ``batches`` (this process's share), reduced over processes."""
+def eval_loss(model, batches: Sequence[dict], accelerator, shuffle_images: bool = False) -> float | None:
+    """Token-weighted mean loss over ``batches`` (this process's share), reduced over processes.
+
+    ``shuffle_images`` permutes the image patches across the batch (same shapes, scrambled content):
+    a model that uses its images must do worse then; one whose loss does not change ignores them.
+    """
     import torch
+
+    from .pointer import POINTER_KEYS
 
     if not batches:
         return None
     total, tokens = torch.zeros((), device=accelerator.device), torch.zeros((), device=accelerator.device)
     was_training = model.training
     model.eval()
+    generator = torch.Generator().manual_seed(0)
     with torch.no_grad():
         for batch in batches:
+            batch = {k: v for k, v in batch.items() if k not in POINTER_KEYS}
+            if shuffle_images and "pixel_values" in batch:
+                order = torch.randperm(batch["pixel_values"].shape[0], generator=generator)
+                batch["pixel_values"] = batch["pixel_values"][order]
             batch = {k: v.to(accelerator.device) for k, v in batch.items()}
             with accelerator.autocast():
                 loss = model(**batch).loss

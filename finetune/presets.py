@@ -2,8 +2,9 @@
 
 The 4B presets follow the usual LoRA recipe for Qwen-VL grounding: rank 16, alpha 32, lr 1e-4 with
 cosine decay, bf16, gradient checkpointing, an effective batch of 16, vision tower frozen. The tiny
-presets exist for tests and the first-run demo: a random tiny model memorises a handful of answers
-with a high learning rate (full tuning fastest; LoRA needs a high rank on such a small model).
+presets exist for tests: a random tiny model memorises a handful of answers with a high learning rate
+(full tuning fastest; LoRA needs a high rank on such a small model). ``scratch-tiny`` trains a small
+model from random weights, all of it, with pointer supervision: the embedded default's recipe.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import dataclasses
 from typing import Any
 
 from .config import AdapterConfig, DataConfig, LoopConfig, OptimConfig, TuneConfig
+from .pointer import PointerConfig
 
 _LORA_4B = {
     "adapter": AdapterConfig(method="lora", r=16, alpha=32.0, dropout=0.05),
@@ -30,6 +32,28 @@ PRESETS: dict[str, TuneConfig] = {
         adapter=AdapterConfig(method="full"),
         optim=OptimConfig(lr=2e-3, schedule="cosine", warmup_steps=5, max_grad_norm=1.0),
         loop=_TINY_LOOP,
+    ),
+    # From scratch: every weight trains (vision tower and merger too), with pointer supervision so the
+    # image reaches the answer (finetune/pointer.py). The recipe of the embedded default model.
+    "scratch-tiny": TuneConfig(
+        preset="scratch-tiny",
+        adapter=AdapterConfig(method="full", tune_vision=True, tune_merger=True),
+        optim=OptimConfig(lr=1e-3, schedule="cosine", warmup_steps=100, weight_decay=0.01, max_grad_norm=1.0),
+        loop=LoopConfig(batch_size=8, epochs=10.0, precision="fp32", eval_every=1000, eval_records=16,
+                        eval_loss_records=128, save_every=500, log_every=25),
+        pointer=PointerConfig(weight=1.0, layer=-2, head=0),
+        data=DataConfig(cache=False),  # cached pixel values of 2000+ multi-view records: ~9 GB
+    ),
+    # The adapter step of the default model's recipe: LoRA on language and vision blocks of the
+    # scratch-tiny base, the merger in full, pointer supervision kept.
+    "lora-default": TuneConfig(
+        preset="lora-default",
+        adapter=AdapterConfig(method="lora", r=32, alpha=64.0, dropout=0.0, tune_vision=True, tune_merger=True),
+        optim=OptimConfig(lr=1e-3, schedule="cosine", warmup_steps=50, max_grad_norm=1.0),
+        loop=LoopConfig(batch_size=8, epochs=4.0, precision="fp32", eval_every=1000, eval_records=16,
+                        eval_loss_records=128, save_every=500, log_every=25),
+        pointer=PointerConfig(weight=1.0, layer=-2, head=0),
+        data=DataConfig(cache=False),
     ),
     "lora-tiny": TuneConfig(
         preset="lora-tiny",
@@ -68,7 +92,7 @@ def resolve_config(preset: str, overrides: dict[str, Any] | None = None) -> Tune
     for section, values in sections.items():
         part = getattr(config, section, None)
         if not dataclasses.is_dataclass(part):
-            raise KeyError(f"unknown config section {section!r}; sections: data, adapter, optim, loop")
+            raise KeyError(f"unknown config section {section!r}; sections: data, adapter, optim, loop, pointer")
         names = {f.name for f in dataclasses.fields(part)}
         unknown = sorted(set(values) - names)
         if unknown:

@@ -47,11 +47,12 @@ class RunData:
                     yield epoch, index, indices, collate([self.train_samples[i] for i in indices], self.pad_token_id)
             epoch, batches_done = epoch + 1, 0
 
-    def val_batches(self, batch_size: int, rank: int = 0, world_size: int = 1) -> list[dict]:
-        """This process's share of the val records, in fixed order, collated."""
+    def val_batches(self, batch_size: int, rank: int = 0, world_size: int = 1, limit: int | None = None) -> list[dict]:
+        """This process's share of the (first ``limit``) val records, in fixed order, collated."""
         if self.val_samples is None:
             return []
-        indices = list(range(rank, len(self.val_samples), world_size))
+        count = len(self.val_samples) if limit is None else min(limit, len(self.val_samples))
+        indices = list(range(rank, count, world_size))
         return [collate([self.val_samples[i] for i in indices[s : s + batch_size]], self.pad_token_id)
                 for s in range(0, len(indices), batch_size)]
 
@@ -64,10 +65,11 @@ def _raw_rows(dataset):
 
 
 def build_run_data(data_dir: str, data_cfg: DataConfig, loop: LoopConfig, view, rank: int = 0,
-                   world_size: int = 1) -> RunData:
+                   world_size: int = 1, pointer=None) -> RunData:
+    """``pointer`` (a ``PointerConfig``) adds pointer targets to every sample when enabled."""
     train = load_split(data_dir, data_cfg.train_split, data_cfg.max_records)
     val = load_split(data_dir, data_cfg.val_split, required=False)
-    encoder = SampleEncoder(view, max_length=data_cfg.max_length)
+    encoder = SampleEncoder(view, max_length=data_cfg.max_length, pointer=pointer)
     merge = getattr(view.processor.image_processor, "merge_size", 2)
     lengths = [approximate_length(row, view.tokenizer, view.checkpoint.arch, view.budget, merge)
                for row in _raw_rows(train)]

@@ -41,23 +41,25 @@ class RecordText:
     answer: str
     images: tuple
     record_id: str = ""
+    label: dict | None = None
 
 
 def record_text(row: dict[str, Any]) -> RecordText:
     from unilm_nav.data_gen.records import row_images
 
     return RecordText(stage=row["stage"], prompt=row["prompt"], answer=row["answer"], images=row_images(row),
-                      record_id=f"{row.get('episode_id', '?')}/{row['stage']}")
+                      record_id=f"{row.get('episode_id', '?')}/{row['stage']}", label=label_of(row))
 
 
 class SampleEncoder:
     """Builds samples through ``view`` (an ``EngineView``); ``max_length`` caps tokens per sample."""
 
-    def __init__(self, view, max_length: int = 8192):
+    def __init__(self, view, max_length: int = 8192, pointer=None):
         self.view = view
         self.tokenizer = view.tokenizer
         self.max_length = max_length
         self.im_end_id = self.tokenizer.convert_tokens_to_ids(IM_END)
+        self.pointer = pointer if pointer is not None and pointer.enabled else None
 
     def target_text(self, answer: str) -> str:
         """What the model must write after the generation prefix, ending with ``<|im_end|>``."""
@@ -95,7 +97,25 @@ class SampleEncoder:
         if "pixel_values" in inputs:
             sample["pixel_values"] = inputs["pixel_values"].cpu()
             sample["image_grid_thw"] = inputs["image_grid_thw"].cpu()
+        if self.pointer is not None:
+            self._add_pointer_targets(sample, record)
         return sample
+
+    def _add_pointer_targets(self, sample: dict, record: RecordText) -> None:
+        """``pointer_mask`` / ``pointer_queries`` (``finetune.pointer``); empty when the record has none."""
+        import torch
+
+        from .pointer import pointer_targets
+
+        image = record.images[0] if record.images else None
+        size = (int(image.shape[1]), int(image.shape[0])) if image is not None else None
+        merge = getattr(self.view.processor.image_processor, "merge_size", 2)
+        image_token = self.tokenizer.convert_tokens_to_ids("<|image_pad|>")
+        found = pointer_targets(sample, record.stage, record.label or {}, size, self.tokenizer, image_token, merge,
+                                self.pointer.max_queries)
+        mask, queries = found if found else (torch.zeros(len(sample["input_ids"]), dtype=torch.bool),
+                                             torch.zeros(0, dtype=torch.long))
+        sample["pointer_mask"], sample["pointer_queries"] = mask, queries
 
 
 def image_size_from_bytes(image: Any) -> tuple[int, int]:

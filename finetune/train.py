@@ -20,6 +20,7 @@ from pathlib import Path
 
 from .checkpointing import TrainingProgress, install_trainable_only_hooks, latest_checkpoint, save_checkpoint
 from .config import TuneConfig, config_differences
+from .pointer import POINTER_KEYS, pointer_loss
 
 
 class TuneError(RuntimeError):
@@ -68,7 +69,9 @@ def _evaluate(cfg, accelerator, model, data, checkpoint, processor) -> dict:
     from .evaluate import answer_accuracy, eval_loss, merge_counts
 
     rank, world = accelerator.process_index, accelerator.num_processes
-    metrics = {"eval_loss": eval_loss(model, data.val_batches(cfg.loop.batch_size, rank, world), accelerator)}
+    val_batches = data.val_batches(cfg.loop.batch_size, rank, world, cfg.loop.eval_loss_records)
+    metrics = {"eval_loss": eval_loss(model, val_batches, accelerator),
+               "eval_loss_shuffled_images": eval_loss(model, val_batches, accelerator, shuffle_images=True)}
     sharded = accelerator.distributed_type in (DistributedType.FSDP, DistributedType.DEEPSPEED)
     if data.val is not None and cfg.loop.eval_records > 0 and not sharded:
         rows = [data.val[i] for i in range(rank, min(len(data.val), cfg.loop.eval_records), world)]
@@ -125,6 +128,16 @@ def _prepare(accelerator, model, cfg: TuneConfig):
     return model, accelerator.prepare(adamw(model.parameters()))
 
 
+def _pointer_log(losses: list, hits: list) -> dict:
+    """Mean pointer loss and head accuracy since the last log line (nothing when pointer is off)."""
+    out = {}
+    if losses:
+        out["pointer_loss"] = sum(losses) / len(losses)
+    if hits:
+        out["pointer_accuracy"] = sum(hits) / len(hits)
+    return out
+
+
 def _on_cpu(device: str) -> bool:
     """Whether to tell accelerate ``cpu=True``: asked for, or "auto" without CUDA. accelerate only sets
     up multi-process CPU training (gloo, under ``accelerate launch`` / ``torchrun``) with ``cpu=True``;
@@ -176,8 +189,11 @@ def _run(cfg: TuneConfig) -> TuneResult:
     checkpoint = resolve_checkpoint(cfg.model)
     processor = load_processor(checkpoint)
     data = build_run_data(cfg.data_dir, cfg.data, loop, EngineView(checkpoint, processor),
-                          accelerator.process_index, accelerator.num_processes)
-    model = prepare_for_tuning(load_base_model(checkpoint, _base_dtype(cfg)), cfg.adapter, loop.gradient_checkpointing)
+                          accelerator.process_index, accelerator.num_processes, pointer=cfg.pointer)
+    # Pointer supervision reads attention weights, which only eager attention returns.
+    attention = "eager" if cfg.pointer.enabled else "sdpa"
+    model = prepare_for_tuning(load_base_model(checkpoint, _base_dtype(cfg), attention), cfg.adapter,
+                               loop.gradient_checkpointing)
     if cfg.adapter.method == "lora":
         check_language_model_targets(model)
     summary = trainable_summary(model)
@@ -211,6 +227,7 @@ def _run(cfg: TuneConfig) -> TuneResult:
     model.train()
     first_samples = progress.samples_seen  # throughput counts this session only (a resume starts anew)
     micro_losses, started, cpu_started, last_loss = [], time.perf_counter(), time.process_time(), None
+    pointer_losses, pointer_hits = [], []
     real_tokens = padded_tokens = 0  # this session's padding overhead (length grouping keeps it low)
     batches = data.batches(progress.epoch, progress.batches_done, cfg.data.num_workers)
     with torch.enable_grad():  # the engine's backend switches autograd off globally when it loads
@@ -219,9 +236,19 @@ def _run(cfg: TuneConfig) -> TuneResult:
             real_tokens += int(batch["attention_mask"].sum())
             padded_tokens += batch["attention_mask"].numel()
             batch = {k: v.to(accelerator.device) for k, v in batch.items()}
+            targets = {k: batch.pop(k) for k in POINTER_KEYS if k in batch}
             with accelerator.accumulate(model):
-                loss = model(**batch).loss
-                accelerator.backward(loss)
+                output = model(**batch, output_attentions=bool(targets))
+                loss = output.loss
+                objective = loss
+                if targets:
+                    extra, hit = pointer_loss(output.attentions, targets["pointer_mask"], targets["pointer_queries"],
+                                              cfg.pointer)
+                    objective = loss + cfg.pointer.weight * extra
+                    pointer_losses.append(float(extra.detach()))
+                    if hit is not None:
+                        pointer_hits.append(hit)
+                accelerator.backward(objective)
                 if accelerator.sync_gradients and cfg.optim.max_grad_norm:
                     accelerator.clip_grad_norm_(model.parameters(), cfg.optim.max_grad_norm)
                 optimizer.step()
@@ -245,7 +272,9 @@ def _run(cfg: TuneConfig) -> TuneResult:
                 log({"step": progress.step, "loss": last_loss, "lr": lr, "epoch": epoch,
                      "samples_per_s": (progress.samples_seen - first_samples) / max(1e-9, elapsed),
                      "elapsed_s": elapsed, "cpu_s": time.process_time() - cpu_started,
-                     "pad_fraction": 1.0 - real_tokens / max(1, padded_tokens)})
+                     "pad_fraction": 1.0 - real_tokens / max(1, padded_tokens),
+                     **_pointer_log(pointer_losses, pointer_hits)})
+                pointer_losses, pointer_hits = [], []
             done = progress.step >= stop_at
             if (loop.eval_every and progress.step % loop.eval_every == 0) or progress.step >= total_steps:
                 metrics = _evaluate(cfg, accelerator, model, data, checkpoint, processor)

@@ -37,9 +37,11 @@ def _yaw_quat(yaw: float) -> list[float]:
     return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
 
 
-def _add_parts(
+def add_parts(
     body, owner: str, parts: tuple[Part, ...], group: int, density: float, rolls: bool
 ) -> list[str]:
+    """Add ``parts`` as geoms of ``body`` (names ``owner/part``); returns the geom names. Public because
+    the benchmark adds the held object to a built scene with exactly these geoms (``eval.held_object``)."""
     names = []
     for part in parts:
         name = f"{owner}/{part.name}"
@@ -173,9 +175,9 @@ def build_spec(
         body = spec.worldbody.add_body(name=item.name, pos=list(item.position), quat=_yaw_quat(item.yaw))
         if item.role in ("object", "anchor"):
             body.add_freejoint(name=f"{item.name}/free")
-            names = _add_parts(body, item.name, item.shape.parts, GROUP_MOVABLE, item.density, item.rolls)
+            names = add_parts(body, item.name, item.shape.parts, GROUP_MOVABLE, item.density, item.rolls)
         else:
-            names = _add_parts(body, item.name, item.shape.parts, GROUP_FURNITURE, 0.0, False)
+            names = add_parts(body, item.name, item.shape.parts, GROUP_FURNITURE, 0.0, False)
         parts_of[item.name] = (names, item.footprint)
     return spec, parts_of
 

@@ -22,7 +22,11 @@ def test_every_preset_resolves_round_trips_and_targets_the_language_model(name):
     import re
 
     assert re.fullmatch(regex, "model.language_model.layers.3.self_attn.q_proj")
-    assert not re.fullmatch(regex, "model.visual.blocks.0.mlp.gate_proj"), "Qwen2.5-VL's vision MLP stays frozen"
+    vision = re.fullmatch(regex, "model.visual.blocks.0.mlp.gate_proj")
+    if config.adapter.tune_vision:  # lora-default: the vision blocks too, deliberately
+        assert vision, "tune_vision presets must reach the vision blocks"
+    else:
+        assert not vision, "Qwen2.5-VL's vision MLP stays frozen"
     assert not re.fullmatch(regex, "model.layers.3.self_attn.q_proj"), "text-only class keys are never produced"
 
 

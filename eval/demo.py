@@ -1,0 +1,310 @@
+"""``unilm-nav demo``: one benchmark episode end to end, offline, in one command.
+
+Why it exists: the shortest proof on a fresh machine that every part runs together, with no network
+and no downloaded weights (the default model is the embedded ``unilm-nav-tiny``). It regenerates
+one episode of a benchmark split (``splits`` + ``episodes.regenerate``), asks the method for a goal
+(``methods.create_method``: the pipeline on ``--model`` with ``--preset`` / ``--adapter``, or a
+``--baseline``), executes and scores it exactly as ``unilm-nav eval`` does (``scoring.score_episode``,
+which runs ``execute`` and ``attribution``), and writes ``OUT/result.json`` (atomically) and
+``OUT/result.png`` (the K views, the chosen one framed with the red dot, and ``gallery``'s card: the
+chosen view against the label and the goal pose on the top-down occupancy map). ``--model`` takes
+anything ``unilm-nav eval --model`` does (registry name, cached Hugging Face id, directory): the
+name goes unchanged through ``MethodConfig`` to the backend, which resolves it with
+``checkpoints.resolve``. The exit status is 0 whenever the demo ran, whatever the episode's outcome.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from unilm_nav.checkpoints.registry import DEFAULT_MODEL  # the embedded default model (registry name)
+
+
+class DemoError(ValueError):
+    """A demo option names something that does not exist (an episode index, a split)."""
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Which episode (``split`` and its ``episode`` index), which method, and where to write.
+
+    ``baseline`` (oracle | heuristic | no_last_mile | random) replaces the model; ``image_scale``
+    renders the robot camera smaller (as ``unilm-nav eval --image-scale``), for quick checks."""
+
+    model: str = DEFAULT_MODEL
+    baseline: str | None = None
+    preset: str = "default"
+    adapter: str | None = None
+    split: str = "smoke"
+    episode: int = 0
+    out: str = "runs/demo"
+    image_scale: float = 1.0
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        from .splits import get_split
+
+        try:
+            specs = get_split(self.split)
+        except KeyError as error:
+            raise DemoError(error.args[0]) from None
+        if not 0 <= self.episode < len(specs):
+            raise DemoError(f"--episode {self.episode} is out of range: split {self.split!r} has {len(specs)} "
+                            f"episodes (indices 0..{len(specs) - 1})")
+        self.method_config()  # an unknown baseline or preset raises here, listing the valid names
+
+    @property
+    def spec(self):
+        from .splits import get_split
+
+        return get_split(self.split)[self.episode]
+
+    @property
+    def label(self) -> str:
+        return f"{self.split}/{self.episode}"
+
+    def method_config(self):
+        from .methods import MethodConfig
+
+        if self.baseline is not None:
+            return MethodConfig(baseline=self.baseline)
+        return MethodConfig(model=self.model, adapter=self.adapter, preset=self.preset, device=self.device)
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    """What the demo wrote: ``record`` is ``result.json``'s content, ``summary`` the terminal line."""
+
+    record: dict
+    summary: str
+    result_json: Path
+    result_png: Path
+
+    @property
+    def success(self) -> bool:
+        return bool(self.record["success"])
+
+
+def _floats(values, digits: int = 4):
+    return None if values is None else [round(float(v), digits) for v in values]
+
+
+def _leg_records(episode, goals, outcome) -> list[dict]:
+    """Per leg, from the benchmark's own leg records; the attributed failure goes to the first leg
+    that did not succeed (as the runner's failure card does), later legs did not run."""
+    failed = next((i for i, leg in enumerate(outcome.legs) if leg["success"] is not True), None)
+    records = []
+    for i, (leg, goal, scored) in enumerate(zip(episode.legs, goals, outcome.legs)):
+        success = scored["success"] is True
+        stage, reason = None, None
+        if i == failed:
+            stage, reason = outcome.failure_stage, outcome.failure_reason or scored["reason"] or "failed"
+        elif not success:
+            reason = f"not run: the {episode.legs[failed].kind} leg failed"
+        records.append({
+            "kind": leg.kind, "leg_id": leg.leg_id, "object": leg.object_name, "receptacle": leg.receptacle_name,
+            "instruction": leg.episode.task.instruction, "num_views": leg.episode.num_views,
+            "selected_view": goal.view, "pixel": _floats(goal.pixel, 2), "target_world": _floats(goal.target_world),
+            "pose_world": _floats(goal.pose_world), "arm_reach": goal.arm_reach, "arm_lift": goal.arm_lift,
+            "method_failed_stage": goal.failed_stage or None, "method_failure": goal.failure or None,
+            "executed": scored["executed"], "reached": scored["reached"], "success": success,
+            "failed_stage": stage, "failure_reason": reason,
+            "diagnostics": {name: scored[name] for name in ("view_correct", "affordance_hit", "affordance_pixel_error",
+                                                            "pose_feasible", "pose_distance_to_feasible",
+                                                            "pose_problem")},
+            "execution": scored["execution"], "label": scored["label"],
+            "stage_latency_s": scored["stage_latency_s"], "retries": goal.retries,
+            "parse_failures": goal.parse_failures, "raw": scored["raw"],
+        })
+    return records
+
+
+def _record(cfg: DemoConfig, method_cfg, model_path, episode, goals, outcome, seconds: dict) -> dict:
+    from .splits import SPLIT_VERSION
+
+    spec, first, last = episode.spec, episode.legs[0], episode.legs[-1]
+    return {
+        "episode": cfg.label, "key": spec.key, "split": cfg.split, "split_version": SPLIT_VERSION, "index": cfg.episode,
+        "robot": spec.robot, "kind": spec.kind, "relational": spec.relational, "family": spec.family,
+        "scene_index": episode.scene_index,
+        "task": {"kind": spec.kind, "object": first.object_name, "receptacle": last.receptacle_name,
+                 "instruction": last.episode.task.instruction},
+        "model": {"method": method_cfg.name, "baseline": method_cfg.baseline,
+                  "model": None if method_cfg.baseline else method_cfg.model, "path": model_path,
+                  "preset": None if method_cfg.baseline else method_cfg.preset, "adapter": method_cfg.adapter},
+        "success": bool(outcome.success), "failed_stage": None if outcome.success else outcome.failure_stage,
+        "failure_reason": None if outcome.success else (outcome.failure_reason or "failed"),
+        "ovmm": {"find_obj": outcome.find_obj, "pick": outcome.pick, "find_rec": outcome.find_rec,
+                 "place": outcome.place},
+        "legs": _leg_records(episode, goals, outcome), "seconds": seconds,
+        "config": {**dataclasses.asdict(cfg), **({"model": None} if cfg.baseline else {})},
+    }
+
+
+def _point(pixel) -> str:
+    return "no point" if pixel is None else f"point ({round(pixel[0])},{round(pixel[1])})"
+
+
+def _leg_summary(leg: dict) -> str:
+    pose = "no pose" if leg["pose_world"] is None else "pose ({:.2f}, {:.2f}, {:.2f})".format(*leg["pose_world"])
+    return f"view {leg['selected_view']}, {_point(leg['pixel'])}, {pose}"
+
+
+def summary_line(record: dict, out: Path) -> str:
+    """The one terminal line: outcome, what the method chose per leg, and where the files are."""
+    legs = record["legs"]
+    chosen = _leg_summary(legs[0]) if len(legs) == 1 else "; ".join(f"{leg['kind']}: {_leg_summary(leg)}" for leg in legs)
+    status = "SUCCESS" if record["success"] else f"FAILED at {record['failed_stage']}: {record['failure_reason']}"
+    status = " ".join(status.split())  # one line, whatever the reason text holds
+    return f"demo {record['episode']} {record['robot']} {record['kind']}: {status} ({chosen}) -> {out}/result.json, result.png"
+
+
+def _views_row(fig, cells, leg, goal) -> None:
+    from unilm_nav.engine.overlay import draw_red_dot, draw_view_id
+
+    for i, (cell, obs) in enumerate(zip(cells, leg.episode.observations)):
+        ax = fig.add_subplot(cell)
+        chosen = i == goal.view
+        image = draw_view_id(obs.rgb, i)
+        if chosen and goal.pixel is not None and all(math.isfinite(v) for v in goal.pixel):
+            image = draw_red_dot(image, *goal.pixel)
+        ax.imshow(image)
+        ax.set_xticks([]), ax.set_yticks([])
+        for spine in ax.spines.values():
+            spine.set_edgecolor("red" if chosen else "grey")
+            spine.set_linewidth(4 if chosen else 1)
+        ax.set_title(f"{leg.kind} view {i}" + (" (chosen)" if chosen else ""), fontsize=9,
+                     color="red" if chosen else "black")
+
+
+def draw_demo(path: Path, episode, goals, record: dict) -> Path:
+    """``result.png``: per leg, the K views (chosen framed, red dot) over ``gallery``'s card; the
+    outcome in the title. Written to a temporary name, then renamed."""
+    import tempfile
+    import textwrap
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from PIL import Image
+
+    from .gallery import write_card
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cards = [np.asarray(Image.open(write_card(Path(tmp) / f"leg{i}.png", leg, goal)).convert("RGB"))
+                 for i, (leg, goal) in enumerate(zip(episode.legs, goals))]
+    k = max(leg.episode.num_views for leg in episode.legs)
+    width = 2.3 * k
+    heights = []
+    for leg, card in zip(episode.legs, cards):
+        rgb = leg.episode.observations[0].rgb
+        heights += [width / k * rgb.shape[0] / rgb.shape[1] + 0.4, width * card.shape[0] / card.shape[1] + 0.5]
+    total = sum(heights) + 0.7  # inches; the last 0.7 hold the title
+    fig = plt.figure(figsize=(width, total))
+    grid = fig.add_gridspec(len(heights), k, height_ratios=heights)
+    for row, (leg, goal, card, leg_record) in enumerate(zip(episode.legs, goals, cards, record["legs"])):
+        _views_row(fig, [grid[2 * row, i] for i in range(leg.episode.num_views)], leg, goal)
+        ax = fig.add_subplot(grid[2 * row + 1, :])
+        ax.imshow(card)
+        ax.axis("off")
+        status = "success" if leg_record["success"] else f"failed: {leg_record['failure_reason']}"
+        ax.set_title(textwrap.fill(f"{leg.kind} '{leg.object_name}' / '{leg.receptacle_name}': {status}", 110)
+                     + "\nleft: chosen view (red: method's point, green: label's) | map (grey: views, red arrow: "
+                       "goal pose, green: label pose, blue: target)", fontsize=8)
+    outcome = "SUCCESS" if record["success"] else f"FAILED at {record['failed_stage']}: {record['failure_reason']}"
+    title = f"{record['key']} - {record['model']['method']}: {outcome}"
+    fig.suptitle(textwrap.fill(title, 100), fontsize=10, color="green" if record["success"] else "red")
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / total))  # keep the suptitle clear of the first row
+    tmp_path = path.with_name(path.name + ".tmp")
+    fig.savefig(tmp_path, dpi=90, format="png")
+    plt.close(fig)
+    tmp_path.replace(path)
+    return path
+
+
+def run(cfg: DemoConfig) -> DemoResult:
+    """Regenerate the episode, ask the method, execute and score it, write both files."""
+    from unilm_nav.engine.offscreen import prepare_offscreen_rendering
+
+    prepare_offscreen_rendering()  # MUJOCO_GL=egl and Triton first, before data_gen imports mujoco
+    from .episodes import EpisodeSettings, regenerate
+    from .methods import create_method
+    from .predictions import write_json_atomic
+    from .scoring import score_episode
+
+    settings = EpisodeSettings(image_scale=cfg.image_scale)
+    method_cfg = cfg.method_config()
+    tic = time.perf_counter()
+    method = create_method(method_cfg, settings)  # first: a missing model fails before any rendering
+    try:
+        loaded = time.perf_counter()
+        episode = regenerate(cfg.spec, settings)
+        regenerated = time.perf_counter()
+        goals = method.goals(list(episode.legs))
+        answered = time.perf_counter()
+        outcome = score_episode(episode, goals, method_cfg.name)
+        scored = time.perf_counter()
+    finally:
+        method.close()
+    checkpoint = getattr(getattr(method, "backends", {}).get("default"), "checkpoint", None)
+    seconds = {"load_method": loaded - tic, "regenerate": regenerated - loaded, "method": answered - regenerated,
+               "execute_and_score": scored - answered}
+    record = _record(cfg, method_cfg, None if checkpoint is None else str(checkpoint.path), episode, goals, outcome,
+                     {name: round(value, 3) for name, value in seconds.items()})
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    draw_demo(out / "result.png", episode, goals, record)
+    record["seconds"]["total"] = round(time.perf_counter() - tic, 3)
+    write_json_atomic(out / "result.json", record)
+    return DemoResult(record, summary_line(record, out), out / "result.json", out / "result.png")
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from unilm_nav.checkpoints.resolve import CheckpointError
+    from unilm_nav.engine.adapters import AdapterError
+    from unilm_nav.engine.backends.base import BackendError
+
+    from .episodes import EpisodeUnavailable
+
+    if args.baseline and args.model:
+        raise SystemExit("unilm-nav demo: give --model or --baseline, not both")
+    # The demo's terminal output is its one summary line: no weight-loading progress bars (read by
+    # huggingface_hub when first imported, which transformers follows).
+    os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")
+    try:  # the errors a user can cause (a name, an index, a missing checkpoint); anything else is a bug
+        cfg = DemoConfig(model=args.model or DEFAULT_MODEL, baseline=args.baseline, preset=args.preset,
+                         adapter=args.adapter, split=args.split, episode=args.episode, out=args.out,
+                         image_scale=args.image_scale, device=args.device)
+        result = run(cfg)
+    except (DemoError, KeyError, CheckpointError, AdapterError, BackendError, EpisodeUnavailable) as error:
+        raise SystemExit(f"unilm-nav demo: {error.args[0] if error.args else error}") from None
+    print(result.summary)
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from .cli import _scale
+
+    parser = subparsers.add_parser("demo", help="one benchmark episode end to end, offline: result.json and result.png")
+    parser.add_argument("--model", help=f"registry name, Hugging Face id (local cache) or directory "
+                                        f"(default: the embedded {DEFAULT_MODEL})")
+    parser.add_argument("--baseline", help="oracle | heuristic | no_last_mile | random, instead of a model")
+    parser.add_argument("--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection")
+    parser.add_argument("--adapter", help="LoRA adapter directory")
+    parser.add_argument("--split", default="smoke", help="benchmark split: smoke | val | test")
+    parser.add_argument("--episode", type=int, default=0, help="episode index in the split")
+    parser.add_argument("--out", default="runs/demo")
+    parser.add_argument("--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]")
+    parser.add_argument("--device", default="auto")
+    parser.set_defaults(handler=_demo)
+
+
+__all__ = ["DEFAULT_MODEL", "DemoConfig", "DemoError", "DemoResult", "draw_demo", "run", "summary_line"]

@@ -1,0 +1,121 @@
+"""Pointer supervision: an auxiliary loss on one attention head that says *where* the answer is.
+
+Why: a small Qwen-VL architecture trained from scratch learns the answer format within a few hundred
+steps but keeps giving one point for every image, because the only signal that reaches the image is
+the cross-entropy of coordinate digits, a weak, indirect one (the loss on shuffled images stays equal
+to the loss on the right ones). Supervising one text-attention head directly is a strong signal:
+at every answer position that predicts a coordinate digit (affordance) or the view id (view
+selection), that head should put its attention on the image tokens that hold the answer: the merged
+patch containing the labelled pixel, or all tokens of the labelled view. The loss is
+``-log(sum of that head's attention on those tokens)``, averaged over the supervised positions.
+
+The head is an ordinary head of the model: at inference nothing changes and nothing extra runs.
+Targets are computed from the record's label by the sample encoder (``pointer_targets``); the loss
+needs attention weights, so runs with ``PointerConfig.weight > 0`` load the model with eager attention.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+POINTER_KEYS = ("pointer_mask", "pointer_queries")
+_DIGIT = re.compile(r"\d")
+POINTER_STAGES = ("affordance", "view_selection")
+
+
+@dataclass(frozen=True)
+class PointerConfig:
+    """``weight`` of the auxiliary loss (0 = off); the supervised ``head`` of text layer ``layer``
+    (negative counts from the last layer); ``max_queries`` supervised answer positions per sample."""
+
+    weight: float = 0.0
+    layer: int = -2
+    head: int = 0
+    max_queries: int = 8
+
+    def __post_init__(self) -> None:
+        if self.weight < 0:
+            raise ValueError(f"PointerConfig.weight must be >= 0, got {self.weight}")
+        if self.max_queries < 1:
+            raise ValueError(f"PointerConfig.max_queries must be >= 1, got {self.max_queries}")
+
+    @property
+    def enabled(self) -> bool:
+        return self.weight > 0
+
+
+def _image_spans(input_ids, image_token_id: int, grid_thw, merge: int) -> list[tuple[int, int, int, int]]:
+    """``(first token, token count, merged rows, merged cols)`` per image, in prompt order."""
+    positions = (input_ids == image_token_id).nonzero()[:, 0].tolist()
+    spans, start = [], 0
+    for t, h, w in grid_thw.tolist():
+        rows, cols = h // merge, w // merge
+        count = t * rows * cols
+        if start + count > len(positions):
+            raise ValueError("image_grid_thw describes more image tokens than the prompt holds")
+        spans.append((positions[start], count, rows, cols))
+        start += count
+    return spans
+
+
+def _target_tokens(stage: str, label: dict, image_size: tuple[int, int] | None, spans) -> list[int]:
+    """Token indices the supervised head should attend to, or [] when the label does not say."""
+    if stage == "view_selection":
+        best = label.get("best_view")
+        if best is None or not 0 <= int(best) < len(spans):
+            return []
+        first, count, _, _ = spans[int(best)]
+        return list(range(first, first + count))
+    pixel = label.get("pixel")
+    if stage != "affordance" or pixel is None or image_size is None or not spans:
+        return []
+    width, height = image_size
+    first, _, rows, cols = spans[0]
+    col = min(cols - 1, max(0, int(float(pixel[0]) / width * cols)))
+    row = min(rows - 1, max(0, int(float(pixel[1]) / height * rows)))
+    return [first + row * cols + col]
+
+
+def pointer_targets(sample: dict, stage: str, label: dict, image_size, tokenizer, image_token_id: int,
+                    merge: int, max_queries: int) -> tuple | None:
+    """``(target token mask, query positions)`` for ``sample`` (an encoded sample), or ``None``.
+
+    Query positions are those whose *next* token is a digit of the answer (the logits there predict
+    the digit)."""
+    import torch
+
+    if stage not in POINTER_STAGES or "image_grid_thw" not in sample:
+        return None
+    input_ids, labels = sample["input_ids"], sample["labels"]
+    spans = _image_spans(input_ids, image_token_id, sample["image_grid_thw"], merge)
+    targets = _target_tokens(stage, label, image_size, spans)
+    if not targets:
+        return None
+    queries = [i - 1 for i in range(1, len(labels))
+               if int(labels[i]) >= 0 and _DIGIT.search(tokenizer.decode([int(labels[i])]))][:max_queries]
+    if not queries:
+        return None
+    mask = torch.zeros(len(input_ids), dtype=torch.bool)
+    mask[targets] = True
+    return mask, torch.tensor(queries, dtype=torch.long)
+
+
+def pointer_loss(attentions, mask, queries, cfg: PointerConfig):
+    """``(loss, accuracy)``: mean ``-log`` attention mass on the targets at the query positions of the
+    supervised head, and how often the token that head attends to most is a target.
+
+    ``attentions``: the model's per-layer ``(batch, heads, T, T)`` weights; ``mask`` ``(batch, T)``
+    bool (all False for a sample without targets); ``queries`` ``(batch, Q)`` positions, -1 padded.
+    """
+    import torch
+
+    weights = attentions[cfg.layer][:, cfg.head]  # (batch, T, T)
+    valid = queries >= 0
+    if not bool(valid.any()):
+        return weights.sum() * 0.0, None
+    rows = torch.gather(weights, 1, queries.clamp(min=0)[..., None].expand(-1, -1, weights.shape[-1]))
+    mass = (rows * mask[:, None, :].to(rows.dtype)).sum(-1)  # (batch, Q)
+    loss = -torch.log(mass[valid] + 1e-6).mean()
+    hit = (rows.masked_fill(~mask[:, None, :], -1.0).amax(-1) >= rows.amax(-1))[valid]
+    return loss, float(hit.float().mean())

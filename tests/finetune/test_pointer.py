@@ -1,0 +1,137 @@
+"""Pointer supervision: targets from real encoded samples, the loss on real attention, padding, a run."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from unilm_nav.finetune.batches import collate
+from unilm_nav.finetune.data import load_split
+from unilm_nav.finetune.pointer import PointerConfig, pointer_loss
+from unilm_nav.finetune.samples import SampleEncoder, record_text
+
+POINTER = PointerConfig(weight=1.0)
+
+
+@pytest.fixture(scope="module")
+def encoder(qwen3_view):
+    return SampleEncoder(qwen3_view, pointer=POINTER)
+
+
+@pytest.fixture(scope="module")
+def mixed_rows(mixed_records):
+    rows = load_split(mixed_records, "train")
+    return [rows[i] for i in range(len(rows))]
+
+
+def _image_token(encoder):
+    return encoder.tokenizer.convert_tokens_to_ids("<|image_pad|>")
+
+
+def test_affordance_target_is_the_merged_patch_under_the_labelled_pixel(encoder, mixed_rows):
+    row = next(r for r in mixed_rows if r["stage"] == "affordance")
+    sample = encoder.encode(record_text(row))
+    image_positions = (sample["input_ids"] == _image_token(encoder)).nonzero()[:, 0]
+    _, h, w = sample["image_grid_thw"][0].tolist()
+    rows, cols = h // 2, w // 2
+    u, v = json.loads(row["label"])["pixel"]
+    height, width = record_text(row).images[0].shape[:2]
+    expected = image_positions[int(v / height * rows) * cols + int(u / width * cols)]
+    assert sample["pointer_mask"].nonzero()[:, 0].tolist() == [int(expected)]
+    digits = [encoder.tokenizer.decode([int(sample["labels"][q + 1])]) for q in sample["pointer_queries"]]
+    assert digits and all(d.strip().isdigit() for d in digits), "each query predicts a coordinate digit"
+    answer_digits = sum(c.isdigit() for c in row["answer"])
+    assert len(digits) == min(answer_digits, POINTER.max_queries)
+
+
+def test_view_selection_target_is_every_token_of_the_labelled_view(encoder, mixed_rows):
+    row = next(r for r in mixed_rows if r["stage"] == "view_selection")
+    sample = encoder.encode(record_text(row))
+    best = json.loads(row["label"])["best_view"]
+    image_positions = (sample["input_ids"] == _image_token(encoder)).nonzero()[:, 0]
+    per_image = [int(t * h * w) // 4 for t, h, w in sample["image_grid_thw"].tolist()]
+    start = sum(per_image[:best])
+    expected = image_positions[start : start + per_image[best]].tolist()
+    assert sample["pointer_mask"].nonzero()[:, 0].tolist() == expected
+    assert encoder.tokenizer.decode([int(sample["labels"][sample["pointer_queries"][0] + 1])]).strip() == str(best)
+
+
+def test_base_pose_records_get_no_targets(encoder, mixed_rows):
+    row = next(r for r in mixed_rows if r["stage"] == "base_pose")
+    sample = encoder.encode(record_text(row))
+    assert not sample["pointer_mask"].any() and sample["pointer_queries"].numel() == 0
+
+
+def test_encoder_without_pointer_adds_no_keys(qwen3_view, mixed_rows):
+    sample = SampleEncoder(qwen3_view).encode(record_text(mixed_rows[0]))
+    assert "pointer_mask" not in sample
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_collate_keeps_targets_and_queries_on_the_same_tokens(encoder, mixed_rows, side):
+    samples = [encoder.encode(record_text(r)) for r in mixed_rows[:3]]
+    batch = collate(samples, pad_token_id=0, padding_side=side)
+    for i, sample in enumerate(samples):
+        n = len(sample["input_ids"])
+        shift = 0 if side == "right" else batch["input_ids"].shape[1] - n
+        assert batch["pointer_mask"][i].nonzero()[:, 0].tolist() == (sample["pointer_mask"].nonzero()[:, 0] + shift).tolist()
+        queries = batch["pointer_queries"][i]
+        assert (queries[queries >= 0] == sample["pointer_queries"] + shift).all()
+        assert batch["input_ids"][i, shift : shift + n].equal(sample["input_ids"])
+
+
+def test_loss_is_minus_log_attention_mass_and_accuracy_the_argmax():
+    T = 6
+    uniform = torch.full((1, 1, T, T), 1.0 / T)
+    mask = torch.zeros(1, T, dtype=torch.bool)
+    mask[0, [2, 3]] = True
+    queries = torch.tensor([[4, 5, -1]])
+    loss, _ = pointer_loss((uniform,), mask, queries, PointerConfig(weight=1.0, layer=-1))
+    assert math.isclose(float(loss), -math.log(2 / T + 1e-6), rel_tol=1e-5)
+    sharp = torch.zeros(1, 1, T, T)
+    sharp[0, 0, :, 3] = 1.0
+    loss, accuracy = pointer_loss((sharp,), mask, queries, PointerConfig(weight=1.0, layer=-1))
+    assert float(loss) < 1e-5 and accuracy == 1.0
+    sharp[0, 0, 5, 3], sharp[0, 0, 5, 0] = 0.0, 1.0
+    _, accuracy = pointer_loss((sharp,), mask, queries, PointerConfig(weight=1.0, layer=-1))
+    assert accuracy == 0.5
+
+
+def test_a_batch_without_targets_gives_a_zero_loss_with_a_gradient():
+    weights = torch.rand(2, 2, 5, 5, requires_grad=True)
+    loss, accuracy = pointer_loss((weights,), torch.zeros(2, 5, dtype=torch.bool), torch.full((2, 1), -1),
+                                  PointerConfig(weight=1.0, layer=0))
+    loss.backward()
+    assert float(loss.detach()) == 0.0 and accuracy is None and weights.grad is not None
+
+
+@settings(max_examples=40, deadline=None)
+@given(weight=st.floats(max_value=-1e-9, allow_nan=False), queries=st.integers(max_value=0))
+def test_config_refuses_a_negative_weight_or_no_queries(weight, queries):
+    with pytest.raises(ValueError, match="weight"):
+        PointerConfig(weight=weight)
+    with pytest.raises(ValueError, match="max_queries"):
+        PointerConfig(weight=1.0, max_queries=queries)
+
+
+def test_a_run_with_pointer_supervision_logs_and_lowers_the_pointer_loss(tiny_qwen3_vl, mixed_records, tmp_path):
+    """A real tuning run on the tiny checkpoint (eager attention): the pointer loss is logged and falls."""
+    from unilm_nav.finetune.presets import resolve_config
+    from unilm_nav.finetune.train import run
+
+    cfg = resolve_config("full-tiny", {"model": tiny_qwen3_vl, "data_dir": mixed_records, "out": str(tmp_path / "run"),
+                                       "loop.max_steps": 30, "loop.log_every": 5, "loop.eval_records": 0,
+                                       "loop.progress": False, "adapter.tune_vision": True,
+                                       "adapter.tune_merger": True, "pointer.weight": 1.0})
+    result = run(cfg)
+    assert result.finished
+    lines = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    pointer = [line["pointer_loss"] for line in lines if "pointer_loss" in line]
+    assert len(pointer) >= 4
+    assert min(pointer[-2:]) < pointer[0], f"pointer loss did not fall: {pointer}"
+    evals = [line for line in lines if "eval_loss_shuffled_images" in line]
+    assert evals and evals[-1]["eval_loss_shuffled_images"] is not None

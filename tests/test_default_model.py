@@ -1,0 +1,62 @@
+"""The embedded default models: shipped inside the package, loaded through the real engine path."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from unilm_nav.checkpoints.default_model import BASE_NAME, DEFAULT_NAME, DEFAULT_TINY_CONFIG
+from unilm_nav.checkpoints.registry import EMBEDDED_ROOT, MODELS
+from unilm_nav.checkpoints.resolve import resolve_checkpoint
+
+MAX_BYTES = 60 * 1024 * 1024
+
+
+@pytest.mark.parametrize("name", [DEFAULT_NAME, BASE_NAME])
+def test_embedded_model_resolves_by_name_and_is_small(name):
+    checkpoint = resolve_checkpoint(name)
+    assert checkpoint.path == EMBEDDED_ROOT / name and checkpoint.entry is MODELS[name]
+    assert checkpoint.arch == "qwen3_vl" and checkpoint.grammar == "qwen3-vl" and not checkpoint.thinking
+    size = sum(f.stat().st_size for f in checkpoint.path.glob("*.safetensors"))
+    assert 0 < size <= MAX_BYTES
+    metadata = json.loads((checkpoint.path / "unilm_nav.json").read_text())
+    assert metadata["registry_name"] == name
+    card = (checkpoint.path / "README.md").read_text()
+    assert "unilm-nav checkpoints build-default" in card, "the model card gives the recipe command"
+    config = json.loads((checkpoint.path / "config.json").read_text())
+    assert config["text_config"]["hidden_size"] == DEFAULT_TINY_CONFIG.text_hidden
+    assert config["vision_config"]["depth"] == DEFAULT_TINY_CONFIG.vision_layers
+
+
+def test_default_model_writes_the_answer_format_unconstrained_and_stops():
+    """Without a grammar, the trained model's greedy answers to the three stage prompts parse, and it
+    ends each answer itself (end-of-sequence, not the token budget): the format was learned."""
+    from unilm_nav.engine import prompts
+    from unilm_nav.engine.backends import BackendConfig, create_backend
+    from unilm_nav.engine.formats import get_format
+    from unilm_nav.engine.formats.types import ImageGeometry
+    from unilm_nav.engine.robots import get_robot
+    from unilm_nav.engine.synthetic_episode import make_episode
+    from unilm_nav.engine.types import Request
+
+    episode = make_episode("stretch", "pick")
+    rgb, robot = episode.observations[0].rgb, get_robot("stretch")
+    point, view, pose = get_format("qwen3-vl"), get_format("view-id"), get_format("base-pose")
+    requests = [
+        Request(prompts.view_selection_prompt(episode.task, 5, view), tuple(o.rgb for o in episode.observations),
+                stage="view_selection"),
+        Request(prompts.affordance_prompt(episode.task, point), (rgb,), stage="affordance"),
+        Request(prompts.base_pose_prompt(episode.task, robot, (1.2, -0.3, 0.8), pose), (rgb,), stage="base_pose"),
+    ]
+    backend = create_backend("transformers", BackendConfig(model=DEFAULT_NAME))
+    try:
+        answers = backend.generate(requests)
+    finally:
+        backend.close()
+    height, width = rgb.shape[:2]
+    for request, answer in zip(requests, answers):
+        assert answer.finish_reason == "stop", f"{request.stage} ran to its token budget: {answer.text!r}"
+    # parse raises FormatParseError (with the text) on anything malformed
+    assert 0 <= view.parse(answers[0].text, num_views=5).view_id < 5
+    assert point.parse(answers[1].text, ImageGeometry(width, height)).points
+    assert pose.parse(answers[2].text).x is not None
