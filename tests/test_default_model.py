@@ -60,3 +60,22 @@ def test_default_model_writes_the_answer_format_unconstrained_and_stops():
     assert 0 <= view.parse(answers[0].text, num_views=5).view_id < 5
     assert point.parse(answers[1].text, ImageGeometry(width, height)).points
     assert pose.parse(answers[2].text).x is not None
+
+
+def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
+    """``build-default``'s code path end to end, tiny: data for both seeds, random init, the
+    scratch-tiny base, the LoRA step, the merge; a second run skips or resumes every step."""
+    from unilm_nav.checkpoints.default_model import RecipeConfig, run
+
+    cfg = RecipeConfig(work=str(tmp_path / "recipe"), base_scenes=6, tune_scenes=(("stretch", 6),),
+                       base_steps=2, tune_steps=2, workers=1, image_scale=0.25)
+    report = run(cfg)
+    merged = tmp_path / "recipe" / "merged"
+    assert (merged / "model.safetensors").exists() and (tmp_path / "recipe" / "recipe.json").exists()
+    checkpoint = resolve_checkpoint(str(merged))
+    assert checkpoint.arch == "qwen3_vl"
+    config = json.loads((merged / "config.json").read_text())
+    assert config["text_config"]["hidden_size"] == DEFAULT_TINY_CONFIG.text_hidden
+    again = run(cfg)
+    assert again["merged"] == report["merged"]
+    assert again["timings_s"]["data_base_stretch"] < report["timings_s"]["data_base_stretch"]
