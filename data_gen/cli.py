@@ -36,6 +36,7 @@ def _scale(text: str) -> float:
 def gen_config(args: argparse.Namespace):
     from .config import DatasetConfig, GenConfig
     from .episodes import RenderConfig
+    from .labelling import LabelConfig
 
     dataset = DatasetConfig(
         scenes=args.scenes,
@@ -46,6 +47,7 @@ def gen_config(args: argparse.Namespace):
         families=tuple(args.families.split(",")) if args.families else (),
         shard_size=args.shard_size,
         render=RenderConfig(image_scale=args.image_scale),
+        labels=LabelConfig(arm_clearance=None) if args.no_arm_check else LabelConfig(),
     )
     return GenConfig(
         dataset=dataset,
@@ -122,6 +124,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     gen.add_argument(
         "--preview", action="store_true", help="write OUT/preview.png of the first scenes and stop"
+    )
+    gen.add_argument(
+        "--no-arm-check", action="store_true",
+        help="label base poses without the arm-scene collision check (label version 1 behaviour)",
     )
     gen.add_argument("--no-progress", action="store_true")
     gen.set_defaults(handler=_gen)

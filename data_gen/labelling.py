@@ -9,10 +9,13 @@
    pixel the pipeline acts on when the model answers exactly the label. It is re-checked (on the
    target; on the surface, inside the margin, in the relation) after quantisation and lifting.
 4. Lifting as the pipeline does (``lift_pixel_to_base_frame`` with its depth window), then the
-   base pose (``labels.base_pose``) for that lifted point, reachable from the best view. A draw
-   whose point has no such pose is redrawn (``draws`` times, then the next relation).
+   base pose (``labels.base_pose``) for that lifted point, reachable from the best view, with the
+   arm posed by IK clear of the scene (``arm_clearance``: pick may touch only the target; place is
+   checked at the release point above the surface). A draw whose point has no such pose is redrawn
+   (``draws`` times, then the next relation).
 
-Pure: arrays and metadata in, frozen labels out; randomness only from the given generator.
+Arrays and metadata in, frozen labels out; randomness only from the given generator. The one
+simulator query is the arm check, on a copy of the scene with the robot added (``scene`` argument).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from unilm_nav.engine.geometry import lift_pixel_to_base_frame, transform_point
 
 from . import navigation
 from .approach import standing_poses
+from .arm_clearance import ArmClearanceConfig, ArmSceneChecker, place_carry_point
 from .episodes import RenderedEpisode
 from .evidence import relation_order, view_evidence
 from .labels.affordance import AffordanceConfig, AffordanceLabel, pick_affordance, place_affordance
@@ -51,6 +55,7 @@ class LabelConfig:
     max_relations: int = 6  # relations tried before falling back to the plain instruction
     depth_window: int = 5  # the pipeline's PipelineConfig.depth_window
     draws: int = 3  # affordance draws tried when quantisation moves the pixel off its region
+    arm_clearance: ArmClearanceConfig | None = field(default_factory=ArmClearanceConfig)  # None: unchecked
 
 
 @dataclass(frozen=True)
@@ -117,7 +122,26 @@ def _place_point_ok(rendered, relation, target, point_world, margin: float, cfg:
     return bool(on_surface and inside and relation.holds(p[None, :2])[0])
 
 
-def _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg: LabelConfig, from_view: np.ndarray):
+def arm_clear_check(checker: ArmSceneChecker, robot, target, cfg: LabelConfig):
+    """``feasible_base_poses``'s ``arm_clear`` for ``target`` (``approach.Target``): IK for the point
+    the hand is at (pick: the target point, which only the target's own geoms may touch; place: the
+    release point above it), then ``checker.colliding`` on the ring's poses."""
+    from unilm_nav.engine.geometry.ik import solve_position_ik
+
+    pick = target.kind == "pick"
+    allowed = (target.entity,) if pick else ()
+
+    def clear(poses: np.ndarray, target_base: np.ndarray) -> list[str | None]:
+        hand = target_base if pick else place_carry_point(target_base, target.object_half_height, checker.cfg)
+        ik = solve_position_ik(robot, hand, tolerance_m=cfg.base_pose.ik_tolerance)
+        if not ik.success:
+            return ["(release point out of reach)"] * len(poses)
+        return checker.colliding(poses, ik.joint_names, ik.q, allowed)
+
+    return clear
+
+
+def _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear):
     """Lift ``pixel`` as the pipeline does and label the base pose for it: ``(target_base,
     target_world, BasePoseLabel)``; ``from_view`` is the path-length field from the view's pose.
     Raises ``LabelError`` when no feasible pose is reachable."""
@@ -125,14 +149,15 @@ def _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg: LabelConfig, f
         *pixel, obs.depth, obs.intrinsics, obs.T_base_cam, window=cfg.depth_window
     )
     target_world = transform_point(obs.T_world_base, target_base)
-    feasible = feasible_base_poses(robot, rendered.grid, rendered.clearance, target_world, rng, cfg.base_pose)
+    feasible = feasible_base_poses(robot, rendered.grid, rendered.clearance, target_world, rng, cfg.base_pose,
+                                   arm_clear=arm_clear)
     pose = choose_base_pose(
         robot, feasible, rendered.grid, from_view, obs.T_world_base, target.object_half_height, cfg.base_pose
     )
     return target_base, target_world, pose
 
 
-def _label_pick(rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, from_view: np.ndarray):
+def _label_pick(rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear):
     info, target, obs = rendered.info, rendered.approach.target, best.observation
     index = info.entity_index(target.entity)
     failure = LabelError("no_affordance", "no pick pixel survives quantisation")
@@ -148,14 +173,14 @@ def _label_pick(rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, fro
                 affordance,
                 text,
                 pixel,
-                _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg, from_view),
+                _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg, from_view, arm_clear),
             )
         except LabelError as error:
             failure = error
     raise failure
 
 
-def _label_place(rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, from_view: np.ndarray):
+def _label_place(rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear):
     info, target, obs = rendered.info, rendered.approach.target, best.observation
     receptacle = info.entity(target.receptacle)
     margin = max(cfg.affordance.place_margin, target.held_radius + 0.01)
@@ -192,7 +217,7 @@ def _label_place(rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, fr
                 break
             text, pixel = _quantise(fmt, geometry, affordance.u, affordance.v, target.receptacle_words)
             try:
-                lifted = _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg, from_view)
+                lifted = _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg, from_view, arm_clear)
             except LabelError as error:
                 failure = error
                 continue
@@ -207,9 +232,22 @@ def label_episode(
     point_format: str,
     rng: np.random.Generator,
     cfg: LabelConfig = LabelConfig(),
+    scene=None,
+    arm_checker: ArmSceneChecker | None = None,
 ) -> LabelledEpisode:
-    """All labels of ``rendered`` (module docstring); raises ``LabelError`` when one cannot be met."""
+    """All labels of ``rendered`` (module docstring); raises ``LabelError`` when one cannot be met.
+
+    The arm check needs the ``scene`` that was rendered (or a prebuilt ``arm_checker`` for it, which
+    callers labelling several episodes of one scene reuse); ``cfg.arm_clearance=None`` skips it."""
     info, target = rendered.info, rendered.approach.target
+    arm_clear = None
+    if cfg.arm_clearance is not None:
+        if arm_checker is None:
+            if scene is None:
+                raise ValueError("label_episode: the arm-scene check needs scene= (or arm_checker=); "
+                                 "set LabelConfig.arm_clearance=None to label without it")
+            arm_checker = ArmSceneChecker(scene, robot, cfg.arm_clearance)
+        arm_clear = arm_clear_check(arm_checker, robot, target, cfg)
     standing = standing_poses(robot, rendered.grid, rendered.clearance, target, rng, cfg.base_pose)
     if len(standing) == 0:
         raise LabelError("no_standing_pose", f"reference points of {target.entity}")
@@ -224,7 +262,7 @@ def label_episode(
     )
     label = _label_pick if target.kind == "pick" else _label_place
     relation, affordance, text, pixel, (target_base, target_world, pose) = label(
-        rendered, robot, best, fmt, geometry, rng, cfg, from_view
+        rendered, robot, best, fmt, geometry, rng, cfg, from_view, arm_clear
     )
     instruction = (
         "" if relation is None else relation.instruction(target.object_words, target.receptacle_words)

@@ -110,7 +110,7 @@ def labelled_episodes(
                     yield task, rendered
                     continue
                 tic = time.perf_counter()
-                labelled = label_episode(rendered, robot, cfg.grammar, rng, cfg.labels)
+                labelled = label_episode(rendered, robot, cfg.grammar, rng, cfg.labels, scene=scene)
                 seconds["label"] = seconds.get("label", 0.0) + time.perf_counter() - tic
                 yield task, labelled
             except LabelError as error:

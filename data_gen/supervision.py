@@ -26,7 +26,7 @@ from .labelling import LabelledEpisode
 from .records import SupervisionRecord
 
 GENERATOR_NAME = "unilm_nav.data_gen"
-LABEL_VERSION = 1  # bump when any label, record or episode a seed produces changes
+LABEL_VERSION = 2  # 2: base poses checked for arm-scene collision. Bump when any label, record or episode a seed produces changes
 
 
 def generator_version() -> str:

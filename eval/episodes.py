@@ -194,7 +194,7 @@ def _legs(spec: EpisodeSpec, scene, index: int, robot, renderer, intrinsics, set
     approach, grid, clearance = plan_approach(scene.info, first, robot, rng, settings.approach)
     rendered = render_episode(scene, robot, approach, grid, clearance, renderer, intrinsics)
     labels_cfg = _labels_for(settings, spec.relational) if first == "place" else settings.labels
-    labelled = label_episode(rendered, robot, fmt, rng, labels_cfg)
+    labelled = label_episode(rendered, robot, fmt, rng, labels_cfg, scene=scene)
     target = approach.target
     if first == "place":
         relation = labelled.labels.relation
@@ -213,7 +213,7 @@ def _legs(spec: EpisodeSpec, scene, index: int, robot, renderer, intrinsics, set
     leg_approach = receptacle_approach(carried.info, robot, grid, clearance, start, carried.info.entity(target.entity),
                                        target.receptacle, chain_rng, settings.approach)
     leg_rendered = render_episode(carried, robot, leg_approach, grid, clearance, renderer, intrinsics)
-    leg_labelled = label_episode(leg_rendered, robot, fmt, chain_rng, _labels_for(settings, False))
+    leg_labelled = label_episode(leg_rendered, robot, fmt, chain_rng, _labels_for(settings, False), scene=carried)
     place = Leg("place", _with_id(leg_labelled, f"{spec.key}/place"), carried, target.entity,
                 leg_approach.target.receptacle, f"{spec.key}/place")
     return (pick, place)

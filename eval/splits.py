@@ -17,7 +17,7 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass
 
-SPLIT_VERSION = 2
+SPLIT_VERSION = 3  # 3: labels check arm-scene collision (data_gen LABEL_VERSION 2)
 ATTEMPT_STRIDE = 16  # scenes per slot: slot i owns scene indices 16 i .. 16 i + 15
 RESERVED_BASE_SEEDS = {"smoke": 900_001, "val": 900_002, "test": 900_003}
 FAMILIES = ("room", "kitchen", "living_room", "bedroom")

@@ -33,6 +33,11 @@ class SyntheticConfig:
     grounding_format: str = "qwen3-vl"
     robot: str = "stretch"
     seed: int = 0
+    # Other squares (of other colours) drawn first, so a pointer must read the name: a
+    # (min, max) count per image. (0, 0) keeps the one-square records the tests use.
+    distractors: tuple[int, int] = (0, 0)
+    # Square half-side as a fraction of the shorter image side: (min, max); None = 1/10.
+    size_range: tuple[float, float] | None = None
 
 
 def _canvas(rng: np.random.Generator, size: tuple[int, int]) -> np.ndarray:
@@ -46,6 +51,21 @@ def _canvas(rng: np.random.Generator, size: tuple[int, int]) -> np.ndarray:
 def _draw_square(image: np.ndarray, colour, centre: tuple[int, int], half: int) -> None:
     u, v = centre
     image[max(0, v - half) : v + half, max(0, u - half) : u + half] = colour
+
+
+def _draw_distractors(image, rng, cfg: SyntheticConfig, target: int, centre, half: int) -> None:
+    """Squares of other colours, none overlapping the target's (so its label pixel stays its own)."""
+    height, width = image.shape[:2]
+    others = [i for i in range(len(SHAPES)) if i != target]
+    for _ in range(int(rng.integers(cfg.distractors[0], cfg.distractors[1] + 1))):
+        other_half = half if cfg.size_range is None else max(
+            3, int(round(min(width, height) * float(rng.uniform(*cfg.size_range)))))
+        for _attempt in range(20):
+            u = int(rng.integers(other_half, width - other_half))
+            v = int(rng.integers(other_half, height - other_half))
+            if max(abs(u - centre[0]), abs(v - centre[1])) > half + other_half + 2:
+                _draw_square(image, SHAPES[others[int(rng.integers(len(others)))]][1], (u, v), other_half)
+                break
 
 
 def _record(stage, index, split, cfg, rng, shape_index):
@@ -65,8 +85,12 @@ def _record(stage, index, split, cfg, rng, shape_index):
     task = Task("pick", name, RECEPTACLES[index % len(RECEPTACLES)])
     width, height = cfg.image_size
     half = max(4, min(width, height) // 10)
+    if cfg.size_range is not None:
+        half = max(3, int(round(min(width, height) * float(rng.uniform(*cfg.size_range)))))
     centre = (int(rng.integers(half, width - half)), int(rng.integers(half, height - half)))
     image = _canvas(rng, cfg.image_size)
+    if cfg.distractors != (0, 0):
+        _draw_distractors(image, rng, cfg, shape_index % len(SHAPES), centre, half)
     _draw_square(image, colour, centre, half)
     label: dict = {"pixel": [float(centre[0]), float(centre[1])],
                    "region": [centre[0] - half, centre[1] - half, centre[0] + half, centre[1] + half]}

@@ -9,9 +9,10 @@ exactly ``f * max_reach``. Bases are then put on the circle of radius ``d_f`` ar
 the target has the same base-frame coordinates at every bearing of one ring, so IK is solved once
 per ring.
 
-Feasible: the footprint rectangle (grown by ``footprint_margin``) covers no occupied cell, and
-``solve_position_ik`` reaches the target within ``ik_tolerance`` inside the joint limits.
-Not checked: arm-versus-scene collision (the arm sweeping through a shelf above the target).
+Feasible: the footprint rectangle (grown by ``footprint_margin``) covers no occupied cell,
+``solve_position_ik`` reaches the target within ``ik_tolerance`` inside the joint limits, and the
+arm posed there touches nothing it must not (``arm_clear``: the scene with the robot in MuJoCo,
+``data_gen.arm_clearance``; the labeller passes it, pure callers may leave it out).
 
 Label: among feasible poses reachable by a collision-free path (for the robot's radius) from the
 selected view's pose, the smallest key ``(|f - 0.75| in ring steps, -clearance in 5 cm steps,
@@ -57,6 +58,7 @@ class FeasibleSet:
     clearance: np.ndarray
     counts: dict[str, int]
     ik: dict[float, tuple[tuple[str, ...], tuple[float, ...]]] = field(default_factory=dict)
+    arm_blockers: dict[str, int] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.poses)
@@ -64,6 +66,7 @@ class FeasibleSet:
     def summary(self) -> dict:
         return {
             "counts": dict(self.counts),
+            "arm_blockers": dict(sorted(self.arm_blockers.items())),
             "per_fraction": {
                 f"{f:.3f}": int((self.fraction == f).sum()) for f in sorted(set(self.fraction.tolist()))
             },
@@ -141,17 +144,22 @@ def feasible_base_poses(
     target_world,
     rng: np.random.Generator,
     cfg: BasePoseConfig = BasePoseConfig(),
+    arm_clear=None,
 ) -> FeasibleSet:
     """All feasible poses (module docstring) around ``target_world`` (m); ``clearance`` is
     ``navigation.clearance_map(grid)``. IK is solved per ring at the target height rounded to 0.1 mm
-    (cached across calls)."""
+    (cached across calls). ``arm_clear(ring_poses, target_base)``, if given, returns per pose (N x 3
+    world) the entity the arm runs into or None, for the target at ``target_base`` (m) in every
+    pose's base frame (the same on one ring)."""
     target = np.asarray(target_world, dtype=np.float64).reshape(3)
     height = round(float(target[2]), 4)
     offset = float(rng.uniform(0.0, 2.0 * math.pi / cfg.num_bearings))
     bearings = offset + np.arange(cfg.num_bearings) * (2.0 * math.pi / cfg.num_bearings)
     poses, fractions, reaches = [], [], []
     counts = {"sampled": 0, "collision_free": 0, "ik_feasible": 0}
-    ik = {}
+    if arm_clear is not None:
+        counts["arm_clear"] = 0
+    ik, blockers = {}, {}
     for fraction in cfg.reach_fractions:
         d = standing_distance(robot, float(fraction), height)
         if d is None:
@@ -175,9 +183,18 @@ def feasible_base_poses(
         if solution is None:
             continue
         counts["ik_feasible"] += int(free.sum())
-        ik[float(fraction)] = solution[1:]
         target_base = d * np.asarray(robot.arm.direction)
         target_base[2] = target[2]
+        if arm_clear is not None:
+            indices = np.flatnonzero(free)
+            for i, hit in zip(indices, arm_clear(ring[indices], target_base)):
+                if hit is not None:
+                    free[i] = False
+                    blockers[hit] = blockers.get(hit, 0) + 1
+            counts["arm_clear"] += int(free.sum())
+            if not free.any():
+                continue
+        ik[float(fraction)] = solution[1:]
         poses.append(ring[free])
         fractions.append(np.full(int(free.sum()), float(fraction)))
         reaches.append(np.full(int(free.sum()), robot.reach_of(target_base)))
@@ -195,6 +212,7 @@ def feasible_base_poses(
         clearance=centre_clearance,
         counts=counts,
         ik=ik,
+        arm_blockers=blockers,
     )
 
 

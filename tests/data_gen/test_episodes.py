@@ -183,3 +183,29 @@ def test_base_pose_is_collision_free_reachable_and_ik_feasible(family_episodes, 
 
 def test_b2z1_episodes_exist(b2z1_episodes):
     assert _labelled(b2z1_episodes), [o.reason for _, o in b2z1_episodes]
+
+
+def test_labelled_arm_is_clear_of_the_scene(family_episodes, b2z1_episodes):
+    """Checked on a scene rebuilt from the record's seed, independently of the labeller's checker:
+    the arm, posed by IK at the labelled base pose, touches only the pick target (place: nothing, at
+    the release point); and the feasible set's counts show the check ran."""
+    from unilm_nav.data_gen.arm_clearance import ArmSceneChecker, place_carry_point
+    from unilm_nav.data_gen.scenes import build_scene
+
+    checked = 0
+    for item in _all(family_episodes, b2z1_episodes):
+        robot, info = get_robot(item.episode.robot), item.rendered.info
+        target, labels = item.rendered.approach.target, item.labels
+        checker = ArmSceneChecker(build_scene(info.family, info.base_seed, info.index), robot)
+        pose = labels.base_pose.pose_world
+        hand = np.array(labels.target_world)
+        if target.kind == "place":
+            hand = place_carry_point(hand, target.object_half_height)
+        ik = solve_position_ik(robot, world_to_base(base_pose_to_matrix(*pose), hand), tolerance_m=0.01)
+        assert ik.success, item.episode.episode_id
+        allowed = (target.entity,) if target.kind == "pick" else ()
+        assert checker.colliding([pose], ik.joint_names, ik.q, allowed) == [None], item.episode.episode_id
+        counts = labels.base_pose.feasible["counts"]
+        assert counts["arm_clear"] <= counts["ik_feasible"] <= counts["collision_free"] <= counts["sampled"]
+        checked += 1
+    assert checked >= 5
