@@ -147,6 +147,25 @@ def _on_cpu(device: str) -> bool:
     return device == "cpu" or (device == "auto" and not torch.cuda.is_available())
 
 
+def _check_strategy(accelerator) -> None:
+    """Refuse to train when the launcher asked for FSDP or DeepSpeed and accelerate quietly chose
+    something else. accelerate (1.16) applies FSDP only to GPU-like devices: with ``use_cpu`` (or on a
+    machine without GPUs) an FSDP config silently becomes plain multi-process DDP (``MULTI_CPU``),
+    which replicates the whole model in every process: the memory plan the config was for is gone."""
+    import os
+
+    from accelerate.utils import DistributedType
+
+    asked = [name for name, variable in (("FSDP", "ACCELERATE_USE_FSDP"), ("DEEPSPEED", "ACCELERATE_USE_DEEPSPEED"))
+             if os.environ.get(variable, "false").lower() == "true"]
+    if asked and accelerator.distributed_type.value not in asked:
+        raise RuntimeError(
+            f"the accelerate config asks for {asked[0]}, but accelerate set up {accelerator.distributed_type.value} "
+            f"on {accelerator.device}; accelerate runs FSDP / DeepSpeed only on GPUs (and other accelerators), "
+            "not on CPU processes. Launch on GPUs, or drop the strategy to train with DDP "
+            f"({DistributedType.MULTI_CPU.value} on CPU)")
+
+
 def run(cfg: TuneConfig) -> TuneResult:
     """Tune ``cfg.model`` on ``cfg.data_dir`` into ``cfg.out``; resumes from the latest checkpoint."""
     try:
@@ -185,6 +204,7 @@ def _run(cfg: TuneConfig) -> TuneResult:
     accelerator = Accelerator(mixed_precision="bf16" if loop.precision == "bf16" else "no",
                               gradient_accumulation_steps=loop.grad_accum, cpu=_on_cpu(loop.device),
                               kwargs_handlers=[unused])
+    _check_strategy(accelerator)
     set_seed(loop.seed)
     checkpoint = resolve_checkpoint(cfg.model)
     processor = load_processor(checkpoint)
@@ -213,7 +233,8 @@ def _run(cfg: TuneConfig) -> TuneResult:
         (out / "config.json").write_text(cfg.to_json() + "\n")
         (out / "data_manifest.json").write_text(json.dumps(data.manifest, indent=2) + "\n")
         print(f"unilm-nav tune: {checkpoint.path.name} ({checkpoint.arch}), {cfg.adapter.method}, {summary.describe()}; "
-              f"{len(data.train)} train records, {total_steps} steps, on {accelerator.device} x{accelerator.num_processes}")
+              f"{len(data.train)} train records, {total_steps} steps, on {accelerator.device} x{accelerator.num_processes}"
+              f" ({accelerator.distributed_type.value})")
     metrics_file = out / "metrics.jsonl"
 
     def log(entry: dict) -> None:
