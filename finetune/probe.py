@@ -1,0 +1,204 @@
+"""Does a small model use its image, and where does the coordinate get lost? ``python -m
+unilm_nav.finetune.probe --model M --data D``.
+
+Why: a Qwen-VL-architecture model trained from scratch can learn the answer format and the pointer
+head's attention, and still answer at chance. Three teacher-forced measurements on affordance
+records locate the break along the path the answer has to take:
+
+1. **attention**: the supervised pointer head's attention mass on the labelled patch's token at the
+   positions that predict coordinate digits (``finetune.pointer``), with the right images and with
+   the images rolled by one record (a head that follows the image drops to about 0 then);
+2. **linear probes** for the first x digit (hundreds, in the 0-1000 answer) from (a) the target
+   token's normalised hidden state at the pointer layer's input, (b) that token's value for the
+   pointer head, (c) the head's output at the query; a logistic regression on 75 % of the records,
+   scored on the rest, against the majority class;
+3. **digits**: the model's own teacher-forced accuracy on the coordinate digits, right vs rolled images.
+
+If (a) is high and (b) low, the value projection drops the position; if (c) is high and 3 at
+chance, the unembedding never learned to read it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class ProbeConfig:
+    model: str
+    data: str
+    split: str = "val"
+    records: int = 200
+    layer: int = -2
+    head: int = 0
+    seed: int = 0
+    out: str | None = None
+
+
+@dataclass(frozen=True)
+class ProbeReport:
+    records: int
+    attention_mass: float
+    attention_mass_rolled: float
+    first_digit_majority: float
+    probe_target_hidden: float
+    probe_target_value: float
+    probe_head_output: float
+    digit_accuracy: float
+    digit_accuracy_rolled: float
+    config: dict = field(default_factory=dict)
+
+    def lines(self) -> list[str]:
+        return [
+            f"probe of {self.config.get('model')} on {self.records} {self.config.get('split')} affordance records",
+            f"pointer head attention on the target: {self.attention_mass:.3f} (images rolled: {self.attention_mass_rolled:.3f})",
+            f"first x digit, linear probe (majority {self.first_digit_majority:.2f}): target hidden "
+            f"{self.probe_target_hidden:.2f}, target value {self.probe_target_value:.2f}, head output {self.probe_head_output:.2f}",
+            f"coordinate digits, teacher-forced: {self.digit_accuracy:.3f} (images rolled: {self.digit_accuracy_rolled:.3f})",
+        ]
+
+
+def linear_probe_accuracy(features, labels, seed: int = 0, classes: int = 10, steps: int = 400) -> float:
+    """Held-out accuracy of a logistic regression (standardised features, Adam, weight decay 1e-3)
+    trained on the first 75 % of ``features`` (N x D) to predict integer ``labels`` (N)."""
+    import torch
+
+    X = torch.as_tensor(features, dtype=torch.float32)
+    y = torch.as_tensor(labels, dtype=torch.long)
+    split = int(0.75 * len(y))
+    if split < 2 or split == len(y):
+        raise ValueError(f"a linear probe needs at least 4 records, got {len(y)}")
+    mean, std = X[:split].mean(0), X[:split].std(0) + 1e-6
+    X = (X - mean) / std
+    generator = torch.Generator().manual_seed(seed)
+    linear = torch.nn.Linear(X.shape[1], classes)
+    with torch.no_grad():
+        linear.weight.copy_(torch.randn(linear.weight.shape, generator=generator) * 0.01)
+        linear.bias.zero_()
+    optimiser = torch.optim.Adam(linear.parameters(), lr=1e-2, weight_decay=1e-3)
+    with torch.enable_grad():
+        for _ in range(steps):
+            optimiser.zero_grad()
+            torch.nn.functional.cross_entropy(linear(X[:split]), y[:split]).backward()
+            optimiser.step()
+    with torch.no_grad():
+        return float((linear(X[split:]).argmax(1) == y[split:]).float().mean())
+
+
+def _starts_or_continues_a_number(tokenizer, input_ids, query: int) -> bool:
+    """Whether the digit predicted at ``query`` belongs to a number, not to a key such as ``point_2d``
+    (its preceding token ends in a letter or ``_``)."""
+    before = tokenizer.decode([int(input_ids[query])])
+    return not (before and (before[-1].isalpha() or before[-1] == "_"))
+
+
+def _rows(cfg: ProbeConfig):
+    from .data import load_split
+
+    rows = load_split(cfg.data, cfg.split)
+    picked = [rows[i] for i in range(len(rows)) if rows[i]["stage"] == "affordance"][: cfg.records]
+    if len(picked) < 4:
+        raise ValueError(f"{cfg.data}: split {cfg.split!r} has {len(picked)} affordance records; the probe needs >= 4")
+    return picked
+
+
+def run(cfg: ProbeConfig) -> ProbeReport:
+    import numpy as np
+    import torch
+    from unilm_nav.checkpoints.resolve import resolve_checkpoint
+
+    from .engine_view import EngineView, load_processor
+    from .model import load_base_model
+    from .pointer import PointerConfig
+    from .samples import SampleEncoder, record_text
+
+    checkpoint = resolve_checkpoint(cfg.model)
+    view = EngineView(checkpoint, load_processor(checkpoint))
+    encoder = SampleEncoder(view, pointer=PointerConfig(weight=1.0, layer=cfg.layer, head=cfg.head, max_queries=16))
+    model = load_base_model(checkpoint, "float32", "eager").eval()
+    text = model.config.text_config
+    head_dim, group = int(text.head_dim), text.num_attention_heads // text.num_key_value_heads
+    kv = slice((cfg.head // group) * head_dim, (cfg.head // group + 1) * head_dim)
+    own = slice(cfg.head * head_dim, (cfg.head + 1) * head_dim)
+    layer = model.model.language_model.layers[cfg.layer]
+    layer_index = cfg.layer % len(model.model.language_model.layers)
+    captured: dict = {}
+    hooks = [layer.input_layernorm.register_forward_hook(lambda m, i, o: captured.__setitem__("normed", o)),
+             layer.self_attn.o_proj.register_forward_hook(lambda m, i, o: captured.__setitem__("heads", i[0]))]
+    samples = [encoder.encode(record_text(row)) for row in _rows(cfg)]
+    tokenizer = view.tokenizer
+
+    def forward(sample, pixel_values):
+        with torch.no_grad():
+            return model(input_ids=sample["input_ids"][None], attention_mask=sample["attention_mask"][None],
+                         pixel_values=pixel_values, image_grid_thw=sample["image_grid_thw"],
+                         mm_token_type_ids=sample["mm_token_type_ids"][None], output_attentions=True)
+
+    found = {"mass": [], "mass_rolled": [], "hidden": [], "value": [], "head": [], "digit": [], "hits": [], "hits_rolled": []}
+    for i, sample in enumerate(samples):
+        queries, target = sample["pointer_queries"].tolist(), int(sample["pointer_mask"].nonzero()[0, 0])
+        coordinate = [q for q in queries if _starts_or_continues_a_number(tokenizer, sample["input_ids"], q)]
+        if not coordinate:
+            continue
+        rolled = samples[(i + 1) % len(samples)]["pixel_values"]
+        for key, pixels in (("", sample["pixel_values"]), ("_rolled", rolled)):
+            if pixels.shape != sample["pixel_values"].shape:
+                pixels = sample["pixel_values"]
+            out = forward(sample, pixels)
+            weights = out.attentions[layer_index][0, cfg.head]
+            found["mass" + key].append(float(weights[coordinate][:, sample["pointer_mask"]].sum(-1).mean()))
+            predicted = out.logits[0, coordinate].argmax(-1)
+            truth = sample["labels"][[q + 1 for q in coordinate]]
+            found["hits" + key] += (predicted == truth).tolist()
+            if not key:
+                first = coordinate[0]
+                normed = captured["normed"][0]
+                found["hidden"].append(normed[target].numpy())
+                found["value"].append(layer.self_attn.v_proj(normed[target])[kv].detach().numpy())
+                found["head"].append(captured["heads"][0, first, own].numpy())
+                found["digit"].append(int(tokenizer.decode([int(sample["labels"][first + 1])]).strip()))
+    for hook in hooks:
+        hook.remove()
+    digit = np.array(found["digit"])
+    held_out = digit[int(0.75 * len(digit)):]
+    report = ProbeReport(
+        records=len(samples),
+        attention_mass=float(np.mean(found["mass"])),
+        attention_mass_rolled=float(np.mean(found["mass_rolled"])),
+        first_digit_majority=float(np.bincount(held_out, minlength=10).max() / len(held_out)),
+        probe_target_hidden=linear_probe_accuracy(np.array(found["hidden"]), digit, cfg.seed),
+        probe_target_value=linear_probe_accuracy(np.array(found["value"]), digit, cfg.seed),
+        probe_head_output=linear_probe_accuracy(np.array(found["head"]), digit, cfg.seed),
+        digit_accuracy=float(np.mean(found["hits"])),
+        digit_accuracy_rolled=float(np.mean(found["hits_rolled"])),
+        config=asdict(cfg),
+    )
+    if cfg.out:
+        out = Path(cfg.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        partial = out.with_suffix(out.suffix + ".partial")
+        partial.write_text(json.dumps(asdict(report), indent=2) + "\n")
+        partial.replace(out)
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m unilm_nav.finetune.probe", description=__doc__.splitlines()[0])
+    parser.add_argument("--model", required=True, help="checkpoint: registry name or directory")
+    parser.add_argument("--data", required=True, help="record shards (data_gen or finetune.synthetic)")
+    parser.add_argument("--split", default="val")
+    parser.add_argument("--records", type=int, default=200)
+    parser.add_argument("--layer", type=int, default=-2, help="the pointer head's text layer")
+    parser.add_argument("--head", type=int, default=0)
+    parser.add_argument("--out", default=None, help="write the report as JSON here")
+    args = parser.parse_args(argv)
+    report = run(ProbeConfig(args.model, args.data, args.split, args.records, args.layer, args.head, out=args.out))
+    print("\n".join(report.lines()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

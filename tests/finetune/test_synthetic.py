@@ -1,0 +1,32 @@
+"""Synthetic record sets: distractor squares never cover the target, whose label pixel keeps its colour."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from unilm_nav.finetune.data import load_split
+from unilm_nav.finetune.samples import record_text
+from unilm_nav.finetune.synthetic import SHAPES, SyntheticConfig, write_synthetic_records
+
+
+def test_distractors_are_other_colours_and_leave_the_target_pixel_alone(tmp_path):
+    cfg = SyntheticConfig(train=24, val=0, image_size=(160, 112), distractors=(2, 3), size_range=(0.05, 0.12))
+    rows = load_split(write_synthetic_records(tmp_path / "d", cfg), "train")
+    colours = {name: np.array(rgb) for name, rgb in SHAPES}
+    extra = []
+    for i in range(len(rows)):
+        row = rows[i]
+        image = record_text(row).images[0]
+        u, v = (int(c) for c in json.loads(row["label"])["pixel"])
+        target = next(name for name in colours if name in row["prompt"])
+        assert (image[v, u] == colours[target]).all()
+        painted = {tuple(c) for c in image.reshape(-1, 3).tolist()} & {tuple(c.tolist()) for c in colours.values()}
+        extra.append(len(painted) - 1)
+    assert max(extra) >= 1 and sum(extra) >= len(rows)  # distractors are drawn, in other colours
+
+
+def test_default_records_are_unchanged_by_the_new_options(tmp_path):
+    a = load_split(write_synthetic_records(tmp_path / "a", SyntheticConfig()), "train")
+    b = load_split(write_synthetic_records(tmp_path / "b", SyntheticConfig(distractors=(0, 0))), "train")
+    assert [a[i]["answer"] for i in range(len(a))] == [b[i]["answer"] for i in range(len(b))]
