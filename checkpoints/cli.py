@@ -23,6 +23,8 @@ class MakeTinyConfig:
     out: str
     seed: int = 0
     thinking: bool = False
+    size: str = "test"  # "test": the tests' ~0.5 M-parameter model; "default": the default model's sizes
+    vision_pos_init: str = "normal"
 
 
 def run_list(cfg: ListConfig) -> list[dict]:
@@ -56,9 +58,15 @@ def run_list(cfg: ListConfig) -> list[dict]:
 
 
 def run_make_tiny(cfg: MakeTinyConfig) -> Path:
+    from dataclasses import asdict
+
+    from .default_model import DEFAULT_TINY_CONFIG
     from .tiny import TinyConfig, make_tiny_checkpoint
 
-    out = make_tiny_checkpoint(cfg.out, TinyConfig(arch=cfg.arch, seed=cfg.seed, thinking=cfg.thinking))
+    sizes = asdict(DEFAULT_TINY_CONFIG) if cfg.size == "default" else {}
+    tiny = TinyConfig(**{**sizes, "arch": cfg.arch, "seed": cfg.seed, "thinking": cfg.thinking,
+                         "vision_pos_init": cfg.vision_pos_init})
+    out = make_tiny_checkpoint(cfg.out, tiny)
     print(f"wrote tiny {cfg.arch} checkpoint to {out}")
     return out
 
@@ -74,8 +82,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tiny.add_argument("--out", required=True)
     tiny.add_argument("--seed", type=int, default=0)
     tiny.add_argument("--thinking", action="store_true", help="chat template opens <think> (Thinking model)")
+    tiny.add_argument("--size", choices=["test", "default"], default="test",
+                      help="test: the tests' tiny sizes; default: the embedded default model's sizes")
+    tiny.add_argument("--vision-pos-init", choices=["normal", "sincos"], default="normal",
+                      help="vision position table: the architecture's init or a 2-D sine-cosine code")
     tiny.set_defaults(
-        handler=lambda a: run_make_tiny(MakeTinyConfig(arch=a.arch, out=a.out, seed=a.seed, thinking=a.thinking))
+        handler=lambda a: run_make_tiny(MakeTinyConfig(arch=a.arch, out=a.out, seed=a.seed, thinking=a.thinking,
+                                                           size=a.size, vision_pos_init=a.vision_pos_init))
     )
     build = sub.add_parser("build-default", help="rebuild the embedded default model (its recipe, seeded)")
     build.add_argument("--work", default="runs/default-model", help="folder for data, runs and models (resumes)")

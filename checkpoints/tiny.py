@@ -41,10 +41,40 @@ class TinyConfig:
     vocab_size: int = 2048
     max_pixels: int = 640 * 480
     init_range: float = 0.5
+    # "normal": the architecture's own init of the vision position table (std init_range);
+    # "sincos": a 2-D sine-cosine table at unit scale (Qwen3-VL only; see vision_sincos_table).
+    vision_pos_init: str = "normal"
 
     def __post_init__(self) -> None:
         if self.arch not in TINY_ARCHES:
             raise ValueError(f"TinyConfig.arch must be one of {TINY_ARCHES}, got {self.arch!r}")
+        if self.vision_pos_init not in ("normal", "sincos"):
+            raise ValueError(f"TinyConfig.vision_pos_init must be 'normal' or 'sincos', got {self.vision_pos_init!r}")
+        if self.vision_pos_init == "sincos" and self.arch != "qwen3_vl":
+            raise ValueError("TinyConfig.vision_pos_init='sincos' needs arch 'qwen3_vl' (a learned position table)")
+
+
+def vision_sincos_table(num_positions: int, hidden: int, scale: float = 1.0):
+    """A Qwen3-VL vision ``pos_embed`` table (``num_positions`` = side x side cells, ``hidden`` wide)
+    holding 2-D sine-cosine codes of the cell's column and row, ``scale`` times unit amplitude.
+
+    Why: at the usual init (std 0.02) the table is about 40x weaker than the patch embeddings, and a
+    probe of a from-scratch model found no linear trace of a patch's position in its tokens after
+    600 steps; with this table it was there (``docs/finetune.md``, "Does the model use its image?")."""
+    import math
+
+    import torch
+
+    side = math.isqrt(num_positions)
+    if side * side != num_positions or hidden % 4:
+        raise ValueError(f"need a square position table and hidden % 4 == 0, got {num_positions} x {hidden}")
+    rows, cols = torch.meshgrid(torch.arange(side, dtype=torch.float32), torch.arange(side, dtype=torch.float32),
+                                indexing="ij")
+    quarter = hidden // 4
+    frequency = math.pi / side ** (torch.arange(quarter, dtype=torch.float32) / quarter)
+    parts = [torch.sin(cols[..., None] * frequency), torch.cos(cols[..., None] * frequency),
+             torch.sin(rows[..., None] * frequency), torch.cos(rows[..., None] * frequency)]
+    return torch.cat(parts, -1).reshape(num_positions, hidden) * scale
 
 
 def _rope(head_dim: int, theta: float) -> dict:
@@ -157,6 +187,10 @@ def make_tiny_checkpoint(out_dir: str | Path, cfg: TinyConfig = TinyConfig()) ->
     torch.manual_seed(cfg.seed)
     model_class = Qwen3VLForConditionalGeneration if cfg.arch == "qwen3_vl" else Qwen2_5_VLForConditionalGeneration
     model = model_class(model_config).eval()
+    if cfg.vision_pos_init == "sincos":
+        table = model.model.visual.pos_embed.weight
+        with torch.no_grad():
+            table.copy_(vision_sincos_table(table.shape[0], table.shape[1]))
     eos = [token_ids["<|im_end|>"], token_ids["<|endoftext|>"]]
     model.generation_config = GenerationConfig(
         eos_token_id=eos, pad_token_id=token_ids["<|endoftext|>"], do_sample=False, max_new_tokens=128

@@ -54,6 +54,13 @@ class ArmSceneChecker:
         self._is_arm = np.zeros(self.model.ngeom, dtype=bool)
         self._is_arm[self._arm_geoms] = True
         self._scene_ngeom = scene.model.ngeom  # the scene's geom ids are unchanged in the copy
+        # Only arm-scene pairs: scene geoms keep contype 1 and lose their affinity, arm geoms the
+        # reverse, so MuJoCo skips the many scene-scene contacts (objects resting on furniture).
+        colliding = (self.model.geom_contype[: self._scene_ngeom] != 0) | (self.model.geom_conaffinity[: self._scene_ngeom] != 0)
+        self.model.geom_contype[: self._scene_ngeom][colliding] = 1
+        self.model.geom_conaffinity[: self._scene_ngeom] = 0
+        self.model.geom_contype[self._arm_geoms] = 0
+        self.model.geom_conaffinity[self._arm_geoms] = 1
 
     def colliding(self, poses_world, joint_names, q, allowed: tuple[str, ...] = ()) -> list[str | None]:
         """For each ``(x, y, theta)`` in ``poses_world`` (m, rad): the name of the first scene entity the

@@ -15,7 +15,10 @@ records locate the break along the path the answer has to take:
 3. **digits**: the model's own teacher-forced accuracy on the coordinate digits, right vs rolled images.
 
 If (a) is high and (b) low, the value projection drops the position; if (c) is high and 3 at
-chance, the unembedding never learned to read it.
+chance, the unembedding never learned to read it. The probes standardise their features (is the
+information there at all?); (a) is also fitted on the raw features, and the report gives the spread
+of the target hidden states' covariance (largest / median eigenvalue): a position code in directions
+of tiny variance is there for a probe but slow for gradient descent to learn to read.
 """
 
 from __future__ import annotations
@@ -45,6 +48,8 @@ class ProbeReport:
     attention_mass_rolled: float
     first_digit_majority: float
     probe_target_hidden: float
+    probe_target_hidden_raw: float
+    target_hidden_spread: float
     probe_target_value: float
     probe_head_output: float
     digit_accuracy: float
@@ -56,14 +61,17 @@ class ProbeReport:
             f"probe of {self.config.get('model')} on {self.records} {self.config.get('split')} affordance records",
             f"pointer head attention on the target: {self.attention_mass:.3f} (images rolled: {self.attention_mass_rolled:.3f})",
             f"first x digit, linear probe (majority {self.first_digit_majority:.2f}): target hidden "
-            f"{self.probe_target_hidden:.2f}, target value {self.probe_target_value:.2f}, head output {self.probe_head_output:.2f}",
+            f"{self.probe_target_hidden:.2f} (unstandardised {self.probe_target_hidden_raw:.2f}), target value "
+            f"{self.probe_target_value:.2f}, head output {self.probe_head_output:.2f}",
+            f"target hidden covariance, largest / median eigenvalue: {self.target_hidden_spread:.3g}",
             f"coordinate digits, teacher-forced: {self.digit_accuracy:.3f} (images rolled: {self.digit_accuracy_rolled:.3f})",
         ]
 
 
-def linear_probe_accuracy(features, labels, seed: int = 0, classes: int = 10, steps: int = 400) -> float:
-    """Held-out accuracy of a logistic regression (standardised features, Adam, weight decay 1e-3)
-    trained on the first 75 % of ``features`` (N x D) to predict integer ``labels`` (N)."""
+def linear_probe_accuracy(features, labels, seed: int = 0, classes: int = 10, steps: int = 400,
+                          standardise: bool = True) -> float:
+    """Held-out accuracy of a logistic regression (centred and, by default, standardised features;
+    Adam, weight decay 1e-3) trained on the first 75 % of ``features`` (N x D) to predict ``labels``."""
     import torch
 
     X = torch.as_tensor(features, dtype=torch.float32)
@@ -72,7 +80,7 @@ def linear_probe_accuracy(features, labels, seed: int = 0, classes: int = 10, st
     if split < 2 or split == len(y):
         raise ValueError(f"a linear probe needs at least 4 records, got {len(y)}")
     mean, std = X[:split].mean(0), X[:split].std(0) + 1e-6
-    X = (X - mean) / std
+    X = (X - mean) / std if standardise else X - mean
     generator = torch.Generator().manual_seed(seed)
     linear = torch.nn.Linear(X.shape[1], classes)
     with torch.no_grad():
@@ -164,12 +172,16 @@ def run(cfg: ProbeConfig) -> ProbeReport:
         hook.remove()
     digit = np.array(found["digit"])
     held_out = digit[int(0.75 * len(digit)):]
+    hidden = np.array(found["hidden"])
+    eigenvalues = np.linalg.eigvalsh(np.cov(hidden.T))
     report = ProbeReport(
         records=len(samples),
         attention_mass=float(np.mean(found["mass"])),
         attention_mass_rolled=float(np.mean(found["mass_rolled"])),
         first_digit_majority=float(np.bincount(held_out, minlength=10).max() / len(held_out)),
-        probe_target_hidden=linear_probe_accuracy(np.array(found["hidden"]), digit, cfg.seed),
+        probe_target_hidden=linear_probe_accuracy(hidden, digit, cfg.seed),
+        probe_target_hidden_raw=linear_probe_accuracy(hidden, digit, cfg.seed, standardise=False),
+        target_hidden_spread=float(eigenvalues.max() / max(float(np.median(eigenvalues)), 1e-12)),
         probe_target_value=linear_probe_accuracy(np.array(found["value"]), digit, cfg.seed),
         probe_head_output=linear_probe_accuracy(np.array(found["head"]), digit, cfg.seed),
         digit_accuracy=float(np.mean(found["hits"])),

@@ -154,3 +154,43 @@ def write_synthetic_records(out_dir: str | Path, cfg: SyntheticConfig = Syntheti
         if rows:
             datasets.Dataset.from_list(rows, features=record_features()).to_parquet(str(out / f"{split}-00000.parquet"))
     return out
+
+
+def _pair(kind):
+    def parse(text: str):
+        try:
+            low, high = (kind(v) for v in text.split(","))
+        except ValueError:
+            raise ValueError(f"expected two comma-separated numbers (low,high), got {text!r}") from None
+        if low > high:
+            raise ValueError(f"low must be <= high, got {text!r}")
+        return low, high
+    return parse
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m unilm_nav.finetune.synthetic --out DIR ...``: a synthetic record set, e.g. for a
+    grounding curriculum or the probe experiments in ``docs/finetune.md``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m unilm_nav.finetune.synthetic", description=main.__doc__)
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--train", type=int, default=8)
+    parser.add_argument("--val", type=int, default=4)
+    parser.add_argument("--stages", default="affordance", help="comma separated: affordance,view_selection,base_pose")
+    parser.add_argument("--width", type=int, default=128)
+    parser.add_argument("--height", type=int, default=96)
+    parser.add_argument("--distractors", type=_pair(int), default=(0, 0), help="min,max other squares per image")
+    parser.add_argument("--size-range", type=_pair(float), default=None, help="min,max half-side / shorter side")
+    parser.add_argument("--format", default="qwen3-vl")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    cfg = SyntheticConfig(train=args.train, val=args.val, stages=tuple(args.stages.split(",")),
+                          image_size=(args.width, args.height), grounding_format=args.format, seed=args.seed,
+                          distractors=args.distractors, size_range=args.size_range)
+    print(f"wrote {args.train} train and {args.val} val records to {write_synthetic_records(args.out, cfg)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

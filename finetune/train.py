@@ -234,7 +234,7 @@ def _run(cfg: TuneConfig) -> TuneResult:
         (out / "data_manifest.json").write_text(json.dumps(data.manifest, indent=2) + "\n")
         print(f"unilm-nav tune: {checkpoint.path.name} ({checkpoint.arch}), {cfg.adapter.method}, {summary.describe()}; "
               f"{len(data.train)} train records, {total_steps} steps, on {accelerator.device} x{accelerator.num_processes}"
-              f" ({accelerator.distributed_type.value})")
+              + ("" if accelerator.distributed_type.value == "NO" else f" ({accelerator.distributed_type.value})"))
     metrics_file = out / "metrics.jsonl"
 
     def log(entry: dict) -> None:
