@@ -49,12 +49,7 @@ def _hf_cache_snapshot(hf_id: str) -> Path | None:
 
 
 def _where_to_put(spec: str, entry: ModelEntry | None) -> str:
-    if entry is not None and entry.embedded:
-        embedded = EMBEDDED_ROOT / entry.embedded
-        if (embedded / "config.json").exists():
-            return embedded, entry
-        raise CheckpointError(f"{spec!r} is the embedded default model, but {embedded} holds no checkpoint: "
-                              "reinstall the package, or rebuild it with the recipe in its model card")
+    """The message for a checkpoint that is nowhere on this disk (``locate`` handles embedded ones)."""
     hf_id = entry.hf_id if entry else spec
     base = _model_dir_env() or Path("~/models")
     return (

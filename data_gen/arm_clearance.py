@@ -18,9 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .robot_model import RobotBodyNames, add_robot, set_configuration  # first: sets MUJOCO_GL
-
-import mujoco  # noqa: E402  (after robot_model, which prepares offscreen rendering)
+from .robot_model import RobotBodyNames, add_robot, set_configuration
 
 
 @dataclass(frozen=True)
@@ -42,6 +40,8 @@ class ArmSceneChecker:
     (or None). Built once per scene (module docstring)."""
 
     def __init__(self, scene, robot, cfg: ArmClearanceConfig = ArmClearanceConfig()):
+        import mujoco  # after robot_model, which sets MUJOCO_GL before MuJoCo's first import
+
         self.cfg, self.robot, self.info = cfg, robot, scene.info
         spec = scene.spec.copy()
         self.names: RobotBodyNames = add_robot(spec, robot, tip_clearance=cfg.tip_clearance)
@@ -66,6 +66,8 @@ class ArmSceneChecker:
         """For each ``(x, y, theta)`` in ``poses_world`` (m, rad): the name of the first scene entity the
         arm penetrates at ``q`` (``IKResult`` joint names and values), skipping ``allowed`` entities;
         None where the arm is clear."""
+        import mujoco
+
         allowed_geoms = set()
         for name in allowed:
             allowed_geoms.update(self.info.entity(name).geom_ids)

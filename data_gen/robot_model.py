@@ -37,9 +37,9 @@ from unilm_nav.engine.offscreen import prepare_offscreen_rendering
 
 prepare_offscreen_rendering()  # MuJoCo picks its GL backend on first import: labelling imports us early
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from unilm_nav.engine.geometry.frames import opencv_camera_rotation_to_mujoco  # noqa: E402
+import mujoco
+import numpy as np
+from unilm_nav.engine.geometry.frames import opencv_camera_rotation_to_mujoco
 
 ROBOT_GROUP = 4
 ARM_CONTYPE, ARM_CONAFFINITY = 2, 1

@@ -17,6 +17,20 @@ def _arrow(ax, x, y, theta, colour, label, length=0.35):
              length_includes_head=True, label=label)
 
 
+def draw_view_panel(ax, rgb: np.ndarray, index: int, chosen: bool, pixel, title: str) -> None:
+    """One remembered view on ``ax``: its ID drawn as the model saw it, the red dot at ``pixel`` (u, v)
+    on the chosen view (skipped when missing or not finite), a red frame and "(chosen)" on that one."""
+    image = draw_view_id(rgb, index)
+    if chosen and pixel is not None and all(math.isfinite(v) for v in pixel):
+        image = draw_red_dot(image, *pixel)
+    ax.imshow(image)
+    ax.set_xticks([]), ax.set_yticks([])
+    for spine in ax.spines.values():
+        spine.set_edgecolor("red" if chosen else "grey")
+        spine.set_linewidth(4 if chosen else 1)
+    ax.set_title(title + (" (chosen)" if chosen else ""), fontsize=9, color="red" if chosen else "black")
+
+
 def draw_result(episode: Episode, result: PipelineResult, path: str | Path, note: str = "") -> Path:
     """Write a PNG summarising one pipeline run (Agg backend: no display needed)."""
     import matplotlib
@@ -28,17 +42,8 @@ def draw_result(episode: Episode, result: PipelineResult, path: str | Path, note
     fig = plt.figure(figsize=(2.2 * k + 4.5, 6.4))
     grid = fig.add_gridspec(2, k + 2)
     for i, obs in enumerate(episode.observations):
-        ax = fig.add_subplot(grid[0, i])
-        image = draw_view_id(obs.rgb, i)
         chosen = i == result.selected_view
-        if chosen and result.affordance_pixel is not None:
-            image = draw_red_dot(image, *result.affordance_pixel)
-        ax.imshow(image)
-        ax.set_xticks([]), ax.set_yticks([])
-        for spine in ax.spines.values():
-            spine.set_edgecolor("red" if chosen else "grey")
-            spine.set_linewidth(4 if chosen else 1)
-        ax.set_title(f"view {i}" + (" (chosen)" if chosen else ""), fontsize=9)
+        draw_view_panel(fig.add_subplot(grid[0, i]), obs.rgb, i, chosen, result.affordance_pixel, f"view {i}")
     ax = fig.add_subplot(grid[:, k:])
     for i, obs in enumerate(episode.observations):
         x, y, theta = obs.base_pose

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import os
 import time
 from dataclasses import dataclass
@@ -166,21 +165,10 @@ def summary_line(record: dict, out: Path) -> str:
 
 
 def _views_row(fig, cells, leg, goal) -> None:
-    from unilm_nav.engine.overlay import draw_red_dot, draw_view_id
+    from unilm_nav.engine.visualize import draw_view_panel
 
     for i, (cell, obs) in enumerate(zip(cells, leg.episode.observations)):
-        ax = fig.add_subplot(cell)
-        chosen = i == goal.view
-        image = draw_view_id(obs.rgb, i)
-        if chosen and goal.pixel is not None and all(math.isfinite(v) for v in goal.pixel):
-            image = draw_red_dot(image, *goal.pixel)
-        ax.imshow(image)
-        ax.set_xticks([]), ax.set_yticks([])
-        for spine in ax.spines.values():
-            spine.set_edgecolor("red" if chosen else "grey")
-            spine.set_linewidth(4 if chosen else 1)
-        ax.set_title(f"{leg.kind} view {i}" + (" (chosen)" if chosen else ""), fontsize=9,
-                     color="red" if chosen else "black")
+        draw_view_panel(fig.add_subplot(cell), obs.rgb, i, i == goal.view, goal.pixel, f"{leg.kind} view {i}")
 
 
 def draw_demo(path: Path, episode, goals, record: dict) -> Path:

@@ -59,7 +59,7 @@ def _draw_distractors(image, rng, cfg: SyntheticConfig, target: int, centre, hal
     others = [i for i in range(len(SHAPES)) if i != target]
     for _ in range(int(rng.integers(cfg.distractors[0], cfg.distractors[1] + 1))):
         other_half = half if cfg.size_range is None else max(
-            3, int(round(min(width, height) * float(rng.uniform(*cfg.size_range)))))
+            3, round(min(width, height) * float(rng.uniform(*cfg.size_range))))
         for _attempt in range(20):
             u = int(rng.integers(other_half, width - other_half))
             v = int(rng.integers(other_half, height - other_half))
@@ -86,7 +86,7 @@ def _record(stage, index, split, cfg, rng, shape_index):
     width, height = cfg.image_size
     half = max(4, min(width, height) // 10)
     if cfg.size_range is not None:
-        half = max(3, int(round(min(width, height) * float(rng.uniform(*cfg.size_range)))))
+        half = max(3, round(min(width, height) * float(rng.uniform(*cfg.size_range))))
     centre = (int(rng.integers(half, width - half)), int(rng.integers(half, height - half)))
     image = _canvas(rng, cfg.image_size)
     if cfg.distractors != (0, 0):

@@ -10,7 +10,6 @@ import subprocess
 import sys
 
 import pytest
-
 from unilm_nav.finetune.synthetic import write_synthetic_records
 
 FSDP_CPU_CONFIG = """\
