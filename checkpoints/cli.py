@@ -24,7 +24,7 @@ class MakeTinyConfig:
     seed: int = 0
     thinking: bool = False
     size: str = "test"  # "test": the tests' ~0.5 M-parameter model; "default": the default model's sizes
-    vision_pos_init: str = "normal"
+    vision_pos_init: str | None = None  # None: the size's own (sincos for "default", normal for "test")
 
 
 def run_list(cfg: ListConfig) -> list[dict]:
@@ -65,7 +65,7 @@ def run_make_tiny(cfg: MakeTinyConfig) -> Path:
 
     sizes = asdict(DEFAULT_TINY_CONFIG) if cfg.size == "default" else {}
     tiny = TinyConfig(**{**sizes, "arch": cfg.arch, "seed": cfg.seed, "thinking": cfg.thinking,
-                         "vision_pos_init": cfg.vision_pos_init})
+                         "vision_pos_init": cfg.vision_pos_init or sizes.get("vision_pos_init", "normal")})
     out = make_tiny_checkpoint(cfg.out, tiny)
     print(f"wrote tiny {cfg.arch} checkpoint to {out}")
     return out
@@ -84,18 +84,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tiny.add_argument("--thinking", action="store_true", help="chat template opens <think> (Thinking model)")
     tiny.add_argument("--size", choices=["test", "default"], default="test",
                       help="test: the tests' tiny sizes; default: the embedded default model's sizes")
-    tiny.add_argument("--vision-pos-init", choices=["normal", "sincos"], default="normal",
-                      help="vision position table: the architecture's init or a 2-D sine-cosine code")
+    tiny.add_argument("--vision-pos-init", choices=["normal", "sincos"], default=None,
+                      help="vision position table: the architecture's init or a 2-D sine-cosine code "
+                           "(default: sincos for --size default, as the recipe; normal for --size test)")
     tiny.set_defaults(
         handler=lambda a: run_make_tiny(MakeTinyConfig(arch=a.arch, out=a.out, seed=a.seed, thinking=a.thinking,
                                                            size=a.size, vision_pos_init=a.vision_pos_init))
     )
     build = sub.add_parser("build-default", help="rebuild the embedded default model (its recipe, seeded)")
     build.add_argument("--work", default="runs/default-model", help="folder for data, runs and models (resumes)")
-    build.add_argument("--base-steps", type=int, default=900)
-    build.add_argument("--tune-steps", type=int, default=300)
+    build.add_argument("--base-steps", type=int, default=None, help="default: RecipeConfig's")
+    build.add_argument("--tune-steps", type=int, default=None, help="default: RecipeConfig's")
     build.add_argument("--workers", type=int, default=2, help="data generation worker processes")
     build.add_argument("--seed", type=int, default=0)
+    build.add_argument("--no-arm-check", action="store_true",
+                       help="labels without the arm-scene collision check (how the shipped model's data was made)")
     build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
     build.set_defaults(handler=_build_default)
 
@@ -103,7 +106,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _build_default(args: argparse.Namespace) -> int:
     from .default_model import RecipeConfig, run
 
-    report = run(RecipeConfig(work=args.work, base_steps=args.base_steps, tune_steps=args.tune_steps,
-                              workers=args.workers, seed=args.seed, install=args.install))
+    steps = {name: value for name, value in (("base_steps", args.base_steps), ("tune_steps", args.tune_steps))
+             if value is not None}
+    report = run(RecipeConfig(work=args.work, workers=args.workers, seed=args.seed, arm_check=not args.no_arm_check,
+                              install=args.install, **steps))
     print(json.dumps(report["timings_s"]))
     return 0

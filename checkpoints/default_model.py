@@ -1,16 +1,34 @@
 """The recipe of the embedded default model, ``unilm-nav-tiny``, as one seeded command.
 
 No weights can be downloaded on our machines, so the default backend is trained here with our own
-kit, end to end, from random weights:
+kit, end to end, from random weights. The two models mirror the user's comparison, a zero-shot
+model against the same model LoRA-tuned on last-mile supervision:
 
 1. ``data_gen``: last-mile supervision (all three stages) for both robots, from two disjoint scene
-   seeds: seed 0 for the base, seed 1 for the adapter (``RecipeConfig.base_scenes`` /
-   ``tune_scenes``), rendered at half size (the model's budget is smaller still);
-2. a Qwen3-VL-architecture checkpoint with random weights (``DEFAULT_TINY_CONFIG``, ``make-tiny``);
-3. ``unilm-nav tune --preset scratch-tiny`` (full tuning of every weight, with pointer supervision)
-   on the seed-0 data: the **base** model, ``unilm-nav-tiny-base``;
-4. ``unilm-nav tune --preset lora-default`` on the seed-1 data: a LoRA adapter on that base, then
-   ``tune merge``: the **default** model, ``unilm-nav-tiny``.
+   seeds (``RecipeConfig.base_scenes`` for seed 0, ``tune_scenes`` for seed 1), rendered at half
+   size (the model's budget is smaller still);
+2. generic pointing data, nothing from MuJoCo: ``finetune.synthetic`` records ("pick up the red
+   cube": coloured squares with 1-3 distractors on plain floors, all three stages, portrait and
+   landscape; ``SYNTHETIC_SETS``);
+3. a Qwen3-VL-architecture checkpoint with random weights (``DEFAULT_TINY_CONFIG``, ``make-tiny``,
+   its vision position table a 2-D sine-cosine table);
+4. ``finetune.vision_pretrain --objective code`` on the seed-0 images: the vision tower and merger
+   learn to write each image token's grid cell and sub-cell colours into the token, at a fixed
+   scale (no labels: only the images);
+5. ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on the synthetic data (the language
+   model in full, with pointer supervision): the **base** model, ``unilm-nav-tiny-base``, which has
+   never seen a last-mile label or a MuJoCo object: the "zero-shot" side;
+6. ``unilm-nav tune --preset lora-default --freeze-vision`` on the seed-0 and seed-1 last-mile
+   data: a LoRA adapter on that base's language model, then ``tune merge``: the **tuned** default
+   model, ``unilm-nav-tiny``.
+
+Why step 4 and the freezing: trained jointly from random weights, the vision tower never kept a
+token's position strongly enough for the language model to read it out as coordinate digits
+(``finetune.probe``: the first x digit stayed at chance on synthetic images). With the code
+written in and then frozen, 600 synthetic steps reached 0.94 on the first x digit and 19 % of
+points within 10 px (``docs/finetune.md``). Why a synthetic base: trained on the MuJoCo data
+directly, the language model did not learn to find the named object among the furniture in 900
+steps (validation loss equal with shuffled images); on squares it learns to point first.
 
 ``unilm-nav checkpoints build-default --work DIR [--install]`` runs it (every step resumes or is
 skipped when its output exists) and, with ``--install``, copies both models into this package
@@ -32,21 +50,32 @@ from .tiny import TinyConfig
 DEFAULT_TINY_CONFIG = TinyConfig(
     text_hidden=128, text_layers=4, text_heads=4, text_kv_heads=2, text_intermediate=512,
     vision_hidden=128, vision_layers=4, vision_heads=4, vision_intermediate=512,
-    init_range=0.02, max_pixels=224 * 320,
+    init_range=0.02, max_pixels=224 * 320, vision_pos_init="sincos",
 )
 BASE_NAME, DEFAULT_NAME = "unilm-nav-tiny-base", "unilm-nav-tiny"
+
+# The base's generic pointing data: (folder, (width, height), seed, train records, val records),
+# squares of 4-10 % of the shorter side with 1-3 distractors, all three stages.
+SYNTHETIC_SETS = (("portrait", (224, 320), 1, 1000, 32), ("landscape", (320, 224), 2, 1000, 32),
+                  ("portrait2", (224, 320), 3, 1000, 0), ("landscape2", (320, 224), 4, 1000, 0))
 
 
 @dataclass(frozen=True)
 class RecipeConfig:
-    """Scenes per robot for the base (seed 0) and the adapter (seed 1), steps of each tuning run,
-    and the seed of the random initialisation and of both runs."""
+    """Scenes per robot of the two last-mile datasets (seed 0, seed 1), steps of each run (the base
+    on synthetic data, the adapter on both last-mile datasets), and the seed of the random
+    initialisation and of both runs."""
 
     work: str = "runs/default-model"
     base_scenes: int = 400
     tune_scenes: tuple[tuple[str, int], ...] = (("stretch", 800), ("b2z1", 600))
-    base_steps: int = 900
+    base_steps: int = 600
     tune_steps: int = 300
+    vision_pretrain_steps: int = 200
+    synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
+    # arm-scene collision in the base-pose labels (data_gen LabelConfig.arm_clearance); the shipped
+    # model's data predates that check and was made with it off (--no-arm-check)
+    arm_check: bool = True
     workers: int = 2
     seed: int = 0
     image_scale: float = 0.5
@@ -57,20 +86,51 @@ def _generate(out: Path, robot: str, scenes: int, seed: int, cfg: RecipeConfig) 
     from unilm_nav.data_gen.config import DatasetConfig, GenConfig
     from unilm_nav.data_gen.episodes import RenderConfig
     from unilm_nav.data_gen.gen import run
+    from unilm_nav.data_gen.labelling import LabelConfig
 
-    dataset = DatasetConfig(scenes=scenes, seed=seed, robot=robot, render=RenderConfig(image_scale=cfg.image_scale))
+    labels = LabelConfig() if cfg.arm_check else LabelConfig(arm_clearance=None)
+    dataset = DatasetConfig(scenes=scenes, seed=seed, robot=robot, render=RenderConfig(image_scale=cfg.image_scale),
+                            labels=labels)
     run(GenConfig(dataset=dataset, out=str(out), workers=cfg.workers, progress=False))
 
 
 def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int) -> Path:
+    """A tuning run with the vision tower and merger frozen (the module docstring says why)."""
     from unilm_nav.finetune.presets import resolve_config
     from unilm_nav.finetune.train import run
 
-    resume = (out / "checkpoints").is_dir()
-    result = run(resolve_config(preset, {"model": model, "data_dir": str(data), "out": str(out),
-                                         "loop.max_steps": steps, "loop.seed": seed, "loop.progress": False,
-                                         "resume": resume or None}))
+    overrides = {"model": model, "data_dir": str(data), "out": str(out), "loop.max_steps": steps,
+                 "loop.seed": seed, "loop.progress": False, "adapter.tune_vision": False, "adapter.tune_merger": False}
+    lora = resolve_config(preset, overrides).adapter.method == "lora"
+    export = out / ("adapter" if lora else "model")
+    if (export / ("adapter_config.json" if lora else "config.json")).exists():
+        return export  # finished: skipped, as every step whose output exists
+    result = run(resolve_config(preset, {**overrides, "resume": (out / "checkpoints").is_dir() or None}))
     return Path(result.export_dir)
+
+
+def _synthetic(out: Path, sets) -> Path:
+    from unilm_nav.finetune.synthetic import SyntheticConfig, write_synthetic_records
+
+    for name, size, seed, train, val in sets:
+        if (out / name).is_dir():
+            continue
+        partial = out / f"{name}.partial"  # written beside, renamed into place: a crash leaves no half set
+        shutil.rmtree(partial, ignore_errors=True)
+        write_synthetic_records(partial, SyntheticConfig(
+            train=train, val=val, stages=("affordance", "view_selection", "base_pose"), image_size=size,
+            seed=seed, distractors=(1, 3), size_range=(0.04, 0.1)))
+        partial.rename(out / name)
+    return out
+
+
+def _vision_pretrain(model: Path, data: Path, out: Path, cfg: RecipeConfig) -> Path:
+    from unilm_nav.finetune.vision_pretrain import VisionPretrainConfig, run
+
+    if not (out / "config.json").exists():
+        run(VisionPretrainConfig(model=str(model), data=str(data), out=str(out), steps=cfg.vision_pretrain_steps,
+                                 seed=cfg.seed, objective="code"))
+    return out
 
 
 def run(cfg: RecipeConfig) -> dict:
@@ -92,12 +152,14 @@ def run(cfg: RecipeConfig) -> dict:
         timed(f"data_base_{robot}", lambda r=robot, n=scenes: _generate(work / "data" / "s0" / r, r, n, 0, cfg))
     for robot, scenes in cfg.tune_scenes:
         timed(f"data_tune_{robot}", lambda r=robot, n=scenes: _generate(work / "data" / "s1" / r, r, n, 1, cfg))
+    synthetic = timed("data_synthetic", lambda: _synthetic(work / "synthetic", cfg.synthetic_sets))
     init = work / "init"
     if not (init / "config.json").exists():
         make_tiny_checkpoint(init, TinyConfig(**{**asdict(DEFAULT_TINY_CONFIG), "seed": cfg.seed}))
-    base = timed("train_base", lambda: _tune("scratch-tiny", str(init), work / "data" / "s0", work / "base",
+    pretrained = timed("vision_pretrain", lambda: _vision_pretrain(init, work / "data" / "s0", work / "vision", cfg))
+    base = timed("train_base", lambda: _tune("scratch-tiny", str(pretrained), synthetic, work / "base",
                                              cfg.base_steps, cfg.seed))
-    adapter = timed("train_adapter", lambda: _tune("lora-default", str(base), work / "data" / "s1", work / "tuned",
+    adapter = timed("train_adapter", lambda: _tune("lora-default", str(base), work / "data", work / "tuned",
                                                    cfg.tune_steps, cfg.seed))
     merged = work / "merged"
     if not (merged / "config.json").exists():

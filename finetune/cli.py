@@ -24,11 +24,14 @@ def _stage_weight(text: str) -> tuple[str, float]:
 
 def overrides_from_args(args: argparse.Namespace) -> dict:
     """CLI options → ``resolve_config`` overrides (``None`` = keep the preset's value)."""
+    if args.freeze_vision and (args.tune_vision or args.tune_merger):
+        raise SystemExit("unilm-nav tune: --freeze-vision contradicts --tune-vision / --tune-merger")
+    frozen = False if args.freeze_vision else None
     return {
         "model": args.model, "data_dir": args.data, "out": args.out, "resume": args.resume or None,
         "adapter.method": args.method, "adapter.r": args.lora_r, "adapter.alpha": args.lora_alpha,
-        "adapter.dropout": args.lora_dropout, "adapter.tune_vision": args.tune_vision or None,
-        "adapter.tune_merger": args.tune_merger or None,
+        "adapter.dropout": args.lora_dropout, "adapter.tune_vision": args.tune_vision or frozen,
+        "adapter.tune_merger": args.tune_merger or frozen,
         "optim.lr": args.lr, "optim.schedule": args.schedule, "optim.warmup_steps": args.warmup_steps,
         "loop.epochs": args.epochs, "loop.max_steps": args.max_steps, "loop.stop_after_steps": args.stop_after_steps,
         "loop.batch_size": args.batch_size, "loop.grad_accum": args.grad_accum, "loop.precision": args.precision,
@@ -96,6 +99,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--lora-dropout", type=float)
     tune.add_argument("--tune-vision", action="store_true", help="also tune the vision tower (LoRA on its blocks)")
     tune.add_argument("--tune-merger", action="store_true", help="also train the vision-language merger in full")
+    tune.add_argument("--freeze-vision", action="store_true",
+                      help="keep the vision tower and merger as they are, whatever the preset says "
+                           "(after vision_pretrain --objective code; docs/finetune.md)")
     tune.add_argument("--epochs", type=float)
     tune.add_argument("--max-steps", type=int, help="optimizer steps (wins over --epochs)")
     tune.add_argument("--stop-after-steps", type=int, help="stop early with a checkpoint, keeping the schedule")

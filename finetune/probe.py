@@ -54,17 +54,21 @@ class ProbeReport:
     probe_head_output: float
     digit_accuracy: float
     digit_accuracy_rolled: float
+    first_digit_accuracy: float = 0.0  # the model's own first x digit (the one the linear probes read)
+    first_digit_accuracy_rolled: float = 0.0
     config: dict = field(default_factory=dict)
 
     def lines(self) -> list[str]:
         return [
             f"probe of {self.config.get('model')} on {self.records} {self.config.get('split')} affordance records",
             f"pointer head attention on the target: {self.attention_mass:.3f} (images rolled: {self.attention_mass_rolled:.3f})",
-            f"first x digit, linear probe (majority {self.first_digit_majority:.2f}): target hidden "
-            f"{self.probe_target_hidden:.2f} (unstandardised {self.probe_target_hidden_raw:.2f}), target value "
-            f"{self.probe_target_value:.2f}, head output {self.probe_head_output:.2f}",
+            (f"first x digit, linear probe (majority {self.first_digit_majority:.2f}): target hidden "
+             f"{self.probe_target_hidden:.2f} (unstandardised {self.probe_target_hidden_raw:.2f}), target value "
+             f"{self.probe_target_value:.2f}, head output {self.probe_head_output:.2f}"),
             f"target hidden covariance, largest / median eigenvalue: {self.target_hidden_spread:.3g}",
-            f"coordinate digits, teacher-forced: {self.digit_accuracy:.3f} (images rolled: {self.digit_accuracy_rolled:.3f})",
+            (f"coordinate digits, teacher-forced: {self.digit_accuracy:.3f} "
+             f"(images rolled: {self.digit_accuracy_rolled:.3f}); "
+             f"first x digit {self.first_digit_accuracy:.3f} (rolled {self.first_digit_accuracy_rolled:.3f})"),
         ]
 
 
@@ -145,7 +149,8 @@ def run(cfg: ProbeConfig) -> ProbeReport:
                          pixel_values=pixel_values, image_grid_thw=sample["image_grid_thw"],
                          mm_token_type_ids=sample["mm_token_type_ids"][None], output_attentions=True)
 
-    found = {"mass": [], "mass_rolled": [], "hidden": [], "value": [], "head": [], "digit": [], "hits": [], "hits_rolled": []}
+    found = {"mass": [], "mass_rolled": [], "hidden": [], "value": [], "head": [], "digit": [], "hits": [], "hits_rolled": [],
+             "first": [], "first_rolled": []}
     for i, sample in enumerate(samples):
         queries, target = sample["pointer_queries"].tolist(), int(sample["pointer_mask"].nonzero()[0, 0])
         coordinate = [q for q in queries if _starts_or_continues_a_number(tokenizer, sample["input_ids"], q)]
@@ -161,6 +166,7 @@ def run(cfg: ProbeConfig) -> ProbeReport:
             predicted = out.logits[0, coordinate].argmax(-1)
             truth = sample["labels"][[q + 1 for q in coordinate]]
             found["hits" + key] += (predicted == truth).tolist()
+            found["first" + key].append(bool(predicted[0] == truth[0]))
             if not key:
                 first = coordinate[0]
                 normed = captured["normed"][0]
@@ -186,6 +192,8 @@ def run(cfg: ProbeConfig) -> ProbeReport:
         probe_head_output=linear_probe_accuracy(np.array(found["head"]), digit, cfg.seed),
         digit_accuracy=float(np.mean(found["hits"])),
         digit_accuracy_rolled=float(np.mean(found["hits_rolled"])),
+        first_digit_accuracy=float(np.mean(found["first"])),
+        first_digit_accuracy_rolled=float(np.mean(found["first_rolled"])),
         config=asdict(cfg),
     )
     if cfg.out:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 from unilm_nav.checkpoints.default_model import BASE_NAME, DEFAULT_NAME, DEFAULT_TINY_CONFIG
@@ -63,13 +64,25 @@ def test_default_model_writes_the_answer_format_unconstrained_and_stops():
 
 
 def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
-    """``build-default``'s code path end to end, tiny: data for both seeds, random init, the
-    scratch-tiny base, the LoRA step, the merge; a second run skips or resumes every step."""
+    """``build-default``'s code path end to end, tiny: data for both seeds, random init, vision
+    pretraining, the scratch-tiny base and the LoRA step with the vision tower frozen, the merge; a
+    second run skips or resumes every step."""
     from unilm_nav.checkpoints.default_model import RecipeConfig, run
 
     cfg = RecipeConfig(work=str(tmp_path / "recipe"), base_scenes=6, tune_scenes=(("stretch", 6),),
-                       base_steps=2, tune_steps=2, workers=1, image_scale=0.25)
+                       base_steps=2, tune_steps=2, vision_pretrain_steps=2, workers=1, image_scale=0.25,
+                       synthetic_sets=(("square", (96, 64), 1, 12, 2),))
     report = run(cfg)
+    from safetensors.torch import load_file
+
+    init, pretrained = (load_file(str(tmp_path / "recipe" / d / "model.safetensors")) for d in ("init", "vision"))
+    base = load_file(str(Path(report["base"]) / "model.safetensors"))
+    merged_weights = load_file(str(tmp_path / "recipe" / "merged" / "model.safetensors"))
+    vision = [k for k in init if ".visual." in f".{k}"]
+    assert vision and any(not (init[k] == pretrained[k]).all() for k in vision), "vision pretraining moved nothing"
+    for k in vision:  # frozen in both tuning steps: base and default keep the pretrained vision tower
+        assert (base[k] == pretrained[k]).all() and (merged_weights[k] == pretrained[k]).all(), k
+    assert any(not (base[k] == pretrained[k]).all() for k in base if k not in vision)
     merged = tmp_path / "recipe" / "merged"
     assert (merged / "model.safetensors").exists() and (tmp_path / "recipe" / "recipe.json").exists()
     checkpoint = resolve_checkpoint(str(merged))

@@ -57,6 +57,15 @@ def test_cli_options_override_only_what_is_given():
     assert (merge.tune_action, merge.adapter, merge.out) == ("merge", "adapter_dir", "merged")
 
 
+def test_freeze_vision_overrides_a_preset_that_tunes_the_vision_tower():
+    base = ["tune", "--data", "d", "--model", "m", "--out", "o", "--preset", "scratch-tiny"]
+    assert resolve_config("scratch-tiny", overrides_from_args(build_parser().parse_args(base))).adapter.tune_vision
+    frozen = resolve_config("scratch-tiny", overrides_from_args(build_parser().parse_args(base + ["--freeze-vision"])))
+    assert (frozen.adapter.tune_vision, frozen.adapter.tune_merger) == (False, False)
+    with pytest.raises(SystemExit, match="contradicts"):
+        overrides_from_args(build_parser().parse_args(base + ["--freeze-vision", "--tune-merger"]))
+
+
 def test_resume_only_compares_fields_that_change_the_result():
     old = resolve_config("lora-tiny", {"model": "m"})
     new = resolve_config("lora-tiny", {"model": "m", "resume": True, "loop.eval_every": 5, "adapter.r": 4})

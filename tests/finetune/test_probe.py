@@ -37,7 +37,8 @@ def test_probe_of_the_tiny_checkpoint(tiny_qwen3_vl, tmp_path):
     assert report.records == 8
     for value in (report.attention_mass, report.attention_mass_rolled, report.probe_target_hidden,
                   report.probe_target_hidden_raw, report.probe_target_value, report.probe_head_output, report.digit_accuracy,
-                  report.digit_accuracy_rolled, report.first_digit_majority):
+                  report.digit_accuracy_rolled, report.first_digit_majority, report.first_digit_accuracy,
+                  report.first_digit_accuracy_rolled):
         assert 0.0 <= value <= 1.0
     assert json.loads(out.read_text())["records"] == 8
     assert len(report.lines()) == 5 and report.target_hidden_spread >= 1.0

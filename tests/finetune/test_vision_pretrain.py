@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 from safetensors.torch import load_file
 from unilm_nav.finetune.synthetic import SHAPES, SyntheticConfig, write_synthetic_records
-from unilm_nav.finetune.vision_pretrain import VisionPretrainConfig, run, token_targets
+from unilm_nav.finetune.vision_pretrain import (
+    CODE_GRID,
+    VisionPretrainConfig,
+    code_targets,
+    code_width,
+    run,
+    token_colours,
+    token_targets,
+)
 
 
 def test_token_targets_name_grid_cells_and_the_colour_at_their_centre():
@@ -23,6 +31,51 @@ def test_token_targets_name_grid_cells_and_the_colour_at_their_centre():
 def test_config_refuses_no_steps():
     with pytest.raises(ValueError, match="steps"):
         VisionPretrainConfig(model="m", data="d", out="o", steps=0)
+
+
+def test_config_refuses_an_unknown_objective():
+    with pytest.raises(ValueError, match="objective"):
+        VisionPretrainConfig(model="m", data="d", out="o", objective="contrastive")
+
+
+def test_code_targets_are_one_hot_row_column_and_colour_at_the_scale():
+    import torch
+
+    code = code_targets(torch.tensor([[0, 2, 0], [1, 40, 3]]), width=64, scale=4.0)
+    assert code.shape == (2, 64)
+    assert code[0].nonzero().flatten().tolist() == [0, CODE_GRID + 2, 2 * CODE_GRID]
+    # a column past the code's grid is clipped to its last cell, not wrapped into the colour block
+    assert code[1].nonzero().flatten().tolist() == [1, 2 * CODE_GRID - 1, 2 * CODE_GRID + 3]
+    assert set(code.unique().tolist()) == {0.0, 4.0}
+
+
+def test_token_colours_are_sub_cell_means_in_raster_order():
+    image = np.zeros((64, 96, 3), dtype=np.uint8)  # a 2 x 3 grid of 32-px tokens, 16-px sub-cells
+    image[32:48, 48:64] = 255  # token (1, 1), its top-right sub-cell (sub-cell 1)
+    colours = token_colours(image, 2, 3)
+    assert colours.shape == (6, 12)
+    lit = np.argwhere(colours > 0)
+    assert lit.tolist() == [[4, 3], [4, 4], [4, 5]]  # token 4 = row 1, col 1; sub-cell 1, all of R, G, B
+    assert np.allclose(colours[colours <= 0], -1.0)
+
+
+def test_code_objective_refuses_tokens_too_narrow_for_the_code(tmp_path):
+    from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
+
+    narrow = make_tiny_checkpoint(tmp_path / "narrow", TinyConfig(arch="qwen3_vl", text_hidden=32, text_heads=1,
+                                                                  vision_hidden=32, vision_heads=1))
+    data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=2, val=1, image_size=(64, 64)))
+    with pytest.raises(ValueError, match=f"at least {code_width()} wide"):
+        run(VisionPretrainConfig(model=str(narrow), data=str(data), out=str(tmp_path / "o"), steps=1, objective="code"))
+
+
+def test_code_objective_writes_the_code_into_the_tokens(tiny_qwen3_vl, tmp_path):
+    data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=16, val=2, image_size=(128, 96)))
+    last = run(VisionPretrainConfig(model=tiny_qwen3_vl, data=str(data), out=str(tmp_path / "pre"), steps=40,
+                                    batch_size=8, lr=3e-3, objective="code"))
+    assert last["loss"] < 0.5 * last["first"]["loss"]
+    for head in ("row_accuracy", "col_accuracy"):  # argmax of the token's own row / column block
+        assert last[head] > last["first"][head] + 0.1, (head, last)
 
 
 def test_pretraining_moves_only_the_vision_weights_and_learns_positions(tiny_qwen3_vl, tmp_path):
