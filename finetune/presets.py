@@ -4,7 +4,8 @@ The 4B presets follow the usual LoRA recipe for Qwen-VL grounding: rank 16, alph
 cosine decay, bf16, gradient checkpointing, an effective batch of 16, vision tower frozen. The tiny
 presets exist for tests: a random tiny model memorises a handful of answers with a high learning rate
 (full tuning fastest; LoRA needs a high rank on such a small model). ``scratch-tiny`` trains a small
-model from random weights, all of it, with pointer supervision: the embedded default's recipe.
+model from random weights, all of it, with pointer supervision; the embedded default's recipe runs
+it (and ``lora-default``) with ``--freeze-vision`` after ``vision_pretrain --objective code``.
 """
 
 from __future__ import annotations
@@ -44,8 +45,8 @@ PRESETS: dict[str, TuneConfig] = {
         pointer=PointerConfig(weight=1.0, layer=-2, head=0),
         data=DataConfig(cache=False),  # cached pixel values of 2000+ multi-view records: ~9 GB
     ),
-    # The adapter step of the default model's recipe: LoRA on language and vision blocks of the
-    # scratch-tiny base, the merger in full, pointer supervision kept.
+    # LoRA on language and vision blocks of a scratch-tiny base, the merger in full, pointer
+    # supervision kept; the default model's adapter step runs it with the vision side frozen.
     "lora-default": TuneConfig(
         preset="lora-default",
         adapter=AdapterConfig(method="lora", r=32, alpha=64.0, dropout=0.0, tune_vision=True, tune_merger=True),
