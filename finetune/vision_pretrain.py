@@ -148,8 +148,10 @@ def run(cfg: VisionPretrainConfig) -> dict:
     if cfg.objective == "code" and width < code_width():
         raise ValueError(f"{cfg.model}: the code objective needs image tokens at least {code_width()} wide, "
                          f"this model's are {width}")
-    heads = torch.nn.ModuleDict({"row": torch.nn.Linear(width, GRID_CLASSES), "col": torch.nn.Linear(width, GRID_CLASSES),
-                                 "colour": torch.nn.Linear(width, len(SHAPES) + 1)})
+    heads = torch.nn.ModuleDict()  # the "code" objective reads the token itself: no heads
+    if cfg.objective == "heads":
+        heads.update({"row": torch.nn.Linear(width, GRID_CLASSES), "col": torch.nn.Linear(width, GRID_CLASSES),
+                      "colour": torch.nn.Linear(width, len(SHAPES) + 1)})
     optimiser = torch.optim.AdamW(list(vision.parameters()) + list(heads.parameters()), lr=cfg.lr, weight_decay=0.01)
     merge = getattr(processor.image_processor, "merge_size", 2)
     last: dict = {}
