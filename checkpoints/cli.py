@@ -7,6 +7,8 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from unilm_nav.finetune.cli import parse_stage_weight
+
 
 @dataclass(frozen=True)
 class ListConfig:
@@ -99,6 +101,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--seed", type=int, default=0)
     build.add_argument("--no-arm-check", action="store_true",
                        help="labels without the arm-scene collision check (how the shipped model's data was made)")
+    build.add_argument("--vision-objective", choices=("code", "palette"), default=None,
+                       help="the vision pretraining's code (default: RecipeConfig's, the shipped model's)")
+    build.add_argument("--base-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
+                       help="repeat factor of a stage in the base's synthetic data (repeatable)")
     build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
     build.set_defaults(handler=_build_default)
 
@@ -106,8 +112,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _build_default(args: argparse.Namespace) -> int:
     from .default_model import RecipeConfig, run
 
-    steps = {name: value for name, value in (("base_steps", args.base_steps), ("tune_steps", args.tune_steps))
-             if value is not None}
+    steps = {name: value for name, value in (("base_steps", args.base_steps), ("tune_steps", args.tune_steps),
+                                             ("vision_objective", args.vision_objective)) if value is not None}
+    if args.base_stage_weight:
+        steps["base_stage_weights"] = tuple(args.base_stage_weight)
     report = run(RecipeConfig(work=args.work, workers=args.workers, seed=args.seed, arm_check=not args.no_arm_check,
                               install=args.install, **steps))
     print(json.dumps(report["timings_s"]))

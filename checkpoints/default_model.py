@@ -14,9 +14,10 @@ model against the same model LoRA-tuned on last-mile supervision:
    its vision position table a 2-D sine-cosine table);
 4. ``finetune.vision_pretrain --objective code`` on the seed-0 images: the vision tower and merger
    learn to write each image token's grid cell and sub-cell colours into the token, at a fixed
-   scale (no labels: only the images);
-5. ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on the synthetic data (the language
-   model in full, with pointer supervision): the **base** model, ``unilm-nav-tiny-base``, which has
+   scale (no labels: only the images); ``RecipeConfig.vision_objective = "palette"``
+   (``build-default --vision-objective palette``) writes the share of each named palette colour
+   instead of the synthetic colour class;
+5. ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on the synthetic data (the language model in full, with pointer supervision): the **base** model, ``unilm-nav-tiny-base``, which has
    never seen a last-mile label or a MuJoCo object: the "zero-shot" side;
 6. ``unilm-nav tune --preset lora-default --freeze-vision`` on the seed-0 and seed-1 last-mile
    data: a LoRA adapter on that base's language model, then ``tune merge``: the **tuned** default
@@ -26,8 +27,8 @@ Why step 4 and the freezing: trained jointly from random weights, the vision tow
 token's position strongly enough for the language model to read it out as coordinate digits
 (``finetune.probe``: the first x digit stayed at chance on synthetic images). With the code
 written in and then frozen, 600 synthetic steps reached 0.94 on the first x digit and 19 % of
-points within 10 px (``docs/finetune.md``). Why a synthetic base: trained on the MuJoCo data
-directly, the language model did not learn to find the named object among the furniture in 900
+points within 10 px (``docs/finetune.md``). Why a synthetic base: trained on
+the MuJoCo data directly, the language model did not learn to find the named object among the furniture in 900
 steps (validation loss equal with shuffled images); on squares it learns to point first.
 
 ``unilm-nav checkpoints build-default --work DIR [--install]`` runs it (every step resumes or is
@@ -72,6 +73,12 @@ class RecipeConfig:
     base_steps: int = 600
     tune_steps: int = 300
     vision_pretrain_steps: int = 200
+    # "code": the colour block is the synthetic colour class (the shipped model); "palette": the
+    # share of each named scene colour, read from the pixels, so a colour word can find the same
+    # dimension on squares and in MuJoCo scenes (finetune.vision_pretrain; docs/finetune.md)
+    vision_objective: str = "code"
+    # repeat factors per stage of the synthetic base's data (--base-stage-weight affordance=2)
+    base_stage_weights: tuple[tuple[str, float], ...] = ()
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # arm-scene collision in the base-pose labels (data_gen LabelConfig.arm_clearance); the shipped
     # model's data predates that check and was made with it off (--no-arm-check)
@@ -94,13 +101,14 @@ def _generate(out: Path, robot: str, scenes: int, seed: int, cfg: RecipeConfig) 
     run(GenConfig(dataset=dataset, out=str(out), workers=cfg.workers, progress=False))
 
 
-def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int) -> Path:
+def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int, stage_weights=()) -> Path:
     """A tuning run with the vision tower and merger frozen (the module docstring says why)."""
     from unilm_nav.finetune.presets import resolve_config
     from unilm_nav.finetune.train import run
 
     overrides = {"model": model, "data_dir": str(data), "out": str(out), "loop.max_steps": steps,
-                 "loop.seed": seed, "loop.progress": False, "adapter.tune_vision": False, "adapter.tune_merger": False}
+                 "loop.seed": seed, "loop.progress": False, "adapter.tune_vision": False, "adapter.tune_merger": False,
+                 "data.stage_weights": tuple(stage_weights) or None}
     lora = resolve_config(preset, overrides).adapter.method == "lora"
     export = out / ("adapter" if lora else "model")
     if (export / ("adapter_config.json" if lora else "config.json")).exists():
@@ -129,7 +137,7 @@ def _vision_pretrain(model: Path, data: Path, out: Path, cfg: RecipeConfig) -> P
 
     if not (out / "config.json").exists():
         run(VisionPretrainConfig(model=str(model), data=str(data), out=str(out), steps=cfg.vision_pretrain_steps,
-                                 seed=cfg.seed, objective="code"))
+                                 seed=cfg.seed, objective=cfg.vision_objective))
     return out
 
 
@@ -158,7 +166,7 @@ def run(cfg: RecipeConfig) -> dict:
         make_tiny_checkpoint(init, TinyConfig(**{**asdict(DEFAULT_TINY_CONFIG), "seed": cfg.seed}))
     pretrained = timed("vision_pretrain", lambda: _vision_pretrain(init, work / "data" / "s0", work / "vision", cfg))
     base = timed("train_base", lambda: _tune("scratch-tiny", str(pretrained), synthetic, work / "base",
-                                             cfg.base_steps, cfg.seed))
+                                             cfg.base_steps, cfg.seed, cfg.base_stage_weights))
     adapter = timed("train_adapter", lambda: _tune("lora-default", str(base), work / "data", work / "tuned",
                                                    cfg.tune_steps, cfg.seed))
     merged = work / "merged"

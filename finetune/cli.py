@@ -12,7 +12,7 @@ import argparse
 DEFAULT_PRESET = "lora-qwen3vl-4b"
 
 
-def _stage_weight(text: str) -> tuple[str, float]:
+def parse_stage_weight(text: str) -> tuple[str, float]:
     stage, sep, weight = text.partition("=")
     if not sep:
         raise argparse.ArgumentTypeError(f"--stage-weight expects STAGE=WEIGHT (e.g. affordance=2), got {text!r}")
@@ -117,7 +117,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--eval-every", type=int)
     tune.add_argument("--eval-records", type=int, help="val records to generate answers for at each evaluation")
     tune.add_argument("--save-every", type=int)
-    tune.add_argument("--stage-weight", action="append", type=_stage_weight, metavar="STAGE=W",
+    tune.add_argument("--stage-weight", action="append", type=parse_stage_weight, metavar="STAGE=W",
                       help="repeat factor per epoch for a stage, e.g. affordance=2 (repeatable)")
     tune.add_argument("--max-records", type=int)
     tune.add_argument("--train-split", help="split to train on (default train)")

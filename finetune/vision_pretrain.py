@@ -9,13 +9,23 @@ synthetic-square colour at its centre (``finetune.synthetic.SHAPES``; 0 = none o
 images only teach position). The heads are thrown away; the output is a full checkpoint folder
 (written beside, then renamed into place) that ``unilm-nav tune`` starts from.
 
-``--objective code`` (the default model's recipe) asks more: the token itself must *be* a fixed
+``--objective code`` asks more: the token itself must *be* a fixed
 code (one-hot row, column and colour class, and the mean colours of its 2 x 2 sub-cells, at a fixed
 scale) with its other dimensions kept small. The heads objective let the position stay a faint,
 ill-conditioned direction (the linear heads scale it up), which the language model's normalisation
 then drowns; the code objective makes position the token's largest component. Train the language
 model on top with the vision tower frozen (``unilm-nav tune --freeze-vision``): tuned jointly, the
 code is lost again (``docs/finetune.md``).
+
+``--objective palette`` (the default model's recipe) is the code with its colour block replaced:
+instead of the one-hot synthetic-square colour (which is 0 on every MuJoCo image, so what a model
+learned on squares, "the word red finds the red-class dimension", found nothing in a scene), the
+token carries, per named colour of the scene palette (``data_gen.scenes.parts.PALETTE``: the
+names prompts use, "the *blue* mug"), the square root of the fraction of its pixels of that colour.
+A pixel's colour is the palette entry it is closest to after the best brightness scaling (rendered
+colours keep their chromaticity and lose brightness to shading), so the histogram is computed from
+the pixels alone, on synthetic and MuJoCo images alike: the same word finds the same dimension in
+both. The square root lifts small objects (a mug covering a fifth of a token gives 0.45, not 0.2).
 """
 
 from __future__ import annotations
@@ -26,6 +36,7 @@ import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+OBJECTIVES = ("heads", "code", "palette")
 GRID_CLASSES = 64  # rows / columns of the merged grid a head can name (a 2048 x 2048 image at 32 px)
 
 
@@ -44,13 +55,13 @@ class VisionPretrainConfig:
     # fixed one-hot code of its row, column and colour at ``code_scale`` in its first dimensions,
     # and the other dimensions are pulled towards zero (weight ``free_weight``), so the position is
     # the token's largest component, which is what the language model's normalisation keeps.
-    objective: str = "heads"
+    objective: str = "heads"  # or "code", or "palette" (module docstring)
     code_scale: float = 4.0
     free_weight: float = 0.1
 
     def __post_init__(self) -> None:
-        if self.objective not in ("heads", "code"):
-            raise ValueError(f"objective must be 'heads' or 'code', got {self.objective!r}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         if self.steps < 1 or self.batch_size < 1 or self.records < 1:
             raise ValueError(f"steps, batch_size and records must be >= 1, got {self.steps}, "
                              f"{self.batch_size}, {self.records}")
@@ -78,11 +89,55 @@ CODE_GRID = 16  # rows / columns the "code" objective names one-hot (512 px at 3
 SUB_CELLS = 2  # the code also carries the mean colour of each of 2 x 2 sub-cells of a token
 
 
-def code_width() -> int:
-    """Dimensions the "code" objective sets: row, column, colour class, sub-cell mean colours."""
+def palette_names() -> tuple[str, ...]:
+    """The named colours of the scene palette, in the order of the palette code's dimensions."""
+    from unilm_nav.data_gen.scenes.parts import PALETTE
+
+    return tuple(PALETTE)
+
+
+def colour_block_width(objective: str = "code") -> int:
+    """Width of the code's colour block: one-hot synthetic colour class, or the palette histogram."""
     from .synthetic import SHAPES
 
-    return 2 * CODE_GRID + len(SHAPES) + 1 + 3 * SUB_CELLS * SUB_CELLS
+    return len(palette_names()) if objective == "palette" else len(SHAPES) + 1
+
+
+def code_width(objective: str = "code") -> int:
+    """Dimensions the code objectives set: row, column, colour block, sub-cell mean colours."""
+    return 2 * CODE_GRID + colour_block_width(objective) + 3 * SUB_CELLS * SUB_CELLS
+
+
+def pixel_palette_index(image):
+    """Per pixel, the index of the palette colour closest to it after the best brightness scaling
+    (the scale clipped to [0.3, 1.3], so a dark pixel stays black rather than a dim white; a small
+    penalty on the scale's distance from 1 breaks near-ties, so pure black is black, not charcoal)."""
+    import numpy as np
+    from unilm_nav.data_gen.scenes.parts import PALETTE
+
+    palette = np.array(list(PALETTE.values()), np.float32)  # (P, 3)
+    rgb = image[..., :3].reshape(-1, 3).astype(np.float32) / 255.0
+    scale = np.clip(rgb @ palette.T / (palette * palette).sum(1), 0.3, 1.3)  # (N, P)
+    residual = ((rgb[:, None, :] - scale[..., None] * palette[None]) ** 2).sum(-1) + 0.002 * (scale - 1.0) ** 2
+    return residual.argmin(1).reshape(image.shape[:2])
+
+
+def token_palette(image, rows: int, cols: int):
+    """``(rows * cols, len(palette))``: per merged token (raster order), the square root of the
+    fraction of its pixels nearest each palette colour (``pixel_palette_index``)."""
+    import numpy as np
+
+    index = pixel_palette_index(image)
+    height, width = index.shape
+    r_edges = np.linspace(0, height, rows + 1).round().astype(int)
+    c_edges = np.linspace(0, width, cols + 1).round().astype(int)
+    size = len(palette_names())
+    out = np.zeros((rows * cols, size), np.float32)
+    for i in range(rows):
+        for j in range(cols):
+            block = index[r_edges[i]:max(r_edges[i + 1], r_edges[i] + 1), c_edges[j]:max(c_edges[j + 1], c_edges[j] + 1)]
+            out[i * cols + j] = np.sqrt(np.bincount(block.ravel(), minlength=size) / block.size)
+    return out
 
 
 def token_colours(image, rows: int, cols: int):
@@ -104,22 +159,27 @@ def token_colours(image, rows: int, cols: int):
     return cells.reshape(rows * cols, 3 * SUB_CELLS * SUB_CELLS)
 
 
-def code_targets(targets, width: int, scale: float, colours=None):
-    """The "code" objective's target per token: one-hot row, column (clipped to ``CODE_GRID``) and
-    colour class, then the sub-cell colours (``token_colours``, if given), times ``scale``, in the
-    first ``code_width()`` dimensions; zero elsewhere."""
+def code_targets(targets, width: int, scale: float, colours=None, palette=None):
+    """The code objectives' target per token: one-hot row and column (clipped to ``CODE_GRID``), the
+    colour block (the one-hot colour class, or ``palette``: ``token_palette`` rows, if given), then
+    the sub-cell colours (``token_colours``, if given), all times ``scale``, in the first
+    ``code_width()`` dimensions; zero elsewhere."""
     import torch
 
     from .synthetic import SHAPES
 
     code = torch.zeros(len(targets), width)
+    block = len(SHAPES) + 1 if palette is None else palette.shape[1]
     if colours is not None:
-        start = 2 * CODE_GRID + len(SHAPES) + 1
+        start = 2 * CODE_GRID + block
         code[:, start:start + colours.shape[1]] = scale * torch.as_tensor(colours, dtype=torch.float32)
     index = torch.arange(len(targets))
     code[index, targets[:, 0].clamp(max=CODE_GRID - 1)] = scale
     code[index, CODE_GRID + targets[:, 1].clamp(max=CODE_GRID - 1)] = scale
-    code[index, 2 * CODE_GRID + targets[:, 2]] = scale
+    if palette is None:
+        code[index, 2 * CODE_GRID + targets[:, 2]] = scale
+    else:
+        code[:, 2 * CODE_GRID:2 * CODE_GRID + block] = scale * torch.as_tensor(palette, dtype=torch.float32)
     return code
 
 
@@ -145,9 +205,10 @@ def run(cfg: VisionPretrainConfig) -> dict:
     images = [record_text(rows[int(i)]).images[0] for i in picks]
     torch.manual_seed(cfg.seed)
     vision, width = model.model.visual, model.config.text_config.hidden_size
-    if cfg.objective == "code" and width < code_width():
-        raise ValueError(f"{cfg.model}: the code objective needs image tokens at least {code_width()} wide, "
-                         f"this model's are {width}")
+    coded = cfg.objective in ("code", "palette")
+    if coded and width < code_width(cfg.objective):
+        raise ValueError(f"{cfg.model}: the {cfg.objective} objective needs image tokens at least "
+                         f"{code_width(cfg.objective)} wide, this model's are {width}")
     heads = torch.nn.ModuleDict()  # the "code" objective reads the token itself: no heads
     if cfg.objective == "heads":
         heads.update({"row": torch.nn.Linear(width, GRID_CLASSES), "col": torch.nn.Linear(width, GRID_CLASSES),
@@ -156,24 +217,33 @@ def run(cfg: VisionPretrainConfig) -> dict:
     merge = getattr(processor.image_processor, "merge_size", 2)
     last: dict = {}
     first: dict = {}
+    palettes: dict = {}  # (image, rows, cols) -> token_palette, computed once per image
     with torch.enable_grad():
         for step in range(cfg.steps):
             picked = np.random.default_rng([cfg.seed, step]).choice(len(images), min(cfg.batch_size, len(images)),
                                                                      replace=False)
             batch = processor.image_processor(images=[images[i] for i in picked], return_tensors="pt")
             tokens = vision(batch["pixel_values"], grid_thw=batch["image_grid_thw"]).pooler_output
-            targets, colours = [], []
+            targets, colours, palette = [], [], []
             for i, (_, h, w) in zip(picked, batch["image_grid_thw"].tolist()):
                 targets += token_targets(images[i], h // merge, w // merge)
                 colours.append(token_colours(images[i], h // merge, w // merge))
+                if cfg.objective == "palette":
+                    key = (int(i), h // merge, w // merge)
+                    if key not in palettes:
+                        palettes[key] = token_palette(images[i], h // merge, w // merge)
+                    palette.append(palettes[key])
             targets = torch.tensor(targets)
-            if cfg.objective == "code":
-                used = code_width()
-                code = code_targets(targets, width, cfg.code_scale, np.concatenate(colours))
+            if coded:
+                used, block = code_width(cfg.objective), colour_block_width(cfg.objective)
+                code = code_targets(targets, width, cfg.code_scale, np.concatenate(colours),
+                                    np.concatenate(palette) if palette else None)
                 loss = (torch.nn.functional.mse_loss(tokens[:, :used], code[:, :used])
                         + cfg.free_weight * tokens[:, used:].pow(2).mean())
                 logits = {"row": tokens[:, :CODE_GRID], "col": tokens[:, CODE_GRID:2 * CODE_GRID],
-                          "colour": tokens[:, 2 * CODE_GRID:2 * CODE_GRID + len(SHAPES) + 1]}
+                          "colour": tokens[:, 2 * CODE_GRID:2 * CODE_GRID + block]}
+                if palette:  # the dominant palette colour of the token is its "colour class"
+                    targets[:, 2] = code[:, 2 * CODE_GRID:2 * CODE_GRID + block].argmax(1)
             else:
                 logits = {name: head(tokens) for name, head in heads.items()}
                 loss = sum(torch.nn.functional.cross_entropy(logits[name], targets[:, j])
@@ -207,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--records", type=int, default=1024)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--objective", choices=("heads", "code"), default="heads")
+    parser.add_argument("--objective", choices=OBJECTIVES, default="heads")
     parser.add_argument("--code-scale", type=float, default=4.0)
     parser.add_argument("--free-weight", type=float, default=0.1)
     args = parser.parse_args(argv)

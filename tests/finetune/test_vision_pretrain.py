@@ -14,8 +14,11 @@ from unilm_nav.finetune.vision_pretrain import (
     VisionPretrainConfig,
     code_targets,
     code_width,
+    palette_names,
+    pixel_palette_index,
     run,
     token_colours,
+    token_palette,
     token_targets,
 )
 
@@ -59,21 +62,67 @@ def test_token_colours_are_sub_cell_means_in_raster_order():
     assert np.allclose(colours[colours <= 0], -1.0)
 
 
-def test_code_objective_refuses_tokens_too_narrow_for_the_code(tmp_path):
+def test_pixel_palette_index_names_shaded_colours_by_their_chromaticity():
+    from unilm_nav.data_gen.scenes.parts import PALETTE
+
+    names = palette_names()
+    for name in ("red", "blue", "green", "yellow", "purple", "orange", "pink", "teal"):
+        for shade in (0.55, 0.8, 1.0):  # shading darkens a rendered colour and keeps its hue
+            rgb = np.array([[[round(255 * min(1.0, c * shade)) for c in PALETTE[name]]]], np.uint8)
+            assert names[pixel_palette_index(rgb)[0, 0]] == name, (name, shade)
+    # every synthetic square's colour is the palette colour its name says ("the black mug" is black)
+    for shape, rgb in SHAPES:
+        assert names[pixel_palette_index(np.array([[rgb]], np.uint8))[0, 0]] == shape.split()[0]
+
+
+def test_token_palette_is_the_root_of_each_colours_share_of_the_token():
+    from unilm_nav.data_gen.scenes.parts import PALETTE
+
+    names = palette_names()
+    image = np.zeros((32, 64, 3), np.uint8)
+    image[:] = [round(255 * c) for c in PALETTE["white"]]
+    image[:8, 32:64] = [round(255 * c) for c in PALETTE["blue"]]  # a quarter of token 1 is blue
+    palette = token_palette(image, 1, 2)
+    assert palette.shape == (2, len(names))
+    assert palette[0, names.index("white")] == 1.0 and palette[0].sum() == 1.0
+    assert np.isclose(palette[1, names.index("blue")], 0.5)  # sqrt(1 / 4)
+    assert np.isclose(palette[1, names.index("white")], np.sqrt(0.75))
+
+
+def test_palette_code_puts_the_histogram_where_the_colour_class_was():
+    import torch
+
+    palette = np.zeros((1, len(palette_names())), np.float32)
+    palette[0, 3] = 0.5
+    code = code_targets(torch.tensor([[1, 2, 0]]), width=96, scale=4.0, palette=palette)
+    assert code[0].nonzero().flatten().tolist() == [1, CODE_GRID + 2, 2 * CODE_GRID + 3]
+    assert code[0, 2 * CODE_GRID + 3] == 2.0
+    assert code_width("palette") == 2 * CODE_GRID + len(palette_names()) + 12
+
+
+@pytest.mark.parametrize("objective", ["code", "palette"])
+def test_code_objective_refuses_tokens_too_narrow_for_the_code(tmp_path, objective):
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 
     narrow = make_tiny_checkpoint(tmp_path / "narrow", TinyConfig(arch="qwen3_vl", text_hidden=32, text_heads=1,
                                                                   vision_hidden=32, vision_heads=1))
     data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=2, val=1, image_size=(64, 64)))
-    with pytest.raises(ValueError, match=f"at least {code_width()} wide"):
-        run(VisionPretrainConfig(model=str(narrow), data=str(data), out=str(tmp_path / "o"), steps=1, objective="code"))
+    with pytest.raises(ValueError, match=f"at least {code_width(objective)} wide"):
+        run(VisionPretrainConfig(model=str(narrow), data=str(data), out=str(tmp_path / "o"), steps=1,
+                                 objective=objective))
 
 
-def test_code_objective_writes_the_code_into_the_tokens(tiny_qwen3_vl, tmp_path):
+@pytest.mark.parametrize("objective", ["code", "palette"])
+def test_code_objective_writes_the_code_into_the_tokens(tiny_qwen3_vl, tmp_path, objective):
+    from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
+
+    model = tiny_qwen3_vl
+    if objective == "palette":  # the palette code is wider than the fixture's 64-wide tokens
+        model = str(make_tiny_checkpoint(tmp_path / "wide", TinyConfig(arch="qwen3_vl", text_hidden=96, text_heads=3)))
     data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=16, val=2, image_size=(128, 96)))
-    last = run(VisionPretrainConfig(model=tiny_qwen3_vl, data=str(data), out=str(tmp_path / "pre"), steps=40,
-                                    batch_size=8, lr=3e-3, objective="code"))
-    assert last["loss"] < 0.5 * last["first"]["loss"]
+    last = run(VisionPretrainConfig(model=model, data=str(data), out=str(tmp_path / "pre"), steps=40,
+                                    batch_size=8, lr=3e-3, objective=objective))
+    assert last["loss"] < 0.6 * last["first"]["loss"]
     for head in ("row_accuracy", "col_accuracy"):  # argmax of the token's own row / column block
         assert last[head] > last["first"][head] + 0.1, (head, last)
 

@@ -1,0 +1,116 @@
+"""How far does the colour word alone find the object? ``python -m unilm_nav.finetune.colour_probe
+--model M --data D``.
+
+Why: the palette code (``vision_pretrain --objective palette``) gives every image token one
+dimension per named scene colour. If "pick up the *blue* mug" could be answered by taking the token
+whose "blue" dimension is largest, then finding the object is a lookup the language model only has
+to learn, and the figure below is how much a language model that learned it perfectly would get
+from the colour word. On held-out pick records whose object's colour word is a palette name, it
+reports how often the token with the largest value of that colour is the labelled pixel's token:
+
+- **pixels**: the palette histogram computed from the pixels (``token_palette``: the target the
+  vision tower is trained towards);
+- **vision tower**: the same dimension of the model's own merged image tokens (only for a model
+  whose ``vision_pretrain.json`` says ``palette``): what the language model actually gets;
+- **chance**: the mean of 1 / tokens per image.
+
+Compare with ``finetune.probe``'s pointer-head attention on the target: far below the vision
+tower's figure means the language model has not learned the lookup.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+_PICK_WORD = re.compile(r"pick up the (\w+) ")
+
+
+@dataclass(frozen=True)
+class ColourProbeReport:
+    records: int  # pick records whose colour word is a palette name
+    pixels: float
+    vision_tower: float | None  # None: the model's vision tower was not trained on the palette code
+    chance: float
+    skipped: int  # pick records whose first word is not a palette colour
+
+
+def _label(row: dict) -> dict:
+    return row["label"] if isinstance(row["label"], dict) else json.loads(row["label"])
+
+
+def _palette_model(path: Path) -> bool:
+    report = path / "vision_pretrain.json"
+    return report.exists() and json.loads(report.read_text())["config"].get("objective") == "palette"
+
+
+def run(model: str, data: str, split: str = "val", records: int = 200) -> ColourProbeReport:
+    import numpy as np
+    import torch
+    from unilm_nav.checkpoints.resolve import resolve_checkpoint
+
+    from .data import load_split
+    from .engine_view import load_processor
+    from .model import load_base_model
+    from .samples import record_text
+    from .vision_pretrain import CODE_GRID, palette_names, token_palette
+
+    checkpoint = resolve_checkpoint(model)
+    processor = load_processor(checkpoint)
+    merge = getattr(processor.image_processor, "merge_size", 2)
+    vision = load_base_model(checkpoint, "float32").model.visual if _palette_model(Path(checkpoint.path)) else None
+    names = palette_names()
+    picks = [r for r in load_split(data, split) if r["stage"] == "affordance" and r["task_kind"] == "pick"]
+    hits_pixels = hits_vision = used = skipped = 0
+    chance = 0.0
+    for row in picks:
+        if used == records:
+            break
+        word = _PICK_WORD.search(row["prompt"])
+        if word is None or word.group(1) not in names:
+            skipped += 1
+            continue
+        colour = names.index(word.group(1))
+        image = np.asarray(record_text(row).images[0])
+        batch = processor.image_processor(images=[image], return_tensors="pt")
+        _, h, w = batch["image_grid_thw"][0].tolist()
+        rows, cols = h // merge, w // merge
+        u, v = (float(c) for c in _label(row)["pixel"])  # as the pointer supervision reads it
+        height, width = image.shape[:2]
+        target = min(rows - 1, int(v / height * rows)) * cols + min(cols - 1, int(u / width * cols))
+        hits_pixels += int(token_palette(image, rows, cols)[:, colour].argmax()) == target
+        if vision is not None:
+            with torch.no_grad():
+                tokens = vision(batch["pixel_values"], grid_thw=batch["image_grid_thw"]).pooler_output
+            hits_vision += int(tokens[:, 2 * CODE_GRID + colour].argmax()) == target
+        chance += 1.0 / (rows * cols)
+        used += 1
+    if not used:
+        raise ValueError(f"{data} ({split}): no pick affordance record names a palette colour")
+    return ColourProbeReport(used, hits_pixels / used, hits_vision / used if vision is not None else None,
+                             chance / used, skipped)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m unilm_nav.finetune.colour_probe",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("--model", required=True, help="checkpoint (its processor; its vision tower if palette)")
+    parser.add_argument("--data", required=True, help="record shards (data_gen)")
+    parser.add_argument("--split", default="val")
+    parser.add_argument("--records", type=int, default=200)
+    parser.add_argument("--out", help="write the report as JSON here")
+    args = parser.parse_args(argv)
+    report = run(args.model, args.data, args.split, args.records)
+    vision = "n/a (not a palette model)" if report.vision_tower is None else f"{report.vision_tower:.3f}"
+    print(f"colour word -> token on {report.records} {args.split} pick records: pixels {report.pixels:.3f}, "
+          f"vision tower {vision}, chance {report.chance:.3f} ({report.skipped} without a palette colour word)")
+    if args.out:
+        Path(args.out).write_text(json.dumps(asdict(report), indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

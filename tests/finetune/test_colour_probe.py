@@ -1,0 +1,40 @@
+"""The colour-word probe on real synthetic records: the pixel palette finds the named square's token,
+a model without the palette code reports no vision-tower figure, one with it does."""
+
+from __future__ import annotations
+
+import pytest
+from unilm_nav.finetune.colour_probe import run
+from unilm_nav.finetune.synthetic import SyntheticConfig, write_synthetic_records
+
+
+def test_the_colour_word_finds_the_named_square_from_its_pixels(tiny_qwen3_vl, tmp_path):
+    data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=2, val=12, image_size=(128, 96),
+                                                                   distractors=(1, 2), size_range=(0.15, 0.2)))
+    report = run(tiny_qwen3_vl, str(data), "val")
+    assert report.records == 12 and report.skipped == 0
+    # one square of the named colour (distractors differ in colour): its token has the largest share
+    # unless the square straddles tokens and a neighbour holds more of it
+    assert report.pixels >= 0.75
+    assert report.chance == pytest.approx(1 / 12)  # 128 x 96 -> a 4 x 3 grid of 32-px tokens
+    assert report.vision_tower is None  # the fixture's vision tower never learned the palette code
+
+
+def test_a_palette_model_reports_its_vision_tower(tmp_path):
+    from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
+    from unilm_nav.finetune.vision_pretrain import VisionPretrainConfig
+    from unilm_nav.finetune.vision_pretrain import run as pretrain
+
+    model = make_tiny_checkpoint(tmp_path / "wide", TinyConfig(arch="qwen3_vl", text_hidden=96, text_heads=3))
+    data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=8, val=4, image_size=(128, 96)))
+    pretrain(VisionPretrainConfig(model=str(model), data=str(data), out=str(tmp_path / "pre"), steps=2,
+                                  batch_size=4, objective="palette"))
+    report = run(str(tmp_path / "pre"), str(data), "val")
+    assert report.vision_tower is not None and 0.0 <= report.vision_tower <= 1.0
+
+
+def test_data_without_colour_words_is_refused(tiny_qwen3_vl, tmp_path):
+    data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=2, val=2, stages=("view_selection",),
+                                                                   image_size=(128, 96)))
+    with pytest.raises(ValueError, match="no pick affordance record"):
+        run(tiny_qwen3_vl, str(data), "val")
