@@ -105,6 +105,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help="the vision pretraining's code (default: RecipeConfig's, the shipped model's)")
     build.add_argument("--base-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
                        help="repeat factor of a stage in the base's synthetic data (repeatable)")
+    build.add_argument("--vision-pretrain-steps", type=int, default=None, help="default: RecipeConfig's")
+    build.add_argument("--synthetic-scene-nouns", action="store_true",
+                       help="call each synthetic target by a random scene noun (only its colour word names it)")
     build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
     build.set_defaults(handler=_build_default)
 
@@ -113,7 +116,10 @@ def _build_default(args: argparse.Namespace) -> int:
     from .default_model import RecipeConfig, run
 
     steps = {name: value for name, value in (("base_steps", args.base_steps), ("tune_steps", args.tune_steps),
-                                             ("vision_objective", args.vision_objective)) if value is not None}
+                                             ("vision_objective", args.vision_objective),
+                                             ("vision_pretrain_steps", args.vision_pretrain_steps)) if value is not None}
+    if args.synthetic_scene_nouns:
+        steps["synthetic_scene_nouns"] = True
     if args.base_stage_weight:
         steps["base_stage_weights"] = tuple(args.base_stage_weight)
     report = run(RecipeConfig(work=args.work, workers=args.workers, seed=args.seed, arm_check=not args.no_arm_check,

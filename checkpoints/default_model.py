@@ -80,6 +80,9 @@ class RecipeConfig:
     # repeat factors per stage of the synthetic base's data (--base-stage-weight affordance=2)
     base_stage_weights: tuple[tuple[str, float], ...] = ()
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
+    # call each synthetic target by a random scene noun, so only its colour word names it
+    # (finetune.synthetic.SyntheticConfig.nouns); off: "the red cube" (the shipped model)
+    synthetic_scene_nouns: bool = False
     # arm-scene collision in the base-pose labels (data_gen LabelConfig.arm_clearance); the shipped
     # model's data predates that check and was made with it off (--no-arm-check)
     arm_check: bool = True
@@ -117,8 +120,9 @@ def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int,
     return Path(result.export_dir)
 
 
-def _synthetic(out: Path, sets) -> Path:
+def _synthetic(out: Path, sets, scene_nouns: bool = False) -> Path:
     from unilm_nav.finetune.synthetic import SyntheticConfig, write_synthetic_records
+    from unilm_nav.finetune.synthetic import scene_nouns as nouns
 
     for name, size, seed, train, val in sets:
         if (out / name).is_dir():
@@ -127,7 +131,7 @@ def _synthetic(out: Path, sets) -> Path:
         shutil.rmtree(partial, ignore_errors=True)
         write_synthetic_records(partial, SyntheticConfig(
             train=train, val=val, stages=("affordance", "view_selection", "base_pose"), image_size=size,
-            seed=seed, distractors=(1, 3), size_range=(0.04, 0.1)))
+            seed=seed, distractors=(1, 3), size_range=(0.04, 0.1), nouns=nouns() if scene_nouns else ()))
         partial.rename(out / name)
     return out
 
@@ -160,7 +164,8 @@ def run(cfg: RecipeConfig) -> dict:
         timed(f"data_base_{robot}", lambda r=robot, n=scenes: _generate(work / "data" / "s0" / r, r, n, 0, cfg))
     for robot, scenes in cfg.tune_scenes:
         timed(f"data_tune_{robot}", lambda r=robot, n=scenes: _generate(work / "data" / "s1" / r, r, n, 1, cfg))
-    synthetic = timed("data_synthetic", lambda: _synthetic(work / "synthetic", cfg.synthetic_sets))
+    synthetic = timed("data_synthetic", lambda: _synthetic(work / "synthetic", cfg.synthetic_sets,
+                                                            cfg.synthetic_scene_nouns))
     init = work / "init"
     if not (init / "config.json").exists():
         make_tiny_checkpoint(init, TinyConfig(**{**asdict(DEFAULT_TINY_CONFIG), "seed": cfg.seed}))

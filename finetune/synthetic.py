@@ -38,6 +38,18 @@ class SyntheticConfig:
     distractors: tuple[int, int] = (0, 0)
     # Square half-side as a fraction of the shorter image side: (min, max); None = 1/10.
     size_range: tuple[float, float] | None = None
+    # Nouns the target is called by, drawn per record ("the red mug", "the red book"): only the
+    # colour word then says which square it is, as in a MuJoCo scene, where a mug can be any
+    # colour. Empty: each colour keeps its one noun (``SHAPES``: "the red cube"), so a model can
+    # learn either word. The draw uses its own stream: the images are the same either way.
+    nouns: tuple[str, ...] = ()
+
+
+def scene_nouns() -> tuple[str, ...]:
+    """The graspable object categories of the MuJoCo scenes, as prompts write them."""
+    from unilm_nav.data_gen.scenes.catalog import OBJECTS
+
+    return tuple(dict.fromkeys(kind.category.replace("_", " ") for kind in OBJECTS))
 
 
 def _canvas(rng: np.random.Generator, size: tuple[int, int]) -> np.ndarray:
@@ -82,6 +94,9 @@ def _record(stage, index, split, cfg, rng, shape_index):
     from unilm_nav.engine.robots import get_robot
 
     name, colour = SHAPES[shape_index % len(SHAPES)]
+    if cfg.nouns:
+        noun = cfg.nouns[int(np.random.default_rng([cfg.seed, index]).integers(len(cfg.nouns)))]
+        name = f"{name.split()[0]} {noun}"
     task = Task("pick", name, RECEPTACLES[index % len(RECEPTACLES)])
     width, height = cfg.image_size
     half = max(4, min(width, height) // 10)
@@ -184,10 +199,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size-range", type=_pair(float), default=None, help="min,max half-side / shorter side")
     parser.add_argument("--format", default="qwen3-vl")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--scene-nouns", action="store_true",
+                        help="call the target by a random MuJoCo object noun (only its colour word names it)")
     args = parser.parse_args(argv)
     cfg = SyntheticConfig(train=args.train, val=args.val, stages=tuple(args.stages.split(",")),
                           image_size=(args.width, args.height), grounding_format=args.format, seed=args.seed,
-                          distractors=args.distractors, size_range=args.size_range)
+                          distractors=args.distractors, size_range=args.size_range,
+                          nouns=scene_nouns() if args.scene_nouns else ())
     print(f"wrote {args.train} train and {args.val} val records to {write_synthetic_records(args.out, cfg)}")
     return 0
 

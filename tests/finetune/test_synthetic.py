@@ -30,3 +30,23 @@ def test_default_records_are_unchanged_by_the_new_options(tmp_path):
     a = load_split(write_synthetic_records(tmp_path / "a", SyntheticConfig()), "train")
     b = load_split(write_synthetic_records(tmp_path / "b", SyntheticConfig(distractors=(0, 0))), "train")
     assert [a[i]["answer"] for i in range(len(a))] == [b[i]["answer"] for i in range(len(b))]
+
+
+def test_scene_nouns_rename_the_target_and_keep_the_images_and_its_colour_word(tmp_path):
+    from unilm_nav.finetune.synthetic import scene_nouns
+
+    nouns = scene_nouns()
+    assert "mug" in nouns and "cereal box" in nouns and len(set(nouns)) == len(nouns)
+    cfg = SyntheticConfig(train=24, val=0, image_size=(160, 112), distractors=(1, 3), size_range=(0.05, 0.12))
+    plain = load_split(write_synthetic_records(tmp_path / "a", cfg), "train")
+    renamed = load_split(write_synthetic_records(tmp_path / "b", SyntheticConfig(**{**cfg.__dict__, "nouns": nouns})),
+                         "train")
+    used = set()
+    for i in range(len(plain)):
+        assert (record_text(plain[i]).images[0] == record_text(renamed[i]).images[0]).all()
+        shape = next(name for name, _ in SHAPES if f"the {name} " in plain[i]["prompt"])
+        colour = shape.split()[0]
+        noun = renamed[i]["prompt"].split(f"pick up the {colour} ", 1)[1].split(" from the ")[0]
+        assert noun in nouns
+        used.add(noun)
+    assert len(used) >= 8  # drawn per record, not one noun per colour
