@@ -102,12 +102,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--no-arm-check", action="store_true",
                        help="labels without the arm-scene collision check (how the shipped model's data was made)")
     build.add_argument("--vision-objective", choices=("code", "palette"), default=None,
-                       help="the vision pretraining's code (default: RecipeConfig's, the shipped model's)")
+                       help="the vision pretraining's code (default: RecipeConfig's)")
     build.add_argument("--base-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
-                       help="repeat factor of a stage in the base's synthetic data (repeatable)")
+                       help="repeat factor of a stage in the base's synthetic data (repeatable; replaces RecipeConfig's)")
+    build.add_argument("--tune-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
+                       help="repeat factor of a stage in the LoRA step's last-mile data (repeatable; replaces RecipeConfig's)")
     build.add_argument("--vision-pretrain-steps", type=int, default=None, help="default: RecipeConfig's")
-    build.add_argument("--synthetic-scene-nouns", action="store_true",
-                       help="call each synthetic target by a random scene noun (only its colour word names it)")
+    build.add_argument("--synthetic-scene-nouns", action=argparse.BooleanOptionalAction, default=None,
+                       help="call each synthetic target by a random scene noun, so only its colour word names it "
+                            "(default: RecipeConfig's, off)")
     build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
     build.set_defaults(handler=_build_default)
 
@@ -118,10 +121,12 @@ def _build_default(args: argparse.Namespace) -> int:
     steps = {name: value for name, value in (("base_steps", args.base_steps), ("tune_steps", args.tune_steps),
                                              ("vision_objective", args.vision_objective),
                                              ("vision_pretrain_steps", args.vision_pretrain_steps)) if value is not None}
-    if args.synthetic_scene_nouns:
-        steps["synthetic_scene_nouns"] = True
+    if args.synthetic_scene_nouns is not None:
+        steps["synthetic_scene_nouns"] = args.synthetic_scene_nouns
     if args.base_stage_weight:
         steps["base_stage_weights"] = tuple(args.base_stage_weight)
+    if args.tune_stage_weight:
+        steps["tune_stage_weights"] = tuple(args.tune_stage_weight)
     report = run(RecipeConfig(work=args.work, workers=args.workers, seed=args.seed, arm_check=not args.no_arm_check,
                               install=args.install, **steps))
     print(json.dumps(report["timings_s"]))

@@ -16,8 +16,11 @@ model against the same model LoRA-tuned on last-mile supervision:
    learn to write each image token's grid cell and sub-cell colours into the token, at a fixed
    scale (no labels: only the images); ``RecipeConfig.vision_objective = "palette"``
    (``build-default --vision-objective palette``) writes the share of each named palette colour
-   instead of the synthetic colour class;
-5. ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on the synthetic data (the language model in full, with pointer supervision): the **base** model, ``unilm-nav-tiny-base``, which has
+   instead of the synthetic colour class (``docs/finetune.md``, "The palette code": the options
+   ``--synthetic-scene-nouns``, ``--base-stage-weight`` and ``--tune-stage-weight`` there give
+   the best-probed candidate, which did not beat this model on the benchmark);
+5. ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on the synthetic data (the language
+   model in full, with pointer supervision): the **base** model, ``unilm-nav-tiny-base``, which has
    never seen a last-mile label or a MuJoCo object: the "zero-shot" side;
 6. ``unilm-nav tune --preset lora-default --freeze-vision`` on the seed-0 and seed-1 last-mile
    data: a LoRA adapter on that base's language model, then ``tune merge``: the **tuned** default
@@ -73,15 +76,19 @@ class RecipeConfig:
     base_steps: int = 600
     tune_steps: int = 300
     vision_pretrain_steps: int = 200
-    # "code": the colour block is the synthetic colour class (the shipped model); "palette": the
-    # share of each named scene colour, read from the pixels, so a colour word can find the same
-    # dimension on squares and in MuJoCo scenes (finetune.vision_pretrain; docs/finetune.md)
+    # "code": the code's colour block is the synthetic colour class, empty on MuJoCo images (the
+    # shipped model); "palette": the share of each named scene colour, read from the pixels, so a
+    # colour word finds the same dimension on squares and in MuJoCo scenes (finetune.vision_pretrain;
+    # docs/finetune.md, "The palette code")
     vision_objective: str = "code"
-    # repeat factors per stage of the synthetic base's data (--base-stage-weight affordance=2)
+    # repeat factors per stage of the synthetic base's data and of the LoRA step's last-mile data
+    # (--base-stage-weight / --tune-stage-weight affordance=3; none for the shipped model)
     base_stage_weights: tuple[tuple[str, float], ...] = ()
+    tune_stage_weights: tuple[tuple[str, float], ...] = ()
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # call each synthetic target by a random scene noun, so only its colour word names it
-    # (finetune.synthetic.SyntheticConfig.nouns); off: "the red cube" (the shipped model)
+    # (finetune.synthetic.SyntheticConfig.nouns); off (the shipped model): "the red cube", each
+    # colour its own noun
     synthetic_scene_nouns: bool = False
     # arm-scene collision in the base-pose labels (data_gen LabelConfig.arm_clearance); the shipped
     # model's data predates that check and was made with it off (--no-arm-check)
@@ -173,7 +180,7 @@ def run(cfg: RecipeConfig) -> dict:
     base = timed("train_base", lambda: _tune("scratch-tiny", str(pretrained), synthetic, work / "base",
                                              cfg.base_steps, cfg.seed, cfg.base_stage_weights))
     adapter = timed("train_adapter", lambda: _tune("lora-default", str(base), work / "data", work / "tuned",
-                                                   cfg.tune_steps, cfg.seed))
+                                                   cfg.tune_steps, cfg.seed, cfg.tune_stage_weights))
     merged = work / "merged"
     if not (merged / "config.json").exists():
         run_merge(MergeConfig(adapter=str(adapter), out=str(merged)))
