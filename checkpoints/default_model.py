@@ -30,8 +30,8 @@ Why step 4 and the freezing: trained jointly from random weights, the vision tow
 token's position strongly enough for the language model to read it out as coordinate digits
 (``finetune.probe``: the first x digit stayed at chance on synthetic images). With the code
 written in and then frozen, 600 synthetic steps reached 0.94 on the first x digit and 19 % of
-points within 10 px (``docs/finetune.md``). Why a synthetic base: trained on
-the MuJoCo data directly, the language model did not learn to find the named object among the furniture in 900
+points within 10 px (``docs/finetune.md``). Why a synthetic base: trained on the MuJoCo data
+directly, the language model did not learn to find the named object among the furniture in 900
 steps (validation loss equal with shuffled images); on squares it learns to point first.
 
 ``unilm-nav checkpoints build-default --work DIR [--install]`` runs it (every step resumes or is

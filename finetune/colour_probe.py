@@ -38,10 +38,6 @@ class ColourProbeReport:
     skipped: int  # pick records whose first word is not a palette colour
 
 
-def _label(row: dict) -> dict:
-    return row["label"] if isinstance(row["label"], dict) else json.loads(row["label"])
-
-
 def _palette_model(path: Path) -> bool:
     report = path / "vision_pretrain.json"
     return report.exists() and json.loads(report.read_text())["config"].get("objective") == "palette"
@@ -55,7 +51,7 @@ def run(model: str, data: str, split: str = "val", records: int = 200) -> Colour
     from .data import load_split
     from .engine_view import load_processor
     from .model import load_base_model
-    from .samples import record_text
+    from .samples import label_of, record_text
     from .vision_pretrain import CODE_GRID, palette_names, token_palette
 
     checkpoint = resolve_checkpoint(model)
@@ -78,7 +74,7 @@ def run(model: str, data: str, split: str = "val", records: int = 200) -> Colour
         batch = processor.image_processor(images=[image], return_tensors="pt")
         _, h, w = batch["image_grid_thw"][0].tolist()
         rows, cols = h // merge, w // merge
-        u, v = (float(c) for c in _label(row)["pixel"])  # as the pointer supervision reads it
+        u, v = (float(c) for c in label_of(row)["pixel"])  # as the pointer supervision reads it
         height, width = image.shape[:2]
         target = min(rows - 1, int(v / height * rows)) * cols + min(cols - 1, int(u / width * cols))
         hits_pixels += int(token_palette(image, rows, cols)[:, colour].argmax()) == target

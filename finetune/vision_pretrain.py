@@ -9,7 +9,7 @@ synthetic-square colour at its centre (``finetune.synthetic.SHAPES``; 0 = none o
 images only teach position). The heads are thrown away; the output is a full checkpoint folder
 (written beside, then renamed into place) that ``unilm-nav tune`` starts from.
 
-``--objective code`` asks more: the token itself must *be* a fixed
+``--objective code`` (the default model's recipe) asks more: the token itself must *be* a fixed
 code (one-hot row, column and colour class, and the mean colours of its 2 x 2 sub-cells, at a fixed
 scale) with its other dimensions kept small. The heads objective let the position stay a faint,
 ill-conditioned direction (the linear heads scale it up), which the language model's normalisation
@@ -17,9 +17,10 @@ then drowns; the code objective makes position the token's largest component. Tr
 model on top with the vision tower frozen (``unilm-nav tune --freeze-vision``): tuned jointly, the
 code is lost again (``docs/finetune.md``).
 
-``--objective palette`` (the default model's recipe) is the code with its colour block replaced:
-instead of the one-hot synthetic-square colour (which is 0 on every MuJoCo image, so what a model
-learned on squares, "the word red finds the red-class dimension", found nothing in a scene), the
+``--objective palette`` (``build-default --vision-objective palette``) is the code with its colour
+block replaced: instead of the one-hot synthetic-square colour (which is 0 on every MuJoCo image,
+so what a model learned on squares, "the word red finds the red-class dimension", cannot carry
+over to a scene), the
 token carries, per named colour of the scene palette (``data_gen.scenes.parts.PALETTE``: the
 names prompts use, "the *blue* mug"), the square root of the fraction of its pixels of that colour.
 A pixel's colour is the palette entry it is closest to after the best brightness scaling (rendered
