@@ -115,8 +115,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.set_defaults(handler=_build_default)
 
 
-def _build_default(args: argparse.Namespace) -> int:
-    from .default_model import RecipeConfig, run
+def recipe_config_from_args(args: argparse.Namespace):
+    """``build-default``'s options → ``RecipeConfig`` (options left out keep the config's defaults)."""
+    from .default_model import RecipeConfig
 
     steps = {name: value for name, value in (("base_steps", args.base_steps), ("tune_steps", args.tune_steps),
                                              ("vision_objective", args.vision_objective),
@@ -127,7 +128,13 @@ def _build_default(args: argparse.Namespace) -> int:
         steps["base_stage_weights"] = tuple(args.base_stage_weight)
     if args.tune_stage_weight:
         steps["tune_stage_weights"] = tuple(args.tune_stage_weight)
-    report = run(RecipeConfig(work=args.work, workers=args.workers, seed=args.seed, arm_check=not args.no_arm_check,
-                              install=args.install, **steps))
+    return RecipeConfig(work=args.work, workers=args.workers, seed=args.seed, arm_check=not args.no_arm_check,
+                        install=args.install, **steps)
+
+
+def _build_default(args: argparse.Namespace) -> int:
+    from .default_model import run
+
+    report = run(recipe_config_from_args(args))
     print(json.dumps(report["timings_s"]))
     return 0

@@ -102,3 +102,26 @@ def test_unilm_nav_tune_runs_from_the_command_line(tiny_qwen3_vl, affordance_rec
         main(argv)
     assert main(["tune", "--list-presets"]) == 0
     assert "lora-robobrain25-4b" in capsys.readouterr().out
+
+
+def test_build_default_options_reach_the_recipe_config_and_omitted_ones_keep_its_defaults():
+    import pytest
+    from unilm_nav.checkpoints.cli import recipe_config_from_args
+    from unilm_nav.checkpoints.default_model import RecipeConfig
+
+    plain = recipe_config_from_args(build_parser().parse_args(["checkpoints", "build-default", "--work", "w"]))
+    assert plain == RecipeConfig(work="w")
+    cfg = recipe_config_from_args(build_parser().parse_args([
+        "checkpoints", "build-default", "--work", "w", "--no-arm-check", "--vision-objective", "palette",
+        "--vision-pretrain-steps", "600", "--synthetic-scene-nouns", "--base-stage-weight", "affordance=2",
+        "--tune-stage-weight", "affordance=3", "--tune-stage-weight", "base_pose=0.5", "--tune-steps", "900"]))
+    assert (cfg.arm_check, cfg.vision_objective, cfg.vision_pretrain_steps, cfg.synthetic_scene_nouns) == (
+        False, "palette", 600, True)
+    assert cfg.base_stage_weights == (("affordance", 2.0),)
+    assert cfg.tune_stage_weights == (("affordance", 3.0), ("base_pose", 0.5)) and cfg.tune_steps == 900
+    assert cfg.base_steps == RecipeConfig().base_steps
+    off = recipe_config_from_args(build_parser().parse_args(
+        ["checkpoints", "build-default", "--no-synthetic-scene-nouns"]))
+    assert off.synthetic_scene_nouns is False
+    with pytest.raises(SystemExit):  # a malformed weight is an argparse error naming the option
+        build_parser().parse_args(["checkpoints", "build-default", "--tune-stage-weight", "affordance"])
