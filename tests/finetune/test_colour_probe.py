@@ -20,17 +20,22 @@ def test_the_colour_word_finds_the_named_square_from_its_pixels(tiny_qwen3_vl, t
     assert report.vision_tower is None  # the fixture's vision tower never learned the palette code
 
 
-def test_a_palette_model_reports_its_vision_tower(tmp_path):
+def test_a_palette_model_reports_its_vision_tower_and_it_learns_the_lookup(tmp_path):
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
     from unilm_nav.finetune.vision_pretrain import VisionPretrainConfig
     from unilm_nav.finetune.vision_pretrain import run as pretrain
 
     model = make_tiny_checkpoint(tmp_path / "wide", TinyConfig(arch="qwen3_vl", text_hidden=96, text_heads=3))
-    data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=8, val=4, image_size=(128, 96)))
-    pretrain(VisionPretrainConfig(model=str(model), data=str(data), out=str(tmp_path / "pre"), steps=2,
-                                  batch_size=4, objective="palette"))
-    report = run(str(tmp_path / "pre"), str(data), "val")
-    assert report.vision_tower is not None and 0.0 <= report.vision_tower <= 1.0
+    data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=32, val=12, image_size=(128, 96),
+                                                                   distractors=(1, 2), size_range=(0.15, 0.2)))
+    figures = {}
+    for steps in (1, 120):
+        pretrain(VisionPretrainConfig(model=str(model), data=str(data), out=str(tmp_path / f"pre{steps}"),
+                                      steps=steps, batch_size=8, lr=3e-3, objective="palette"))
+        figures[steps] = run(str(tmp_path / f"pre{steps}"), str(data), "val").vision_tower
+    assert None not in figures.values()
+    # trained on the palette code, the tower's own "colour word" dimension finds the named square
+    assert figures[120] >= 0.75 and figures[120] > figures[1], figures
 
 
 def test_data_without_colour_words_is_refused(tiny_qwen3_vl, tmp_path):
