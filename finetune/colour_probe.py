@@ -38,9 +38,23 @@ class ColourProbeReport:
     skipped: int  # pick records whose first word is not a palette colour
 
 
+def pick_colour(row) -> int | None:
+    """The palette index of a pick record's colour word ("pick up the *blue* mug"), or ``None``
+    (another stage or task, or a colour word that is not a palette name)."""
+    from .vision_pretrain import palette_names
+
+    if row.get("stage") != "affordance" or row.get("task_kind") != "pick":
+        return None
+    word = _PICK_WORD.search(row["prompt"])
+    names = palette_names()
+    return names.index(word.group(1)) if word is not None and word.group(1) in names else None
+
+
 def _palette_model(path: Path) -> bool:
+    from .vision_pretrain import PALETTE_OBJECTIVES
+
     report = path / "vision_pretrain.json"
-    return report.exists() and json.loads(report.read_text())["config"].get("objective") == "palette"
+    return report.exists() and json.loads(report.read_text())["config"].get("objective") in PALETTE_OBJECTIVES
 
 
 def run(model: str, data: str, split: str = "val", records: int = 200) -> ColourProbeReport:
@@ -52,24 +66,22 @@ def run(model: str, data: str, split: str = "val", records: int = 200) -> Colour
     from .engine_view import load_processor
     from .model import load_base_model
     from .samples import label_of, record_text
-    from .vision_pretrain import CODE_GRID, palette_names, token_palette
+    from .vision_pretrain import CODE_GRID, token_palette
 
     checkpoint = resolve_checkpoint(model)
     processor = load_processor(checkpoint)
     merge = getattr(processor.image_processor, "merge_size", 2)
     vision = load_base_model(checkpoint, "float32").model.visual if _palette_model(Path(checkpoint.path)) else None
-    names = palette_names()
     picks = [r for r in load_split(data, split) if r["stage"] == "affordance" and r["task_kind"] == "pick"]
     hits_pixels = hits_vision = used = skipped = 0
     chance = 0.0
     for row in picks:
         if used == records:
             break
-        word = _PICK_WORD.search(row["prompt"])
-        if word is None or word.group(1) not in names:
+        colour = pick_colour(row)
+        if colour is None:
             skipped += 1
             continue
-        colour = names.index(word.group(1))
         image = np.asarray(record_text(row).images[0])
         batch = processor.image_processor(images=[image], return_tensors="pt")
         _, h, w = batch["image_grid_thw"][0].tolist()

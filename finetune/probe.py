@@ -12,7 +12,12 @@ records locate the break along the path the answer has to take:
    token's normalised hidden state at the pointer layer's input, (b) that token's value for the
    pointer head, (c) the head's output at the query; a logistic regression on 75 % of the records,
    scored on the rest, against the majority class;
-3. **digits**: the model's own teacher-forced accuracy on the coordinate digits, right vs rolled images.
+3. **digits**: the model's own teacher-forced accuracy on the coordinate digits, right vs rolled images;
+4. **colour**: on pick records whose prompt names a palette colour ("pick up the *blue* mug"), the
+   head's attention mass on the tokens holding at least 10 % of that colour (from the pixels,
+   ``vision_pretrain.token_palette``), against those tokens' share of the image (what uniform attention
+   gets). Far above the share but the target mass low: the head looks for the colour and picks the
+   wrong object of it; near the share: the query does not carry the colour word.
 
 If (a) is high and (b) low, the value projection drops the position; if (c) is high and 3 at
 chance, the unembedding never learned to read it. The probes standardise their features (is the
@@ -56,6 +61,9 @@ class ProbeReport:
     digit_accuracy_rolled: float
     first_digit_accuracy: float = 0.0  # the model's own first x digit (the one the linear probes read)
     first_digit_accuracy_rolled: float = 0.0
+    colour_records: int = 0  # pick records whose colour word is a palette name (item 4)
+    attention_on_colour: float = 0.0
+    colour_token_share: float = 0.0
     config: dict = field(default_factory=dict)
 
     def lines(self) -> list[str]:
@@ -69,6 +77,8 @@ class ProbeReport:
             (f"coordinate digits, teacher-forced: {self.digit_accuracy:.3f} "
              f"(images rolled: {self.digit_accuracy_rolled:.3f}); "
              f"first x digit {self.first_digit_accuracy:.3f} (rolled {self.first_digit_accuracy_rolled:.3f})"),
+            (f"attention on the named colour's tokens, {self.colour_records} pick records: "
+             f"{self.attention_on_colour:.3f} (their share of the image: {self.colour_token_share:.3f})"),
         ]
 
 
@@ -107,6 +117,21 @@ def _starts_or_continues_a_number(tokenizer, input_ids, query: int) -> bool:
     return not (before and (before[-1].isalpha() or before[-1] == "_"))
 
 
+COLOUR_SHARE = 0.1  # a token "holds" a colour when at least this share of its pixels is nearest it
+
+
+def named_colour_mask(row, image, rows: int, cols: int):
+    """Raster-order bool mask of the tokens holding the prompt's colour word (``COLOUR_SHARE``), or
+    ``None`` when ``row`` is not a pick record whose colour word is a palette name."""
+    from .colour_probe import pick_colour
+    from .vision_pretrain import token_palette
+
+    colour = pick_colour(row)
+    if colour is None:
+        return None
+    return token_palette(image, rows, cols)[:, colour] >= COLOUR_SHARE ** 0.5
+
+
 def _rows(cfg: ProbeConfig):
     from .data import load_split
 
@@ -140,8 +165,11 @@ def run(cfg: ProbeConfig) -> ProbeReport:
     captured: dict = {}
     hooks = [layer.input_layernorm.register_forward_hook(lambda m, i, o: captured.__setitem__("normed", o)),
              layer.self_attn.o_proj.register_forward_hook(lambda m, i, o: captured.__setitem__("heads", i[0]))]
-    samples = [encoder.encode(record_text(row)) for row in _rows(cfg)]
+    rows = _rows(cfg)
+    samples = [encoder.encode(record_text(row)) for row in rows]
     tokenizer = view.tokenizer
+    image_token = tokenizer.convert_tokens_to_ids("<|image_pad|>")
+    merge = int(getattr(view.processor.image_processor, "merge_size", 2))
 
     def forward(sample, pixel_values):
         with torch.no_grad():
@@ -150,7 +178,7 @@ def run(cfg: ProbeConfig) -> ProbeReport:
                          mm_token_type_ids=sample["mm_token_type_ids"][None], output_attentions=True)
 
     found = {"mass": [], "mass_rolled": [], "hidden": [], "value": [], "head": [], "digit": [], "hits": [], "hits_rolled": [],
-             "first": [], "first_rolled": []}
+             "first": [], "first_rolled": [], "colour": [], "colour_share": []}
     for i, sample in enumerate(samples):
         queries, target = sample["pointer_queries"].tolist(), int(sample["pointer_mask"].nonzero()[0, 0])
         coordinate = [q for q in queries if _starts_or_continues_a_number(tokenizer, sample["input_ids"], q)]
@@ -168,6 +196,12 @@ def run(cfg: ProbeConfig) -> ProbeReport:
             found["hits" + key] += (predicted == truth).tolist()
             found["first" + key].append(bool(predicted[0] == truth[0]))
             if not key:
+                _, h, w = sample["image_grid_thw"][0].tolist()
+                named = named_colour_mask(rows[i], np.asarray(record_text(rows[i]).images[0]), h // merge, w // merge)
+                if named is not None and named.any():
+                    positions = (sample["input_ids"] == image_token).nonzero()[: len(named), 0][torch.from_numpy(named)]
+                    found["colour"].append(float(weights[coordinate][:, positions].sum(-1).mean()))
+                    found["colour_share"].append(float(named.mean()))
                 first = coordinate[0]
                 normed = captured["normed"][0]
                 found["hidden"].append(normed[target].numpy())
@@ -194,6 +228,9 @@ def run(cfg: ProbeConfig) -> ProbeReport:
         digit_accuracy_rolled=float(np.mean(found["hits_rolled"])),
         first_digit_accuracy=float(np.mean(found["first"])),
         first_digit_accuracy_rolled=float(np.mean(found["first_rolled"])),
+        colour_records=len(found["colour"]),
+        attention_on_colour=float(np.mean(found["colour"])) if found["colour"] else 0.0,
+        colour_token_share=float(np.mean(found["colour_share"])) if found["colour"] else 0.0,
         config=asdict(cfg),
     )
     if cfg.out:

@@ -27,6 +27,16 @@ A pixel's colour is the palette entry it is closest to after the best brightness
 colours keep their chromaticity and lose brightness to shading), so the histogram is computed from
 the pixels alone, on synthetic and MuJoCo images alike: the same word finds the same dimension in
 both. The square root lifts small objects (a mug covering a fifth of a token gives 0.45, not 0.2).
+
+``--objective digits`` is the palette code with its position block in the answer's own units: the
+row block says which tenths of the image height the token covers (the share of its extent in each,
+so the first digit of a 0-1000 y), the column block the same for x, in place of the one-hot grid
+row and column. Why: a grid column is not a digit. A 320-px-wide image has 10 token columns and
+column j is x digit j, but a Stretch view (240 px wide) has 7 or 8, so the language model had to
+learn a different column-to-digit map per image shape, and in 600 steps on both shapes it learned
+neither (``docs/finetune.md``). In tenths, one map (the identity) serves every shape. The vision
+tower can produce it: Qwen3-VL interpolates its position table to each image's grid, so the
+normalised position is what its position embedding already says.
 """
 
 from __future__ import annotations
@@ -37,7 +47,10 @@ import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-OBJECTIVES = ("heads", "code", "palette")
+OBJECTIVES = ("heads", "code", "palette", "digits")
+CODED_OBJECTIVES = ("code", "palette", "digits")  # the token itself is the code (no heads)
+PALETTE_OBJECTIVES = ("palette", "digits")  # the colour block is the palette histogram
+DIGIT_BINS = 10  # tenths of the image side: the first digit of a 0-1000 answer
 GRID_CLASSES = 64  # rows / columns of the merged grid a head can name (a 2048 x 2048 image at 32 px)
 
 
@@ -56,7 +69,7 @@ class VisionPretrainConfig:
     # fixed one-hot code of its row, column and colour at ``code_scale`` in its first dimensions,
     # and the other dimensions are pulled towards zero (weight ``free_weight``), so the position is
     # the token's largest component, which is what the language model's normalisation keeps.
-    objective: str = "heads"  # or "code", or "palette" (module docstring)
+    objective: str = "heads"  # or "code", "palette", "digits" (module docstring)
     code_scale: float = 4.0
     free_weight: float = 0.1
 
@@ -101,12 +114,31 @@ def colour_block_width(objective: str = "code") -> int:
     """Width of the code's colour block: one-hot synthetic colour class, or the palette histogram."""
     from .synthetic import SHAPES
 
-    return len(palette_names()) if objective == "palette" else len(SHAPES) + 1
+    return len(palette_names()) if objective in PALETTE_OBJECTIVES else len(SHAPES) + 1
 
 
 def code_width(objective: str = "code") -> int:
     """Dimensions the code objectives set: row, column, colour block, sub-cell mean colours."""
     return 2 * CODE_GRID + colour_block_width(objective) + 3 * SUB_CELLS * SUB_CELLS
+
+
+def digit_shares(cells: int):
+    """``(cells, DIGIT_BINS)``: the share of each of ``cells`` equal tokens along an image side that
+    falls in each tenth of the side (rows sum to 1): the ``digits`` objective's position block."""
+    import numpy as np
+
+    token = np.arange(cells + 1) / cells
+    tenth = np.arange(DIGIT_BINS + 1) / DIGIT_BINS
+    overlap = (np.minimum(token[1:, None], tenth[None, 1:]) - np.maximum(token[:-1, None], tenth[None, :-1]))
+    return (np.clip(overlap, 0.0, None) * cells).astype(np.float32)
+
+
+def token_digit_positions(rows: int, cols: int):
+    """``(rows * cols, 2, DIGIT_BINS)`` in raster order: the y then x ``digit_shares`` of every token."""
+    import numpy as np
+
+    y, x = digit_shares(rows), digit_shares(cols)
+    return np.stack([np.repeat(y, cols, axis=0), np.tile(x, (rows, 1))], axis=1)
 
 
 def pixel_palette_index(image):
@@ -160,11 +192,12 @@ def token_colours(image, rows: int, cols: int):
     return cells.reshape(rows * cols, 3 * SUB_CELLS * SUB_CELLS)
 
 
-def code_targets(targets, width: int, scale: float, colours=None, palette=None):
-    """The code objectives' target per token: one-hot row and column (clipped to ``CODE_GRID``), the
-    colour block (the one-hot colour class, or ``palette``: ``token_palette`` rows, if given), then
-    the sub-cell colours (``token_colours``, if given), all times ``scale``, in the first
-    ``code_width()`` dimensions; zero elsewhere."""
+def code_targets(targets, width: int, scale: float, colours=None, palette=None, positions=None):
+    """The code objectives' target per token: one-hot row and column (clipped to ``CODE_GRID``; or
+    ``positions``, ``token_digit_positions`` rows, if given: the y and x tenths in the first
+    ``DIGIT_BINS`` of each block), the colour block (the one-hot colour class, or ``palette``:
+    ``token_palette`` rows, if given), then the sub-cell colours (``token_colours``, if given), all
+    times ``scale``, in the first ``code_width()`` dimensions; zero elsewhere."""
     import torch
 
     from .synthetic import SHAPES
@@ -175,8 +208,13 @@ def code_targets(targets, width: int, scale: float, colours=None, palette=None):
         start = 2 * CODE_GRID + block
         code[:, start:start + colours.shape[1]] = scale * torch.as_tensor(colours, dtype=torch.float32)
     index = torch.arange(len(targets))
-    code[index, targets[:, 0].clamp(max=CODE_GRID - 1)] = scale
-    code[index, CODE_GRID + targets[:, 1].clamp(max=CODE_GRID - 1)] = scale
+    if positions is None:
+        code[index, targets[:, 0].clamp(max=CODE_GRID - 1)] = scale
+        code[index, CODE_GRID + targets[:, 1].clamp(max=CODE_GRID - 1)] = scale
+    else:
+        positions = torch.as_tensor(positions, dtype=torch.float32)
+        code[:, :DIGIT_BINS] = scale * positions[:, 0]
+        code[:, CODE_GRID:CODE_GRID + DIGIT_BINS] = scale * positions[:, 1]
     if palette is None:
         code[index, 2 * CODE_GRID + targets[:, 2]] = scale
     else:
@@ -206,7 +244,7 @@ def run(cfg: VisionPretrainConfig) -> dict:
     images = [record_text(rows[int(i)]).images[0] for i in picks]
     torch.manual_seed(cfg.seed)
     vision, width = model.model.visual, model.config.text_config.hidden_size
-    coded = cfg.objective in ("code", "palette")
+    coded = cfg.objective in CODED_OBJECTIVES
     if coded and width < code_width(cfg.objective):
         raise ValueError(f"{cfg.model}: the {cfg.objective} objective needs image tokens at least "
                          f"{code_width(cfg.objective)} wide, this model's are {width}")
@@ -225,11 +263,13 @@ def run(cfg: VisionPretrainConfig) -> dict:
                                                                      replace=False)
             batch = processor.image_processor(images=[images[i] for i in picked], return_tensors="pt")
             tokens = vision(batch["pixel_values"], grid_thw=batch["image_grid_thw"]).pooler_output
-            targets, colours, palette = [], [], []
+            targets, colours, palette, positions = [], [], [], []
             for i, (_, h, w) in zip(picked, batch["image_grid_thw"].tolist()):
                 targets += token_targets(images[i], h // merge, w // merge)
                 colours.append(token_colours(images[i], h // merge, w // merge))
-                if cfg.objective == "palette":
+                if cfg.objective == "digits":
+                    positions.append(token_digit_positions(h // merge, w // merge))
+                if cfg.objective in PALETTE_OBJECTIVES:
                     key = (int(i), h // merge, w // merge)
                     if key not in palettes:
                         palettes[key] = token_palette(images[i], h // merge, w // merge)
@@ -238,13 +278,19 @@ def run(cfg: VisionPretrainConfig) -> dict:
             if coded:
                 used, block = code_width(cfg.objective), colour_block_width(cfg.objective)
                 code = code_targets(targets, width, cfg.code_scale, np.concatenate(colours),
-                                    np.concatenate(palette) if palette else None)
+                                    np.concatenate(palette) if palette else None,
+                                    np.concatenate(positions) if positions else None)
                 loss = (torch.nn.functional.mse_loss(tokens[:, :used], code[:, :used])
                         + cfg.free_weight * tokens[:, used:].pow(2).mean())
                 logits = {"row": tokens[:, :CODE_GRID], "col": tokens[:, CODE_GRID:2 * CODE_GRID],
                           "colour": tokens[:, 2 * CODE_GRID:2 * CODE_GRID + block]}
                 if palette:  # the dominant palette colour of the token is its "colour class"
                     targets[:, 2] = code[:, 2 * CODE_GRID:2 * CODE_GRID + block].argmax(1)
+                if positions:  # "row" / "col": tenths, and a tie (a token covering 3 tenths whole) is right either way
+                    logits["row"], logits["col"] = tokens[:, :DIGIT_BINS], tokens[:, CODE_GRID:CODE_GRID + DIGIT_BINS]
+                    for j, block in enumerate((code[:, :DIGIT_BINS], code[:, CODE_GRID:CODE_GRID + DIGIT_BINS])):
+                        chosen = block.gather(1, logits[("row", "col")[j]].argmax(1, keepdim=True))[:, 0]
+                        targets[:, j] = torch.where(chosen >= block.amax(1) - 1e-4, logits[("row", "col")[j]].argmax(1), -1)
             else:
                 logits = {name: head(tokens) for name, head in heads.items()}
                 loss = sum(torch.nn.functional.cross_entropy(logits[name], targets[:, j])

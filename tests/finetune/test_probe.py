@@ -38,10 +38,32 @@ def test_probe_of_the_tiny_checkpoint(tiny_qwen3_vl, tmp_path):
     for value in (report.attention_mass, report.attention_mass_rolled, report.probe_target_hidden,
                   report.probe_target_hidden_raw, report.probe_target_value, report.probe_head_output, report.digit_accuracy,
                   report.digit_accuracy_rolled, report.first_digit_majority, report.first_digit_accuracy,
-                  report.first_digit_accuracy_rolled):
+                  report.first_digit_accuracy_rolled, report.attention_on_colour):
         assert 0.0 <= value <= 1.0
     assert json.loads(out.read_text())["records"] == 8
-    assert len(report.lines()) == 5 and report.target_hidden_spread >= 1.0
+    assert len(report.lines()) == 6 and report.target_hidden_spread >= 1.0
+    # every synthetic record is a pick naming a palette colour; its square is a small part of the image
+    assert report.colour_records == 8 and 0.0 < report.colour_token_share < 0.5
+
+
+def test_the_named_colour_mask_holds_the_target_and_not_the_distractors(tmp_path):
+    from unilm_nav.finetune.data import load_split
+    from unilm_nav.finetune.probe import named_colour_mask
+    from unilm_nav.finetune.samples import label_of, record_text
+    from unilm_nav.finetune.vision_pretrain import palette_names, token_palette
+
+    data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=2, val=10, image_size=(128, 96),
+                                                                   distractors=(2, 2), size_range=(0.15, 0.2)))
+    for row in load_split(str(data), "val"):
+        image = np.asarray(record_text(row).images[0])
+        mask = named_colour_mask(row, image, 3, 4)
+        u, v = label_of(row)["pixel"]
+        assert mask[int(v / 96 * 3) * 4 + int(u / 128 * 4)], row["prompt"]  # the labelled square's token
+        # exactly the tokens with >= 10 % of the prompt's colour word, and not the whole image
+        word = row["prompt"].split("pick up the ")[1].split()[0]
+        share = token_palette(image, 3, 4)[:, palette_names().index(word)] ** 2
+        assert (mask == (share >= 0.1 - 1e-6)).all() and mask.sum() < 12, (word, share)
+    assert named_colour_mask({"stage": "view_selection", "task_kind": "pick", "prompt": ""}, image, 3, 4) is None
 
 
 def test_probe_refuses_a_split_without_affordance_records(tiny_qwen3_vl, tmp_path):

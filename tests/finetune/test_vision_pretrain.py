@@ -11,15 +11,18 @@ from safetensors.torch import load_file
 from unilm_nav.finetune.synthetic import SHAPES, SyntheticConfig, write_synthetic_records
 from unilm_nav.finetune.vision_pretrain import (
     CODE_GRID,
+    DIGIT_BINS,
     VisionPretrainConfig,
     code_targets,
     code_width,
+    digit_shares,
     palette_names,
     pixel_palette_index,
     run,
     token_colours,
     token_palette,
     token_targets,
+    token_digit_positions,
 )
 
 
@@ -100,7 +103,37 @@ def test_palette_code_puts_the_histogram_where_the_colour_class_was():
     assert code_width("palette") == 2 * CODE_GRID + len(palette_names()) + 12
 
 
-@pytest.mark.parametrize("objective", ["code", "palette"])
+@pytest.mark.parametrize("cells", [3, 7, 8, 10, 13])
+def test_digit_shares_say_which_tenths_of_the_side_a_token_covers(cells):
+    shares = digit_shares(cells)
+    assert shares.shape == (cells, DIGIT_BINS) and np.allclose(shares.sum(1), 1.0)
+    for k in range(cells):  # the token's centre lies in a tenth it covers; tenths it does not reach get 0
+        centre, start, end = (k + 0.5) / cells, k / cells, (k + 1) / cells
+        assert shares[k, min(DIGIT_BINS - 1, int(centre * DIGIT_BINS))] > 0
+        outside = [d for d in range(DIGIT_BINS) if (d + 1) / DIGIT_BINS <= start or d / DIGIT_BINS >= end]
+        assert np.all(shares[k, outside] == 0)
+    if cells == 10:  # a 320-px side at 32 px per token: column j is digit j
+        assert np.allclose(shares, np.eye(10))
+    if cells == 7:  # a 224-px side: the first token covers 0-0.143, seven tenths in the first tenth
+        assert np.allclose(shares[0, :2], [0.7, 0.3])
+
+
+def test_digits_code_puts_the_tenths_where_the_grid_one_hots_were():
+    import torch
+
+    positions = token_digit_positions(2, 7)  # raster order: y shares, then x shares
+    assert positions.shape == (14, 2, DIGIT_BINS)
+    assert np.allclose(positions[8, 0], digit_shares(2)[1]) and np.allclose(positions[8, 1], digit_shares(7)[1])
+    palette = np.zeros((14, len(palette_names())), np.float32)
+    code = code_targets(torch.zeros(14, 3, dtype=torch.long), width=96, scale=4.0, palette=palette,
+                        positions=positions)
+    assert torch.allclose(code[8, :DIGIT_BINS], 4.0 * torch.as_tensor(digit_shares(2)[1]))
+    assert torch.allclose(code[8, CODE_GRID:CODE_GRID + DIGIT_BINS], 4.0 * torch.as_tensor(digit_shares(7)[1]))
+    assert not code[:, DIGIT_BINS:CODE_GRID].any() and not code[:, CODE_GRID + DIGIT_BINS:2 * CODE_GRID].any()
+    assert code_width("digits") == code_width("palette")
+
+
+@pytest.mark.parametrize("objective", ["code", "palette", "digits"])
 def test_code_objective_refuses_tokens_too_narrow_for_the_code(tmp_path, objective):
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 
@@ -112,16 +145,17 @@ def test_code_objective_refuses_tokens_too_narrow_for_the_code(tmp_path, objecti
                                  objective=objective))
 
 
-@pytest.mark.parametrize("objective", ["code", "palette"])
+@pytest.mark.parametrize("objective", ["code", "palette", "digits"])
 def test_code_objective_writes_the_code_into_the_tokens(tiny_qwen3_vl, tmp_path, objective):
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 
     model = tiny_qwen3_vl
-    if objective == "palette":  # the palette code is wider than the fixture's 64-wide tokens
+    if objective != "code":  # the palette code is wider than the fixture's 64-wide tokens
         model = str(make_tiny_checkpoint(tmp_path / "wide", TinyConfig(arch="qwen3_vl", text_hidden=96, text_heads=3)))
     data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=16, val=2, image_size=(128, 96)))
-    last = run(VisionPretrainConfig(model=model, data=str(data), out=str(tmp_path / "pre"), steps=40,
-                                    batch_size=8, lr=3e-3, objective=objective))
+    # the tenths are learned more slowly than the one-hot grid (0.29 / 0.33 after 40 steps, 1.0 after 120)
+    last = run(VisionPretrainConfig(model=model, data=str(data), out=str(tmp_path / "pre"),
+                                    steps=120 if objective == "digits" else 40, batch_size=8, lr=3e-3, objective=objective))
     assert last["loss"] < 0.6 * last["first"]["loss"]
     for head in ("row_accuracy", "col_accuracy"):  # argmax of the token's own row / column block
         assert last[head] > last["first"][head] + 0.1, (head, last)
