@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from unilm_nav.finetune.cli import parse_stage_weight
+from unilm_nav.finetune.vision_pretrain import CODED_OBJECTIVES
 
 
 @dataclass(frozen=True)
@@ -101,15 +102,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--seed", type=int, default=0)
     build.add_argument("--no-arm-check", action="store_true",
                        help="labels without the arm-scene collision check (how the shipped model's data was made)")
-    build.add_argument("--vision-objective", choices=("code", "palette"), default=None,
+    build.add_argument("--vision-objective", choices=CODED_OBJECTIVES, default=None,
                        help="the vision pretraining's code (default: RecipeConfig's)")
     build.add_argument("--base-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
                        help="repeat factor of a stage in the base's synthetic data (repeatable; replaces RecipeConfig's)")
     build.add_argument("--tune-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
                        help="repeat factor of a stage in the LoRA step's last-mile data (repeatable; replaces RecipeConfig's)")
     build.add_argument("--vision-pretrain-steps", type=int, default=None, help="default: RecipeConfig's")
+    build.add_argument("--vision-palette-scale", type=float, default=None,
+                       help="the palette block's scale in the vision code (default: the code's, 4)")
     build.add_argument("--synthetic-scene-nouns", action=argparse.BooleanOptionalAction, default=None,
                        help="call each synthetic target by a random scene noun, so only its colour word names it "
+                            "(default: RecipeConfig's, off)")
+    build.add_argument("--vision-on-synthetic", action=argparse.BooleanOptionalAction, default=None,
+                       help="pretrain the vision tower on the synthetic images too, not only the MuJoCo ones "
                             "(default: RecipeConfig's, off)")
     build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
     build.set_defaults(handler=_build_default)
@@ -121,9 +127,11 @@ def recipe_config_from_args(args: argparse.Namespace):
 
     steps = {name: value for name, value in (("base_steps", args.base_steps), ("tune_steps", args.tune_steps),
                                              ("vision_objective", args.vision_objective),
-                                             ("vision_pretrain_steps", args.vision_pretrain_steps)) if value is not None}
-    if args.synthetic_scene_nouns is not None:
-        steps["synthetic_scene_nouns"] = args.synthetic_scene_nouns
+                                             ("vision_pretrain_steps", args.vision_pretrain_steps),
+                                             ("vision_palette_scale", args.vision_palette_scale)) if value is not None}
+    for name in ("synthetic_scene_nouns", "vision_on_synthetic"):
+        if getattr(args, name) is not None:
+            steps[name] = getattr(args, name)
     if args.base_stage_weight:
         steps["base_stage_weights"] = tuple(args.base_stage_weight)
     if args.tune_stage_weight:

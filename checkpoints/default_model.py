@@ -79,7 +79,8 @@ class RecipeConfig:
     # "code": the code's colour block is the synthetic colour class, empty on MuJoCo images (the
     # shipped model); "palette": the share of each named scene colour, read from the pixels, so a
     # colour word finds the same dimension on squares and in MuJoCo scenes (finetune.vision_pretrain;
-    # docs/finetune.md, "The palette code")
+    # docs/finetune.md, "The palette code"); "digits": the palette code with the position in
+    # tenths of the image side, the answer's first digit, the same for portrait and landscape grids
     vision_objective: str = "code"
     # repeat factors per stage of the synthetic base's data and of the LoRA step's last-mile data
     # (--base-stage-weight / --tune-stage-weight affordance=3; none for the shipped model)
@@ -90,6 +91,14 @@ class RecipeConfig:
     # (finetune.synthetic.SyntheticConfig.nouns); off (the shipped model): "the red cube", each
     # colour its own noun
     synthetic_scene_nouns: bool = False
+    # pretrain the vision tower on the synthetic images as well as the seed-0 MuJoCo images (the
+    # same number from each), so its code is in distribution where the base learns to read it
+    # (docs/finetune.md, "Where the readout is learned"); off (the shipped model): MuJoCo images only
+    vision_on_synthetic: bool = False
+    # the palette block's scale in the vision code (None: the code's own, 4): at 4 a language
+    # model trained on the squares did not learn to read the position in 600 steps, at 1 it did
+    # (docs/finetune.md, "Where the readout is learned")
+    vision_palette_scale: float | None = None
     # arm-scene collision in the base-pose labels (data_gen LabelConfig.arm_clearance); the shipped
     # model's data predates that check and was made with it off (--no-arm-check)
     arm_check: bool = True
@@ -143,12 +152,14 @@ def _synthetic(out: Path, sets, scene_nouns: bool = False) -> Path:
     return out
 
 
-def _vision_pretrain(model: Path, data: Path, out: Path, cfg: RecipeConfig) -> Path:
+def _vision_pretrain(model: Path, data: Path, synthetic: Path, out: Path, cfg: RecipeConfig) -> Path:
     from unilm_nav.finetune.vision_pretrain import VisionPretrainConfig, run
 
     if not (out / "config.json").exists():
         run(VisionPretrainConfig(model=str(model), data=str(data), out=str(out), steps=cfg.vision_pretrain_steps,
-                                 seed=cfg.seed, objective=cfg.vision_objective))
+                                 seed=cfg.seed, objective=cfg.vision_objective,
+                                 more_data=(str(synthetic),) if cfg.vision_on_synthetic else (),
+                                 palette_scale=cfg.vision_palette_scale))
     return out
 
 
@@ -176,7 +187,8 @@ def run(cfg: RecipeConfig) -> dict:
     init = work / "init"
     if not (init / "config.json").exists():
         make_tiny_checkpoint(init, TinyConfig(**{**asdict(DEFAULT_TINY_CONFIG), "seed": cfg.seed}))
-    pretrained = timed("vision_pretrain", lambda: _vision_pretrain(init, work / "data" / "s0", work / "vision", cfg))
+    pretrained = timed("vision_pretrain", lambda: _vision_pretrain(init, work / "data" / "s0", synthetic,
+                                                                             work / "vision", cfg))
     base = timed("train_base", lambda: _tune("scratch-tiny", str(pretrained), synthetic, work / "base",
                                              cfg.base_steps, cfg.seed, cfg.base_stage_weights))
     adapter = timed("train_adapter", lambda: _tune("lora-default", str(base), work / "data", work / "tuned",

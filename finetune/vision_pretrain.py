@@ -72,6 +72,14 @@ class VisionPretrainConfig:
     objective: str = "heads"  # or "code", "palette", "digits" (module docstring)
     code_scale: float = 4.0
     free_weight: float = 0.1
+    # More record folders whose train images it also learns from, the same number from each folder
+    # (``records`` split evenly): the images the language model will later read the code on should
+    # be among them. A tower pretrained on MuJoCo images only writes a correct code on synthetic
+    # squares too, yet a language model trained on those squares did not learn to read it in 600
+    # steps, where one pretrained on the squares did (docs/finetune.md, "Where the readout is learned").
+    more_data: tuple[str, ...] = ()
+    # the palette block's scale (None: ``code_scale``): how loud the colour is beside the position
+    palette_scale: float | None = None
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
@@ -192,12 +200,14 @@ def token_colours(image, rows: int, cols: int):
     return cells.reshape(rows * cols, 3 * SUB_CELLS * SUB_CELLS)
 
 
-def code_targets(targets, width: int, scale: float, colours=None, palette=None, positions=None):
+def code_targets(targets, width: int, scale: float, colours=None, palette=None, positions=None,
+                 palette_scale: float | None = None):
     """The code objectives' target per token: one-hot row and column (clipped to ``CODE_GRID``; or
     ``positions``, ``token_digit_positions`` rows, if given: the y and x tenths in the first
     ``DIGIT_BINS`` of each block), the colour block (the one-hot colour class, or ``palette``:
     ``token_palette`` rows, if given), then the sub-cell colours (``token_colours``, if given), all
-    times ``scale``, in the first ``code_width()`` dimensions; zero elsewhere."""
+    times ``scale`` (the palette times ``palette_scale`` if given), in the first ``code_width()``
+    dimensions; zero elsewhere."""
     import torch
 
     from .synthetic import SHAPES
@@ -218,8 +228,28 @@ def code_targets(targets, width: int, scale: float, colours=None, palette=None, 
     if palette is None:
         code[index, 2 * CODE_GRID + targets[:, 2]] = scale
     else:
-        code[:, 2 * CODE_GRID:2 * CODE_GRID + block] = scale * torch.as_tensor(palette, dtype=torch.float32)
+        loud = scale if palette_scale is None else palette_scale
+        code[:, 2 * CODE_GRID:2 * CODE_GRID + block] = loud * torch.as_tensor(palette, dtype=torch.float32)
     return code
+
+
+def pretraining_images(cfg: VisionPretrainConfig) -> list:
+    """The first image of ``cfg.records`` train records, the same number from ``cfg.data`` and
+    each of ``cfg.more_data``, spread evenly over each folder's split."""
+    import numpy as np
+
+    from .data import load_split
+    from .samples import record_text
+
+    folders = (cfg.data, *cfg.more_data)
+    images = []
+    for k, folder in enumerate(folders):
+        rows = load_split(folder, "train")
+        share = max(1, cfg.records // len(folders) + (k < cfg.records % len(folders)))
+        # spread over the split (shards of several robots come one after the other)
+        picks = np.unique(np.linspace(0, len(rows) - 1, min(len(rows), share)).round().astype(int))
+        images += [record_text(rows[int(i)]).images[0] for i in picks]
+    return images
 
 
 def run(cfg: VisionPretrainConfig) -> dict:
@@ -229,19 +259,14 @@ def run(cfg: VisionPretrainConfig) -> dict:
     import torch
     from unilm_nav.checkpoints.resolve import resolve_checkpoint
 
-    from .data import load_split
     from .engine_view import load_processor
     from .model import load_base_model
-    from .samples import record_text
     from .synthetic import SHAPES
 
     checkpoint = resolve_checkpoint(cfg.model)
     processor = load_processor(checkpoint)
     model = load_base_model(checkpoint, "float32")
-    rows = load_split(cfg.data, "train")
-    # spread over the split (shards of several robots come one after the other)
-    picks = np.unique(np.linspace(0, len(rows) - 1, min(len(rows), cfg.records)).round().astype(int))
-    images = [record_text(rows[int(i)]).images[0] for i in picks]
+    images = pretraining_images(cfg)
     torch.manual_seed(cfg.seed)
     vision, width = model.model.visual, model.config.text_config.hidden_size
     coded = cfg.objective in CODED_OBJECTIVES
@@ -279,7 +304,7 @@ def run(cfg: VisionPretrainConfig) -> dict:
                 used, block = code_width(cfg.objective), colour_block_width(cfg.objective)
                 code = code_targets(targets, width, cfg.code_scale, np.concatenate(colours),
                                     np.concatenate(palette) if palette else None,
-                                    np.concatenate(positions) if positions else None)
+                                    np.concatenate(positions) if positions else None, cfg.palette_scale)
                 loss = (torch.nn.functional.mse_loss(tokens[:, :used], code[:, :used])
                         + cfg.free_weight * tokens[:, used:].pow(2).mean())
                 logits = {"row": tokens[:, :CODE_GRID], "col": tokens[:, CODE_GRID:2 * CODE_GRID],
@@ -317,7 +342,8 @@ def run(cfg: VisionPretrainConfig) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m unilm_nav.finetune.vision_pretrain", description=__doc__.splitlines()[0])
     parser.add_argument("--model", required=True)
-    parser.add_argument("--data", required=True, help="record shards whose train images it learns from")
+    parser.add_argument("--data", required=True, nargs="+",
+                        help="record folders whose train images it learns from (several: the same number from each)")
     parser.add_argument("--out", required=True, help="the checkpoint folder to write")
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--batch-size", type=int, default=16)
@@ -327,9 +353,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--objective", choices=OBJECTIVES, default="heads")
     parser.add_argument("--code-scale", type=float, default=4.0)
     parser.add_argument("--free-weight", type=float, default=0.1)
+    parser.add_argument("--palette-scale", type=float, default=None, help="the palette block's scale (default: --code-scale)")
     args = parser.parse_args(argv)
-    last = run(VisionPretrainConfig(args.model, args.data, args.out, args.steps, args.batch_size, args.lr,
-                                    args.records, args.seed, args.objective, args.code_scale, args.free_weight))
+    last = run(VisionPretrainConfig(args.model, args.data[0], args.out, args.steps, args.batch_size, args.lr,
+                                    args.records, args.seed, args.objective, args.code_scale, args.free_weight,
+                                    tuple(args.data[1:]), args.palette_scale))
     print(f"vision pretraining: {json.dumps(last)} -> {args.out}")
     return 0
 

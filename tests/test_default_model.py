@@ -71,13 +71,15 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
 
     cfg = RecipeConfig(work=str(tmp_path / "recipe"), base_scenes=6, tune_scenes=(("stretch", 6),),
                        base_steps=2, tune_steps=2, vision_pretrain_steps=2, workers=1, image_scale=0.25,
-                       synthetic_sets=(("square", (96, 64), 1, 12, 2),), vision_objective="palette",
+                       synthetic_sets=(("square", (96, 64), 1, 12, 2),), vision_objective="digits",
                        base_stage_weights=(("affordance", 2.0),), tune_stage_weights=(("affordance", 3.0),),
-                       synthetic_scene_nouns=True)
+                       synthetic_scene_nouns=True, vision_on_synthetic=True, vision_palette_scale=1.0)
     report = run(cfg)
     # the recipe's options reach the steps they configure
     vision_report = json.loads((tmp_path / "recipe" / "vision" / "vision_pretrain.json").read_text())
-    assert vision_report["config"]["objective"] == "palette"
+    assert vision_report["config"]["objective"] == "digits"
+    assert vision_report["config"]["more_data"] == [str(tmp_path / "recipe" / "synthetic")]
+    assert vision_report["config"]["palette_scale"] == 1.0
     base_config = json.loads((tmp_path / "recipe" / "base" / "config.json").read_text())
     assert base_config["data"]["stage_weights"] == [["affordance", 2.0]]
     tuned_config = json.loads((tmp_path / "recipe" / "tuned" / "config.json").read_text())

@@ -18,6 +18,7 @@ from unilm_nav.finetune.vision_pretrain import (
     digit_shares,
     palette_names,
     pixel_palette_index,
+    pretraining_images,
     run,
     token_colours,
     token_palette,
@@ -101,6 +102,8 @@ def test_palette_code_puts_the_histogram_where_the_colour_class_was():
     assert code[0].nonzero().flatten().tolist() == [1, CODE_GRID + 2, 2 * CODE_GRID + 3]
     assert code[0, 2 * CODE_GRID + 3] == 2.0
     assert code_width("palette") == 2 * CODE_GRID + len(palette_names()) + 12
+    quiet = code_targets(torch.tensor([[1, 2, 0]]), width=96, scale=4.0, palette=palette, palette_scale=1.0)
+    assert quiet[0, 2 * CODE_GRID + 3] == 0.5 and quiet[0, 1] == quiet[0, CODE_GRID + 2] == 4.0  # position as loud
 
 
 @pytest.mark.parametrize("cells", [3, 7, 8, 10, 13])
@@ -178,3 +181,13 @@ def test_pretraining_moves_only_the_vision_weights_and_learns_positions(tiny_qwe
     assert resolve_checkpoint(str(out)).arch == "qwen3_vl"
     assert json.loads((out / "vision_pretrain.json").read_text())["last"]["step"] == 40
     assert not (tmp_path / "pre.partial").exists()
+
+
+def test_pretraining_images_come_equally_from_each_folder(tmp_path):
+    wide = write_synthetic_records(tmp_path / "wide", SyntheticConfig(train=20, val=1, image_size=(128, 96)))
+    tall = write_synthetic_records(tmp_path / "tall", SyntheticConfig(train=5, val=1, image_size=(96, 128)))
+    cfg = VisionPretrainConfig(model="m", data=str(wide), out="o", records=7, more_data=(str(tall),))
+    shapes = [np.asarray(image).shape[:2] for image in pretraining_images(cfg)]
+    assert shapes == [(96, 128)] * 4 + [(128, 96)] * 3  # 7 split 4 + 3, in folder order
+    alone = pretraining_images(VisionPretrainConfig(model="m", data=str(wide), out="o", records=7))
+    assert len(alone) == 7 and all(np.asarray(image).shape[:2] == (96, 128) for image in alone)
