@@ -19,6 +19,9 @@ model against the same model LoRA-tuned on last-mile supervision:
    instead of the synthetic colour class (``docs/finetune.md``, "The palette code": the options
    ``--synthetic-scene-nouns``, ``--base-stage-weight`` and ``--tune-stage-weight`` there give
    the best-probed candidate, which did not beat this model on the benchmark);
+   ``--vision-objective digits --vision-palette-scale 1 --vision-on-synthetic`` (position in
+   tenths of the image side, a quieter palette, the squares among the pretraining images) is the
+   palette code a language model learned to read on squares ("Where the readout is learned");
 5. ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on the synthetic data (the language
    model in full, with pointer supervision): the **base** model, ``unilm-nav-tiny-base``, which has
    never seen a last-mile label or a MuJoCo object: the "zero-shot" side;
