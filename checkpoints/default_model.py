@@ -95,8 +95,9 @@ class RecipeConfig:
     # colour its own noun
     synthetic_scene_nouns: bool = False
     # pretrain the vision tower on the synthetic images as well as the seed-0 MuJoCo images (the
-    # same number from each), so its code is in distribution where the base learns to read it
-    # (docs/finetune.md, "Where the readout is learned"); off (the shipped model): MuJoCo images only
+    # same number from each), so its code is pretrained on the images the base learns to read it
+    # on (a code tower pretrained on MuJoCo alone was wrong on squares; docs/finetune.md, "Where
+    # the readout is learned"); off (the shipped model): MuJoCo images only
     vision_on_synthetic: bool = False
     # the palette block's scale in the vision code (None: the code's own, 4): at 4 a language
     # model trained on the squares did not learn to read the position in 600 steps, at 1 it did

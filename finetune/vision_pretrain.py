@@ -32,9 +32,11 @@ both. The square root lifts small objects (a mug covering a fifth of a token giv
 row block says which tenths of the image height the token covers (the share of its extent in each,
 so the first digit of a 0-1000 y), the column block the same for x, in place of the one-hot grid
 row and column. Why: a grid column is not a digit. A 320-px-wide image has 10 token columns and
-column j is x digit j, but a Stretch view (240 px wide) has 7 or 8, so the language model had to
-learn a different column-to-digit map per image shape, and in 600 steps on both shapes it learned
-neither (``docs/finetune.md``). In tenths, one map (the identity) serves every shape. The vision
+column j is x digit j, but a Stretch view (240 px wide) has 7 or 8, so with grid one-hots the
+language model must learn a different column-to-digit map per image shape; in tenths, one map
+(the identity) serves every shape. (Its effect has not been measured apart: what stopped the
+readout in ``docs/finetune.md``, "Where the readout is learned", was the palette block's scale,
+``palette_scale``.) The vision
 tower can produce it: Qwen3-VL interpolates its position table to each image's grid, so the
 normalised position is what its position embedding already says.
 """
@@ -73,10 +75,9 @@ class VisionPretrainConfig:
     code_scale: float = 4.0
     free_weight: float = 0.1
     # More record folders whose train images it also learns from, the same number from each folder
-    # (``records`` split evenly): the images the language model will later read the code on should
-    # be among them. A tower pretrained on MuJoCo images only writes a correct code on synthetic
-    # squares too, yet a language model trained on those squares did not learn to read it in 600
-    # steps, where one pretrained on the squares did (docs/finetune.md, "Where the readout is learned").
+    # (``records`` split evenly), so the images the language model will read the code on are among
+    # them: a code tower pretrained on MuJoCo images alone was found wrong on synthetic squares
+    # (docs/finetune.md, "Where the readout is learned").
     more_data: tuple[str, ...] = ()
     # the palette block's scale (None: ``code_scale``): how loud the colour is beside the position
     palette_scale: float | None = None
