@@ -109,6 +109,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--tune-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
                        help="repeat factor of a stage in the LoRA step's last-mile data (repeatable; replaces RecipeConfig's)")
     build.add_argument("--vision-pretrain-steps", type=int, default=None, help="default: RecipeConfig's")
+    build.add_argument("--readout-steps", type=int, default=None,
+                       help="steps on one-square records before the base (default: RecipeConfig's, 0: none)")
     build.add_argument("--vision-palette-scale", type=float, default=None,
                        help="the palette block's scale in the vision code (default: the code's, 4)")
     build.add_argument("--synthetic-scene-nouns", action=argparse.BooleanOptionalAction, default=None,
@@ -128,6 +130,7 @@ def recipe_config_from_args(args: argparse.Namespace):
     steps = {name: value for name, value in (("base_steps", args.base_steps), ("tune_steps", args.tune_steps),
                                              ("vision_objective", args.vision_objective),
                                              ("vision_pretrain_steps", args.vision_pretrain_steps),
+                                             ("readout_steps", args.readout_steps),
                                              ("vision_palette_scale", args.vision_palette_scale)) if value is not None}
     for name in ("synthetic_scene_nouns", "vision_on_synthetic"):
         if getattr(args, name) is not None:

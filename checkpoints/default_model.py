@@ -22,10 +22,16 @@ model against the same model LoRA-tuned on last-mile supervision:
    ``--vision-objective digits --vision-palette-scale 1 --vision-on-synthetic`` (position in
    tenths of the image side, a quieter palette, the squares among the pretraining images) is the
    palette code a language model learned to read on squares ("Where the readout is learned");
-5. ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on the synthetic data (the language
+5. with ``RecipeConfig.readout_steps`` (``build-default --readout-steps 600``; 0, skipped, for the
+   shipped model): ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on one-square
+   affordance records (``READOUT_SETS``: one square, no distractor, the probe experiment's set)
+   before the base: the language model first learns to read a square's position out of the frozen
+   code, with nothing else to find; the base's mixed steps then start from that readout
+   (``docs/finetune.md``, "A one-square phase first");
+6. ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on the synthetic data (the language
    model in full, with pointer supervision): the **base** model, ``unilm-nav-tiny-base``, which has
    never seen a last-mile label or a MuJoCo object: the "zero-shot" side;
-6. ``unilm-nav tune --preset lora-default --freeze-vision`` on the seed-0 and seed-1 last-mile
+7. ``unilm-nav tune --preset lora-default --freeze-vision`` on the seed-0 and seed-1 last-mile
    data: a LoRA adapter on that base's language model, then ``tune merge``: the **tuned** default
    model, ``unilm-nav-tiny``.
 
@@ -65,6 +71,10 @@ BASE_NAME, DEFAULT_NAME = "unilm-nav-tiny-base", "unilm-nav-tiny"
 # squares of 4-10 % of the shorter side with 1-3 distractors, all three stages.
 SYNTHETIC_SETS = (("portrait", (224, 320), 1, 1000, 32), ("landscape", (320, 224), 2, 1000, 32),
                   ("portrait2", (224, 320), 3, 1000, 0), ("landscape2", (320, 224), 4, 1000, 0))
+# The one-square phase's data, in the same layout: one square of 1/10 of the shorter side, no
+# distractor, affordance records only (``SyntheticConfig``'s defaults; the set of the probe
+# experiment, ``runs/rep/syn`` in docs/finetune.md, on which the readout was first learned).
+READOUT_SETS = (("landscape", (320, 224), 0, 3000, 64),)
 
 
 @dataclass(frozen=True)
@@ -78,6 +88,10 @@ class RecipeConfig:
     tune_scenes: tuple[tuple[str, int], ...] = (("stretch", 800), ("b2z1", 600))
     base_steps: int = 600
     tune_steps: int = 300
+    # steps of the one-square phase between vision pretraining and the base (0: none, the shipped
+    # model); on its sets (READOUT_SETS' layout)
+    readout_steps: int = 0
+    readout_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = READOUT_SETS
     vision_pretrain_steps: int = 200
     # "code": the code's colour block is the synthetic colour class, empty on MuJoCo images (the
     # shipped model); "palette": the share of each named scene colour, read from the pixels, so a
@@ -141,17 +155,23 @@ def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int,
 
 
 def _synthetic(out: Path, sets, scene_nouns: bool = False) -> Path:
-    from unilm_nav.finetune.synthetic import SyntheticConfig, write_synthetic_records
+    """The base's pointing data: small squares among 1-3 distractors, all three stages."""
     from unilm_nav.finetune.synthetic import scene_nouns as nouns
+
+    return _write_sets(out, sets, stages=("affordance", "view_selection", "base_pose"), distractors=(1, 3),
+                       size_range=(0.04, 0.1), nouns=nouns() if scene_nouns else ())
+
+
+def _write_sets(out: Path, sets, **options) -> Path:
+    """Each ``(name, size, seed, train, val)`` set as ``out/name``; sets already there are kept."""
+    from unilm_nav.finetune.synthetic import SyntheticConfig, write_synthetic_records
 
     for name, size, seed, train, val in sets:
         if (out / name).is_dir():
             continue
         partial = out / f"{name}.partial"  # written beside, renamed into place: a crash leaves no half set
         shutil.rmtree(partial, ignore_errors=True)
-        write_synthetic_records(partial, SyntheticConfig(
-            train=train, val=val, stages=("affordance", "view_selection", "base_pose"), image_size=size,
-            seed=seed, distractors=(1, 3), size_range=(0.04, 0.1), nouns=nouns() if scene_nouns else ()))
+        write_synthetic_records(partial, SyntheticConfig(train=train, val=val, image_size=size, seed=seed, **options))
         partial.rename(out / name)
     return out
 
@@ -193,6 +213,10 @@ def run(cfg: RecipeConfig) -> dict:
         make_tiny_checkpoint(init, TinyConfig(**{**asdict(DEFAULT_TINY_CONFIG), "seed": cfg.seed}))
     pretrained = timed("vision_pretrain", lambda: _vision_pretrain(init, work / "data" / "s0", synthetic,
                                                                              work / "vision", cfg))
+    if cfg.readout_steps:
+        squares = timed("data_readout", lambda: _write_sets(work / "readout-squares", cfg.readout_sets))
+        pretrained = timed("train_readout", lambda: _tune("scratch-tiny", str(pretrained), squares, work / "readout",
+                                                          cfg.readout_steps, cfg.seed))
     base = timed("train_base", lambda: _tune("scratch-tiny", str(pretrained), synthetic, work / "base",
                                              cfg.base_steps, cfg.seed, cfg.base_stage_weights))
     adapter = timed("train_adapter", lambda: _tune("lora-default", str(base), work / "data", work / "tuned",

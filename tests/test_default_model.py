@@ -65,16 +65,22 @@ def test_default_model_writes_the_answer_format_unconstrained_and_stops():
 
 def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
     """``build-default``'s code path end to end, tiny: data for both seeds, random init, vision
-    pretraining, the scratch-tiny base and the LoRA step with the vision tower frozen, the merge; a
-    second run skips or resumes every step."""
+    pretraining, the one-square phase, the scratch-tiny base and the LoRA step with the vision tower
+    frozen, the merge; a second run skips or resumes every step."""
     from unilm_nav.checkpoints.default_model import RecipeConfig, run
 
     cfg = RecipeConfig(work=str(tmp_path / "recipe"), base_scenes=6, tune_scenes=(("stretch", 6),),
                        base_steps=2, tune_steps=2, vision_pretrain_steps=2, workers=1, image_scale=0.25,
                        synthetic_sets=(("square", (96, 64), 1, 12, 2),), vision_objective="digits",
                        base_stage_weights=(("affordance", 2.0),), tune_stage_weights=(("affordance", 3.0),),
-                       synthetic_scene_nouns=True, vision_on_synthetic=True, vision_palette_scale=1.0)
+                       synthetic_scene_nouns=True, vision_on_synthetic=True, vision_palette_scale=1.0,
+                       readout_steps=2, readout_sets=(("one", (96, 64), 5, 6, 2),))
     report = run(cfg)
+    work = tmp_path / "recipe"
+    # the one-square phase runs on the frozen pretrained tower, and the base starts from it
+    readout_config = json.loads((work / "readout" / "config.json").read_text())
+    assert readout_config["model"] == str(work / "vision") and readout_config["data_dir"] == str(work / "readout-squares")
+    assert json.loads((work / "base" / "config.json").read_text())["model"] == str(work / "readout" / "model")
     # the recipe's options reach the steps they configure
     vision_report = json.loads((tmp_path / "recipe" / "vision" / "vision_pretrain.json").read_text())
     assert vision_report["config"]["objective"] == "digits"
@@ -90,6 +96,8 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
     prompts = [row["prompt"] for row in load_split(str(tmp_path / "recipe" / "synthetic"), "train")]
     # scene nouns: a SHAPES name ("the green box") comes up only where the draw happens to give it
     assert sum(any(f"the {name} " in prompt for name, _ in SHAPES) for prompt in prompts) < len(prompts) / 2
+    squares = load_split(str(work / "readout-squares"), "train")
+    assert len(squares) == 6 and {row["stage"] for row in squares} == {"affordance"}
     from safetensors.torch import load_file
 
     init, pretrained = (load_file(str(tmp_path / "recipe" / d / "model.safetensors")) for d in ("init", "vision"))
