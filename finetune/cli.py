@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 
+from .pointer import POINTER_TARGETS  # a tuple of names: importing it loads no torch
+
 DEFAULT_PRESET = "lora-qwen3vl-4b"
 
 
@@ -41,7 +43,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict:
         "data.stage_weights": tuple(args.stage_weight) if args.stage_weight else None,
         "data.max_records": args.max_records, "data.num_workers": args.num_workers,
         "data.train_split": args.train_split, "data.val_split": args.val_split,
-        "pointer.weight": args.pointer_weight,
+        "pointer.weight": args.pointer_weight, "pointer.target": args.pointer_target,
     }
 
 
@@ -125,6 +127,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--num-workers", type=int)
     tune.add_argument("--pointer-weight", type=float,
                       help="weight of the pointer-attention loss (finetune/pointer.py; 0 = off)")
+    tune.add_argument("--pointer-target", choices=POINTER_TARGETS,
+                      help="an affordance answer's target tokens: the labelled pixel's patch, or every patch of "
+                           "the label's region box (finetune/pointer.py)")
     tune.add_argument("--no-progress", action="store_true")
     tune.set_defaults(handler=_run_tune)
     actions = tune.add_subparsers(dest="tune_action", metavar="merge")

@@ -15,6 +15,14 @@ attention on the target's token in held-out images, and that token's hidden stat
 digit for a linear probe, but the head's value projection drops it, so the coordinate digits stay
 at chance, on training records too. What is still missing is a way to train that value path.
 
+What counts as the target of an affordance answer (``PointerConfig.target``): ``"pixel"``, the one
+merged patch under the labelled pixel, or ``"region"``, every patch that the label's region box
+(``region_bbox``: the visible target for a pick, the free part of the receptacle's top for a place)
+overlaps, and the pixel's patch. Why the region: in MuJoCo scenes an object covers several tokens and
+the benchmark counts any point on it as a hit, while the pixel target calls all but one of them
+wrong; the head then spread over the named colour's tokens anyway (``docs/finetune.md``). Records
+without a region box (``finetune.synthetic``'s) keep the pixel target.
+
 The head is an ordinary head of the model: at inference nothing changes and nothing extra runs.
 Targets are computed from the record's label by the sample encoder (``pointer_targets``); the loss
 needs attention weights, so runs with ``PointerConfig.weight > 0`` load the model with eager attention.
@@ -28,23 +36,28 @@ from dataclasses import dataclass
 POINTER_KEYS = ("pointer_mask", "pointer_queries")
 _DIGIT = re.compile(r"\d")
 POINTER_STAGES = ("affordance", "view_selection")
+POINTER_TARGETS = ("pixel", "region")
 
 
 @dataclass(frozen=True)
 class PointerConfig:
     """``weight`` of the auxiliary loss (0 = off); the supervised ``head`` of text layer ``layer``
-    (negative counts from the last layer); ``max_queries`` supervised answer positions per sample."""
+    (negative counts from the last layer); ``max_queries`` supervised answer positions per sample;
+    ``target`` the affordance answer's target (``POINTER_TARGETS``, module docstring)."""
 
     weight: float = 0.0
     layer: int = -2
     head: int = 0
     max_queries: int = 8
+    target: str = "pixel"
 
     def __post_init__(self) -> None:
         if self.weight < 0:
             raise ValueError(f"PointerConfig.weight must be >= 0, got {self.weight}")
         if self.max_queries < 1:
             raise ValueError(f"PointerConfig.max_queries must be >= 1, got {self.max_queries}")
+        if self.target not in POINTER_TARGETS:
+            raise ValueError(f"PointerConfig.target must be one of {POINTER_TARGETS}, got {self.target!r}")
 
     @property
     def enabled(self) -> bool:
@@ -65,7 +78,8 @@ def _image_spans(input_ids, image_token_id: int, grid_thw, merge: int) -> list[t
     return spans
 
 
-def _target_tokens(stage: str, label: dict, image_size: tuple[int, int] | None, spans) -> list[int]:
+def _target_tokens(stage: str, label: dict, image_size: tuple[int, int] | None, spans,
+                   target: str = "pixel") -> list[int]:
     """Token indices the supervised head should attend to, or [] when the label does not say."""
     if stage == "view_selection":
         best = label.get("best_view")
@@ -78,13 +92,21 @@ def _target_tokens(stage: str, label: dict, image_size: tuple[int, int] | None, 
         return []
     width, height = image_size
     first, _, rows, cols = spans[0]
-    col = min(cols - 1, max(0, int(float(pixel[0]) / width * cols)))
-    row = min(rows - 1, max(0, int(float(pixel[1]) / height * rows)))
-    return [first + row * cols + col]
+
+    def cell(u: float, v: float) -> tuple[int, int]:
+        return (min(rows - 1, max(0, int(float(v) / height * rows))), min(cols - 1, max(0, int(float(u) / width * cols))))
+
+    row, col = cell(*pixel)
+    tokens = {first + row * cols + col}
+    box = label.get("region_bbox") if target == "region" else None
+    if box is not None:  # inclusive pixel bounds (x0, y0, x1, y1), in the record image's pixels
+        (r0, c0), (r1, c1) = cell(box[0], box[1]), cell(box[2], box[3])
+        tokens.update(first + r * cols + c for r in range(r0, r1 + 1) for c in range(c0, c1 + 1))
+    return sorted(tokens)
 
 
 def pointer_targets(sample: dict, stage: str, label: dict, image_size, tokenizer, image_token_id: int,
-                    merge: int, max_queries: int) -> tuple | None:
+                    merge: int, max_queries: int, target: str = "pixel") -> tuple | None:
     """``(target token mask, query positions)`` for ``sample`` (an encoded sample), or ``None``.
 
     Query positions are those whose *next* token is a digit of the answer (the logits there predict
@@ -95,7 +117,7 @@ def pointer_targets(sample: dict, stage: str, label: dict, image_size, tokenizer
         return None
     input_ids, labels = sample["input_ids"], sample["labels"]
     spans = _image_spans(input_ids, image_token_id, sample["image_grid_thw"], merge)
-    targets = _target_tokens(stage, label, image_size, spans)
+    targets = _target_tokens(stage, label, image_size, spans, target)
     if not targets:
         return None
     queries = [i - 1 for i in range(1, len(labels))

@@ -112,7 +112,7 @@ class SampleEncoder:
         merge = getattr(self.view.processor.image_processor, "merge_size", 2)
         image_token = self.tokenizer.convert_tokens_to_ids("<|image_pad|>")
         found = pointer_targets(sample, record.stage, record.label or {}, size, self.tokenizer, image_token, merge,
-                                self.pointer.max_queries)
+                                self.pointer.max_queries, self.pointer.target)
         mask, queries = found if found else (torch.zeros(len(sample["input_ids"]), dtype=torch.bool),
                                              torch.zeros(0, dtype=torch.long))
         sample["pointer_mask"], sample["pointer_queries"] = mask, queries

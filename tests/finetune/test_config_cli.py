@@ -127,3 +127,13 @@ def test_build_default_options_reach_the_recipe_config_and_omitted_ones_keep_its
     assert off.synthetic_scene_nouns is False and off.vision_on_synthetic is False
     with pytest.raises(SystemExit):  # a malformed weight is an argparse error naming the option
         build_parser().parse_args(["checkpoints", "build-default", "--tune-stage-weight", "affordance"])
+
+
+def test_pointer_target_option_reaches_the_config_and_a_typo_is_an_argparse_error():
+    args = build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--pointer-target", "region"])
+    cfg = resolve_config("lora-default", overrides_from_args(args))
+    assert cfg.pointer.target == "region" and cfg.pointer.weight == get_preset("lora-default").pointer.weight
+    assert resolve_config("lora-default", overrides_from_args(
+        build_parser().parse_args(["tune", "--data", "d", "--out", "o"]))).pointer.target == "pixel"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--pointer-target", "mask"])

@@ -135,3 +135,64 @@ def test_a_run_with_pointer_supervision_logs_and_lowers_the_pointer_loss(tiny_qw
     assert min(pointer[-2:]) < pointer[0], f"pointer loss did not fall: {pointer}"
     evals = [line for line in lines if "eval_loss_shuffled_images" in line]
     assert evals and evals[-1]["eval_loss_shuffled_images"] is not None
+
+
+def _region_tokens_expected(box, size, rows, cols, first=0):
+    """Independent of the code under test: every token cell whose pixel rectangle meets the box."""
+    width, height = size
+    hit = []
+    for r in range(rows):
+        for c in range(cols):
+            x0, x1 = c * width / cols, (c + 1) * width / cols
+            y0, y1 = r * height / rows, (r + 1) * height / rows
+            if x0 <= box[2] and box[0] < x1 and y0 <= box[3] and box[1] < y1:
+                hit.append(first + r * cols + c)
+    return hit
+
+
+@settings(max_examples=200, deadline=None)
+@given(rows=st.integers(1, 12), cols=st.integers(1, 12), width=st.integers(16, 400), height=st.integers(16, 400),
+       data=st.data())
+def test_region_target_is_every_token_the_box_meets_plus_the_pixel_token(rows, cols, width, height, data):
+    """``PointerConfig.target = "region"``: the tokens of the label's region box, whatever the grid and
+    image size; the pixel's token is always one of them; the pixel target ignores the box."""
+    from unilm_nav.finetune.pointer import _target_tokens
+
+    x0 = data.draw(st.integers(0, width - 1))
+    x1 = data.draw(st.integers(x0, width - 1))
+    y0 = data.draw(st.integers(0, height - 1))
+    y1 = data.draw(st.integers(y0, height - 1))
+    pixel = (data.draw(st.floats(0, width - 1)), data.draw(st.floats(0, height - 1)))
+    label = {"pixel": list(pixel), "region_bbox": [x0, y0, x1, y1]}
+    spans = [(7, rows * cols, rows, cols)]
+    (only,) = _target_tokens("affordance", label, (width, height), spans, "pixel")
+    region = _target_tokens("affordance", label, (width, height), spans, "region")
+    assert only in region and region == sorted(set(region))
+    assert set(region) - {only} == set(_region_tokens_expected((x0, y0, x1, y1), (width, height), rows, cols, 7)) - {only}
+    assert _target_tokens("affordance", {"pixel": list(pixel)}, (width, height), spans, "region") == [only]
+
+
+def test_region_target_on_a_real_encoded_sample_covers_the_box(qwen3_view, mixed_rows):
+    """Through the sample encoder: a record whose label has a region box gets all of its tokens; the
+    same record under the pixel target one token (a synthetic record with a box added to its label)."""
+    row = dict(next(r for r in mixed_rows if r["stage"] == "affordance"))
+    label = json.loads(row["label"])
+    u, v = label["pixel"]
+    height, width = record_text(row).images[0].shape[:2]
+    label["region_bbox"] = [max(0, int(u) - 20), max(0, int(v) - 20), min(width - 1, int(u) + 20),
+                            min(height - 1, int(v) + 20)]
+    row["label"] = json.dumps(label)
+    region = SampleEncoder(qwen3_view, pointer=PointerConfig(weight=1.0, target="region")).encode(record_text(row))
+    pixel = SampleEncoder(qwen3_view, pointer=POINTER).encode(record_text(row))
+    _, h, w = region["image_grid_thw"][0].tolist()
+    image_positions = (region["input_ids"] == qwen3_view.processor.tokenizer.convert_tokens_to_ids("<|image_pad|>")
+                       ).nonzero()[:, 0].tolist()
+    expected = {image_positions[i] for i in _region_tokens_expected(label["region_bbox"], (width, height), h // 2, w // 2)}
+    assert set(region["pointer_mask"].nonzero()[:, 0].tolist()) == expected and len(expected) > 1
+    assert set(pixel["pointer_mask"].nonzero()[:, 0].tolist()) < expected
+    assert torch.equal(region["pointer_queries"], pixel["pointer_queries"])
+
+
+def test_config_refuses_an_unknown_pointer_target():
+    with pytest.raises(ValueError, match="target"):
+        PointerConfig(weight=1.0, target="mask")
