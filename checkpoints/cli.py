@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from unilm_nav.finetune.cli import parse_stage_weight
+from unilm_nav.finetune.pointer import POINTER_TARGETS
 from unilm_nav.finetune.vision_pretrain import CODED_OBJECTIVES
 
 
@@ -109,6 +110,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--tune-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
                        help="repeat factor of a stage in the LoRA step's last-mile data (repeatable; replaces RecipeConfig's)")
     build.add_argument("--vision-pretrain-steps", type=int, default=None, help="default: RecipeConfig's")
+    build.add_argument("--tune-pointer-target", choices=POINTER_TARGETS, default=None,
+                       help="the LoRA step's pointer target on affordance answers (default: RecipeConfig's, pixel)")
     build.add_argument("--readout-steps", type=int, default=None,
                        help="steps on one-square records before the base (default: RecipeConfig's, 0: none)")
     build.add_argument("--vision-palette-scale", type=float, default=None,
@@ -131,6 +134,7 @@ def recipe_config_from_args(args: argparse.Namespace):
                                              ("vision_objective", args.vision_objective),
                                              ("vision_pretrain_steps", args.vision_pretrain_steps),
                                              ("readout_steps", args.readout_steps),
+                                             ("tune_pointer_target", args.tune_pointer_target),
                                              ("vision_palette_scale", args.vision_palette_scale)) if value is not None}
     for name in ("synthetic_scene_nouns", "vision_on_synthetic"):
         if getattr(args, name) is not None:

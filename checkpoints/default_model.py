@@ -103,6 +103,9 @@ class RecipeConfig:
     # (--base-stage-weight / --tune-stage-weight affordance=3; none for the shipped model)
     base_stage_weights: tuple[tuple[str, float], ...] = ()
     tune_stage_weights: tuple[tuple[str, float], ...] = ()
+    # the LoRA step's pointer target on affordance answers (finetune.pointer.POINTER_TARGETS):
+    # "pixel" (the shipped model) or "region", every token of the label's region box
+    tune_pointer_target: str = "pixel"
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # call each synthetic target by a random scene noun, so only its colour word names it
     # (finetune.synthetic.SyntheticConfig.nouns); off (the shipped model): "the red cube", each
@@ -138,14 +141,15 @@ def _generate(out: Path, robot: str, scenes: int, seed: int, cfg: RecipeConfig) 
     run(GenConfig(dataset=dataset, out=str(out), workers=cfg.workers, progress=False))
 
 
-def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int, stage_weights=()) -> Path:
+def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int, stage_weights=(),
+          pointer_target: str = "pixel") -> Path:
     """A tuning run with the vision tower and merger frozen (the module docstring says why)."""
     from unilm_nav.finetune.presets import resolve_config
     from unilm_nav.finetune.train import run
 
     overrides = {"model": model, "data_dir": str(data), "out": str(out), "loop.max_steps": steps,
                  "loop.seed": seed, "loop.progress": False, "adapter.tune_vision": False, "adapter.tune_merger": False,
-                 "data.stage_weights": tuple(stage_weights) or None}
+                 "data.stage_weights": tuple(stage_weights) or None, "pointer.target": pointer_target}
     lora = resolve_config(preset, overrides).adapter.method == "lora"
     export = out / ("adapter" if lora else "model")
     if (export / ("adapter_config.json" if lora else "config.json")).exists():
@@ -220,7 +224,8 @@ def run(cfg: RecipeConfig) -> dict:
     base = timed("train_base", lambda: _tune("scratch-tiny", str(pretrained), synthetic, work / "base",
                                              cfg.base_steps, cfg.seed, cfg.base_stage_weights))
     adapter = timed("train_adapter", lambda: _tune("lora-default", str(base), work / "data", work / "tuned",
-                                                   cfg.tune_steps, cfg.seed, cfg.tune_stage_weights))
+                                                   cfg.tune_steps, cfg.seed, cfg.tune_stage_weights,
+                                                   cfg.tune_pointer_target))
     merged = work / "merged"
     if not (merged / "config.json").exists():
         run_merge(MergeConfig(adapter=str(adapter), out=str(merged)))

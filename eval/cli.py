@@ -42,9 +42,13 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from .report import compare_runs
+    from .report import CompareError, compare_runs
 
-    print(compare_runs(args.run_dirs, args.out), end="")
+    try:
+        table = compare_runs(args.run_dirs, args.out)
+    except CompareError as error:
+        raise SystemExit(f"unilm-nav eval compare: {error}") from None
+    print(table, end="")
     if args.out:
         print(f"-> {args.out}/compare.md, compare_stage_rates.png")
     return 0

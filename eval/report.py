@@ -146,13 +146,33 @@ def write_run_report(out: str | Path, method: str, outcomes: list, resolved: dic
     return metrics
 
 
-def compare_runs(run_dirs: list[str | Path], out: str | Path | None = None) -> str:
-    """One table (and, with ``out``, ``compare.md`` and ``compare_stage_rates.png``) for several runs."""
+class CompareError(ValueError):
+    """A folder given to ``eval compare`` holds no finished run (its ``metrics.json`` is missing or broken)."""
+
+
+def _run_metrics(run_dir: Path) -> dict:
+    """``run_dir/metrics.json``, written last by a finished run: a folder without it is still running
+    or was stopped (``unilm-nav eval`` with the same ``--out`` resumes it)."""
     import json
 
+    path = run_dir / "metrics.json"
+    if not path.is_file():
+        raise CompareError(f"{path} does not exist: {run_dir} is not a finished evaluation run "
+                           "(still running, stopped, or not an --out folder of unilm-nav eval)")
+    try:
+        metrics = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise CompareError(f"{path} is not valid JSON: {error}") from None
+    if not isinstance(metrics, dict):
+        raise CompareError(f"{path} holds {type(metrics).__name__}, not a metrics object")
+    return metrics
+
+
+def compare_runs(run_dirs: list[str | Path], out: str | Path | None = None) -> str:
+    """One table (and, with ``out``, ``compare.md`` and ``compare_stage_rates.png``) for several runs."""
     runs = {}
     for run_dir in run_dirs:
-        metrics = json.loads((Path(run_dir) / "metrics.json").read_text())
+        metrics = _run_metrics(Path(run_dir))
         name = metrics.get("method") or Path(run_dir).name
         runs[name if name not in runs else f"{name} ({Path(run_dir).name})"] = metrics
     table = markdown_table(runs) + "\n" + failure_table(runs)

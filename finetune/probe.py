@@ -64,6 +64,9 @@ class ProbeReport:
     colour_records: int = 0  # pick records whose colour word is a palette name (item 4)
     attention_on_colour: float = 0.0
     colour_token_share: float = 0.0
+    region_records: int = 0  # records whose label has a region box (data_gen's; --pointer-target region)
+    attention_on_region: float = 0.0
+    region_token_share: float = 0.0
     config: dict = field(default_factory=dict)
 
     def lines(self) -> list[str]:
@@ -79,6 +82,8 @@ class ProbeReport:
              f"first x digit {self.first_digit_accuracy:.3f} (rolled {self.first_digit_accuracy_rolled:.3f})"),
             (f"attention on the named colour's tokens, {self.colour_records} pick records: "
              f"{self.attention_on_colour:.3f} (their share of the image: {self.colour_token_share:.3f})"),
+            (f"attention on the label region's tokens, {self.region_records} records: "
+             f"{self.attention_on_region:.3f} (their share of the image: {self.region_token_share:.3f})"),
         ]
 
 
@@ -150,11 +155,14 @@ def run(cfg: ProbeConfig) -> ProbeReport:
     from .engine_view import EngineView, load_processor
     from .model import load_base_model
     from .pointer import PointerConfig
-    from .samples import SampleEncoder, record_text
+    from .samples import SampleEncoder, label_of, record_text
 
     checkpoint = resolve_checkpoint(cfg.model)
     view = EngineView(checkpoint, load_processor(checkpoint))
     encoder = SampleEncoder(view, pointer=PointerConfig(weight=1.0, layer=cfg.layer, head=cfg.head, max_queries=16))
+    # the same samples' region-box targets (finetune.pointer, target "region"), for the attention on them
+    region_encoder = SampleEncoder(view, pointer=PointerConfig(weight=1.0, layer=cfg.layer, head=cfg.head,
+                                                               max_queries=16, target="region"))
     model = load_base_model(checkpoint, "float32", "eager").eval()
     text = model.config.text_config
     head_dim, group = int(text.head_dim), text.num_attention_heads // text.num_key_value_heads
@@ -178,7 +186,7 @@ def run(cfg: ProbeConfig) -> ProbeReport:
                          mm_token_type_ids=sample["mm_token_type_ids"][None], output_attentions=True)
 
     found = {"mass": [], "mass_rolled": [], "hidden": [], "value": [], "head": [], "digit": [], "hits": [], "hits_rolled": [],
-             "first": [], "first_rolled": [], "colour": [], "colour_share": []}
+             "first": [], "first_rolled": [], "colour": [], "colour_share": [], "region": [], "region_share": []}
     for i, sample in enumerate(samples):
         queries, target = sample["pointer_queries"].tolist(), int(sample["pointer_mask"].nonzero()[0, 0])
         coordinate = [q for q in queries if _starts_or_continues_a_number(tokenizer, sample["input_ids"], q)]
@@ -202,6 +210,10 @@ def run(cfg: ProbeConfig) -> ProbeReport:
                     positions = (sample["input_ids"] == image_token).nonzero()[: len(named), 0][torch.from_numpy(named)]
                     found["colour"].append(float(weights[coordinate][:, positions].sum(-1).mean()))
                     found["colour_share"].append(float(named.mean()))
+                if "region_bbox" in (label_of(rows[i]) or {}):
+                    region = region_encoder.encode(record_text(rows[i]))["pointer_mask"]
+                    found["region"].append(float(weights[coordinate][:, region].sum(-1).mean()))
+                    found["region_share"].append(float(region.sum()) / max(1, int((sample["input_ids"] == image_token).sum())))
                 first = coordinate[0]
                 normed = captured["normed"][0]
                 found["hidden"].append(normed[target].numpy())
@@ -231,6 +243,9 @@ def run(cfg: ProbeConfig) -> ProbeReport:
         colour_records=len(found["colour"]),
         attention_on_colour=float(np.mean(found["colour"])) if found["colour"] else 0.0,
         colour_token_share=float(np.mean(found["colour_share"])) if found["colour"] else 0.0,
+        region_records=len(found["region"]),
+        attention_on_region=float(np.mean(found["region"])) if found["region"] else 0.0,
+        region_token_share=float(np.mean(found["region_share"])) if found["region"] else 0.0,
         config=asdict(cfg),
     )
     if cfg.out:

@@ -74,7 +74,7 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
                        synthetic_sets=(("square", (96, 64), 1, 12, 2),), vision_objective="digits",
                        base_stage_weights=(("affordance", 2.0),), tune_stage_weights=(("affordance", 3.0),),
                        synthetic_scene_nouns=True, vision_on_synthetic=True, vision_palette_scale=1.0,
-                       readout_steps=2, readout_sets=(("one", (96, 64), 5, 6, 2),))
+                       readout_steps=2, readout_sets=(("one", (96, 64), 5, 6, 2),), tune_pointer_target="region")
     report = run(cfg)
     work = tmp_path / "recipe"
     # the one-square phase runs on the frozen pretrained tower, and the base starts from it
@@ -89,7 +89,8 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
     base_config = json.loads((tmp_path / "recipe" / "base" / "config.json").read_text())
     assert base_config["data"]["stage_weights"] == [["affordance", 2.0]]
     tuned_config = json.loads((tmp_path / "recipe" / "tuned" / "config.json").read_text())
-    assert tuned_config["data"]["stage_weights"] == [["affordance", 3.0]]
+    assert tuned_config["data"]["stage_weights"] == [["affordance", 3.0]] and tuned_config["pointer"]["target"] == "region"
+    assert json.loads((work / "base" / "config.json").read_text())["pointer"]["target"] == "pixel"
     from unilm_nav.finetune.data import load_split
     from unilm_nav.finetune.synthetic import SHAPES
 

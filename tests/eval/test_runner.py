@@ -78,6 +78,15 @@ def test_cli_eval_and_compare(tmp_path, capsys):
     assert (tmp_path / "random" / "failure_gallery.png").exists()
     with pytest.raises(SystemExit):
         main(["eval", "--split", "smoke", "--out", str(tmp_path / "none")])
+    # a folder without a finished run (here: the run's metrics.json removed) is named, with no traceback
+    unfinished = tmp_path / "unfinished"
+    unfinished.mkdir()
+    (unfinished / "predictions.jsonl").write_text((tmp_path / "random" / "predictions.jsonl").read_text())
+    with pytest.raises(SystemExit, match=r"unfinished/metrics.json does not exist.*not a finished evaluation run"):
+        main(["eval", "compare", str(tmp_path / "random"), str(unfinished)])
+    (unfinished / "metrics.json").write_text("{")
+    with pytest.raises(SystemExit, match=r"unfinished/metrics.json is not valid JSON"):
+        main(["eval", "compare", str(tmp_path / "random"), str(unfinished)])
 
 
 @pytest.mark.slow
