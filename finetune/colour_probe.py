@@ -14,6 +14,11 @@ reports how often the token with the largest value of that colour is the labelle
   whose ``vision_pretrain.json`` says ``palette``): what the language model actually gets;
 - **chance**: the mean of 1 / tokens per image.
 
+And, where the labels carry a region box (data_gen's do), the ceiling that the token grid itself
+sets on a pointer: how often the centre of the labelled pixel's token, and the centre of its
+quarter of that token (the vision code's sub-cell), lies in the region box. A pointer that picked
+the right token every time but could not place a point inside it would hit no more often.
+
 Compare with ``finetune.probe``'s pointer-head attention on the target: far below the vision
 tower's figure means the language model has not learned the lookup.
 """
@@ -36,6 +41,18 @@ class ColourProbeReport:
     vision_tower: float | None  # None: the model's vision tower was not trained on the palette code
     chance: float
     skipped: int  # pick records whose first word is not a palette colour
+    region_records: int = 0  # of ``records``, those whose label has a region box
+    token_centre_in_region: float | None = None  # None: no region boxes
+    subcell_centre_in_region: float | None = None
+
+
+def centre_in_box(pixel, size: tuple[int, int], grid: tuple[int, int], box) -> bool:
+    """Whether the centre of the ``grid`` (rows, cols) cell holding ``pixel`` lies in ``box``
+    (inclusive ``x0, y0, x1, y1`` pixels of an image of ``size`` (width, height))."""
+    (u, v), (width, height), (rows, cols) = pixel, size, grid
+    col, row = min(cols - 1, int(u / width * cols)), min(rows - 1, int(v / height * rows))
+    x, y = (col + 0.5) * width / cols, (row + 0.5) * height / rows
+    return box[0] <= x <= box[2] and box[1] <= y <= box[3]
 
 
 def pick_colour(row) -> int | None:
@@ -74,6 +91,8 @@ def run(model: str, data: str, split: str = "val", records: int = 200) -> Colour
     vision = load_base_model(checkpoint, "float32").model.visual if _palette_model(Path(checkpoint.path)) else None
     picks = [r for r in load_split(data, split) if r["stage"] == "affordance" and r["task_kind"] == "pick"]
     hits_pixels = hits_vision = used = skipped = 0
+    in_region = {1: 0, 2: 0}  # cell subdivision: the token, its quarter
+    boxed = 0
     chance = 0.0
     for row in picks:
         if used == records:
@@ -95,11 +114,17 @@ def run(model: str, data: str, split: str = "val", records: int = 200) -> Colour
                 tokens = vision(batch["pixel_values"], grid_thw=batch["image_grid_thw"]).pooler_output
             hits_vision += int(tokens[:, 2 * CODE_GRID + colour].argmax()) == target
         chance += 1.0 / (rows * cols)
+        box = label_of(row).get("region_bbox")
+        if box is not None:
+            boxed += 1
+            for sub in in_region:
+                in_region[sub] += centre_in_box((u, v), (width, height), (rows * sub, cols * sub), box)
         used += 1
     if not used:
         raise ValueError(f"{data} ({split}): no pick affordance record names a palette colour")
     return ColourProbeReport(used, hits_pixels / used, hits_vision / used if vision is not None else None,
-                             chance / used, skipped)
+                             chance / used, skipped, boxed, in_region[1] / boxed if boxed else None,
+                             in_region[2] / boxed if boxed else None)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     vision = "n/a (not a palette model)" if report.vision_tower is None else f"{report.vision_tower:.3f}"
     print(f"colour word -> token on {report.records} {args.split} pick records: pixels {report.pixels:.3f}, "
           f"vision tower {vision}, chance {report.chance:.3f} ({report.skipped} without a palette colour word)")
+    if report.region_records:
+        print(f"the labelled pixel's token centre in the region box, {report.region_records} records: "
+              f"{report.token_centre_in_region:.3f}; its quarter's centre {report.subcell_centre_in_region:.3f}")
     if args.out:
         Path(args.out).write_text(json.dumps(asdict(report), indent=2) + "\n")
     return 0

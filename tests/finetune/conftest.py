@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -56,3 +57,30 @@ def qwen3_view(tiny_qwen3_vl):
 
     checkpoint = resolve_checkpoint(tiny_qwen3_vl)
     return EngineView(checkpoint, load_processor(checkpoint))
+
+
+def with_region_boxes(src: Path, dst: Path, split: str, half: int) -> Path:
+    """A copy of ``src``'s ``split`` shard whose labels carry a region box of ``half`` px around the
+    label pixel, as data_gen's labels do (the rows otherwise the same): synthetic records have none."""
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(next(Path(src).glob(f"{split}*.parquet")))
+    labels = []
+    for text in table.column("label").to_pylist():
+        label = json.loads(text)
+        u, v = label["pixel"]
+        labels.append(json.dumps({**label, "region_bbox": [max(0, int(u) - half), max(0, int(v) - half),
+                                                          int(u) + half, int(v) + half]}))
+    Path(dst).mkdir(parents=True)
+    table = table.set_column(table.schema.get_field_index("label"), "label", pa.array(labels))
+    pq.write_table(table, Path(dst) / f"{split}-00000.parquet")
+    return Path(dst)
+
+
+@pytest.fixture(scope="session")
+def region_boxed():
+    """``with_region_boxes``, for tests (test modules are not a package, so they cannot import it)."""
+    return with_region_boxes

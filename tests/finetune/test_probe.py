@@ -47,31 +47,13 @@ def test_probe_of_the_tiny_checkpoint(tiny_qwen3_vl, tmp_path):
     assert report.region_records == 0  # synthetic labels have no region box
 
 
-def _with_region_boxes(src: Path, dst: Path, split: str, half: int) -> Path:
-    """A copy of ``src``'s shard whose labels carry a region box of ``half`` px around the pixel, as
-    data_gen's labels do (the same rows otherwise)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+def test_probe_measures_the_attention_on_the_label_region(tiny_qwen3_vl, tmp_path, region_boxed):
 
-    table = pq.read_table(next(src.glob(f"{split}*.parquet")))
-    labels = []
-    for text in table.column("label").to_pylist():
-        label = json.loads(text)
-        u, v = label["pixel"]
-        labels.append(json.dumps({**label, "region_bbox": [max(0, int(u) - half), max(0, int(v) - half),
-                                                          int(u) + half, int(v) + half]}))
-    dst.mkdir(parents=True)
-    table = table.set_column(table.schema.get_field_index("label"), "label", pa.array(labels))
-    pq.write_table(table, dst / f"{split}-00000.parquet")
-    return dst
-
-
-def test_probe_measures_the_attention_on_the_label_region(tiny_qwen3_vl, tmp_path):
     """On records with region boxes, the probe reports the head's attention on the box's tokens: at
     least its attention on the pixel's token (a subset), and a larger box a larger share of the image."""
     data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=4, val=6, image_size=(128, 96)))
     reports = {half: run(ProbeConfig(model=tiny_qwen3_vl, split="val", records=6,
-                                     data=str(_with_region_boxes(data, tmp_path / f"box{half}", "val", half))))
+                                     data=str(region_boxed(data, tmp_path / f"box{half}", "val", half))))
                for half in (8, 40)}
     for report in reports.values():
         assert report.region_records == 6 and 0.0 < report.region_token_share <= 1.0
