@@ -33,7 +33,8 @@ model against the same model LoRA-tuned on last-mile supervision:
    never seen a last-mile label or a MuJoCo object: the "zero-shot" side;
 7. ``unilm-nav tune --preset lora-default --freeze-vision`` on the seed-0 and seed-1 last-mile
    data: a LoRA adapter on that base's language model, then ``tune merge``: the **tuned** default
-   model, ``unilm-nav-tiny``.
+   model, ``unilm-nav-tiny`` (``--tune-pointer-target region`` supervises the pointer on the
+   label's whole region box instead of the pixel's token; ``finetune.pointer``).
 
 Why step 4 and the freezing: trained jointly from random weights, the vision tower never kept a
 token's position strongly enough for the language model to read it out as coordinate digits
