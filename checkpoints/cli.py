@@ -11,6 +11,8 @@ from unilm_nav.finetune.cli import parse_stage_weight
 from unilm_nav.finetune.pointer import POINTER_TARGETS
 from unilm_nav.finetune.vision_pretrain import CODED_OBJECTIVES
 
+from .default_model import TUNE_PRESETS
+
 
 @dataclass(frozen=True)
 class ListConfig:
@@ -112,6 +114,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--vision-pretrain-steps", type=int, default=None, help="default: RecipeConfig's")
     build.add_argument("--tune-pointer-target", choices=POINTER_TARGETS, default=None,
                        help="the LoRA step's pointer target on affordance answers (default: RecipeConfig's, pixel)")
+    build.add_argument("--tune-preset", choices=TUNE_PRESETS, default=None,
+                       help="the last-mile step: a LoRA adapter, merged, or the language model in full "
+                            "(default: RecipeConfig's, lora-default)")
     build.add_argument("--readout-steps", type=int, default=None,
                        help="steps on one-square records before the base (default: RecipeConfig's, 0: none)")
     build.add_argument("--vision-palette-scale", type=float, default=None,
@@ -135,6 +140,7 @@ def recipe_config_from_args(args: argparse.Namespace):
                                              ("vision_pretrain_steps", args.vision_pretrain_steps),
                                              ("readout_steps", args.readout_steps),
                                              ("tune_pointer_target", args.tune_pointer_target),
+                                             ("tune_preset", args.tune_preset),
                                              ("vision_palette_scale", args.vision_palette_scale)) if value is not None}
     for name in ("synthetic_scene_nouns", "vision_on_synthetic"):
         if getattr(args, name) is not None:

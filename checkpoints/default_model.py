@@ -34,7 +34,8 @@ model against the same model LoRA-tuned on last-mile supervision:
 7. ``unilm-nav tune --preset lora-default --freeze-vision`` on the seed-0 and seed-1 last-mile
    data: a LoRA adapter on that base's language model, then ``tune merge``: the **tuned** default
    model, ``unilm-nav-tiny`` (``--tune-pointer-target region`` supervises the pointer on the
-   label's whole region box instead of the pixel's token; ``finetune.pointer``).
+   label's whole region box instead of the pixel's token; ``finetune.pointer``;
+   ``--tune-preset scratch-tiny`` tunes the language model in full instead of an adapter).
 
 Why step 4 and the freezing: trained jointly from random weights, the vision tower never kept a
 token's position strongly enough for the language model to read it out as coordinate digits
@@ -67,6 +68,7 @@ DEFAULT_TINY_CONFIG = TinyConfig(
     init_range=0.02, max_pixels=224 * 320, vision_pos_init="sincos",
 )
 BASE_NAME, DEFAULT_NAME = "unilm-nav-tiny-base", "unilm-nav-tiny"
+TUNE_PRESETS = ("lora-default", "scratch-tiny")  # the last-mile step: LoRA, or the language model in full
 
 # The base's generic pointing data: (folder, (width, height), seed, train records, val records),
 # squares of 4-10 % of the shorter side with 1-3 distractors, all three stages.
@@ -107,6 +109,10 @@ class RecipeConfig:
     # the LoRA step's pointer target on affordance answers (finetune.pointer.POINTER_TARGETS):
     # "pixel" (the shipped model) or "region", every token of the label's region box
     tune_pointer_target: str = "pixel"
+    # the last-mile step's preset: "lora-default" (the shipped model: an adapter, then merged) or
+    # "scratch-tiny" (the language model in full, vision still frozen; no merge); a full step
+    # reached a 9.9 % affordance hit rate where LoRA reached 6.4 % (docs/finetune.md)
+    tune_preset: str = "lora-default"
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # call each synthetic target by a random scene noun, so only its colour word names it
     # (finetune.synthetic.SyntheticConfig.nouns); off (the shipped model): "the red cube", each
@@ -224,11 +230,15 @@ def run(cfg: RecipeConfig) -> dict:
                                                           cfg.readout_steps, cfg.seed))
     base = timed("train_base", lambda: _tune("scratch-tiny", str(pretrained), synthetic, work / "base",
                                              cfg.base_steps, cfg.seed, cfg.base_stage_weights))
-    adapter = timed("train_adapter", lambda: _tune("lora-default", str(base), work / "data", work / "tuned",
+    if cfg.tune_preset not in TUNE_PRESETS:
+        raise ValueError(f"RecipeConfig.tune_preset must be one of {TUNE_PRESETS}, got {cfg.tune_preset!r}")
+    adapter = timed("train_adapter", lambda: _tune(cfg.tune_preset, str(base), work / "data", work / "tuned",
                                                    cfg.tune_steps, cfg.seed, cfg.tune_stage_weights,
                                                    cfg.tune_pointer_target))
     merged = work / "merged"
-    if not (merged / "config.json").exists():
+    if adapter.name == "model":  # a full step: its export is the tuned model already
+        merged = adapter
+    elif not (merged / "config.json").exists():
         run_merge(MergeConfig(adapter=str(adapter), out=str(merged)))
     report = {"recipe": asdict(cfg), "timings_s": timings, "base": str(base), "adapter": str(adapter),
               "merged": str(merged)}
