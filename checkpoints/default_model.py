@@ -111,7 +111,7 @@ class RecipeConfig:
     tune_pointer_target: str = "pixel"
     # the last-mile step's preset: "lora-default" (the shipped model: an adapter, then merged) or
     # "scratch-tiny" (the language model in full, vision still frozen; no merge); a full step
-    # reached a 9.9 % affordance hit rate where LoRA reached 6.4 % (docs/finetune.md)
+    # reached a 9.9 % affordance hit rate with one seed and 0.4 % with another (docs/finetune.md)
     tune_preset: str = "lora-default"
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # call each synthetic target by a random scene noun, so only its colour word names it
