@@ -22,13 +22,15 @@ class RunConfig:
     thinking_model: str | None = None
     device: str = "auto"
     picture: bool = True
+    pointer_readout: bool = False
 
 
 def build_backends(cfg: RunConfig):
     from .backends import BackendConfig, create_backend
 
     backends = {"default": create_backend(cfg.backend, BackendConfig(model=cfg.model, answers=cfg.answers,
-                                                                     adapter=cfg.adapter, device=cfg.device))}
+                                                                     adapter=cfg.adapter, device=cfg.device,
+                                                                     pointer_readout=cfg.pointer_readout))}
     if cfg.thinking_model:
         backends["thinking"] = create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))
     return backends
@@ -73,6 +75,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--thinking-model", help="checkpoint for stages assigned to 'thinking' (thinking_base_pose)")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-picture", action="store_true")
+    parser.add_argument("--pointer-readout", action="store_true",
+                        help="read the affordance point from the model's pointer head (engine/backends/pointer_readout.py)")
     parser.set_defaults(handler=lambda a: 0 if run(RunConfig(
         episode_dir=a.episode_dir, model=a.model, backend=a.backend, answers=a.answers, preset=a.preset, out=a.out,
-        adapter=a.adapter, thinking_model=a.thinking_model, device=a.device, picture=not a.no_picture)).ok else 3)
+        adapter=a.adapter, thinking_model=a.thinking_model, device=a.device, picture=not a.no_picture,
+        pointer_readout=a.pointer_readout)).ok else 3)

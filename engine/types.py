@@ -100,3 +100,5 @@ class Generation:
     model_time_s: float = 0.0
     reasoning: str = ""
     token_ids: tuple[int, ...] = ()
+    pointer_readout: tuple[float, float] | None = None  # the point the pointer head gave (original pixels)
+    model_text: str = ""  # the model's own text where the pointer readout rewrote ``text``

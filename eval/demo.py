@@ -45,6 +45,7 @@ class DemoConfig:
     out: str = "runs/demo"
     image_scale: float = 1.0
     device: str = "auto"
+    pointer_readout: bool = False
 
     def __post_init__(self) -> None:
         from .splits import get_split
@@ -73,7 +74,8 @@ class DemoConfig:
 
         if self.baseline is not None:
             return MethodConfig(baseline=self.baseline)
-        return MethodConfig(model=self.model, adapter=self.adapter, preset=self.preset, device=self.device)
+        return MethodConfig(model=self.model, adapter=self.adapter, preset=self.preset, device=self.device,
+                            pointer_readout=self.pointer_readout)
 
 
 @dataclass(frozen=True)
@@ -270,7 +272,7 @@ def _demo(args: argparse.Namespace) -> int:
     try:  # the errors a user can cause (a name, an index, a missing checkpoint); anything else is a bug
         cfg = DemoConfig(model=args.model or DEFAULT_MODEL, baseline=args.baseline, preset=args.preset,
                          adapter=args.adapter, split=args.split, episode=args.episode, out=args.out,
-                         image_scale=args.image_scale, device=args.device)
+                         image_scale=args.image_scale, device=args.device, pointer_readout=args.pointer_readout)
         result = run(cfg)
     except (DemoError, KeyError, CheckpointError, AdapterError, BackendError, EpisodeUnavailable) as error:
         raise SystemExit(f"unilm-nav demo: {error.args[0] if error.args else error}") from None
@@ -292,6 +294,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", default="runs/demo")
     parser.add_argument("--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]")
     parser.add_argument("--device", default="auto")
+    parser.add_argument("--pointer-readout", action="store_true",
+                        help="read the affordance point from the model's pointer head (engine/backends/pointer_readout.py)")
     parser.set_defaults(handler=_demo)
 
 

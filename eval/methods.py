@@ -32,6 +32,7 @@ class MethodConfig:
     device: str = "auto"
     dtype: str = "auto"
     max_batch_size: int = 8
+    pointer_readout: bool = False  # affordance points from the model's pointer head (engine.backends.pointer_readout)
 
     def __post_init__(self) -> None:
         if self.baseline is not None:
@@ -50,7 +51,8 @@ class MethodConfig:
             return self.baseline
         model = Path(self.model.rstrip("/")).name if self.model else self.backend
         adapter = f"+{Path(self.adapter.rstrip('/')).name}" if self.adapter else ""
-        return f"{self.preset}/{model}{adapter}"
+        readout = "+pointer" if self.pointer_readout else ""
+        return f"{self.preset}/{model}{adapter}{readout}"
 
 
 def observe(leg, pose_world, settings):
@@ -79,7 +81,8 @@ class PipelineMethod(Method):
         self.name, self.settings = cfg.name, settings
         preset = get_preset(cfg.preset)
         backend_cfg = BackendConfig(model=cfg.model, adapter=cfg.adapter, answers=cfg.answers, device=cfg.device,
-                                    dtype=cfg.dtype, max_batch_size=cfg.max_batch_size)
+                                    dtype=cfg.dtype, max_batch_size=cfg.max_batch_size,
+                                    pointer_readout=cfg.pointer_readout)
         self.backends = {"default": create_backend(cfg.backend, backend_cfg)}
         if any(key == "thinking" for _, key in preset.stage_backends):
             self.backends["thinking"] = (create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))

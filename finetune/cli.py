@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 
 from .pointer import POINTER_TARGETS  # a tuple of names: importing it loads no torch
+from .pose_labels import POSE_LABELS  # the same: no torch
 
 DEFAULT_PRESET = "lora-qwen3vl-4b"
 
@@ -43,6 +44,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict:
         "data.stage_weights": tuple(args.stage_weight) if args.stage_weight else None,
         "data.max_records": args.max_records, "data.num_workers": args.num_workers,
         "data.train_split": args.train_split, "data.val_split": args.val_split,
+        "data.base_pose_label": args.base_pose_label,
         "pointer.weight": args.pointer_weight, "pointer.target": args.pointer_target,
     }
 
@@ -125,6 +127,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--train-split", help="split to train on (default train)")
     tune.add_argument("--val-split", help="split to evaluate on (default val; a missing split skips evaluation)")
     tune.add_argument("--num-workers", type=int)
+    tune.add_argument("--base-pose-label", choices=POSE_LABELS,
+                      help="which feasible pose a base-pose record teaches: data_gen's label, or the one on its "
+                           "ring nearest the robot (finetune/pose_labels.py)")
     tune.add_argument("--pointer-weight", type=float,
                       help="weight of the pointer-attention loss (finetune/pointer.py; 0 = off)")
     tune.add_argument("--pointer-target", choices=POINTER_TARGETS,

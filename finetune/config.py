@@ -43,6 +43,13 @@ class DataConfig:
     group_size: int = 16
     cache: bool = True
     num_workers: int = 0
+    base_pose_label: str = "labelled"  # which feasible pose a base-pose record teaches (finetune.pose_labels)
+
+    def __post_init__(self) -> None:
+        from .pose_labels import POSE_LABELS
+
+        if self.base_pose_label not in POSE_LABELS:
+            raise ValueError(f"DataConfig.base_pose_label must be one of {POSE_LABELS}, got {self.base_pose_label!r}")
 
     def weights(self) -> dict[str, float]:
         weights = {stage: 1.0 for stage in RECORD_STAGES}

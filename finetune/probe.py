@@ -18,6 +18,9 @@ records locate the break along the path the answer has to take:
    ``vision_pretrain.token_palette``), against those tokens' share of the image (what uniform attention
    gets). Far above the share but the target mass low: the head looks for the colour and picks the
    wrong object of it; near the share: the query does not carry the colour word.
+5. **readout**: on records with a region box, how often the head's most-attended image token (at
+   the first coordinate digit) is one of the region's tokens, and how often the point the engine's
+   pointer readout makes of that attention (``--pointer-readout``) lies in the region box.
 
 If (a) is high and (b) low, the value projection drops the position; if (c) is high and 3 at
 chance, the unembedding never learned to read it. The probes standardise their features (is the
@@ -67,6 +70,8 @@ class ProbeReport:
     region_records: int = 0  # records whose label has a region box (data_gen's; --pointer-target region)
     attention_on_region: float = 0.0
     region_token_share: float = 0.0
+    top_token_in_region: float = 0.0  # the head's most-attended image token is a region token (first digit)
+    readout_in_region: float = 0.0  # the pointer readout's point (engine --pointer-readout) lies in the region box
     config: dict = field(default_factory=dict)
 
     def lines(self) -> list[str]:
@@ -84,6 +89,8 @@ class ProbeReport:
              f"{self.attention_on_colour:.3f} (their share of the image: {self.colour_token_share:.3f})"),
             (f"attention on the label region's tokens, {self.region_records} records: "
              f"{self.attention_on_region:.3f} (their share of the image: {self.region_token_share:.3f})"),
+            (f"pointer readout at the first digit, {self.region_records} records: most-attended token in the region "
+             f"{self.top_token_in_region:.3f}; readout point in the region box {self.readout_in_region:.3f}"),
         ]
 
 
@@ -137,6 +144,20 @@ def named_colour_mask(row, image, rows: int, cols: int):
     return token_palette(image, rows, cols)[:, colour] >= COLOUR_SHARE ** 0.5
 
 
+def _readout_hits(attention, sample, region, image_token: int, merge: int, image, box) -> tuple[bool, bool]:
+    """``(most-attended image token is a region token, pointer readout point in the region box)`` for
+    one query's attention row; the readout is the engine's own (``engine.backends.pointer_readout``)."""
+    from unilm_nav.engine.backends.pointer_readout import attention_point
+
+    positions = (sample["input_ids"] == image_token).nonzero()[:, 0]
+    _, h, w = sample["image_grid_thw"][0].tolist()
+    weights = attention[positions].float().numpy()
+    top = bool(region[positions[int(weights.argmax())]])
+    height, width = image.shape[:2]
+    u, v = attention_point(weights, h // merge, w // merge, width, height)
+    return top, bool(box[0] <= u <= box[2] and box[1] <= v <= box[3])
+
+
 def _rows(cfg: ProbeConfig):
     from .data import load_split
 
@@ -186,7 +207,8 @@ def run(cfg: ProbeConfig) -> ProbeReport:
                          mm_token_type_ids=sample["mm_token_type_ids"][None], output_attentions=True)
 
     found = {"mass": [], "mass_rolled": [], "hidden": [], "value": [], "head": [], "digit": [], "hits": [], "hits_rolled": [],
-             "first": [], "first_rolled": [], "colour": [], "colour_share": [], "region": [], "region_share": []}
+             "first": [], "first_rolled": [], "colour": [], "colour_share": [], "region": [], "region_share": [],
+             "top_in_region": [], "readout_in_region": []}
     for i, sample in enumerate(samples):
         queries, target = sample["pointer_queries"].tolist(), int(sample["pointer_mask"].nonzero()[0, 0])
         coordinate = [q for q in queries if _starts_or_continues_a_number(tokenizer, sample["input_ids"], q)]
@@ -214,6 +236,10 @@ def run(cfg: ProbeConfig) -> ProbeReport:
                     region = region_encoder.encode(record_text(rows[i]))["pointer_mask"]
                     found["region"].append(float(weights[coordinate][:, region].sum(-1).mean()))
                     found["region_share"].append(float(region.sum()) / max(1, int((sample["input_ids"] == image_token).sum())))
+                    top, inside = _readout_hits(weights[coordinate[0]], sample, region, image_token, merge,
+                                                record_text(rows[i]).images[0], label_of(rows[i])["region_bbox"])
+                    found["top_in_region"].append(top)
+                    found["readout_in_region"].append(inside)
                 first = coordinate[0]
                 normed = captured["normed"][0]
                 found["hidden"].append(normed[target].numpy())
@@ -246,6 +272,8 @@ def run(cfg: ProbeConfig) -> ProbeReport:
         region_records=len(found["region"]),
         attention_on_region=float(np.mean(found["region"])) if found["region"] else 0.0,
         region_token_share=float(np.mean(found["region_share"])) if found["region"] else 0.0,
+        top_token_in_region=float(np.mean(found["top_in_region"])) if found["region"] else 0.0,
+        readout_in_region=float(np.mean(found["readout_in_region"])) if found["region"] else 0.0,
         config=asdict(cfg),
     )
     if cfg.out:

@@ -69,7 +69,8 @@ def build_run_data(data_dir: str, data_cfg: DataConfig, loop: LoopConfig, view, 
     """``pointer`` (a ``PointerConfig``) adds pointer targets to every sample when enabled."""
     train = load_split(data_dir, data_cfg.train_split, data_cfg.max_records)
     val = load_split(data_dir, data_cfg.val_split, required=False)
-    encoder = SampleEncoder(view, max_length=data_cfg.max_length, pointer=pointer)
+    encoder = SampleEncoder(view, max_length=data_cfg.max_length, pointer=pointer,
+                            base_pose_label=data_cfg.base_pose_label)
     merge = getattr(view.processor.image_processor, "merge_size", 2)
     lengths = [approximate_length(row, view.tokenizer, view.checkpoint.arch, view.budget, merge)
                for row in _raw_rows(train)]

@@ -54,7 +54,12 @@ def record_text(row: dict[str, Any]) -> RecordText:
 class SampleEncoder:
     """Builds samples through ``view`` (an ``EngineView``); ``max_length`` caps tokens per sample."""
 
-    def __init__(self, view, max_length: int = 8192, pointer=None):
+    def __init__(self, view, max_length: int = 8192, pointer=None, base_pose_label: str = "labelled"):
+        from .pose_labels import POSE_LABELS
+
+        if base_pose_label not in POSE_LABELS:
+            raise ValueError(f"base_pose_label must be one of {POSE_LABELS}, got {base_pose_label!r}")
+        self.base_pose_label = base_pose_label
         self.view = view
         self.tokenizer = view.tokenizer
         self.max_length = max_length
@@ -73,6 +78,9 @@ class SampleEncoder:
         """Tensors for one sample (no batch dimension except ``pixel_values`` / ``image_grid_thw``)."""
         from unilm_nav.engine.types import Request
 
+        from .pose_labels import relabel_base_pose
+
+        record = relabel_base_pose(record, self.base_pose_label)
         encoded = self.view.encode(Request(text=record.prompt, images=tuple(record.images), stage=record.stage))
         full_text = encoded.prompt + self.target_text(record.answer)
         prompt_ids, full_ids = self._ids(encoded.prompt), self._ids(full_text)

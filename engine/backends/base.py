@@ -40,6 +40,7 @@ class BackendConfig:
     allow_pickle_weights: bool = False
     trust_remote_code: bool = False
     answers: str | None = None
+    pointer_readout: bool = False  # affordance points from the pointer head (backends/pointer_readout.py)
     extra: tuple[tuple[str, Any], ...] = ()
 
 

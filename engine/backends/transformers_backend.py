@@ -56,10 +56,12 @@ class TransformersBackend(Backend):
         self.tokenizer = self.processor.tokenizer
         self.tokenizer.padding_side = "left"
         model_class = getattr(transformers, MODEL_CLASSES[self.checkpoint.arch])
+        self.pointer_head = self._pointer_head() if config.pointer_readout else None
         self.model = model_class.from_pretrained(
             path,
             dtype=self.torch_dtype,
-            attn_implementation=config.attn_implementation,
+            # the readout needs the pointer head's attention weights, which only eager attention returns
+            attn_implementation="eager" if self.pointer_head else config.attn_implementation,
             local_files_only=True,
             trust_remote_code=config.trust_remote_code,
             use_safetensors=not config.allow_pickle_weights or None,
@@ -86,6 +88,20 @@ class TransformersBackend(Backend):
 
     def _pixel_budget(self) -> PixelBudget:
         return pixel_budget(self.checkpoint, self.config, self.processor)
+
+    def _pointer_head(self):
+        from .pointer_readout import pointer_head_in
+
+        try:
+            head = pointer_head_in(self.checkpoint.path)
+        except ValueError as error:
+            raise BackendError(str(error)) from None
+        if head is None:
+            raise BackendError(
+                f"{self.checkpoint.path}: --pointer-readout needs a checkpoint trained with a pointer head "
+                "(tune_config.json with pointer.weight > 0, or 'pointer_head' in unilm_nav.json); this one has none"
+            )
+        return head
 
     def _stop_token_ids(self) -> list[int]:
         return stop_token_ids(self.tokenizer, self.model.generation_config.eos_token_id, str(self.checkpoint.path))
@@ -146,6 +162,7 @@ class TransformersBackend(Backend):
             stops = set(self.stop_token_ids) | set(extra_stop)
             end = next((k + 1 for k, t in enumerate(completion) if t in stops), len(completion))
             rows.append((completion[:end], int(prompt_tokens[i])))
+        self._last_batch = (inputs, output, prompt_len)
         return rows, elapsed
 
     def _decode(self, token_ids: list[int]) -> str:
@@ -181,11 +198,18 @@ class TransformersBackend(Backend):
         else:
             budget = sampling.max_new_tokens + (sampling.thinking_budget if self.thinking else 0)
         rows, elapsed = self._generate_batch(prompts, images, sampling, grammars, budget)
-        model_time += elapsed
+        pointed, reading = self._read_pointer(requests, encoded) if self.pointer_head and not two_phase else ({}, 0.0)
+        model_time += elapsed + reading
         latency = time.perf_counter() - start
         results = []
         for i, (tokens, prompt_tokens) in enumerate(rows):
             answer = self._decode(tokens)
+            readout = pointed.get(i)
+            own_text = ""
+            if readout is not None:
+                rewritten = self._rewrite(answer, readout, encoded[i])
+                if rewritten is not None:
+                    own_text, answer = answer, rewritten
             thought = prompts[i][len(encoded[i].prompt):] if two_phase else ""
             full = thought + answer
             reasoning = full.split(THINK_CLOSE)[0] if THINK_CLOSE in full else ""
@@ -201,9 +225,45 @@ class TransformersBackend(Backend):
                     model_time_s=model_time,
                     reasoning=reasoning.replace("<think>", "").strip(),
                     token_ids=tuple(reasoning_tokens[i] + tokens),
+                    pointer_readout=self._original_pixels(readout, encoded[i]) if own_text else None,
+                    model_text=own_text,
                 )
             )
         return results
+
+    # -- pointer readout (pointer_readout.py) ------------------------------------------------------
+    def _read_pointer(self, requests, encoded) -> tuple[dict, float]:
+        """``({batch row: (u, v) resized pixels}, seconds)`` for the last batch's single-image
+        grounding rows."""
+        from .pointer_readout import READOUT_STAGES, read_pointer
+
+        wanted = {i: (e.resized_sizes[0].width, e.resized_sizes[0].height) for i, (r, e) in enumerate(zip(requests, encoded))
+                  if r.stage in READOUT_STAGES and len(e.resized_sizes) == 1}
+        if not wanted:
+            return {}, 0.0
+        inputs, output, prompt_len = self._last_batch
+        start = time.perf_counter()
+        merge = int(getattr(self.processor.image_processor, "merge_size", 2))
+        image_token = self.tokenizer.convert_tokens_to_ids("<|image_pad|>")
+        found = read_pointer(self.model, inputs, output, prompt_len, wanted, self.pointer_head, image_token, merge,
+                             self._decode_raw)
+        return found, time.perf_counter() - start
+
+    def _decode_raw(self, token_ids) -> str:
+        return self.tokenizer.decode(token_ids, skip_special_tokens=False)
+
+    @staticmethod
+    def _original_pixels(point, encoded) -> tuple[float, float]:
+        original, resized = encoded.original_sizes[0], encoded.resized_sizes[0]
+        return point[0] * original.width / resized.width, point[1] * original.height / resized.height
+
+    def _rewrite(self, answer: str, point, encoded) -> str | None:
+        from ..formats import get_format
+        from ..formats.types import ImageGeometry
+        from .pointer_readout import rewrite_first_point
+
+        geometry = ImageGeometry.from_sizes(encoded.original_sizes[0], encoded.resized_sizes[0])
+        return rewrite_first_point(answer, self._original_pixels(point, encoded), get_format(self.coordinate_format), geometry)
 
     def generate(self, requests: Sequence[Request]) -> list[Generation]:
         """Answer every request; equal sampling settings share batches of ``max_batch_size``."""

@@ -108,3 +108,21 @@ def test_tiny_checkpoint_runs_through_the_benchmark(tmp_path, tiny_qwen3_vl):
     assert row["success"] or row["failure_stage"] in ("view_selection", "affordance", "base_pose", "manipulation")
     assert row["stage_latency_s"] and row["legs"][0]["goal"]["failed_stage"] in ("", "view_selection", "affordance",
                                                                                  "lifting", "base_pose")
+
+
+def test_the_pointer_readout_runs_through_the_benchmark_and_is_named_in_the_method(tmp_path):
+    """The embedded default (trained with a pointer head) with ``--pointer-readout``: the run's method
+    name says so, and each affordance answer is the format's canonical text of the readout's point."""
+    from unilm_nav.engine.cli import build_parser
+    from unilm_nav.eval.cli import eval_config
+
+    args = build_parser().parse_args(["eval", "--model", "unilm-nav-tiny", "--pointer-readout", "--split", "smoke",
+                                      "--episodes", "1", "--image-scale", str(SCALE), "--out", str(tmp_path / "p"),
+                                      "--no-progress", "--device", "cpu"])
+    cfg = eval_config(args)
+    assert cfg.method.pointer_readout and cfg.method.name == "default/unilm-nav-tiny+pointer"
+    assert run(cfg)["episodes"] == 1
+    row = json.loads((tmp_path / "p" / "predictions.jsonl").read_text().splitlines()[0])
+    assert row["method"] == "default/unilm-nav-tiny+pointer"
+    answer = row["legs"][0]["raw"]["affordance"]
+    assert answer.startswith('[{"point_2d": [') and row["legs"][0]["goal"]["pixel"] is not None

@@ -84,3 +84,17 @@ def with_region_boxes(src: Path, dst: Path, split: str, half: int) -> Path:
 def region_boxed():
     """``with_region_boxes``, for tests (test modules are not a package, so they cannot import it)."""
     return with_region_boxes
+
+
+@pytest.fixture(scope="session")
+def scene_records(tmp_path_factory) -> str:
+    """Real data_gen records of 3 MuJoCo scenes (all three stages, 0.2 image scale)."""
+    pytest.importorskip("mujoco")
+    from unilm_nav.data_gen.config import DatasetConfig, GenConfig
+    from unilm_nav.data_gen.episodes import RenderConfig
+    from unilm_nav.data_gen.gen import run
+
+    out = tmp_path_factory.mktemp("gen") / "scenes"
+    run(GenConfig(DatasetConfig(scenes=3, seed=7, shard_size=2, render=RenderConfig(image_scale=0.2)), str(out),
+                  progress=False))
+    return str(out)

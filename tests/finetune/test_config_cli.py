@@ -139,3 +139,12 @@ def test_pointer_target_option_reaches_the_config_and_a_typo_is_an_argparse_erro
         build_parser().parse_args(["tune", "--data", "d", "--out", "o"]))).pointer.target == "pixel"
     with pytest.raises(SystemExit):
         build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--pointer-target", "mask"])
+
+
+def test_base_pose_label_option_reaches_the_data_config_and_a_typo_is_an_argparse_error():
+    args = build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--base-pose-label", "nearest"])
+    assert resolve_config("lora-default", overrides_from_args(args)).data.base_pose_label == "nearest"
+    assert resolve_config("lora-default", overrides_from_args(
+        build_parser().parse_args(["tune", "--data", "d", "--out", "o"]))).data.base_pose_label == "labelled"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--base-pose-label", "closest"])

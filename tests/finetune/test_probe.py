@@ -41,7 +41,7 @@ def test_probe_of_the_tiny_checkpoint(tiny_qwen3_vl, tmp_path):
                   report.first_digit_accuracy_rolled, report.attention_on_colour):
         assert 0.0 <= value <= 1.0
     assert json.loads(out.read_text())["records"] == 8
-    assert len(report.lines()) == 7 and report.target_hidden_spread >= 1.0
+    assert len(report.lines()) == 8 and report.target_hidden_spread >= 1.0
     # every synthetic record is a pick naming a palette colour; its square is a small part of the image
     assert report.colour_records == 8 and 0.0 < report.colour_token_share < 0.5
     assert report.region_records == 0  # synthetic labels have no region box
@@ -54,12 +54,17 @@ def test_probe_measures_the_attention_on_the_label_region(tiny_qwen3_vl, tmp_pat
     data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=4, val=6, image_size=(128, 96)))
     reports = {half: run(ProbeConfig(model=tiny_qwen3_vl, split="val", records=6,
                                      data=str(region_boxed(data, tmp_path / f"box{half}", "val", half))))
-               for half in (8, 40)}
+               for half in (8, 40, 400)}
     for report in reports.values():
         assert report.region_records == 6 and 0.0 < report.region_token_share <= 1.0
         assert report.attention_mass - 1e-6 <= report.attention_on_region <= 1.0 + 1e-6
+        assert 0.0 <= report.top_token_in_region <= 1.0 and 0.0 <= report.readout_in_region <= 1.0
     assert reports[40].region_token_share > reports[8].region_token_share
     assert reports[40].attention_on_region >= reports[8].attention_on_region - 1e-6
+    # a box over the whole image: every token is the region's and every readout point lies in it
+    whole = reports[400]
+    assert whole.region_token_share == pytest.approx(1.0)
+    assert whole.top_token_in_region == 1.0 and whole.readout_in_region == 1.0
 
 
 def test_the_named_colour_mask_holds_the_target_and_not_the_distractors(tmp_path):

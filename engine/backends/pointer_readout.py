@@ -1,0 +1,167 @@
+"""Pointer readout: an affordance point read from the model's supervised pointer head, not its digits.
+
+Why: ``finetune.pointer`` trains one text-attention head to look at the target's image tokens at the
+positions that predict the answer's coordinate digits. On our small models trained from scratch that
+head learns to find the target (in MuJoCo scenes its most-attended token is one of the target's in
+about half of the held-out records) while the digits it should feed stay at the majority rate
+(``docs/finetune.md``, "Reading the pointer head"). The readout takes the model's answer as written
+and replaces its first point with where that head looks: the attention-weighted centre of the 3 x 3
+cells around its most-attended image token. It is a property of the checkpoint (the head is part of
+its weights, named in its ``tune_config.json`` or ``unilm_nav.json``), so it is switched on per run
+(``BackendConfig.pointer_readout``, ``--pointer-readout``) and logged in every answer it touches.
+
+Only single-image grounding requests are read (the affordance and refinement stages): the head was
+supervised on the coordinate digits of those answers. A checkpoint without a pointer head is refused.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+READOUT_STAGES = ("affordance", "refinement")
+WINDOW = 1  # cells on each side of the most-attended one that the centre averages over (3 x 3)
+
+
+@dataclass(frozen=True)
+class PointerHead:
+    """Text layer ``layer`` (negative counts from the last) and attention ``head`` of the pointer."""
+
+    layer: int
+    head: int
+
+
+def pointer_head_of(metadata: dict, tune_record: dict | None) -> PointerHead | None:
+    """The checkpoint's pointer head: ``unilm_nav.json``'s ``pointer_head``, else the tune run's
+    ``pointer`` section when its loss was on (``weight > 0``), else ``None``."""
+    named = metadata.get("pointer_head")
+    if isinstance(named, dict) and "layer" in named and "head" in named:
+        return PointerHead(int(named["layer"]), int(named["head"]))
+    pointer = ((tune_record or {}).get("tune") or {}).get("pointer") or {}
+    if float(pointer.get("weight", 0.0) or 0.0) > 0:
+        return PointerHead(int(pointer.get("layer", -2)), int(pointer.get("head", 0)))
+    return None
+
+
+def pointer_head_in(path) -> PointerHead | None:
+    """``pointer_head_of`` for the checkpoint folder ``path`` (its ``unilm_nav.json`` and
+    ``tune_config.json``); a file that is not JSON is named in the error."""
+    import json
+    from pathlib import Path
+
+    found = []
+    for name in ("unilm_nav.json", "tune_config.json"):
+        file = Path(path) / name
+        try:
+            found.append(json.loads(file.read_text()) if file.exists() else {})
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{file} is not valid JSON: {error}") from None
+    return pointer_head_of(*found)
+
+
+def attention_point(weights, rows: int, cols: int, width: float, height: float) -> tuple[float, float]:
+    """``(u, v)`` pixels of a ``width`` x ``height`` image: the attention-weighted centre of the cells
+    within ``WINDOW`` of the most-attended one, on a ``rows`` x ``cols`` raster-order token grid.
+
+    Why a local centre and not the argmax cell's centre: an object covers a few tokens and a cell's
+    centre often misses it; the head's mass on the neighbouring cells says which side it is on.
+    """
+    import numpy as np
+
+    grid = np.asarray(weights, dtype=np.float64).reshape(rows, cols)
+    grid = np.where(np.isfinite(grid) & (grid > 0), grid, 0.0)
+    row, col = divmod(int(np.argmax(grid)), cols)
+    r0, r1, c0, c1 = max(0, row - WINDOW), min(rows, row + WINDOW + 1), max(0, col - WINDOW), min(cols, col + WINDOW + 1)
+    window = grid[r0:r1, c0:c1]
+    total = float(window.sum())
+    if total <= 0.0:
+        return (col + 0.5) * width / cols, (row + 0.5) * height / rows
+    centre_col = float((window.sum(0) * (np.arange(c0, c1) + 0.5)).sum() / total)
+    centre_row = float((window.sum(1) * (np.arange(r0, r1) + 0.5)).sum() / total)
+    return centre_col * width / cols, centre_row * height / rows
+
+
+def first_coordinate_digit(tokens, previous: int, decode) -> int | None:
+    """Index in ``tokens`` (a completion) of the first digit that starts a number, or ``None``.
+
+    A digit right after a letter or ``_`` belongs to a key (``point_2d``), not to a coordinate.
+    ``previous`` is the token before the completion (the prompt's last), ``decode`` ids -> text.
+    """
+    before = decode([previous])
+    for index, token in enumerate(tokens):
+        text = decode([token])
+        if text[:1].isdigit() and not (before and (before[-1].isalpha() or before[-1] == "_")):
+            return index
+        before = text
+    return None
+
+
+def rewrite_first_point(text: str, point_px: tuple[float, float], answer_format, geometry) -> str | None:
+    """``text`` with its first point replaced by ``point_px`` (original-image pixels), in the format's
+    canonical form; ``None`` when the text does not parse (the pipeline then sees the model's own)."""
+    import dataclasses
+
+    from ..formats.types import PixelPoint
+
+    parsed = answer_format.try_parse(text, geometry, 1)
+    if not parsed.ok or not parsed.value.points:
+        return None
+    u = min(max(float(point_px[0]), 0.0), float(geometry.width))
+    v = min(max(float(point_px[1]), 0.0), float(geometry.height))
+    points = (PixelPoint(u, v),) + tuple(parsed.value.points[1:])
+    return answer_format.format_answer(dataclasses.replace(parsed.value, points=points), geometry)
+
+
+def read_pointer(model, inputs, sequences, prompt_len: int, rows: dict[int, tuple[int, int]], head: PointerHead,
+                 image_token_id: int, merge: int, decode) -> dict[int, tuple[float, float]]:
+    """``{row: (u, v)}`` in pixels of the *resized* image, for the batch ``rows`` (``{row: (resized
+    width, resized height)}``) whose completion has a coordinate digit: one forward pass over prompt
+    + completion that returns the pointer head's attention.
+
+    ``inputs``: the processor's batch (left padded); ``sequences``: ``generate``'s output ids.
+    """
+    import torch
+
+    if not rows:
+        return {}
+    completion = sequences.shape[1] - prompt_len
+    batch = dict(inputs.items())
+    batch["input_ids"] = sequences
+    mask = inputs["attention_mask"]
+    batch["attention_mask"] = torch.cat([mask, mask.new_ones((sequences.shape[0], completion))], 1)
+    if "mm_token_type_ids" in batch:
+        types = inputs["mm_token_type_ids"]
+        batch["mm_token_type_ids"] = torch.cat([types, types.new_zeros((types.shape[0], completion))], 1)
+    with torch.no_grad():
+        out = model(**batch, output_attentions=True)
+    weights = out.attentions[head.layer % len(out.attentions)]
+    images = single_image_tokens(sequences, image_token_id, inputs["image_grid_thw"].tolist(), merge)
+    found: dict[int, tuple[float, float]] = {}
+    for row, (width, height) in rows.items():
+        index = first_coordinate_digit(sequences[row, prompt_len:].tolist(), int(sequences[row, prompt_len - 1]), decode)
+        if index is None or row not in images:
+            continue
+        positions, (cell_rows, cell_cols) = images[row]
+        attention = weights[row, head.head, prompt_len + index - 1, positions].float().cpu().numpy()
+        found[row] = attention_point(attention, cell_rows, cell_cols, width, height)
+    return found
+
+
+def single_image_tokens(sequences, image_token_id: int, grids, merge: int) -> dict:
+    """``{row: (image token positions, (cell rows, cell cols))}`` for the rows holding exactly one
+    image; ``grids`` is the batch's ``image_grid_thw``, whose images follow row order."""
+    out, image = {}, 0
+    for row in range(sequences.shape[0]):
+        positions = (sequences[row] == image_token_id).nonzero()[:, 0]
+        left, mine = int(positions.numel()), []
+        while left > 0 and image < len(grids):
+            t, h, w = grids[image]
+            mine.append((h // merge, w // merge, t * (h // merge) * (w // merge)))
+            left -= mine[-1][2]
+            image += 1
+        if len(mine) == 1 and left == 0 and mine[0][0] * mine[0][1] == mine[0][2]:
+            out[row] = (positions, (mine[0][0], mine[0][1]))
+    return out
+
+
+__all__ = ["PointerHead", "READOUT_STAGES", "attention_point", "first_coordinate_digit", "pointer_head_in", "pointer_head_of",
+           "read_pointer", "rewrite_first_point", "single_image_tokens"]
