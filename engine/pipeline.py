@@ -109,7 +109,8 @@ class Pipeline:
         constrained = self.config.constrained and not self.config.cot
         grammar = answer_format.grammar(num_views=num_views) if constrained and answer_format is not None else None
         return Request(text=text, images=images, stage=stage, sampling=self.config.sampling, grammar=grammar,
-                       request_id=f"{state.episode.episode_id}/{stage}")
+                       request_id=f"{state.episode.episode_id}/{stage}",
+                       answer_format=answer_format.name if answer_format is not None else "")
 
     def _ask(self, stage: str, states: list[_State], questions: list[Question], aggregate) -> list[AnswerRecord]:
         records = ask(self.backend(stage), questions, self.config.max_retries, samples=self.config.self_consistency,

@@ -59,7 +59,9 @@ class Request:
     """One model call: zero or more images (in prompt order) and the user text.
 
     ``stage`` names the pipeline stage (view_selection, affordance, base_pose, ...) for logs and the
-    replay backend; ``grammar`` optionally constrains the answer.
+    replay backend; ``grammar`` optionally constrains the answer; ``answer_format`` names the format
+    the caller will parse the answer with ("" when it does not say; the pointer readout then writes
+    in the checkpoint's own grounding format).
     """
 
     text: str
@@ -69,6 +71,7 @@ class Request:
     grammar: Grammar | None = None
     system: str | None = None
     request_id: str = ""
+    answer_format: str = ""
 
     def __post_init__(self) -> None:
         for index, image in enumerate(self.images):

@@ -162,7 +162,8 @@ class TransformersBackend(Backend):
             stops = set(self.stop_token_ids) | set(extra_stop)
             end = next((k + 1 for k, t in enumerate(completion) if t in stops), len(completion))
             rows.append((completion[:end], int(prompt_tokens[i])))
-        self._last_batch = (inputs, output, prompt_len)
+        if self.pointer_head:  # kept for the readout's forward pass (_read_pointer), only when it runs
+            self._last_batch = (inputs, output, prompt_len)
         return rows, elapsed
 
     def _decode(self, token_ids: list[int]) -> str:
@@ -207,7 +208,7 @@ class TransformersBackend(Backend):
             readout = pointed.get(i)
             own_text = ""
             if readout is not None:
-                rewritten = self._rewrite(answer, readout, encoded[i])
+                rewritten = self._rewrite(answer, readout, encoded[i], requests[i].answer_format)
                 if rewritten is not None:
                     own_text, answer = answer, rewritten
             thought = prompts[i][len(encoded[i].prompt):] if two_phase else ""
@@ -257,13 +258,17 @@ class TransformersBackend(Backend):
         original, resized = encoded.original_sizes[0], encoded.resized_sizes[0]
         return point[0] * original.width / resized.width, point[1] * original.height / resized.height
 
-    def _rewrite(self, answer: str, point, encoded) -> str | None:
+    def _rewrite(self, answer: str, point, encoded, answer_format: str) -> str | None:
+        """The answer with the readout's point, in the format the caller parses (else the checkpoint's)."""
         from ..formats import get_format
         from ..formats.types import ImageGeometry
         from .pointer_readout import rewrite_first_point
 
+        fmt = get_format(answer_format or self.coordinate_format)
+        if fmt.kind != "grounding":
+            return None
         geometry = ImageGeometry.from_sizes(encoded.original_sizes[0], encoded.resized_sizes[0])
-        return rewrite_first_point(answer, self._original_pixels(point, encoded), get_format(self.coordinate_format), geometry)
+        return rewrite_first_point(answer, self._original_pixels(point, encoded), fmt, geometry)
 
     def generate(self, requests: Sequence[Request]) -> list[Generation]:
         """Answer every request; equal sampling settings share batches of ``max_batch_size``."""

@@ -89,13 +89,15 @@ def test_the_pointer_head_comes_from_unilm_nav_json_or_the_tune_record(tmp_path)
         pointer_head_in(tmp_path)
 
 
-def test_a_checkpoint_without_a_pointer_head_and_the_replay_backend_are_refused(tiny_qwen3_vl, tmp_path):
+def test_a_checkpoint_without_a_pointer_head_the_replay_backend_and_vllm_are_refused(tiny_qwen3_vl, tmp_path):
     with pytest.raises(BackendError, match="pointer head"):
         create_backend("transformers", BackendConfig(model=tiny_qwen3_vl, pointer_readout=True))
     answers = tmp_path / "answers.jsonl"
     answers.write_text(json.dumps({"stage": "affordance", "text": "[(1, 2)]"}) + "\n")
     with pytest.raises(BackendError, match="replay"):
         create_backend("replay", BackendConfig(answers=str(answers), pointer_readout=True))
+    with pytest.raises(BackendError, match="vLLM"):  # refused before vLLM is even looked for
+        create_backend("vllm", BackendConfig(model=tiny_qwen3_vl, pointer_readout=True))
 
 
 def _scene_image(seed: int, size=(160, 120)) -> np.ndarray:
@@ -147,3 +149,22 @@ def test_the_engine_reads_the_point_from_the_head_and_keeps_the_models_own_text(
             assert together.pointer_readout == pytest.approx(single.pointer_readout, abs=1e-3)
     points = {tuple(np.round(g.pointer_readout, 1)) for g in pointed if g.pointer_readout is not None}
     assert len(points) > 1, "different images should be read to different points"
+
+
+
+def test_the_readout_writes_in_the_format_the_caller_parses(pointed_model):
+    """A pipeline asking in another grounding format (``PipelineConfig.point_format``) gets the
+    readout's point back in that format, not in the checkpoint's own."""
+    from unilm_nav.engine.episode import Task
+    from unilm_nav.engine.prompts.stages import affordance_prompt
+
+    fmt = get_format("normalized")
+    request = Request(text=affordance_prompt(Task("pick", "red cup", "table"), fmt), images=(_scene_image(4),),
+                      stage="affordance", sampling=SamplingParams(max_new_tokens=48), grammar=fmt.grammar(),
+                      answer_format=fmt.name)
+    read = create_backend("transformers", BackendConfig(model=pointed_model, device="cpu", pointer_readout=True))
+    generation = read.generate_one(request)
+    assert generation.pointer_readout is not None and generation.model_text
+    geometry = ImageGeometry.from_sizes(generation.original_sizes[0], generation.resized_sizes[0])
+    point = fmt.parse(generation.text, geometry).points[0]
+    assert (point.u, point.v) == pytest.approx(generation.pointer_readout, abs=0.2 + 160 / 1000)

@@ -128,3 +128,12 @@ def test_demo_runs_the_embedded_default_model(tmp_path):
     assert str(result.record["model"]["path"]).startswith(str(EMBEDDED_ROOT))
     _check_consistent(result.record)
     assert result.result_png.exists()
+
+
+def test_cli_demo_pointer_readout_reaches_the_method_and_a_model_without_a_head_exits_with_the_message(tmp_path, tiny_qwen3_vl):
+    from unilm_nav.engine.cli import main
+
+    assert DemoConfig(pointer_readout=True).method_config().pointer_readout
+    with pytest.raises(SystemExit, match="pointer head"):
+        main(["demo", "--model", tiny_qwen3_vl, "--pointer-readout", "--image-scale", str(SCALE),
+              "--out", str(tmp_path / "d")])
