@@ -9,6 +9,7 @@ from pathlib import Path
 
 from unilm_nav.finetune.cli import parse_stage_weight
 from unilm_nav.finetune.pointer import POINTER_TARGETS
+from unilm_nav.finetune.pose_labels import POSE_LABELS
 from unilm_nav.finetune.vision_pretrain import CODED_OBJECTIVES
 
 from .default_model import TUNE_PRESETS
@@ -117,6 +118,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--tune-preset", choices=TUNE_PRESETS, default=None,
                        help="the last-mile step: a LoRA adapter, merged, or the language model in full "
                             "(default: RecipeConfig's, lora-default)")
+    build.add_argument("--tune-base-pose-label", choices=POSE_LABELS, default=None,
+                       help="which feasible pose the last-mile step's base-pose records teach: data_gen's label "
+                            "or the one on its ring nearest the robot (default: RecipeConfig's, labelled)")
     build.add_argument("--readout-steps", type=int, default=None,
                        help="steps on one-square records before the base (default: RecipeConfig's, 0: none)")
     build.add_argument("--vision-palette-scale", type=float, default=None,
@@ -141,6 +145,7 @@ def recipe_config_from_args(args: argparse.Namespace):
                                              ("readout_steps", args.readout_steps),
                                              ("tune_pointer_target", args.tune_pointer_target),
                                              ("tune_preset", args.tune_preset),
+                                             ("tune_base_pose_label", args.tune_base_pose_label),
                                              ("vision_palette_scale", args.vision_palette_scale)) if value is not None}
     for name in ("synthetic_scene_nouns", "vision_on_synthetic"):
         if getattr(args, name) is not None:

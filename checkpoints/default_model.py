@@ -113,6 +113,10 @@ class RecipeConfig:
     # "scratch-tiny" (the language model in full, vision still frozen; no merge); a full step
     # reached a 9.9 % affordance hit rate with one seed and 0.4 % with another (docs/finetune.md)
     tune_preset: str = "lora-default"
+    # which feasible pose the last-mile step's base-pose records teach (finetune.pose_labels):
+    # "labelled" (the shipped model: data_gen's most-clearance pose) or "nearest", the pose on the
+    # label's ring nearest the robot (pose feasibility 3.9 -> 7.3 % in one run; docs/finetune.md)
+    tune_base_pose_label: str = "labelled"
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # call each synthetic target by a random scene noun, so only its colour word names it
     # (finetune.synthetic.SyntheticConfig.nouns); off (the shipped model): "the red cube", each
@@ -149,14 +153,15 @@ def _generate(out: Path, robot: str, scenes: int, seed: int, cfg: RecipeConfig) 
 
 
 def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int, stage_weights=(),
-          pointer_target: str = "pixel") -> Path:
+          pointer_target: str = "pixel", base_pose_label: str = "labelled") -> Path:
     """A tuning run with the vision tower and merger frozen (the module docstring says why)."""
     from unilm_nav.finetune.presets import resolve_config
     from unilm_nav.finetune.train import run
 
     overrides = {"model": model, "data_dir": str(data), "out": str(out), "loop.max_steps": steps,
                  "loop.seed": seed, "loop.progress": False, "adapter.tune_vision": False, "adapter.tune_merger": False,
-                 "data.stage_weights": tuple(stage_weights) or None, "pointer.target": pointer_target}
+                 "data.stage_weights": tuple(stage_weights) or None, "pointer.target": pointer_target,
+                 "data.base_pose_label": base_pose_label}
     lora = resolve_config(preset, overrides).adapter.method == "lora"
     export = out / ("adapter" if lora else "model")
     if (export / ("adapter_config.json" if lora else "config.json")).exists():
@@ -204,6 +209,12 @@ def run(cfg: RecipeConfig) -> dict:
 
     from .tiny import make_tiny_checkpoint
 
+    from unilm_nav.finetune.pose_labels import POSE_LABELS
+
+    if cfg.tune_preset not in TUNE_PRESETS:  # refused before hours of earlier steps, not after them
+        raise ValueError(f"RecipeConfig.tune_preset must be one of {TUNE_PRESETS}, got {cfg.tune_preset!r}")
+    if cfg.tune_base_pose_label not in POSE_LABELS:
+        raise ValueError(f"RecipeConfig.tune_base_pose_label must be one of {POSE_LABELS}, got {cfg.tune_base_pose_label!r}")
     work = Path(cfg.work)
     timings: dict[str, float] = {}
 
@@ -230,11 +241,9 @@ def run(cfg: RecipeConfig) -> dict:
                                                           cfg.readout_steps, cfg.seed))
     base = timed("train_base", lambda: _tune("scratch-tiny", str(pretrained), synthetic, work / "base",
                                              cfg.base_steps, cfg.seed, cfg.base_stage_weights))
-    if cfg.tune_preset not in TUNE_PRESETS:
-        raise ValueError(f"RecipeConfig.tune_preset must be one of {TUNE_PRESETS}, got {cfg.tune_preset!r}")
     adapter = timed("train_adapter", lambda: _tune(cfg.tune_preset, str(base), work / "data", work / "tuned",
                                                    cfg.tune_steps, cfg.seed, cfg.tune_stage_weights,
-                                                   cfg.tune_pointer_target))
+                                                   cfg.tune_pointer_target, cfg.tune_base_pose_label))
     merged = work / "merged"
     if adapter.name == "model":  # a full step: its export is the tuned model already
         merged = adapter

@@ -123,18 +123,21 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
 def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
     """``tune_preset="scratch-tiny"``: the last-mile step tunes the language model in full (vision
     still frozen) and its export is the tuned model, with no merge; an unknown preset is refused
-    before any training."""
+    before any training, and so is an unknown base-pose label policy; the step's data config carries
+    the policy it was given."""
     from safetensors.torch import load_file
     from unilm_nav.checkpoints.default_model import RecipeConfig, run
 
     cfg = RecipeConfig(work=str(tmp_path / "full"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
                        tune_steps=3, vision_pretrain_steps=1, workers=1, image_scale=0.25,
-                       synthetic_sets=(("square", (96, 64), 1, 8, 2),), tune_preset="scratch-tiny")
+                       synthetic_sets=(("square", (96, 64), 1, 8, 2),), tune_preset="scratch-tiny",
+                       tune_base_pose_label="nearest")
     report = run(cfg)
     work = tmp_path / "full"
     assert report["merged"] == str(work / "tuned" / "model") and not (work / "merged").exists()
     tuned = json.loads((work / "tuned" / "config.json").read_text())
     assert tuned["adapter"]["method"] == "full" and tuned["model"] == report["base"]
+    assert tuned["data"]["base_pose_label"] == "nearest"
     base, final = (load_file(str(Path(d) / "model.safetensors")) for d in (report["base"], report["merged"]))
     vision = [k for k in base if ".visual." in f".{k}"]
     assert vision and all((base[k] == final[k]).all() for k in vision)
@@ -142,3 +145,6 @@ def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
     assert resolve_checkpoint(report["merged"]).arch == "qwen3_vl"
     with pytest.raises(ValueError, match="tune_preset"):
         run(RecipeConfig(**{**cfg.__dict__, "tune_preset": "full-tiny", "work": str(tmp_path / "bad")}))
+    with pytest.raises(ValueError, match="tune_base_pose_label"):
+        run(RecipeConfig(**{**cfg.__dict__, "tune_base_pose_label": "closest", "work": str(tmp_path / "bad")}))
+    assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())  # refused before any step
