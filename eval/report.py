@@ -57,7 +57,7 @@ def plot_stage_rates(runs: Mapping[str, dict], path: str | Path) -> Path:
     lookup = dict(COLUMNS)
     methods = list(runs)
     width = 0.8 / max(1, len(methods))
-    fig, ax = plt.subplots(figsize=(max(7, 1.2 * len(names)), 4))
+    fig, ax = plt.subplots(figsize=(max(7, 1.2 * len(names)) + 3, 4))
     for i, method in enumerate(methods):
         values = []
         for name in names:
@@ -68,7 +68,7 @@ def plot_stage_rates(runs: Mapping[str, dict], path: str | Path) -> Path:
     ax.set_xticks(np.arange(len(names)) + width * (len(methods) - 1) / 2, names, rotation=20)
     ax.set_ylabel("%")
     ax.set_ylim(0, 100)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, never over them
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     path = Path(path)

@@ -1,10 +1,12 @@
 """Pointer readout: an affordance point read from the model's supervised pointer head, not its digits.
 
 Why: ``finetune.pointer`` trains one text-attention head to look at the target's image tokens at the
-positions that predict the answer's coordinate digits. On our small models trained from scratch that
-head learns to find the target (in MuJoCo scenes its most-attended token is one of the target's in
-about half of the held-out records) while the digits it should feed stay at the majority rate
-(``docs/finetune.md``, "Reading the pointer head"). The readout takes the model's answer as written
+positions that predict the answer's coordinate digits. On a small model trained from scratch with
+the region target and a full last-mile step (``runs/dm11`` in ``docs/finetune.md``, "Reading the
+pointer head") that head finds the target (in MuJoCo scenes its most-attended token is one of the
+target's in 0.46 of held-out Stretch records) while the digits it should feed stay at the majority
+rate; read from the head, its affordance hit rate is 17-19 % over two seeds against 0.4-9.9 % from
+its digits. A head that never learned to find the target gains little from being read. The readout takes the model's answer as written
 and replaces its first point with where that head looks: the attention-weighted centre of the 3 x 3
 cells around its most-attended image token. It is a property of the checkpoint (the head is part of
 its weights, named in its ``tune_config.json`` or ``unilm_nav.json``), so it is switched on per run
