@@ -8,8 +8,8 @@ driving. This probe asks the model for the base pose on held-out base-pose recor
 carry the *label's* point, and reports:
 
 - the median distance (m) from the answer to the nearest reachable pose of the label's feasible
-  set, and the share of answers within 0.1 m and 0.25 m of it (a pose that far off the ring is
-  still in reach of the arm for our robots' reach ranges);
+  set, and the share of answers within 0.1 m and 0.25 m of it (about the slack that the arm's
+  reach range leaves around the ring);
 - the spread (standard deviation, m) of the answers' x and y over the records against the spread
   of the targets' x and y: a model that ignores the point answers with almost no spread;
 - the correlation of the answers' x (y) with the target's x (y): about 1 when the answer follows
@@ -74,7 +74,7 @@ def run(model: str, data: str, split: str = "val", records: int = 64, batch: int
     if not rows:
         raise ValueError(f"{data}: split {split!r} has no base_pose records")
     fmt = get_format("base-pose")
-    backend = create_backend("transformers", BackendConfig(model=model, device="cpu", max_batch_size=batch))
+    backend = create_backend("transformers", BackendConfig(model=model, max_batch_size=batch))
     texts = [record_text(row) for row in rows]
     requests = [Request(text=t.prompt, images=tuple(t.images), stage="base_pose", grammar=fmt.grammar(),
                         sampling=SamplingParams(max_new_tokens=96), request_id=str(i)) for i, t in enumerate(texts)]

@@ -5,12 +5,16 @@ positions that predict the answer's coordinate digits. On a small model trained 
 the region target and a full last-mile step (``runs/dm11`` in ``docs/finetune.md``, "Reading the
 pointer head") that head finds the target (in MuJoCo scenes its most-attended token is one of the
 target's in 0.46 of held-out Stretch records) while the digits it should feed stay at the majority
-rate; read from the head, its affordance hit rate is 17-19 % over two seeds against 0.4-9.9 % from
-its digits. A head that never learned to find the target gains little from being read. The readout takes the model's answer as written
-and replaces its first point with where that head looks: the attention-weighted centre of the 3 x 3
-cells around its most-attended image token. It is a property of the checkpoint (the head is part of
-its weights, named in its ``tune_config.json`` or ``unilm_nav.json``), so it is switched on per run
-(``BackendConfig.pointer_readout``, ``--pointer-readout``) and logged in every answer it touches.
+rate: read from the head, its affordance hit rate is 17-19 % over two seeds, against 0.4-9.9 % from
+its digits. What the readout gains depends on how well the head learned to find the target: the
+shipped ``unilm-nav-tiny`` goes from 6.4 to 12.4 %, its base from 0.4 to 1.7 %.
+
+The readout takes the model's answer as written and replaces its first point with where that head
+looks: the attention-weighted centre of the 3 x 3 cells around its most-attended image token. The
+head is part of the checkpoint (named in its ``tune_config.json`` or ``unilm_nav.json``); the
+readout is switched on per run (``BackendConfig.pointer_readout``, ``--pointer-readout``), runs
+name it (``+pointer`` in the method name), and each answer it rewrites carries the point and the
+model's own text (``Generation.pointer_readout``, ``Generation.model_text``).
 
 Only single-image grounding requests are read (the affordance and refinement stages): the head was
 supervised on the coordinate digits of those answers. A checkpoint without a pointer head is refused.
