@@ -21,7 +21,6 @@ Answers that do not parse count as misses (``unparsed``).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -117,12 +116,12 @@ def lines(report: PoseProbeReport) -> list[str]:
     (ax, ay), (tx, ty) = report.answer_spread_m, report.target_spread_m
     cx, cy = report.correlation_with_target
     return [
-        f"base-pose probe of {report.config['model']} on {report.records} {report.config['split']} records "
-        f"({report.unparsed} unparsed)",
-        f"distance to the nearest reachable feasible pose: median {_number(report.median_distance_to_feasible_m)} m; "
-        f"within 0.1 m {report.within_0_1_m:.3f}, within 0.25 m {report.within_0_25_m:.3f}",
-        f"spread of the answers x {ax:.3f} y {ay:.3f} m (of the targets x {tx:.3f} y {ty:.3f} m); "
-        f"correlation with the target x {_number(cx)} y {_number(cy)}",
+        (f"base-pose probe of {report.config['model']} on {report.records} {report.config['split']} records "
+         f"({report.unparsed} unparsed)"),
+        (f"distance to the nearest reachable feasible pose: median {_number(report.median_distance_to_feasible_m)} m; "
+         f"within 0.1 m {report.within_0_1_m:.3f}, within 0.25 m {report.within_0_25_m:.3f}"),
+        (f"spread of the answers x {ax:.3f} y {ay:.3f} m (of the targets x {tx:.3f} y {ty:.3f} m); "
+         f"correlation with the target x {_number(cx)} y {_number(cy)}"),
     ]
 
 
@@ -134,14 +133,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--records", type=int, default=64)
     parser.add_argument("--out", help="write the report as JSON here")
     args = parser.parse_args(argv)
+    from unilm_nav.data_gen.shards import atomic_write_json
+
     report = run(args.model, args.data, args.split, args.records)
     print("\n".join(lines(report)))
     if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        partial = out.with_suffix(out.suffix + ".partial")
-        partial.write_text(json.dumps(asdict(report), indent=2) + "\n")
-        partial.replace(out)
+        atomic_write_json(Path(args.out), asdict(report))
     return 0
 
 

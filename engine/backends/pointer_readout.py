@@ -169,5 +169,5 @@ def single_image_tokens(sequences, image_token_id: int, grids, merge: int) -> di
     return out
 
 
-__all__ = ["PointerHead", "READOUT_STAGES", "attention_point", "first_coordinate_digit", "pointer_head_in", "pointer_head_of",
-           "read_pointer", "rewrite_first_point", "single_image_tokens"]
+__all__ = ["READOUT_STAGES", "PointerHead", "attention_point", "first_coordinate_digit", "pointer_head_in",
+           "pointer_head_of", "read_pointer", "rewrite_first_point", "single_image_tokens"]
