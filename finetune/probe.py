@@ -125,8 +125,9 @@ def linear_probe_accuracy(features, labels, seed: int = 0, classes: int = 10, st
 def _starts_or_continues_a_number(tokenizer, input_ids, query: int) -> bool:
     """Whether the digit predicted at ``query`` belongs to a number, not to a key such as ``point_2d``
     (its preceding token ends in a letter or ``_``)."""
-    before = tokenizer.decode([int(input_ids[query])])
-    return not (before and (before[-1].isalpha() or before[-1] == "_"))
+    from unilm_nav.engine.backends.pointer_readout import begins_a_number
+
+    return begins_a_number(tokenizer.decode([int(input_ids[query])]))
 
 
 COLOUR_SHARE = 0.1  # a token "holds" a colour when at least this share of its pixels is nearest it

@@ -17,7 +17,9 @@ name it (``+pointer`` in the method name), and each answer it rewrites carries t
 model's own text (``Generation.pointer_readout``, ``Generation.model_text``).
 
 Only single-image grounding requests are read (the affordance and refinement stages): the head was
-supervised on the coordinate digits of those answers. A checkpoint without a pointer head is refused.
+supervised on the coordinate digits of those answers. Thinking checkpoints' two-phase answers are
+not read (their answer is generated after a free reasoning prefix the head was never trained on).
+A checkpoint without a pointer head is refused.
 """
 
 from __future__ import annotations
@@ -86,6 +88,12 @@ def attention_point(weights, rows: int, cols: int, width: float, height: float) 
     return centre_col * width / cols, centre_row * height / rows
 
 
+def begins_a_number(before: str) -> bool:
+    """Whether a digit written after the text ``before`` starts (or continues) a number rather than
+    belonging to a key such as ``point_2d`` (``before`` ends in a letter or ``_``)."""
+    return not (before and (before[-1].isalpha() or before[-1] == "_"))
+
+
 def first_coordinate_digit(tokens, previous: int, decode) -> int | None:
     """Index in ``tokens`` (a completion) of the first digit that starts a number, or ``None``.
 
@@ -95,7 +103,7 @@ def first_coordinate_digit(tokens, previous: int, decode) -> int | None:
     before = decode([previous])
     for index, token in enumerate(tokens):
         text = decode([token])
-        if text[:1].isdigit() and not (before and (before[-1].isalpha() or before[-1] == "_")):
+        if text[:1].isdigit() and begins_a_number(before):
             return index
         before = text
     return None
@@ -169,5 +177,5 @@ def single_image_tokens(sequences, image_token_id: int, grids, merge: int) -> di
     return out
 
 
-__all__ = ["READOUT_STAGES", "PointerHead", "attention_point", "first_coordinate_digit", "pointer_head_in",
+__all__ = ["READOUT_STAGES", "PointerHead", "attention_point", "begins_a_number", "first_coordinate_digit", "pointer_head_in",
            "pointer_head_of", "read_pointer", "rewrite_first_point", "single_image_tokens"]

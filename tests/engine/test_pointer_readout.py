@@ -10,7 +10,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-
 from unilm_nav.engine.backends import BackendConfig, create_backend
 from unilm_nav.engine.backends.base import BackendError
 from unilm_nav.engine.backends.pointer_readout import (
@@ -168,3 +167,12 @@ def test_the_readout_writes_in_the_format_the_caller_parses(pointed_model):
     geometry = ImageGeometry.from_sizes(generation.original_sizes[0], generation.resized_sizes[0])
     point = fmt.parse(generation.text, geometry).points[0]
     assert (point.u, point.v) == pytest.approx(generation.pointer_readout, abs=0.2 + 160 / 1000)
+
+
+def test_unilm_nav_run_passes_the_readout_to_its_backend(tiny_qwen3_vl, tmp_path):
+    """``unilm-nav run --pointer-readout`` reaches the backend (a checkpoint without a head is refused)."""
+    from unilm_nav.engine.run_command import RunConfig, build_backends
+
+    with pytest.raises(BackendError, match="pointer head"):
+        build_backends(RunConfig(episode_dir=str(tmp_path), model=tiny_qwen3_vl, device="cpu", pointer_readout=True))
+    assert build_backends(RunConfig(episode_dir=str(tmp_path), model=tiny_qwen3_vl, device="cpu"))["default"].pointer_head is None

@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 
 import pytest
-
 from unilm_nav.engine.formats import get_format
 from unilm_nav.finetune.config import DataConfig
 from unilm_nav.finetune.pose_labels import nearest_feasible_pose, relabel_base_pose
@@ -69,3 +68,20 @@ def test_the_encoder_teaches_the_relabelled_answer(base_pose_rows, qwen3_view):
     assert qwen3_view.tokenizer.decode(target.tolist()).startswith(answer)
     with pytest.raises(ValueError, match="base_pose_label"):
         SampleEncoder(qwen3_view, base_pose_label="closest")
+
+
+def test_a_tuning_runs_data_relabels_through_its_data_config(scene_records, qwen3_view):
+    """``DataConfig.base_pose_label`` reaches the encoder that ``build_run_data`` gives the training loop."""
+    from unilm_nav.finetune.config import LoopConfig
+    from unilm_nav.finetune.data import load_split
+    from unilm_nav.finetune.run_data import build_run_data
+
+    split = next(s for s in ("train", "val", "test") if load_split(scene_records, s, required=False))
+    data = build_run_data(scene_records, DataConfig(base_pose_label="nearest", train_split=split, val_split=split),
+                          LoopConfig(batch_size=2), qwen3_view)
+    assert data.train_samples.encoder.base_pose_label == "nearest"
+    rows = [i for i in range(len(data.train)) if data.train[i]["stage"] == "base_pose"]
+    assert rows, f"split {split!r} has no base-pose record"
+    sample = data.train_samples[rows[0]]
+    taught = qwen3_view.tokenizer.decode(sample["input_ids"][sample["labels"] >= 0].tolist())
+    assert taught.startswith(relabel_base_pose(record_text(data.train[rows[0]]), "nearest").answer)
