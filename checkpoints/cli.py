@@ -128,6 +128,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--synthetic-scene-nouns", action=argparse.BooleanOptionalAction, default=None,
                        help="call each synthetic target by a random scene noun, so only its colour word names it "
                             "(default: RecipeConfig's, off)")
+    build.add_argument("--synthetic-pose-rule", choices=("front", "arm"), default=None,
+                       help="where the synthetic base-pose answers stand: 75 %% of max reach from the base centre, "
+                            "or the robot's arm geometry as the last-mile labels (default: RecipeConfig's, front)")
     build.add_argument("--vision-on-synthetic", action=argparse.BooleanOptionalAction, default=None,
                        help="pretrain the vision tower on the synthetic images too, not only the MuJoCo ones "
                             "(default: RecipeConfig's, off)")
@@ -146,6 +149,7 @@ def recipe_config_from_args(args: argparse.Namespace):
                                              ("tune_pointer_target", args.tune_pointer_target),
                                              ("tune_preset", args.tune_preset),
                                              ("tune_base_pose_label", args.tune_base_pose_label),
+                                             ("synthetic_pose_rule", args.synthetic_pose_rule),
                                              ("vision_palette_scale", args.vision_palette_scale)) if value is not None}
     for name in ("synthetic_scene_nouns", "vision_on_synthetic"):
         if getattr(args, name) is not None:

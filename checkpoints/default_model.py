@@ -122,6 +122,10 @@ class RecipeConfig:
     # (finetune.synthetic.SyntheticConfig.nouns); off (the shipped model): "the red cube", each
     # colour its own noun
     synthetic_scene_nouns: bool = False
+    # where the synthetic base-pose answers stand (finetune.synthetic.POSE_RULES): "front" (the
+    # shipped model: 75 % of max reach from the base centre, facing with the front) or "arm" (the
+    # robot's arm geometry, the function of the prompt's numbers the last-mile labels use)
+    synthetic_pose_rule: str = "front"
     # pretrain the vision tower on the synthetic images as well as the seed-0 MuJoCo images (the
     # same number from each), so its code is pretrained on the images the base learns to read it
     # on (a code tower pretrained on MuJoCo alone was wrong on squares; docs/finetune.md, "Where
@@ -170,12 +174,12 @@ def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int,
     return Path(result.export_dir)
 
 
-def _synthetic(out: Path, sets, scene_nouns: bool = False) -> Path:
+def _synthetic(out: Path, sets, scene_nouns: bool = False, pose_rule: str = "front") -> Path:
     """The base's pointing data: small squares among 1-3 distractors, all three stages."""
     from unilm_nav.finetune.synthetic import scene_nouns as nouns
 
     return _write_sets(out, sets, stages=("affordance", "view_selection", "base_pose"), distractors=(1, 3),
-                       size_range=(0.04, 0.1), nouns=nouns() if scene_nouns else ())
+                       size_range=(0.04, 0.1), nouns=nouns() if scene_nouns else (), pose_rule=pose_rule)
 
 
 def _write_sets(out: Path, sets, **options) -> Path:
@@ -210,11 +214,14 @@ def run(cfg: RecipeConfig) -> dict:
     from .tiny import make_tiny_checkpoint
 
     from unilm_nav.finetune.pose_labels import POSE_LABELS
+    from unilm_nav.finetune.synthetic import POSE_RULES
 
     if cfg.tune_preset not in TUNE_PRESETS:  # refused before hours of earlier steps, not after them
         raise ValueError(f"RecipeConfig.tune_preset must be one of {TUNE_PRESETS}, got {cfg.tune_preset!r}")
     if cfg.tune_base_pose_label not in POSE_LABELS:
         raise ValueError(f"RecipeConfig.tune_base_pose_label must be one of {POSE_LABELS}, got {cfg.tune_base_pose_label!r}")
+    if cfg.synthetic_pose_rule not in POSE_RULES:
+        raise ValueError(f"RecipeConfig.synthetic_pose_rule must be one of {POSE_RULES}, got {cfg.synthetic_pose_rule!r}")
     work = Path(cfg.work)
     timings: dict[str, float] = {}
 
@@ -229,7 +236,7 @@ def run(cfg: RecipeConfig) -> dict:
     for robot, scenes in cfg.tune_scenes:
         timed(f"data_tune_{robot}", lambda r=robot, n=scenes: _generate(work / "data" / "s1" / r, r, n, 1, cfg))
     synthetic = timed("data_synthetic", lambda: _synthetic(work / "synthetic", cfg.synthetic_sets,
-                                                            cfg.synthetic_scene_nouns))
+                                                            cfg.synthetic_scene_nouns, cfg.synthetic_pose_rule))
     init = work / "init"
     if not (init / "config.json").exists():
         make_tiny_checkpoint(init, TinyConfig(**{**asdict(DEFAULT_TINY_CONFIG), "seed": cfg.seed}))

@@ -34,7 +34,11 @@ class DemoConfig:
     """Which episode (``split`` and its ``episode`` index), which method, and where to write.
 
     ``baseline`` (oracle | heuristic | no_last_mile | random) replaces the model; ``image_scale``
-    renders the robot camera smaller (as ``unilm-nav eval --image-scale``), for quick checks."""
+    renders the robot camera smaller (as ``unilm-nav eval --image-scale``), for quick checks.
+    ``pointer_readout``: ``None`` (the default) reads the affordance point from the checkpoint's
+    pointer head when it has one (the embedded models do: their head finds the target about twice
+    as often as their digits, docs/finetune.md) and from the answer's digits otherwise (every real
+    checkpoint); ``True`` / ``False`` force it."""
 
     model: str = DEFAULT_MODEL
     baseline: str | None = None
@@ -45,7 +49,7 @@ class DemoConfig:
     out: str = "runs/demo"
     image_scale: float = 1.0
     device: str = "auto"
-    pointer_readout: bool = False
+    pointer_readout: bool | None = None
 
     def __post_init__(self) -> None:
         from .splits import get_split
@@ -75,7 +79,22 @@ class DemoConfig:
         if self.baseline is not None:
             return MethodConfig(baseline=self.baseline)
         return MethodConfig(model=self.model, adapter=self.adapter, preset=self.preset, device=self.device,
-                            pointer_readout=self.pointer_readout)
+                            pointer_readout=self.reads_pointer_head())
+
+    def reads_pointer_head(self) -> bool:
+        """Whether the run reads the pointer head (``pointer_readout``, ``None`` resolved)."""
+        if self.baseline is not None:
+            return False
+        if self.pointer_readout is not None:
+            return self.pointer_readout
+        from unilm_nav.checkpoints.resolve import locate
+        from unilm_nav.engine.backends.pointer_readout import pointer_head_in
+
+        path, _entry = locate(self.model)
+        try:
+            return path.is_dir() and pointer_head_in(path) is not None
+        except ValueError as error:  # a checkpoint's JSON that does not parse: named, as the backend names it
+            raise DemoError(str(error)) from None
 
 
 @dataclass(frozen=True)
@@ -294,8 +313,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", default="runs/demo")
     parser.add_argument("--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]")
     parser.add_argument("--device", default="auto")
-    parser.add_argument("--pointer-readout", action="store_true",
-                        help="read the affordance point from the model's pointer head (engine/backends/pointer_readout.py)")
+    parser.add_argument("--pointer-readout", action=argparse.BooleanOptionalAction, default=None,
+                        help="read the affordance point from the model's pointer head (engine/backends/pointer_readout.py); "
+                             "default: when the checkpoint has one (the embedded models)")
     parser.set_defaults(handler=_demo)
 
 

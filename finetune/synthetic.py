@@ -43,6 +43,17 @@ class SyntheticConfig:
     # colour. Empty: each colour keeps its one noun (``SHAPES``: "the red cube"), so a model can
     # learn either word. The draw uses its own stream: the images are the same either way.
     nouns: tuple[str, ...] = ()
+    # Where the base-pose answer stands (``POSE_RULES``). "front": the base centre at 75 % of the
+    # arm's maximum reach from the target, facing it with its front (the shipped models' base data).
+    # "arm": the robot's own geometry, as data_gen labels a last-mile record: the standing distance
+    # at which the target is at 75 % reach from the shoulder, heading so the arm faces it. Only "arm"
+    # teaches the same function of the prompt's numbers that the last-mile records ask for.
+    pose_rule: str = "front"
+    # Target points of base-pose records: x, y, z ranges (m) in the robot's base frame.
+    target_range: tuple[tuple[float, float], ...] = ((0.8, 2.0), (-0.6, 0.6), (0.4, 0.9))
+
+
+POSE_RULES = ("front", "arm")
 
 
 def scene_nouns() -> tuple[str, ...]:
@@ -123,12 +134,8 @@ def _record(stage, index, split, cfg, rng, shape_index):
         label = {"best_view": best, "scores": [1.0 if k == best else 0.0 for k in range(cfg.num_views)]}
     else:
         robot = get_robot(cfg.robot)
-        target = (float(rng.uniform(0.8, 2.0)), float(rng.uniform(-0.6, 0.6)), float(rng.uniform(0.4, 0.9)))
-        reach = 0.75 * robot.arm.max_reach
-        bearing = math.atan2(target[1], target[0])
-        pose = BasePoseAnswer(x=round(target[0] - reach * math.cos(bearing), 3),
-                              y=round(target[1] - reach * math.sin(bearing), 3), theta=round(bearing, 3),
-                              arm_reach=round(reach, 3), arm_lift=round(target[2] + robot.arm.gripper_offset, 3))
+        target = tuple(float(rng.uniform(lo, hi)) for lo, hi in cfg.target_range)
+        pose = _pose_answer(robot, target, cfg.pose_rule)
         fmt = get_format("base-pose")
         prompt, images = base_pose_prompt(task, robot, target, fmt), (image,)
         answer, answer_format = fmt.format_answer(pose), fmt.name
@@ -138,6 +145,31 @@ def _record(stage, index, split, cfg, rng, shape_index):
         episode_id=f"synthetic-{split}-{index:05d}", robot=cfg.robot, task_kind=task.kind, scene_family="synthetic",
         scene_seed=cfg.seed, scene_index=index, generator_version="finetune-synthetic-1", prompt_version=PROMPT_VERSION,
     )
+
+
+def _pose_answer(robot, target, rule: str):
+    """The base pose for ``target`` (base frame, m) under ``rule`` (``SyntheticConfig.pose_rule``)."""
+    from unilm_nav.engine.formats.types import BasePoseAnswer
+    from unilm_nav.engine.geometry import heading_to_face
+
+    bearing = math.atan2(target[1], target[0])
+    lift = round(target[2] + robot.arm.gripper_offset, 3)
+    if rule == "front":
+        reach = 0.75 * robot.arm.max_reach
+        return BasePoseAnswer(x=round(target[0] - reach * math.cos(bearing), 3),
+                              y=round(target[1] - reach * math.sin(bearing), 3), theta=round(bearing, 3),
+                              arm_reach=round(reach, 3), arm_lift=lift)
+    if rule != "arm":
+        raise ValueError(f"SyntheticConfig.pose_rule must be one of {POSE_RULES}, got {rule!r}")
+    from unilm_nav.data_gen.labels.base_pose import standing_distance
+
+    distance = standing_distance(robot, 0.75, float(target[2]))
+    if distance is None:
+        raise ValueError(f"SyntheticConfig.target_range: {robot.name} cannot reach height {target[2]:.3f} m at 75 % reach")
+    x, y = target[0] - distance * math.cos(bearing), target[1] - distance * math.sin(bearing)
+    return BasePoseAnswer(x=round(x, 3), y=round(y, 3),
+                          theta=round(heading_to_face((x, y), target[:2], robot.arm.mount_angle), 3),
+                          arm_reach=round(0.75 * robot.arm.max_reach, 3), arm_lift=lift)
 
 
 def _resized(cfg: SyntheticConfig, width: int, height: int) -> tuple[int | None, int | None]:

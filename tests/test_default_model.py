@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from unilm_nav.checkpoints.default_model import BASE_NAME, DEFAULT_NAME, DEFAULT_TINY_CONFIG
 from unilm_nav.checkpoints.registry import EMBEDDED_ROOT, MODELS
@@ -123,17 +124,27 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
 def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
     """``tune_preset="scratch-tiny"``: the last-mile step tunes the language model in full (vision
     still frozen) and its export is the tuned model, with no merge; an unknown preset is refused
-    before any training, and so is an unknown base-pose label policy; the step's data config carries
-    the policy it was given."""
+    before any training, and so are an unknown base-pose label policy and synthetic pose rule; the
+    step's data config carries the policy it was given, the base's synthetic poses the rule."""
     from safetensors.torch import load_file
     from unilm_nav.checkpoints.default_model import RecipeConfig, run
+    from unilm_nav.engine.geometry import world_to_base
+    from unilm_nav.engine.geometry.frames import base_pose_to_matrix
+    from unilm_nav.engine.robots import get_robot
+    from unilm_nav.finetune.data import load_split
 
     cfg = RecipeConfig(work=str(tmp_path / "full"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
                        tune_steps=3, vision_pretrain_steps=1, workers=1, image_scale=0.25,
                        synthetic_sets=(("square", (96, 64), 1, 8, 2),), tune_preset="scratch-tiny",
-                       tune_base_pose_label="nearest")
+                       tune_base_pose_label="nearest", synthetic_pose_rule="arm")
     report = run(cfg)
     work = tmp_path / "full"
+    poses = [json.loads(r["label"]) for r in load_split(str(work / "synthetic"), "train") if r["stage"] == "base_pose"]
+    stretch = get_robot("stretch")
+    for label in poses:  # the base's pose answers stand where data_gen's labels do: 75 % reach from the shoulder
+        in_base = world_to_base(base_pose_to_matrix(*label["pose"]), np.asarray(label["target_base"]))
+        assert stretch.reach_of(in_base) == pytest.approx(0.75 * stretch.arm.max_reach, abs=0.005)
+    assert poses
     assert report["merged"] == str(work / "tuned" / "model") and not (work / "merged").exists()
     tuned = json.loads((work / "tuned" / "config.json").read_text())
     assert tuned["adapter"]["method"] == "full" and tuned["model"] == report["base"]
@@ -147,4 +158,6 @@ def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
         run(RecipeConfig(**{**cfg.__dict__, "tune_preset": "full-tiny", "work": str(tmp_path / "bad")}))
     with pytest.raises(ValueError, match="tune_base_pose_label"):
         run(RecipeConfig(**{**cfg.__dict__, "tune_base_pose_label": "closest", "work": str(tmp_path / "bad")}))
+    with pytest.raises(ValueError, match="synthetic_pose_rule"):
+        run(RecipeConfig(**{**cfg.__dict__, "synthetic_pose_rule": "side", "work": str(tmp_path / "bad")}))
     assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())  # refused before any step

@@ -125,6 +125,7 @@ def test_demo_runs_the_embedded_default_model(tmp_path):
 
     result = run(DemoConfig(out=str(tmp_path / "default"), image_scale=SCALE))
     assert result.record["model"]["model"] == DEFAULT_MODEL
+    assert result.record["model"]["method"].endswith("+pointer")  # its head is read by default
     assert str(result.record["model"]["path"]).startswith(str(EMBEDDED_ROOT))
     _check_consistent(result.record)
     assert result.result_png.exists()
@@ -137,3 +138,27 @@ def test_cli_demo_pointer_readout_reaches_the_method_and_a_model_without_a_head_
     with pytest.raises(SystemExit, match="pointer head"):
         main(["demo", "--model", tiny_qwen3_vl, "--pointer-readout", "--image-scale", str(SCALE),
               "--out", str(tmp_path / "d")])
+
+
+def test_demo_reads_the_pointer_head_by_default_only_where_the_checkpoint_has_one(tiny_qwen3_vl):
+    from unilm_nav.engine.cli import build_parser
+
+    assert DemoConfig().reads_pointer_head()  # the embedded default was trained with a pointer loss
+    assert not DemoConfig(model=tiny_qwen3_vl).reads_pointer_head()  # no head: read from its digits
+    assert not DemoConfig(model=tiny_qwen3_vl).method_config().pointer_readout
+    assert not DemoConfig(pointer_readout=False).method_config().pointer_readout
+    assert not DemoConfig(baseline="oracle").reads_pointer_head()
+    parse = build_parser().parse_args
+    assert parse(["demo"]).pointer_readout is None
+    assert parse(["demo", "--no-pointer-readout"]).pointer_readout is False
+    assert parse(["demo", "--pointer-readout"]).pointer_readout is True
+
+
+def test_demo_names_a_checkpoint_whose_metadata_is_not_json(tmp_path, tiny_qwen3_vl):
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(tiny_qwen3_vl, broken)
+    (broken / "unilm_nav.json").write_text("{not json")
+    with pytest.raises(DemoError, match="unilm_nav.json is not valid JSON"):
+        DemoConfig(model=str(broken))

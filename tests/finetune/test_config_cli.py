@@ -116,7 +116,8 @@ def test_build_default_options_reach_the_recipe_config_and_omitted_ones_keep_its
         "--vision-pretrain-steps", "600", "--synthetic-scene-nouns", "--base-stage-weight", "affordance=2",
         "--tune-stage-weight", "affordance=3", "--tune-stage-weight", "base_pose=0.5", "--tune-steps", "900",
         "--vision-on-synthetic", "--vision-palette-scale", "1", "--readout-steps", "600",
-        "--tune-pointer-target", "region", "--tune-preset", "scratch-tiny", "--tune-base-pose-label", "nearest"]))
+        "--tune-pointer-target", "region", "--tune-preset", "scratch-tiny", "--tune-base-pose-label", "nearest",
+        "--synthetic-pose-rule", "arm"]))
     assert (cfg.arm_check, cfg.vision_objective, cfg.vision_pretrain_steps, cfg.synthetic_scene_nouns,
             cfg.vision_on_synthetic, cfg.vision_palette_scale, cfg.readout_steps) == (False, "palette", 600, True,
                                                                                       True, 1.0, 600)
@@ -125,6 +126,7 @@ def test_build_default_options_reach_the_recipe_config_and_omitted_ones_keep_its
     assert cfg.base_steps == RecipeConfig().base_steps and cfg.tune_pointer_target == "region"
     assert cfg.tune_preset == "scratch-tiny" and plain.tune_preset == "lora-default"
     assert cfg.tune_base_pose_label == "nearest" and plain.tune_base_pose_label == "labelled"
+    assert cfg.synthetic_pose_rule == "arm" and plain.synthetic_pose_rule == "front"
     off = recipe_config_from_args(build_parser().parse_args(
         ["checkpoints", "build-default", "--no-synthetic-scene-nouns", "--no-vision-on-synthetic"]))
     assert off.synthetic_scene_nouns is False and off.vision_on_synthetic is False

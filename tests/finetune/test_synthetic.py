@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from unilm_nav.finetune.data import load_split
 from unilm_nav.finetune.samples import record_text
 from unilm_nav.finetune.synthetic import SHAPES, SyntheticConfig, write_synthetic_records
@@ -50,3 +51,37 @@ def test_scene_nouns_rename_the_target_and_keep_the_images_and_its_colour_word(t
         assert noun in nouns
         used.add(noun)
     assert len(used) >= 8  # drawn per record, not one noun per colour
+
+
+@pytest.mark.parametrize("robot", ["stretch", "b2z1"])
+def test_arm_pose_rule_stands_where_the_arm_reaches_the_target_at_75_percent(tmp_path, robot):
+    """"arm" answers as data_gen labels a last-mile record: the target on the arm's line at 75 % of
+    its maximum reach from the shoulder; "front" (the shipped models' data) keeps 75 % from the base
+    centre, facing it with the front. The targets drawn are the same under both rules."""
+    from unilm_nav.engine.geometry import world_to_base
+    from unilm_nav.engine.geometry.frames import base_pose_to_matrix
+    from unilm_nav.engine.robots import get_robot
+
+    cfg = SyntheticConfig(train=12, val=0, stages=("base_pose",), robot=robot, image_size=(96, 64))
+    front = load_split(write_synthetic_records(tmp_path / "front", cfg), "train")
+    arm = load_split(write_synthetic_records(tmp_path / "arm", SyntheticConfig(**{**cfg.__dict__, "pose_rule": "arm"})),
+                     "train")
+    spec = get_robot(robot)
+    for a, f in zip(arm, front):
+        la, lf = json.loads(a["label"]), json.loads(f["label"])
+        assert la["target_base"] == lf["target_base"]
+        target = np.asarray(la["target_base"])
+        x, y, theta = lf["pose"]
+        assert np.hypot(target[0] - x, target[1] - y) == pytest.approx(0.75 * spec.arm.max_reach, abs=0.003)
+        x, y, theta = la["pose"]
+        in_base = world_to_base(base_pose_to_matrix(x, y, theta), target)
+        assert spec.reach_of(in_base) == pytest.approx(0.75 * spec.arm.max_reach, abs=0.005)
+        planar = in_base[:2] - np.asarray(spec.arm.shoulder[:2])
+        along = planar @ np.asarray(spec.arm.direction[:2])
+        assert along == pytest.approx(np.hypot(*planar), abs=0.005)  # on the arm's line, in front of it
+        assert json.loads(a["answer"])["arm_reach"] == pytest.approx(0.75 * spec.arm.max_reach, abs=0.001)
+
+
+def test_unknown_pose_rule_names_the_field(tmp_path):
+    with pytest.raises(ValueError, match=r"SyntheticConfig.pose_rule must be one of \('front', 'arm'\)"):
+        write_synthetic_records(tmp_path / "x", SyntheticConfig(train=3, val=0, stages=("base_pose",), pose_rule="side"))
