@@ -105,35 +105,35 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--workers", type=int, default=2, help="data generation worker processes")
     build.add_argument("--seed", type=int, default=0)
     build.add_argument("--no-arm-check", action="store_true",
-                       help="labels without the arm-scene collision check (how the shipped model's data was made)")
+                       help="labels without the arm-scene collision check (how the model shipped before 2026-12-18 was made)")
     build.add_argument("--vision-objective", choices=CODED_OBJECTIVES, default=None,
                        help="the vision pretraining's code (default: RecipeConfig's)")
     build.add_argument("--base-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
                        help="repeat factor of a stage in the base's synthetic data (repeatable; replaces RecipeConfig's)")
     build.add_argument("--tune-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
-                       help="repeat factor of a stage in the LoRA step's last-mile data (repeatable; replaces RecipeConfig's)")
+                       help="repeat factor of a stage in the last-mile step's data (repeatable; replaces RecipeConfig's)")
     build.add_argument("--vision-pretrain-steps", type=int, default=None, help="default: RecipeConfig's")
     build.add_argument("--tune-pointer-target", choices=POINTER_TARGETS, default=None,
-                       help="the LoRA step's pointer target on affordance answers (default: RecipeConfig's, pixel)")
+                       help="the last-mile step's pointer target on affordance answers (default: RecipeConfig's, region)")
     build.add_argument("--tune-preset", choices=TUNE_PRESETS, default=None,
                        help="the last-mile step: a LoRA adapter, merged, or the language model in full "
-                            "(default: RecipeConfig's, lora-default)")
+                            "(default: RecipeConfig's, scratch-tiny)")
     build.add_argument("--tune-base-pose-label", choices=POSE_LABELS, default=None,
                        help="which feasible pose the last-mile step's base-pose records teach: data_gen's label "
-                            "or the one on its ring nearest the robot (default: RecipeConfig's, labelled)")
+                            "or the one on its ring nearest the robot (default: RecipeConfig's, nearest)")
     build.add_argument("--readout-steps", type=int, default=None,
-                       help="steps on one-square records before the base (default: RecipeConfig's, 0: none)")
+                       help="steps on one-square records before the base (default: RecipeConfig's; 0: none)")
     build.add_argument("--vision-palette-scale", type=float, default=None,
-                       help="the palette block's scale in the vision code (default: the code's, 4)")
+                       help="the palette block's scale in the vision code (default: RecipeConfig's, 1)")
     build.add_argument("--synthetic-scene-nouns", action=argparse.BooleanOptionalAction, default=None,
                        help="call each synthetic target by a random scene noun, so only its colour word names it "
-                            "(default: RecipeConfig's, off)")
+                            "(default: RecipeConfig's, on)")
     build.add_argument("--synthetic-pose-rule", choices=("front", "arm"), default=None,
                        help="where the synthetic base-pose answers stand: 75 %% of max reach from the base centre, "
                             "or the robot's arm geometry as the last-mile labels (default: RecipeConfig's, front)")
     build.add_argument("--vision-on-synthetic", action=argparse.BooleanOptionalAction, default=None,
                        help="pretrain the vision tower on the synthetic images too, not only the MuJoCo ones "
-                            "(default: RecipeConfig's, off)")
+                            "(default: RecipeConfig's, on)")
     build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
     build.set_defaults(handler=_build_default)
 

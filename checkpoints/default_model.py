@@ -1,41 +1,37 @@
-"""The recipe of the embedded default model, ``unilm-nav-tiny``, as one seeded command.
+"""The recipe of the embedded default models, ``unilm-nav-tiny`` and its base, as one seeded command.
 
 No weights can be downloaded on our machines, so the default backend is trained here with our own
 kit, end to end, from random weights. The two models mirror the user's comparison, a zero-shot
-model against the same model LoRA-tuned on last-mile supervision:
+model against the same model tuned on last-mile supervision. ``RecipeConfig``'s defaults are the
+shipped models' recipe; each step names its option:
 
 1. ``data_gen``: last-mile supervision (all three stages) for both robots, from two disjoint scene
    seeds (``RecipeConfig.base_scenes`` for seed 0, ``tune_scenes`` for seed 1), rendered at half
-   size (the model's budget is smaller still);
+   size (the model's budget is smaller still), labels with the arm-scene collision check;
 2. generic pointing data, nothing from MuJoCo: ``finetune.synthetic`` records ("pick up the red
-   cube": coloured squares with 1-3 distractors on plain floors, all three stages, portrait and
-   landscape; ``SYNTHETIC_SETS``);
+   mug": coloured squares with 1-3 distractors on plain floors, each target called by a random
+   scene noun, all three stages, portrait and landscape; ``SYNTHETIC_SETS``);
 3. a Qwen3-VL-architecture checkpoint with random weights (``DEFAULT_TINY_CONFIG``, ``make-tiny``,
    its vision position table a 2-D sine-cosine table);
-4. ``finetune.vision_pretrain --objective code`` on the seed-0 images: the vision tower and merger
-   learn to write each image token's grid cell and sub-cell colours into the token, at a fixed
-   scale (no labels: only the images); ``RecipeConfig.vision_objective = "palette"``
-   (``build-default --vision-objective palette``) writes the share of each named palette colour
-   instead of the synthetic colour class (``docs/finetune.md``, "The palette code": the options
-   ``--synthetic-scene-nouns``, ``--base-stage-weight`` and ``--tune-stage-weight`` there give
-   the best-probed candidate, which did not beat this model on the benchmark);
-   ``--vision-objective digits --vision-palette-scale 1 --vision-on-synthetic`` (position in
-   tenths of the image side, a quieter palette, the squares among the pretraining images) is the
-   palette code a language model learned to read on squares ("Where the readout is learned");
-5. with ``RecipeConfig.readout_steps`` (``build-default --readout-steps 600``; 0, skipped, for the
-   shipped model): ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on one-square
-   affordance records (``READOUT_SETS``: one square, no distractor, the probe experiment's set)
-   before the base: the language model first learns to read a square's position out of the frozen
-   code, with nothing else to find; the base's mixed steps then start from that readout
-   (``docs/finetune.md``, "A one-square phase first");
-6. ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on the synthetic data (the language
-   model in full, with pointer supervision): the **base** model, ``unilm-nav-tiny-base``, which has
-   never seen a last-mile label or a MuJoCo object: the "zero-shot" side;
-7. ``unilm-nav tune --preset lora-default --freeze-vision`` on the seed-0 and seed-1 last-mile
-   data: a LoRA adapter on that base's language model, then ``tune merge``: the **tuned** default
-   model, ``unilm-nav-tiny`` (``--tune-pointer-target region`` supervises the pointer on the
-   label's whole region box instead of the pixel's token; ``finetune.pointer``;
-   ``--tune-preset scratch-tiny`` tunes the language model in full instead of an adapter).
+4. ``finetune.vision_pretrain --objective digits`` on the seed-0 MuJoCo images and as many synthetic
+   ones: the vision tower and merger learn to write into each image token a fixed code of its
+   position (in tenths of the image side) and of the named palette colours it holds, the palette
+   block at scale 1 (no labels: only the images; ``vision_objective``, ``vision_palette_scale``,
+   ``vision_on_synthetic``; ``docs/finetune.md``, "The palette code" and "Where the readout is
+   learned"); the tower and merger stay frozen from here on;
+5. the one-square phase (``readout_steps``; ``--readout-steps 0`` skips it): ``unilm-nav tune
+   --preset scratch-tiny --freeze-vision`` on one-square affordance records (``READOUT_SETS``):
+   the language model first learns to read a square's position out of the frozen code, with
+   nothing else to find ("A one-square phase first");
+6. ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on the synthetic data, affordance
+   records twice per epoch (the language model in full, with pointer supervision): the **base**
+   model, ``unilm-nav-tiny-base``, which has never seen a last-mile label: the "zero-shot" side;
+7. the last-mile step on the seed-0 and seed-1 data (``tune_preset``): ``scratch-tiny`` tunes the
+   language model in full (the shipped model; its export is the tuned model), ``lora-default``
+   an adapter, then ``tune merge``; the pointer supervised on the label's whole region box
+   (``tune_pointer_target``), base-pose answers relabelled to the feasible pose nearest the robot
+   (``tune_base_pose_label``), affordance and base-pose records weighted up
+   (``tune_stage_weights``): the **tuned** default model, ``unilm-nav-tiny``.
 
 Why step 4 and the freezing: trained jointly from random weights, the vision tower never kept a
 token's position strongly enough for the language model to read it out as coordinate digits
@@ -46,8 +42,9 @@ directly, the language model did not learn to find the named object among the fu
 steps (validation loss equal with shuffled images); on squares it learns to point first.
 
 ``unilm-nav checkpoints build-default --work DIR [--install]`` runs it (every step resumes or is
-skipped when its output exists) and, with ``--install``, copies both models into this package
-(``checkpoints/unilm-nav-tiny*/``) with the run's figures in their model cards.
+skipped when its output exists; a finished step is not redone when an option changes, so give a
+changed recipe a new ``--work``) and, with ``--install``, copies both models into this package
+(``checkpoints/unilm-nav-tiny*/``), keeping their model cards.
 """
 
 from __future__ import annotations
@@ -82,61 +79,65 @@ READOUT_SETS = (("landscape", (320, 224), 0, 3000, 64),)
 
 @dataclass(frozen=True)
 class RecipeConfig:
-    """Scenes per robot of the two last-mile datasets (seed 0, seed 1), steps of each run (the base
-    on synthetic data, the adapter on both last-mile datasets), and the seed of the random
-    initialisation and of both runs."""
+    """Every choice of the recipe; the defaults are the shipped models' (``build-default`` with no
+    option rebuilds them). Scenes per robot of the two last-mile datasets (seed 0, seed 1), steps of
+    each run, and the seed of the random initialisation and of every run. The comments name the
+    measurement behind each default and the earlier choice it replaced (``docs/finetune.md``)."""
 
     work: str = "runs/default-model"
     base_scenes: int = 400
     tune_scenes: tuple[tuple[str, int], ...] = (("stretch", 800), ("b2z1", 600))
     base_steps: int = 600
-    tune_steps: int = 300
-    # steps of the one-square phase between vision pretraining and the base (0: none, the shipped
-    # model); on its sets (READOUT_SETS' layout)
-    readout_steps: int = 0
+    tune_steps: int = 900
+    # steps of the one-square phase between vision pretraining and the base (0: none, as the model
+    # shipped before 2026-12-18), on its sets (READOUT_SETS' layout): the base then reads its first x
+    # digit on its mixed synthetic data 0.405 of the time instead of 0.160 ("A one-square phase first")
+    readout_steps: int = 600
     readout_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = READOUT_SETS
-    vision_pretrain_steps: int = 200
+    vision_pretrain_steps: int = 600
     # "code": the code's colour block is the synthetic colour class, empty on MuJoCo images (the
-    # shipped model); "palette": the share of each named scene colour, read from the pixels, so a
+    # earlier model); "palette": the share of each named scene colour, read from the pixels, so a
     # colour word finds the same dimension on squares and in MuJoCo scenes (finetune.vision_pretrain;
     # docs/finetune.md, "The palette code"); "digits": the palette code with the position in
     # tenths of the image side, the answer's first digit, the same for portrait and landscape grids
-    vision_objective: str = "code"
-    # repeat factors per stage of the synthetic base's data and of the LoRA step's last-mile data
-    # (--base-stage-weight / --tune-stage-weight affordance=3; none for the shipped model)
-    base_stage_weights: tuple[tuple[str, float], ...] = ()
-    tune_stage_weights: tuple[tuple[str, float], ...] = ()
-    # the LoRA step's pointer target on affordance answers (finetune.pointer.POINTER_TARGETS):
-    # "pixel" (the shipped model) or "region", every token of the label's region box
-    tune_pointer_target: str = "pixel"
-    # the last-mile step's preset: "lora-default" (the shipped model: an adapter, then merged) or
-    # "scratch-tiny" (the language model in full, vision still frozen; no merge); a full step
-    # reached a 9.9 % affordance hit rate with one seed and 0.4 % with another (docs/finetune.md)
-    tune_preset: str = "lora-default"
+    vision_objective: str = "digits"
+    # repeat factors per stage of the synthetic base's data and of the last-mile step's data
+    # (--base-stage-weight / --tune-stage-weight; none for the earlier model)
+    base_stage_weights: tuple[tuple[str, float], ...] = (("affordance", 2.0),)
+    tune_stage_weights: tuple[tuple[str, float], ...] = (("affordance", 3.0), ("base_pose", 2.0))
+    # the last-mile step's pointer target on affordance answers (finetune.pointer.POINTER_TARGETS):
+    # "region", every token of the label's region box, or "pixel" (the earlier model)
+    tune_pointer_target: str = "region"
+    # the last-mile step's preset: "scratch-tiny" (the language model in full, vision still frozen;
+    # no merge) or "lora-default" (the earlier model: an adapter, then merged); read from the pointer
+    # head the full step hit 18.9 % and 17.2 % of affordance legs with two seeds ("Reading the
+    # pointer head")
+    tune_preset: str = "scratch-tiny"
     # which feasible pose the last-mile step's base-pose records teach (finetune.pose_labels):
-    # "labelled" (the shipped model: data_gen's most-clearance pose) or "nearest", the pose on the
-    # label's ring nearest the robot (pose feasibility 3.9 -> 7.3 % in one run; docs/finetune.md)
-    tune_base_pose_label: str = "labelled"
+    # "nearest", the pose on the label's ring nearest the robot, or "labelled" (the earlier model:
+    # data_gen's most-clearance pose); pose feasibility 3.9 -> 7.3 % in one run
+    tune_base_pose_label: str = "nearest"
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # call each synthetic target by a random scene noun, so only its colour word names it
-    # (finetune.synthetic.SyntheticConfig.nouns); off (the shipped model): "the red cube", each
+    # (finetune.synthetic.SyntheticConfig.nouns); off (the earlier model): "the red cube", each
     # colour its own noun
-    synthetic_scene_nouns: bool = False
-    # where the synthetic base-pose answers stand (finetune.synthetic.POSE_RULES): "front" (the
-    # shipped model: 75 % of max reach from the base centre, facing with the front) or "arm" (the
-    # robot's arm geometry, the function of the prompt's numbers the last-mile labels use)
+    synthetic_scene_nouns: bool = True
+    # where the synthetic base-pose answers stand (finetune.synthetic.POSE_RULES): "front" (75 % of
+    # max reach from the base centre, facing with the front; the shipped models) or "arm" (the
+    # robot's arm geometry, the function of the prompt's numbers the last-mile labels use; not yet
+    # measured)
     synthetic_pose_rule: str = "front"
     # pretrain the vision tower on the synthetic images as well as the seed-0 MuJoCo images (the
     # same number from each), so its code is pretrained on the images the base learns to read it
     # on (a code tower pretrained on MuJoCo alone was wrong on squares; docs/finetune.md, "Where
-    # the readout is learned"); off (the shipped model): MuJoCo images only
-    vision_on_synthetic: bool = False
+    # the readout is learned"); off (the earlier model): MuJoCo images only
+    vision_on_synthetic: bool = True
     # the palette block's scale in the vision code (None: the code's own, 4): at 4 a language
     # model trained on the squares did not learn to read the position in 600 steps, at 1 it did
     # (docs/finetune.md, "Where the readout is learned")
-    vision_palette_scale: float | None = None
-    # arm-scene collision in the base-pose labels (data_gen LabelConfig.arm_clearance); the shipped
-    # model's data predates that check and was made with it off (--no-arm-check)
+    vision_palette_scale: float | None = 1.0
+    # arm-scene collision in the base-pose labels (data_gen LabelConfig.arm_clearance); the earlier
+    # model's data predated that check and was made with it off (--no-arm-check)
     arm_check: bool = True
     workers: int = 2
     seed: int = 0
@@ -209,6 +210,7 @@ def _vision_pretrain(model: Path, data: Path, synthetic: Path, out: Path, cfg: R
 
 def run(cfg: RecipeConfig) -> dict:
     """Every step of the module docstring; returns the timings and where each model went."""
+    from unilm_nav.data_gen.shards import atomic_write_json
     from unilm_nav.finetune.export import MergeConfig, run_merge
 
     from .tiny import make_tiny_checkpoint
@@ -257,12 +259,28 @@ def run(cfg: RecipeConfig) -> dict:
     elif not (merged / "config.json").exists():
         run_merge(MergeConfig(adapter=str(adapter), out=str(merged)))
     report = {"recipe": asdict(cfg), "timings_s": timings, "base": str(base), "adapter": str(adapter),
-              "merged": str(merged)}
-    (work / "recipe.json").write_text(json.dumps(report, indent=2) + "\n")
+              "merged": str(merged), "first_run_timings_s": _first_run_timings(work / "recipe.json", cfg, timings)}
+    atomic_write_json(work / "recipe.json", report)
     if cfg.install:
         install(base, EMBEDDED_ROOT / BASE_NAME, BASE_NAME)
         install(merged, EMBEDDED_ROOT / DEFAULT_NAME, DEFAULT_NAME)
     return report
+
+
+def _first_run_timings(path: Path, cfg: RecipeConfig, timings: dict) -> dict:
+    """The step times of the run that did the work. A later run of the same recipe (to ``--install``,
+    or after a crash) skips the finished steps and times them at about zero; the earlier report's
+    times of those steps are kept, so ``recipe.json`` still says how long the build took."""
+    try:
+        earlier = json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return dict(timings)
+    recipe, current, defaults = (earlier.get("recipe") or {}, json.loads(json.dumps(asdict(cfg))),
+                                 json.loads(json.dumps(asdict(RecipeConfig()))))
+    # an option added since the earlier run is missing from its report: it ran with the default
+    same = all(recipe.get(name, defaults[name]) == value for name, value in current.items() if name != "install")
+    first = (earlier.get("first_run_timings_s") or earlier.get("timings_s") or {}) if same else {}
+    return {name: max(float(first.get(name, 0.0)), seconds) for name, seconds in timings.items()}
 
 
 INSTALLED_FILES = ("config.json", "generation_config.json", "model.safetensors", "tokenizer.json",

@@ -75,7 +75,8 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
                        synthetic_sets=(("square", (96, 64), 1, 12, 2),), vision_objective="digits",
                        base_stage_weights=(("affordance", 2.0),), tune_stage_weights=(("affordance", 3.0),),
                        synthetic_scene_nouns=True, vision_on_synthetic=True, vision_palette_scale=1.0,
-                       readout_steps=2, readout_sets=(("one", (96, 64), 5, 6, 2),), tune_pointer_target="region")
+                       readout_steps=2, readout_sets=(("one", (96, 64), 5, 6, 2),), tune_pointer_target="region",
+                       tune_preset="lora-default")
     report = run(cfg)
     work = tmp_path / "recipe"
     # the one-square phase runs on the frozen pretrained tower, and the base starts from it
@@ -119,6 +120,11 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
     again = run(cfg)
     assert again["merged"] == report["merged"]
     assert again["timings_s"]["data_base_stretch"] < report["timings_s"]["data_base_stretch"]
+    # the skipped steps keep the first run's times: recipe.json still says how long the build took
+    assert again["first_run_timings_s"] == report["timings_s"] == report["first_run_timings_s"]
+    assert json.loads((work / "recipe.json").read_text())["first_run_timings_s"] == report["timings_s"]
+    other = run(RecipeConfig(**{**cfg.__dict__, "tune_steps": 3}))  # another recipe: its own times only
+    assert other["first_run_timings_s"] == other["timings_s"]
 
 
 def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):

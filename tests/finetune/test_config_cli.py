@@ -111,21 +111,28 @@ def test_build_default_options_reach_the_recipe_config_and_omitted_ones_keep_its
 
     plain = recipe_config_from_args(build_parser().parse_args(["checkpoints", "build-default", "--work", "w"]))
     assert plain == RecipeConfig(work="w")
-    cfg = recipe_config_from_args(build_parser().parse_args([
+    # the shipped models' command, written out in full, is the default recipe
+    shipped = recipe_config_from_args(build_parser().parse_args([
+        "checkpoints", "build-default", "--work", "w", "--vision-objective", "digits", "--vision-palette-scale", "1",
+        "--vision-on-synthetic", "--vision-pretrain-steps", "600", "--synthetic-scene-nouns",
+        "--base-stage-weight", "affordance=2", "--readout-steps", "600", "--tune-steps", "900",
+        "--tune-stage-weight", "affordance=3", "--tune-stage-weight", "base_pose=2", "--tune-pointer-target", "region",
+        "--tune-preset", "scratch-tiny", "--tune-base-pose-label", "nearest"]))
+    assert shipped == plain
+    cfg = recipe_config_from_args(build_parser().parse_args([  # every option away from its default
         "checkpoints", "build-default", "--work", "w", "--no-arm-check", "--vision-objective", "palette",
-        "--vision-pretrain-steps", "600", "--synthetic-scene-nouns", "--base-stage-weight", "affordance=2",
-        "--tune-stage-weight", "affordance=3", "--tune-stage-weight", "base_pose=0.5", "--tune-steps", "900",
-        "--vision-on-synthetic", "--vision-palette-scale", "1", "--readout-steps", "600",
-        "--tune-pointer-target", "region", "--tune-preset", "scratch-tiny", "--tune-base-pose-label", "nearest",
+        "--vision-pretrain-steps", "200", "--no-synthetic-scene-nouns", "--base-stage-weight", "affordance=1",
+        "--tune-stage-weight", "affordance=3", "--tune-stage-weight", "base_pose=0.5", "--tune-steps", "300",
+        "--no-vision-on-synthetic", "--vision-palette-scale", "4", "--readout-steps", "0",
+        "--tune-pointer-target", "pixel", "--tune-preset", "lora-default", "--tune-base-pose-label", "labelled",
         "--synthetic-pose-rule", "arm"]))
     assert (cfg.arm_check, cfg.vision_objective, cfg.vision_pretrain_steps, cfg.synthetic_scene_nouns,
-            cfg.vision_on_synthetic, cfg.vision_palette_scale, cfg.readout_steps) == (False, "palette", 600, True,
-                                                                                      True, 1.0, 600)
-    assert cfg.base_stage_weights == (("affordance", 2.0),)
-    assert cfg.tune_stage_weights == (("affordance", 3.0), ("base_pose", 0.5)) and cfg.tune_steps == 900
-    assert cfg.base_steps == RecipeConfig().base_steps and cfg.tune_pointer_target == "region"
-    assert cfg.tune_preset == "scratch-tiny" and plain.tune_preset == "lora-default"
-    assert cfg.tune_base_pose_label == "nearest" and plain.tune_base_pose_label == "labelled"
+            cfg.vision_on_synthetic, cfg.vision_palette_scale, cfg.readout_steps) == (False, "palette", 200, False,
+                                                                                      False, 4.0, 0)
+    assert cfg.base_stage_weights == (("affordance", 1.0),)
+    assert cfg.tune_stage_weights == (("affordance", 3.0), ("base_pose", 0.5)) and cfg.tune_steps == 300
+    assert cfg.base_steps == RecipeConfig().base_steps and cfg.tune_pointer_target == "pixel"
+    assert cfg.tune_preset == "lora-default" and cfg.tune_base_pose_label == "labelled"
     assert cfg.synthetic_pose_rule == "arm" and plain.synthetic_pose_rule == "front"
     off = recipe_config_from_args(build_parser().parse_args(
         ["checkpoints", "build-default", "--no-synthetic-scene-nouns", "--no-vision-on-synthetic"]))
