@@ -7,7 +7,9 @@ pointer head") that head finds the target (in MuJoCo scenes its most-attended to
 target's in 0.46 of held-out Stretch records) while the digits it should feed stay at the majority
 rate: read from the head, its affordance hit rate is 17-19 % over two seeds, against 0.4-9.9 % from
 its digits. What the readout gains depends on how well the head learned to find the target: the
-shipped ``unilm-nav-tiny`` goes from 6.4 to 12.4 %, its base from 0.4 to 1.7 %.
+shipped ``unilm-nav-tiny`` (that recipe with nearest-pose labels) goes from 5.2 to 18.5 %, its base
+from 0.0 to 2.6 %; the model shipped before it, whose head was trained on the pixel target in a
+LoRA step, from 6.4 to 12.4 %.
 
 The readout takes the model's answer as written and replaces its first point with where that head
 looks: the attention-weighted centre of the 3 x 3 cells around its most-attended image token. The
