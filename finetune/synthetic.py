@@ -233,11 +233,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scene-nouns", action="store_true",
                         help="call the target by a random MuJoCo object noun (only its colour word names it)")
+    parser.add_argument("--robot", default="stretch", help="the robot of base-pose records (stretch | b2z1)")
+    parser.add_argument("--pose-rule", choices=POSE_RULES, default="front",
+                        help="where base-pose answers stand: 75 %% of max reach from the base centre (front) or "
+                             "the robot's arm geometry, as data_gen labels last-mile records (arm)")
     args = parser.parse_args(argv)
     cfg = SyntheticConfig(train=args.train, val=args.val, stages=tuple(args.stages.split(",")),
                           image_size=(args.width, args.height), grounding_format=args.format, seed=args.seed,
                           distractors=args.distractors, size_range=args.size_range,
-                          nouns=scene_nouns() if args.scene_nouns else ())
+                          nouns=scene_nouns() if args.scene_nouns else (), robot=args.robot,
+                          pose_rule=args.pose_rule)
     print(f"wrote {args.train} train and {args.val} val records to {write_synthetic_records(args.out, cfg)}")
     return 0
 

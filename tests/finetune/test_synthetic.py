@@ -85,3 +85,17 @@ def test_arm_pose_rule_stands_where_the_arm_reaches_the_target_at_75_percent(tmp
 def test_unknown_pose_rule_names_the_field(tmp_path):
     with pytest.raises(ValueError, match=r"SyntheticConfig.pose_rule must be one of \('front', 'arm'\)"):
         write_synthetic_records(tmp_path / "x", SyntheticConfig(train=3, val=0, stages=("base_pose",), pose_rule="side"))
+
+
+def test_cli_writes_base_pose_records_for_the_robot_and_rule_it_is_given(tmp_path):
+    from unilm_nav.engine.robots import get_robot
+    from unilm_nav.finetune.synthetic import main
+
+    assert main(["--out", str(tmp_path / "d"), "--train", "4", "--val", "0", "--stages", "base_pose", "--width", "96",
+                 "--height", "64", "--robot", "b2z1", "--pose-rule", "arm"]) == 0
+    rows = load_split(str(tmp_path / "d"), "train")
+    assert len(rows) == 4 and {row["robot"] for row in rows} == {"b2z1"}
+    reach = 0.75 * get_robot("b2z1").arm.max_reach
+    assert all(json.loads(row["answer"])["arm_reach"] == pytest.approx(reach, abs=0.001) for row in rows)
+    with pytest.raises(SystemExit):
+        main(["--out", str(tmp_path / "e"), "--pose-rule", "side"])
