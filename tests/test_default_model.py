@@ -142,7 +142,7 @@ def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
     cfg = RecipeConfig(work=str(tmp_path / "full"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
                        tune_steps=3, vision_pretrain_steps=1, workers=1, image_scale=0.25,
                        synthetic_sets=(("square", (96, 64), 1, 8, 2),), tune_preset="scratch-tiny",
-                       tune_base_pose_label="nearest", synthetic_pose_rule="arm")
+                       tune_base_pose_label="nearest", synthetic_pose_rule="arm", readout_steps=0)
     report = run(cfg)
     work = tmp_path / "full"
     poses = [json.loads(r["label"]) for r in load_split(str(work / "synthetic"), "train") if r["stage"] == "base_pose"]
