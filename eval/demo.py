@@ -36,8 +36,8 @@ class DemoConfig:
     ``baseline`` (oracle | heuristic | no_last_mile | random) replaces the model; ``image_scale``
     renders the robot camera smaller (as ``unilm-nav eval --image-scale``), for quick checks.
     ``pointer_readout``: ``None`` (the default) reads the affordance point from the checkpoint's
-    pointer head when it has one (the embedded models do: their head finds the target about twice
-    as often as their digits, docs/finetune.md) and from the answer's digits otherwise (every real
+    pointer head when it has one (the embedded models do: the tuned one's head finds the target in
+    18.5 % of the test split's affordance legs, its digits in 5.2 %; README) and from the answer's digits otherwise (every real
     checkpoint); ``True`` / ``False`` force it."""
 
     model: str = DEFAULT_MODEL
