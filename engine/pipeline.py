@@ -36,6 +36,7 @@ from .pipeline_result import PipelineResult, StageRecord
 from .pose_check import OccupancyGrid, grid_from_depth, pose_problems
 from .stage_asker import AnswerRecord, Question, ask
 from .types import Generation, Request
+from .zoom import zoomed_crop
 
 Reobserve = Callable[[Episode, tuple[float, float, float]], Observation]
 
@@ -158,6 +159,31 @@ class Pipeline:
             if record.ok:
                 s.pixel = record.value
                 s.result.affordance_raw = record.raw_texts[-1]
+
+    def _zoom_affordance(self, states: list[_State]) -> None:
+        """Ground the target again on the enlarged crop around the first point (``affordance_zoom``);
+        best effort: a second answer that does not parse keeps the first point and the episode."""
+        fmt = self.point_format("affordance_zoom")
+        questions, windows = [], []
+        for s in states:
+            crop, window = zoomed_crop(s.selected.rgb, *s.pixel, self.config.affordance_zoom)
+            text = prompts.affordance_prompt(s.episode.task, fmt, cot=self.config.cot)
+            questions.append(Question(self._request(s, "affordance_zoom", text, (crop,), fmt),
+                                      parse=lambda g, crop=crop: self._pixel(fmt, g, crop, 0),
+                                      reminder=lambda e: prompts.format_reminder(fmt, e)))
+            windows.append(window)
+        records = ask(self.backend("affordance_zoom"), questions, self.config.max_retries,
+                      samples=self.config.self_consistency, aggregate=_medoid,
+                      temperature=self.config.self_consistency_temperature)
+        for s, window, record in zip(states, windows, records):
+            point = window.to_original(*record.value[:2]) if record.ok else None
+            s.result.stages.append(StageRecord(
+                "affordance_zoom", status="ok" if record.ok else "failed", raw_texts=record.raw_texts,
+                parsed=list(point) if point else None, error=record.error, retries=record.retries,
+                latency_s=record.latency_s, model_time_s=record.model_time_s,
+                backend=self.config.backend_key("affordance_zoom")))
+            if point is not None:
+                s.pixel = (float(point[0]), float(point[1]))
 
     def _merged(self, states: list[_State]) -> None:
         fmt = self.point_format("merged")
@@ -326,6 +352,8 @@ class Pipeline:
         else:
             self._select_views(alive())
             self._ground_affordance(alive())
+        if cfg.affordance_zoom > 1.0:
+            self._zoom_affordance(alive())
         self._lift(alive())
         grids = self._grids(states, occupancy) if cfg.verify_pose else [None] * len(states)
         grid_of = {id(s): g for s, g in zip(states, grids)}

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 from .types import SamplingParams
 
-STAGES = ("view_selection", "affordance", "base_pose", "floor_point", "merged", "refinement")
+STAGES = ("view_selection", "affordance", "affordance_zoom", "base_pose", "floor_point", "merged", "refinement")
 
 
 @dataclass(frozen=True)
@@ -30,6 +30,11 @@ class PipelineConfig:
     - ``stage_backends``: ``(stage, backend key)`` pairs; stages not named use ``"default"``.
     - ``affordance_refinement``: after reaching the pose, ground the target again in the new view
       (needs a re-observation source: the simulator in ``eval``).
+    - ``affordance_zoom``: ground the target a second time on a crop of the selected view around the
+      first point, enlarged back to the view's size by this factor (1: off). Why: a small model's
+      image token covers more of the scene than a small object does, so its point lands on the right
+      token but off the object; in the enlarged crop a token covers ``1 / zoom`` as much. The second
+      point replaces the first when it parses (best effort: the first is kept otherwise).
     - ``verify_pose``: check the pose against an obstacle map and the arm's reach; re-ask once with
       the problems named.
     - ``self_consistency``: sample N answers per stage and take the majority (view) or medoid.
@@ -43,6 +48,7 @@ class PipelineConfig:
     merged_view_affordance: bool = False
     cot: bool = False
     affordance_refinement: bool = False
+    affordance_zoom: float = 1.0
     verify_pose: bool = False
     self_consistency: int = 1
     self_consistency_temperature: float = 0.7
@@ -58,6 +64,8 @@ class PipelineConfig:
             raise ValueError(f"PipelineConfig.heading must be 'geometric' or 'mllm', got {self.heading!r}")
         if self.self_consistency < 1:
             raise ValueError(f"PipelineConfig.self_consistency must be >= 1, got {self.self_consistency}")
+        if not self.affordance_zoom >= 1.0:  # also refuses NaN
+            raise ValueError(f"PipelineConfig.affordance_zoom must be >= 1 (1: off), got {self.affordance_zoom}")
         if self.max_retries < 0:
             raise ValueError(f"PipelineConfig.max_retries must be >= 0, got {self.max_retries}")
         for stage, _ in self.stage_backends:
@@ -84,6 +92,7 @@ PRESETS: dict[str, PipelineConfig] = {
         _BASE, name="thinking_base_pose", stage_backends=(("base_pose", "thinking"),)
     ),
     "affordance_refinement": dataclasses.replace(_BASE, name="affordance_refinement", affordance_refinement=True),
+    "affordance_zoom": dataclasses.replace(_BASE, name="affordance_zoom", affordance_zoom=2.0),
     "verify_pose": dataclasses.replace(_BASE, name="verify_pose", verify_pose=True),
     "self_consistency": dataclasses.replace(_BASE, name="self_consistency", self_consistency=5),
 }

@@ -16,6 +16,7 @@ PIPELINE_STAGE_TO_FAILURE = {
     "view_selection": "view_selection",
     "merged": "view_selection",
     "affordance": "affordance",
+    "affordance_zoom": "affordance",
     "lifting": "affordance",
     "refinement": "affordance",
     "base_pose": "base_pose",

@@ -18,7 +18,7 @@ readout is switched on per run (``BackendConfig.pointer_readout``, ``--pointer-r
 name it (``+pointer`` in the method name), and each answer it rewrites carries the point and the
 model's own text (``Generation.pointer_readout``, ``Generation.model_text``).
 
-Only single-image grounding requests are read (the affordance and refinement stages): the head was
+Only single-image grounding requests are read (the affordance, zoom and refinement stages): the head was
 supervised on the coordinate digits of those answers. Thinking checkpoints' two-phase answers are
 not read (their answer is generated after a free reasoning prefix the head was never trained on).
 A checkpoint without a pointer head is refused.
@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-READOUT_STAGES = ("affordance", "refinement")
+READOUT_STAGES = ("affordance", "affordance_zoom", "refinement")
 WINDOW = 1  # cells on each side of the most-attended one that the centre averages over (3 x 3)
 
 

@@ -180,3 +180,35 @@ def test_affordance_refinement_regrounds_in_the_new_view(tmp_path):
     assert result.target_world == pytest.approx(tuple(expected[:3]), abs=1e-9)
     goal_target = expected_point_in_base("stretch", 240.0, 160.0)
     assert result.arm_reach == pytest.approx(robot.reach_of(goal_target))
+
+
+def test_affordance_zoom_regrounds_on_the_enlarged_crop(tmp_path):
+    robot = get_robot("stretch")
+    K = robot.intrinsics()
+    backend = _replay(tmp_path, [("view_selection", '{"ID": 1}'), ("affordance", '[{"point_2d": [500, 500]}]'),
+                                 ("affordance_zoom", '[{"point_2d": [750, 250]}]'), ("base_pose", json.dumps(POSE))])
+    result = Pipeline(backend, get_preset("affordance_zoom")).run(make_episode())
+    assert result.ok, result.failure
+    # the 2x window around the centre is [W/4, 3W/4) x [H/4, 3H/4); (0.75, 0.25) of it maps back here
+    u, v = K.width / 4 + 0.75 * K.width / 2, K.height / 4 + 0.25 * K.height / 2
+    assert result.affordance_pixel == pytest.approx((u, v))
+    assert result.target_base == pytest.approx(tuple(expected_point_in_base("stretch", u, v)), abs=1e-9)
+    zoom_call = backend.calls[2]
+    assert zoom_call.stage == "affordance_zoom" and zoom_call.images[0].shape[:2] == (K.height, K.width)
+    assert [st.name for st in result.stages] == ["view_selection", "affordance", "affordance_zoom", "lifting", "base_pose"]
+
+
+def test_an_unusable_zoom_answer_keeps_the_first_point(tmp_path):
+    backend = _replay(tmp_path, [("view_selection", '{"ID": 1}'), ("affordance", '[{"point_2d": [500, 500]}]'),
+                                 ("affordance_zoom", "no"), ("affordance_zoom", "no"), ("affordance_zoom", "no"),
+                                 ("base_pose", json.dumps(POSE))])
+    result = Pipeline(backend, get_preset("affordance_zoom")).run(make_episode())
+    K = get_robot("stretch").intrinsics()
+    assert result.ok and result.affordance_pixel == pytest.approx((K.width / 2, K.height / 2))
+    assert result.stage("affordance_zoom").status == "failed"
+
+
+@pytest.mark.parametrize("zoom", [0.5, float("nan")])
+def test_a_zoom_below_one_is_refused(zoom):
+    with pytest.raises(ValueError, match="affordance_zoom"):
+        PipelineConfig(affordance_zoom=zoom)
