@@ -134,6 +134,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--vision-on-synthetic", action=argparse.BooleanOptionalAction, default=None,
                        help="pretrain the vision tower on the synthetic images too, not only the MuJoCo ones "
                             "(default: RecipeConfig's, on)")
+    build.add_argument("--drill-steps", type=int, default=None,
+                       help="steps of the pose drill after the last-mile step (0: none; default: RecipeConfig's)")
     build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
     build.set_defaults(handler=_build_default)
 
@@ -146,6 +148,7 @@ def recipe_config_from_args(args: argparse.Namespace):
                                              ("vision_objective", args.vision_objective),
                                              ("vision_pretrain_steps", args.vision_pretrain_steps),
                                              ("readout_steps", args.readout_steps),
+                                             ("drill_steps", args.drill_steps),
                                              ("tune_pointer_target", args.tune_pointer_target),
                                              ("tune_preset", args.tune_preset),
                                              ("tune_base_pose_label", args.tune_base_pose_label),

@@ -31,7 +31,10 @@ shipped models' recipe; each step names its option:
    an adapter, then ``tune merge``; the pointer supervised on the label's whole region box
    (``tune_pointer_target``), base-pose answers relabelled to the feasible pose nearest the robot
    (``tune_base_pose_label``), affordance and base-pose records weighted up
-   (``tune_stage_weights``): the **tuned** default model, ``unilm-nav-tiny``.
+   (``tune_stage_weights``): the **tuned** default model, ``unilm-nav-tiny``;
+8. optionally (``drill_steps``), the pose drill: the tuned model trained on, in full, on the
+   last-mile data plus synthetic base-pose records whose answers stand where data_gen's labels do
+   (``DRILL_SETS``, pose rule "arm"); its export is then the default model.
 
 Why step 4 and the freezing: trained jointly from random weights, the vision tower never kept a
 token's position strongly enough for the language model to read it out as coordinate digits
@@ -50,6 +53,7 @@ changed recipe a new ``--work``) and, with ``--install``, copies both models int
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import time
 from dataclasses import asdict, dataclass
@@ -75,6 +79,11 @@ SYNTHETIC_SETS = (("portrait", (224, 320), 1, 1000, 32), ("landscape", (320, 224
 # distractor, affordance records only (``SyntheticConfig``'s defaults; the set of the probe
 # experiment, ``runs/rep/syn`` in docs/finetune.md, on which the readout was first learned).
 READOUT_SETS = (("landscape", (320, 224), 0, 3000, 64),)
+# The pose drill's synthetic base-pose records: (robot, seed, train records, val records), answers
+# where data_gen's labels stand (``SyntheticConfig.pose_rule`` "arm"), on small plain images: the
+# lesson is the function of the prompt's numbers, which the image does not carry.
+DRILL_SETS = (("stretch", 11, 3000, 64), ("b2z1", 12, 3000, 64))
+DRILL_IMAGE_SIZE = (96, 64)
 
 
 @dataclass(frozen=True)
@@ -117,6 +126,13 @@ class RecipeConfig:
     # "nearest", the pose on the label's ring nearest the robot, or "labelled" (the earlier model:
     # data_gen's most-clearance pose); pose feasibility 3.9 -> 7.3 % in one run
     tune_base_pose_label: str = "nearest"
+    # steps of the pose drill after the last-mile step (0: none): the tuned model trained further on
+    # the last-mile data plus DRILL_SETS' arm-rule base-pose records, with the drill's stage weights,
+    # so the base pose learns to follow the prompt's 3D point while the other stages keep training
+    # (docs/finetune.md, "The base pose ignores the point")
+    drill_steps: int = 0
+    drill_sets: tuple[tuple[str, int, int, int], ...] = DRILL_SETS
+    drill_stage_weights: tuple[tuple[str, float], ...] = (("affordance", 3.0), ("base_pose", 1.0))
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # call each synthetic target by a random scene noun, so only its colour word names it
     # (finetune.synthetic.SyntheticConfig.nouns); off (the earlier model): "the red cube", each
@@ -197,6 +213,23 @@ def _write_sets(out: Path, sets, **options) -> Path:
     return out
 
 
+def _drill_data(work: Path, cfg: RecipeConfig) -> Path:
+    """``work/drill-data``: the last-mile data (hard links to ``work/data``'s shards: no second copy)
+    beside the drill's synthetic base-pose sets, one folder the tuning step reads whole."""
+    out = work / "drill-data"
+    for robot, seed, train, val in cfg.drill_sets:
+        _write_sets(out / "drill", ((robot, DRILL_IMAGE_SIZE, seed, train, val),), stages=("base_pose",),
+                    robot=robot, pose_rule="arm")
+    for part in sorted(p for p in (work / "data").iterdir() if p.is_dir()):
+        if (out / part.name).is_dir():
+            continue
+        partial = out / f"{part.name}.partial"
+        shutil.rmtree(partial, ignore_errors=True)
+        shutil.copytree(part, partial, copy_function=os.link)
+        partial.rename(out / part.name)
+    return out
+
+
 def _vision_pretrain(model: Path, data: Path, synthetic: Path, out: Path, cfg: RecipeConfig) -> Path:
     from unilm_nav.finetune.vision_pretrain import VisionPretrainConfig, run
 
@@ -224,6 +257,13 @@ def run(cfg: RecipeConfig) -> dict:
         raise ValueError(f"RecipeConfig.tune_base_pose_label must be one of {POSE_LABELS}, got {cfg.tune_base_pose_label!r}")
     if cfg.synthetic_pose_rule not in POSE_RULES:
         raise ValueError(f"RecipeConfig.synthetic_pose_rule must be one of {POSE_RULES}, got {cfg.synthetic_pose_rule!r}")
+    if cfg.drill_steps < 0:
+        raise ValueError(f"RecipeConfig.drill_steps must be >= 0, got {cfg.drill_steps}")
+    if cfg.drill_steps:
+        from unilm_nav.engine.robots import get_robot
+
+        for robot, *_ in cfg.drill_sets:
+            get_robot(robot)  # an unknown robot is refused here, not after the earlier steps
     work = Path(cfg.work)
     timings: dict[str, float] = {}
 
@@ -258,8 +298,14 @@ def run(cfg: RecipeConfig) -> dict:
         merged = adapter
     elif not (merged / "config.json").exists():
         run_merge(MergeConfig(adapter=str(adapter), out=str(merged)))
-    report = {"recipe": asdict(cfg), "timings_s": timings, "base": str(base), "adapter": str(adapter),
-              "merged": str(merged), "first_run_timings_s": _first_run_timings(work / "recipe.json", cfg, timings)}
+    report = {"recipe": asdict(cfg), "timings_s": timings, "base": str(base), "adapter": str(adapter)}
+    if cfg.drill_steps:  # the pose drill continues the tuned model; its export is then the default
+        tuned, drill_data = merged, timed("data_drill", lambda: _drill_data(work, cfg))
+        merged = timed("train_drill", lambda: _tune("scratch-tiny", str(tuned), drill_data, work / "drilled",
+                                                    cfg.drill_steps, cfg.seed, cfg.drill_stage_weights,
+                                                    cfg.tune_pointer_target, cfg.tune_base_pose_label))
+        report["drilled_from"] = str(tuned)
+    report.update(merged=str(merged), first_run_timings_s=_first_run_timings(work / "recipe.json", cfg, timings))
     atomic_write_json(work / "recipe.json", report)
     if cfg.install:
         install(base, EMBEDDED_ROOT / BASE_NAME, BASE_NAME)

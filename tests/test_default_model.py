@@ -166,4 +166,50 @@ def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
         run(RecipeConfig(**{**cfg.__dict__, "tune_base_pose_label": "closest", "work": str(tmp_path / "bad")}))
     with pytest.raises(ValueError, match="synthetic_pose_rule"):
         run(RecipeConfig(**{**cfg.__dict__, "synthetic_pose_rule": "side", "work": str(tmp_path / "bad")}))
+    with pytest.raises(ValueError, match="unknown robot 'spot'"):
+        run(RecipeConfig(**{**cfg.__dict__, "drill_steps": 2, "drill_sets": (("spot", 3, 4, 2),),
+                            "work": str(tmp_path / "bad")}))
+    with pytest.raises(ValueError, match="drill_steps"):
+        run(RecipeConfig(**{**cfg.__dict__, "drill_steps": -1, "work": str(tmp_path / "bad")}))
     assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())  # refused before any step
+
+
+def test_recipe_pose_drill_continues_the_tuned_model_on_last_mile_and_arm_rule_records(tmp_path):
+    """``drill_steps``: after the last-mile step, the tuned model trains on, in full, on the last-mile
+    data (hard links, not copies) plus synthetic arm-rule base-pose records; its export is the
+    default model, the vision tower still the pretrained one; a re-run skips the drill."""
+    from safetensors.torch import load_file
+    from unilm_nav.checkpoints.default_model import RecipeConfig, run
+    from unilm_nav.engine.geometry import world_to_base
+    from unilm_nav.engine.geometry.frames import base_pose_to_matrix
+    from unilm_nav.engine.robots import get_robot
+    from unilm_nav.finetune.data import load_split
+
+    cfg = RecipeConfig(work=str(tmp_path / "drill"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
+                       tune_steps=1, vision_pretrain_steps=1, workers=1, image_scale=0.25, readout_steps=0,
+                       synthetic_sets=(("square", (96, 64), 1, 8, 2),), drill_steps=2,
+                       drill_sets=(("b2z1", 3, 6, 2),))
+    report = run(cfg)
+    work = tmp_path / "drill"
+    assert report["merged"] == str(work / "drilled" / "model") and report["drilled_from"] == str(work / "tuned" / "model")
+    drilled = json.loads((work / "drilled" / "config.json").read_text())
+    assert drilled["model"] == str(work / "tuned" / "model") and drilled["data_dir"] == str(work / "drill-data")
+    assert drilled["data"]["stage_weights"] == [["affordance", 3.0], ["base_pose", 1.0]]
+    assert drilled["loop"]["max_steps"] == 2 and drilled["adapter"]["method"] == "full"
+    drill = load_split(str(work / "drill-data" / "drill"), "train")
+    assert len(drill) == 6 and {row["stage"] for row in drill} == {"base_pose"} and {row["robot"] for row in drill} == {"b2z1"}
+    b2z1 = get_robot("b2z1")
+    for row in drill:  # arm-rule answers: the target at 75 % reach from the shoulder
+        label = json.loads(row["label"])
+        in_base = world_to_base(base_pose_to_matrix(*label["pose"]), np.asarray(label["target_base"]))
+        assert b2z1.reach_of(in_base) == pytest.approx(0.75 * b2z1.arm.max_reach, abs=0.005)
+    shards = sorted((work / "data").glob("**/*.parquet"))
+    assert shards and all((work / "drill-data" / s.relative_to(work / "data")).stat().st_ino == s.stat().st_ino
+                          for s in shards)
+    assert len(load_split(str(work / "drill-data"), "train")) == len(drill) + len(load_split(str(work / "data"), "train"))
+    tuned, final = (load_file(str(Path(d) / "model.safetensors")) for d in (report["drilled_from"], report["merged"]))
+    vision = [k for k in tuned if ".visual." in f".{k}"]
+    assert vision and all((tuned[k] == final[k]).all() for k in vision)
+    assert any(not (tuned[k] == final[k]).all() for k in tuned if k not in vision)
+    again = run(cfg)
+    assert again["merged"] == report["merged"] and again["timings_s"]["train_drill"] < 1.0
