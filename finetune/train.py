@@ -87,6 +87,19 @@ def _evaluate(cfg, accelerator, model, data, checkpoint, processor) -> dict:
     return metrics
 
 
+def _pointer_head_note(cfg, checkpoint) -> dict:
+    """``unilm_nav.json``'s ``pointer_head`` for a full export. Why: the engine's pointer readout
+    reads the head a checkpoint names, and a run without the pointer loss (a base-pose drill, say)
+    would otherwise drop the head its base was trained with, so ``--pointer-readout`` would refuse
+    the result. A run with the loss names its own head; one without it keeps the base's, if any."""
+    from unilm_nav.engine.backends.pointer_readout import pointer_head_in
+
+    if cfg.pointer.weight > 0:
+        return {"pointer_head": {"layer": int(cfg.pointer.layer), "head": int(cfg.pointer.head)}}
+    inherited = pointer_head_in(checkpoint.path)
+    return {"pointer_head": {"layer": inherited.layer, "head": inherited.head}} if inherited else {}
+
+
 def _export(cfg, accelerator, model, checkpoint, processor, data, progress) -> Path:
     from .export import save_adapter, write_checkpoint_dir, write_run_files
 
@@ -97,8 +110,8 @@ def _export(cfg, accelerator, model, checkpoint, processor, data, progress) -> P
         if cfg.adapter.method == "lora":
             save_adapter(unwrapped, folder, state_dict=state)
         else:
-            write_checkpoint_dir(unwrapped, processor, checkpoint, folder,
-                                 {"tuned_from": {"base": str(checkpoint.path), "method": "full"}}, state_dict=state)
+            extra = {"tuned_from": {"base": str(checkpoint.path), "method": "full"}, **_pointer_head_note(cfg, checkpoint)}
+            write_checkpoint_dir(unwrapped, processor, checkpoint, folder, extra, state_dict=state)
         record = {"tune": cfg.to_dict(), "base_checkpoint": str(checkpoint.path), "arch": checkpoint.arch,
                   "grammar": checkpoint.grammar, "step": progress.step, "samples_seen": progress.samples_seen}
         write_run_files(folder, json.dumps(record, indent=2, sort_keys=True), data.manifest)

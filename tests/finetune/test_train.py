@@ -145,3 +145,26 @@ def test_bf16_lora_on_qwen2_5_vl_trains_and_serves(tiny_qwen2_5_vl, tmp_path):
     backend = create_backend("transformers", BackendConfig(model=tiny_qwen2_5_vl, adapter=result.export_dir, device="cpu"))
     torch.set_grad_enabled(True)
     assert backend.coordinate_format == "qwen2.5-vl"
+
+
+def test_a_full_run_without_the_pointer_loss_keeps_its_bases_pointer_head(tmp_path, memorise_records):
+    """A drill with ``--pointer-weight 0`` from the embedded model (trained with a pointer head): the
+    export still names that head, so ``--pointer-readout`` reads it; a run with the loss names its own."""
+    import shutil
+
+    from unilm_nav.checkpoints.resolve import resolve_checkpoint
+    from unilm_nav.engine.backends.pointer_readout import PointerHead, pointer_head_in
+
+    base = tmp_path / "base"
+    shutil.copytree(resolve_checkpoint("unilm-nav-tiny").path, base)
+    assert pointer_head_in(base) == PointerHead(-2, 0)
+    off = run(_config("scratch-tiny", str(base), memorise_records, tmp_path / "off",
+                      **{"loop.max_steps": 1, "pointer.weight": 0.0}))
+    assert pointer_head_in(off.export_dir) == PointerHead(-2, 0)
+    create_backend("transformers", BackendConfig(model=off.export_dir, device="cpu", pointer_readout=True)).close()
+    own = run(_config("scratch-tiny", str(base), memorise_records, tmp_path / "own",
+                      **{"loop.max_steps": 1, "pointer.weight": 1.0, "pointer.head": 1}))
+    assert pointer_head_in(own.export_dir) == PointerHead(-2, 1)
+    plain = run(_config("full-tiny", str(tmp_path / "off" / "model"), memorise_records, tmp_path / "plain",
+                        **{"loop.max_steps": 1, "pointer.weight": 0.0}))
+    assert pointer_head_in(plain.export_dir) == PointerHead(-2, 0)
