@@ -32,9 +32,10 @@ shipped models' recipe; each step names its option:
    (``tune_pointer_target``), base-pose answers relabelled to the feasible pose nearest the robot
    (``tune_base_pose_label``), affordance and base-pose records weighted up
    (``tune_stage_weights``): the **tuned** default model, ``unilm-nav-tiny``;
-8. optionally (``drill_steps``), the pose drill: the tuned model trained on, in full, on the
-   last-mile data plus synthetic base-pose records whose answers stand where data_gen's labels do
-   (``DRILL_SETS``, pose rule "arm"); its export is then the default model.
+8. optionally (``drill_steps``), the pose drill: the tuned model trained on, in full, on synthetic
+   base-pose records only, whose answers stand where data_gen's labels do (``DRILL_SETS``, pose
+   rule "arm"), without the pointer loss (the export keeps the tuned model's pointer head); its
+   export is then the default model.
 
 Why step 4 and the freezing: trained jointly from random weights, the vision tower never kept a
 token's position strongly enough for the language model to read it out as coordinate digits
@@ -53,7 +54,6 @@ changed recipe a new ``--work``) and, with ``--install``, copies both models int
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import time
 from dataclasses import asdict, dataclass
@@ -126,13 +126,13 @@ class RecipeConfig:
     # "nearest", the pose on the label's ring nearest the robot, or "labelled" (the earlier model:
     # data_gen's most-clearance pose); pose feasibility 3.9 -> 7.3 % in one run
     tune_base_pose_label: str = "nearest"
-    # steps of the pose drill after the last-mile step (0: none): the tuned model trained further on
-    # the last-mile data plus DRILL_SETS' arm-rule base-pose records, with the drill's stage weights,
-    # so the base pose learns to follow the prompt's 3D point while the other stages keep training
-    # (docs/finetune.md, "The base pose ignores the point")
+    # steps of the pose drill after the last-mile step (0: none, the shipped model): the tuned model
+    # trained on DRILL_SETS' arm-rule base-pose records alone, so the base pose learns to follow the
+    # prompt's 3D point (docs/finetune.md, "The base pose ignores the point": 800 steps take the
+    # share of real Stretch answers within 0.25 m of a feasible pose from 0.234 to 0.406; mixed
+    # into last-mile records instead, the drill taught nothing)
     drill_steps: int = 0
     drill_sets: tuple[tuple[str, int, int, int], ...] = DRILL_SETS
-    drill_stage_weights: tuple[tuple[str, float], ...] = (("affordance", 3.0), ("base_pose", 1.0))
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # call each synthetic target by a random scene noun, so only its colour word names it
     # (finetune.synthetic.SyntheticConfig.nouns); off (the earlier model): "the red cube", each
@@ -174,8 +174,9 @@ def _generate(out: Path, robot: str, scenes: int, seed: int, cfg: RecipeConfig) 
 
 
 def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int, stage_weights=(),
-          pointer_target: str = "pixel", base_pose_label: str = "labelled") -> Path:
-    """A tuning run with the vision tower and merger frozen (the module docstring says why)."""
+          pointer_target: str = "pixel", base_pose_label: str = "labelled", pointer_weight: float | None = None) -> Path:
+    """A tuning run with the vision tower and merger frozen (the module docstring says why);
+    ``pointer_weight`` None keeps the preset's."""
     from unilm_nav.finetune.presets import resolve_config
     from unilm_nav.finetune.train import run
 
@@ -183,6 +184,8 @@ def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int,
                  "loop.seed": seed, "loop.progress": False, "adapter.tune_vision": False, "adapter.tune_merger": False,
                  "data.stage_weights": tuple(stage_weights) or None, "pointer.target": pointer_target,
                  "data.base_pose_label": base_pose_label}
+    if pointer_weight is not None:
+        overrides["pointer.weight"] = pointer_weight
     lora = resolve_config(preset, overrides).adapter.method == "lora"
     export = out / ("adapter" if lora else "model")
     if (export / ("adapter_config.json" if lora else "config.json")).exists():
@@ -214,20 +217,11 @@ def _write_sets(out: Path, sets, **options) -> Path:
 
 
 def _drill_data(work: Path, cfg: RecipeConfig) -> Path:
-    """``work/drill-data``: the last-mile data (hard links to ``work/data``'s shards: no second copy)
-    beside the drill's synthetic base-pose sets, one folder the tuning step reads whole."""
-    out = work / "drill-data"
+    """``work/drill``: the drill's synthetic base-pose sets, one per robot; sets already there are kept."""
     for robot, seed, train, val in cfg.drill_sets:
-        _write_sets(out / "drill", ((robot, DRILL_IMAGE_SIZE, seed, train, val),), stages=("base_pose",),
+        _write_sets(work / "drill", ((robot, DRILL_IMAGE_SIZE, seed, train, val),), stages=("base_pose",),
                     robot=robot, pose_rule="arm")
-    for part in sorted(p for p in (work / "data").iterdir() if p.is_dir()):
-        if (out / part.name).is_dir():
-            continue
-        partial = out / f"{part.name}.partial"
-        shutil.rmtree(partial, ignore_errors=True)
-        shutil.copytree(part, partial, copy_function=os.link)
-        partial.rename(out / part.name)
-    return out
+    return work / "drill"
 
 
 def _vision_pretrain(model: Path, data: Path, synthetic: Path, out: Path, cfg: RecipeConfig) -> Path:
@@ -302,8 +296,7 @@ def run(cfg: RecipeConfig) -> dict:
     if cfg.drill_steps:  # the pose drill continues the tuned model; its export is then the default
         tuned, drill_data = merged, timed("data_drill", lambda: _drill_data(work, cfg))
         merged = timed("train_drill", lambda: _tune("scratch-tiny", str(tuned), drill_data, work / "drilled",
-                                                    cfg.drill_steps, cfg.seed, cfg.drill_stage_weights,
-                                                    cfg.tune_pointer_target, cfg.tune_base_pose_label))
+                                                    cfg.drill_steps, cfg.seed, pointer_weight=0.0))
         report["drilled_from"] = str(tuned)
     report.update(merged=str(merged), first_run_timings_s=_first_run_timings(work / "recipe.json", cfg, timings))
     atomic_write_json(work / "recipe.json", report)

@@ -174,12 +174,13 @@ def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
     assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())  # refused before any step
 
 
-def test_recipe_pose_drill_continues_the_tuned_model_on_last_mile_and_arm_rule_records(tmp_path):
-    """``drill_steps``: after the last-mile step, the tuned model trains on, in full, on the last-mile
-    data (hard links, not copies) plus synthetic arm-rule base-pose records; its export is the
-    default model, the vision tower still the pretrained one; a re-run skips the drill."""
+def test_recipe_pose_drill_continues_the_tuned_model_on_arm_rule_records(tmp_path):
+    """``drill_steps``: after the last-mile step, the tuned model trains on, in full, on synthetic
+    arm-rule base-pose records alone, without the pointer loss; its export is the default model,
+    keeps the tuned model's pointer head and vision tower; a re-run skips the drill."""
     from safetensors.torch import load_file
     from unilm_nav.checkpoints.default_model import RecipeConfig, run
+    from unilm_nav.engine.backends.pointer_readout import pointer_head_in
     from unilm_nav.engine.geometry import world_to_base
     from unilm_nav.engine.geometry.frames import base_pose_to_matrix
     from unilm_nav.engine.robots import get_robot
@@ -193,20 +194,17 @@ def test_recipe_pose_drill_continues_the_tuned_model_on_last_mile_and_arm_rule_r
     work = tmp_path / "drill"
     assert report["merged"] == str(work / "drilled" / "model") and report["drilled_from"] == str(work / "tuned" / "model")
     drilled = json.loads((work / "drilled" / "config.json").read_text())
-    assert drilled["model"] == str(work / "tuned" / "model") and drilled["data_dir"] == str(work / "drill-data")
-    assert drilled["data"]["stage_weights"] == [["affordance", 3.0], ["base_pose", 1.0]]
+    assert drilled["model"] == str(work / "tuned" / "model") and drilled["data_dir"] == str(work / "drill")
     assert drilled["loop"]["max_steps"] == 2 and drilled["adapter"]["method"] == "full"
-    drill = load_split(str(work / "drill-data" / "drill"), "train")
+    assert drilled["pointer"]["weight"] == 0.0
+    assert pointer_head_in(report["merged"]) == pointer_head_in(report["drilled_from"]) is not None
+    drill = load_split(str(work / "drill"), "train")
     assert len(drill) == 6 and {row["stage"] for row in drill} == {"base_pose"} and {row["robot"] for row in drill} == {"b2z1"}
     b2z1 = get_robot("b2z1")
     for row in drill:  # arm-rule answers: the target at 75 % reach from the shoulder
         label = json.loads(row["label"])
         in_base = world_to_base(base_pose_to_matrix(*label["pose"]), np.asarray(label["target_base"]))
         assert b2z1.reach_of(in_base) == pytest.approx(0.75 * b2z1.arm.max_reach, abs=0.005)
-    shards = sorted((work / "data").glob("**/*.parquet"))
-    assert shards and all((work / "drill-data" / s.relative_to(work / "data")).stat().st_ino == s.stat().st_ino
-                          for s in shards)
-    assert len(load_split(str(work / "drill-data"), "train")) == len(drill) + len(load_split(str(work / "data"), "train"))
     tuned, final = (load_file(str(Path(d) / "model.safetensors")) for d in (report["drilled_from"], report["merged"]))
     vision = [k for k in tuned if ".visual." in f".{k}"]
     assert vision and all((tuned[k] == final[k]).all() for k in vision)
