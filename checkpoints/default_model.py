@@ -31,11 +31,11 @@ shipped models' recipe; each step names its option:
    an adapter, then ``tune merge``; the pointer supervised on the label's whole region box
    (``tune_pointer_target``), base-pose answers relabelled to the feasible pose nearest the robot
    (``tune_base_pose_label``), affordance and base-pose records weighted up
-   (``tune_stage_weights``): the **tuned** default model, ``unilm-nav-tiny``;
-8. optionally (``drill_steps``), the pose drill: the tuned model trained on, in full, on synthetic
-   base-pose records only, whose answers stand where data_gen's labels do (``DRILL_SETS``, pose
-   rule "arm"), without the pointer loss (the export keeps the tuned model's pointer head); its
-   export is then the default model.
+   (``tune_stage_weights``);
+8. the pose drill (``drill_steps``; 0 skips it, and step 7's model is then the default): step 7's
+   model trained on, in full, on synthetic base-pose records only, whose answers stand where
+   data_gen's labels do (``DRILL_SETS``, pose rule "arm"), without the pointer loss (the export
+   keeps step 7's pointer head): the **tuned** default model, ``unilm-nav-tiny``.
 
 Why step 4 and the freezing: trained jointly from random weights, the vision tower never kept a
 token's position strongly enough for the language model to read it out as coordinate digits
@@ -126,12 +126,12 @@ class RecipeConfig:
     # "nearest", the pose on the label's ring nearest the robot, or "labelled" (the earlier model:
     # data_gen's most-clearance pose); pose feasibility 3.9 -> 7.3 % in one run
     tune_base_pose_label: str = "nearest"
-    # steps of the pose drill after the last-mile step (0: none, the shipped model): the tuned model
-    # trained on DRILL_SETS' arm-rule base-pose records alone, so the base pose learns to follow the
-    # prompt's 3D point (docs/finetune.md, "The base pose ignores the point": 800 steps take the
-    # share of real Stretch answers within 0.25 m of a feasible pose from 0.234 to 0.406; mixed
-    # into last-mile records instead, the drill taught nothing)
-    drill_steps: int = 0
+    # steps of the pose drill after the last-mile step (0: none, the model shipped before
+    # 2026-12-18's second build): the tuned model trained on DRILL_SETS' arm-rule base-pose records
+    # alone, so the base pose follows the prompt's 3D point (docs/finetune.md, "The drill on the
+    # benchmark": pose feasibility 7.3 -> 17.6 %, all-task SR 1.1 -> 6.9 %; mixed into last-mile
+    # records instead, the drill taught nothing)
+    drill_steps: int = 800
     drill_sets: tuple[tuple[str, int, int, int], ...] = DRILL_SETS
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # call each synthetic target by a random scene noun, so only its colour word names it

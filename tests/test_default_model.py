@@ -30,9 +30,12 @@ def test_embedded_model_resolves_by_name_and_is_small(name):
     assert config["vision_config"]["depth"] == DEFAULT_TINY_CONFIG.vision_layers
 
 
-def test_default_model_writes_the_answer_format_unconstrained_and_stops():
-    """Without a grammar, the trained model's greedy answers to the three stage prompts parse, and it
-    ends each answer itself (end-of-sequence, not the token budget): the format was learned."""
+def test_default_model_answers_every_stage_through_the_pipelines_grammar_and_stops():
+    """With the pipeline's constrained decoding (its default), the trained model's greedy answers
+    to the three stage prompts parse and it ends each answer itself (end-of-sequence, not the token
+    budget); without the grammar it still writes the base-pose answer (the drill's format). The
+    model card says why the other two stages need the grammar: 800 drill steps on base-pose
+    records alone made it write base-pose JSON everywhere when left unconstrained."""
     from unilm_nav.engine import prompts
     from unilm_nav.engine.backends import BackendConfig, create_backend
     from unilm_nav.engine.formats import get_format
@@ -44,11 +47,13 @@ def test_default_model_writes_the_answer_format_unconstrained_and_stops():
     episode = make_episode("stretch", "pick")
     rgb, robot = episode.observations[0].rgb, get_robot("stretch")
     point, view, pose = get_format("qwen3-vl"), get_format("view-id"), get_format("base-pose")
+    pose_prompt = prompts.base_pose_prompt(episode.task, robot, (1.2, -0.3, 0.8), pose)
     requests = [
         Request(prompts.view_selection_prompt(episode.task, 5, view), tuple(o.rgb for o in episode.observations),
-                stage="view_selection"),
-        Request(prompts.affordance_prompt(episode.task, point), (rgb,), stage="affordance"),
-        Request(prompts.base_pose_prompt(episode.task, robot, (1.2, -0.3, 0.8), pose), (rgb,), stage="base_pose"),
+                stage="view_selection", grammar=view.grammar(num_views=5)),
+        Request(prompts.affordance_prompt(episode.task, point), (rgb,), stage="affordance", grammar=point.grammar()),
+        Request(pose_prompt, (rgb,), stage="base_pose", grammar=pose.grammar()),
+        Request(pose_prompt, (rgb,), stage="base_pose"),
     ]
     backend = create_backend("transformers", BackendConfig(model=DEFAULT_NAME))
     try:
@@ -61,7 +66,7 @@ def test_default_model_writes_the_answer_format_unconstrained_and_stops():
     # parse raises FormatParseError (with the text) on anything malformed
     assert 0 <= view.parse(answers[0].text, num_views=5).view_id < 5
     assert point.parse(answers[1].text, ImageGeometry(width, height)).points
-    assert pose.parse(answers[2].text).x is not None
+    assert pose.parse(answers[2].text).x is not None and pose.parse(answers[3].text).x is not None
 
 
 def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
@@ -76,7 +81,7 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
                        base_stage_weights=(("affordance", 2.0),), tune_stage_weights=(("affordance", 3.0),),
                        synthetic_scene_nouns=True, vision_on_synthetic=True, vision_palette_scale=1.0,
                        readout_steps=2, readout_sets=(("one", (96, 64), 5, 6, 2),), tune_pointer_target="region",
-                       tune_preset="lora-default")
+                       tune_preset="lora-default", drill_steps=0)
     report = run(cfg)
     work = tmp_path / "recipe"
     # the one-square phase runs on the frozen pretrained tower, and the base starts from it
@@ -142,7 +147,7 @@ def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
     cfg = RecipeConfig(work=str(tmp_path / "full"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
                        tune_steps=3, vision_pretrain_steps=1, workers=1, image_scale=0.25,
                        synthetic_sets=(("square", (96, 64), 1, 8, 2),), tune_preset="scratch-tiny",
-                       tune_base_pose_label="nearest", synthetic_pose_rule="arm", readout_steps=0)
+                       tune_base_pose_label="nearest", synthetic_pose_rule="arm", readout_steps=0, drill_steps=0)
     report = run(cfg)
     work = tmp_path / "full"
     poses = [json.loads(r["label"]) for r in load_split(str(work / "synthetic"), "train") if r["stage"] == "base_pose"]
