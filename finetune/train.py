@@ -96,7 +96,10 @@ def _pointer_head_note(cfg, checkpoint) -> dict:
 
     if cfg.pointer.weight > 0:
         return {"pointer_head": {"layer": int(cfg.pointer.layer), "head": int(cfg.pointer.head)}}
-    inherited = pointer_head_in(checkpoint.path)
+    try:
+        inherited = pointer_head_in(checkpoint.path)
+    except ValueError:  # a base file that is not JSON: the run's export must not be lost over a note
+        inherited = None
     return {"pointer_head": {"layer": inherited.layer, "head": inherited.head}} if inherited else {}
 
 
