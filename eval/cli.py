@@ -46,7 +46,7 @@ def _compare(args: argparse.Namespace) -> int:
     from .report import CompareError, compare_runs
 
     try:
-        table = compare_runs(args.run_dirs, args.out)
+        table = compare_runs(args.run_dirs, args.out, folder_names=args.names_from_folders)
     except CompareError as error:
         raise SystemExit(f"unilm-nav eval compare: {error}") from None
     print(table, end="")
@@ -82,4 +82,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     compare = commands.add_parser("compare", help="put several runs side by side in one table and plot")
     compare.add_argument("run_dirs", nargs="+", help="run folders (each with metrics.json)")
     compare.add_argument("--out", help="write compare.md and the plots here")
+    compare.add_argument("--names-from-folders", action="store_true",
+                         help="name each row by its run folder instead of its method")
     compare.set_defaults(handler=_compare)

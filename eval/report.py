@@ -168,12 +168,16 @@ def _run_metrics(run_dir: Path) -> dict:
     return metrics
 
 
-def compare_runs(run_dirs: list[str | Path], out: str | Path | None = None) -> str:
-    """One table (and, with ``out``, ``compare.md`` and ``compare_stage_rates.png``) for several runs."""
+def compare_runs(run_dirs: list[str | Path], out: str | Path | None = None, folder_names: bool = False) -> str:
+    """One table (and, with ``out``, ``compare.md`` and ``compare_stage_rates.png``) for several runs.
+
+    Rows are named by each run's method, or with ``folder_names`` by its folder: a method name comes
+    from ``--model``, so two checkpoints passed as ``DIR/model`` (or one registry name that later
+    pointed at another model) would read the same in a figure."""
     runs = {}
     for run_dir in run_dirs:
         metrics = _run_metrics(Path(run_dir))
-        name = metrics.get("method") or Path(run_dir).name
+        name = Path(run_dir).name if folder_names else metrics.get("method") or Path(run_dir).name
         runs[name if name not in runs else f"{name} ({Path(run_dir).name})"] = metrics
     table = markdown_table(runs) + "\n" + failure_table(runs)
     if out is not None:

@@ -73,6 +73,8 @@ def test_cli_eval_and_compare(tmp_path, capsys):
     table = capsys.readouterr().out
     assert "| random |" in table and "| no_last_mile |" in table
     assert (tmp_path / "cmp" / "compare_stage_rates.png").exists()
+    assert main(["eval", "compare", str(tmp_path / "random"), str(tmp_path / "nlm"), "--names-from-folders"]) == 0
+    assert "| nlm |" in capsys.readouterr().out
     failed = json.loads((tmp_path / "random" / "predictions.jsonl").read_text().splitlines()[0])
     assert not failed["success"] and failed["failure_stage"] in ("view_selection", "affordance", "base_pose")
     assert (tmp_path / "random" / "failure_gallery.png").exists()
