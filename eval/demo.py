@@ -37,7 +37,7 @@ class DemoConfig:
     renders the robot camera smaller (as ``unilm-nav eval --image-scale``), for quick checks.
     ``pointer_readout``: ``None`` (the default) reads the affordance point from the checkpoint's
     pointer head when it has one (the embedded models do: the tuned one's head finds the target in
-    18.5 % of the test split's affordance legs, its digits in 5.2 %; README) and from the answer's digits otherwise (every real
+    12.9 % of the test split's affordance legs, its digits in 0.9 %; README) and from the answer's digits otherwise (every real
     checkpoint); ``True`` / ``False`` force it."""
 
     model: str = DEFAULT_MODEL
