@@ -6,10 +6,11 @@ the region target and a full last-mile step (``runs/dm11`` in ``docs/finetune.md
 pointer head") that head finds the target (in MuJoCo scenes its most-attended token is one of the
 target's in 0.46 of held-out Stretch records) while the digits it should feed stay at the majority
 rate: read from the head, its affordance hit rate is 17-19 % over two seeds, against 0.4-9.9 % from
-its digits. What the readout gains depends on how well the head learned to find the target: the
-shipped ``unilm-nav-tiny`` (that recipe with nearest-pose labels) goes from 5.2 to 18.5 %, its base
-from 0.0 to 2.6 %; the model shipped before it, whose head was trained on the pixel target in a
-LoRA step, from 6.4 to 12.4 %.
+its digits. What the readout gains depends on how well the head learned to find the target: that
+recipe with nearest-pose labels (the recipe's step 7) goes from 5.2 to 18.5 %, the shipped
+``unilm-nav-tiny`` (step 7 + the pose drill, which does not train the head) from 0.9 to 12.9 %, its
+base from 0.0 to 2.6 %; an earlier model, whose head was trained on the pixel target in a LoRA
+step, from 6.4 to 12.4 %.
 
 The readout takes the model's answer as written and replaces its first point with where that head
 looks: the attention-weighted centre of the 3 x 3 cells around its most-attended image token. The
