@@ -7,7 +7,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from unilm_nav.finetune.cli import parse_stage_weight
+from unilm_nav.finetune.cli import parse_layers, parse_stage_weight
 from unilm_nav.finetune.pointer import POINTER_TARGETS
 from unilm_nav.finetune.pose_labels import POSE_LABELS
 from unilm_nav.finetune.vision_pretrain import CODED_OBJECTIVES
@@ -136,6 +136,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                             "(default: RecipeConfig's, on)")
     build.add_argument("--drill-steps", type=int, default=None,
                        help="steps of the pose drill after the last-mile step (0: none; default: RecipeConfig's)")
+    build.add_argument("--drill-layers", type=parse_layers, default=None, metavar="I[,J...]",
+                       help="the only text layers the drill trains (-1: the last; default: RecipeConfig's)")
+    build.add_argument("--drill-mix-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
+                       help="mix the last-mile records into the drill's with this repeat factor per stage "
+                            "(repeatable; replaces RecipeConfig's)")
     build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
     build.set_defaults(handler=_build_default)
 
@@ -161,6 +166,10 @@ def recipe_config_from_args(args: argparse.Namespace):
         steps["base_stage_weights"] = tuple(args.base_stage_weight)
     if args.tune_stage_weight:
         steps["tune_stage_weights"] = tuple(args.tune_stage_weight)
+    if args.drill_mix_weight:
+        steps["drill_mix_weights"] = tuple(args.drill_mix_weight)
+    if args.drill_layers is not None:
+        steps["drill_layers"] = args.drill_layers
     return RecipeConfig(work=args.work, workers=args.workers, seed=args.seed, arm_check=not args.no_arm_check,
                         install=args.install, **steps)
 

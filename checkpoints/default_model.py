@@ -54,6 +54,7 @@ changed recipe a new ``--work``) and, with ``--install``, copies both models int
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import time
 from dataclasses import asdict, dataclass
@@ -133,6 +134,13 @@ class RecipeConfig:
     # records instead, the drill taught nothing)
     drill_steps: int = 800
     drill_sets: tuple[tuple[str, int, int, int], ...] = DRILL_SETS
+    # the only text decoder layers the drill trains (None: all, the model shipped on 2026-12-18;
+    # negative counts from the last): with the lower layers frozen, the pointer head (layer -2)
+    # reads exactly what step 7's did
+    drill_layers: tuple[int, ...] | None = None
+    # stage weights of step 7's last-mile records mixed into the drill's (empty: the drill's records
+    # alone); a few view-selection and affordance records keep those stages' answer formats
+    drill_mix_weights: tuple[tuple[str, float], ...] = ()
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # call each synthetic target by a random scene noun, so only its colour word names it
     # (finetune.synthetic.SyntheticConfig.nouns); off (the earlier model): "the red cube", each
@@ -174,16 +182,17 @@ def _generate(out: Path, robot: str, scenes: int, seed: int, cfg: RecipeConfig) 
 
 
 def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int, stage_weights=(),
-          pointer_target: str = "pixel", base_pose_label: str = "labelled", pointer_weight: float | None = None) -> Path:
+          pointer_target: str = "pixel", base_pose_label: str = "labelled", pointer_weight: float | None = None,
+          language_layers: tuple[int, ...] | None = None) -> Path:
     """A tuning run with the vision tower and merger frozen (the module docstring says why);
-    ``pointer_weight`` None keeps the preset's."""
+    ``pointer_weight`` None keeps the preset's, ``language_layers`` None trains every text layer."""
     from unilm_nav.finetune.presets import resolve_config
     from unilm_nav.finetune.train import run
 
     overrides = {"model": model, "data_dir": str(data), "out": str(out), "loop.max_steps": steps,
                  "loop.seed": seed, "loop.progress": False, "adapter.tune_vision": False, "adapter.tune_merger": False,
                  "data.stage_weights": tuple(stage_weights) or None, "pointer.target": pointer_target,
-                 "data.base_pose_label": base_pose_label}
+                 "data.base_pose_label": base_pose_label, "adapter.language_layers": language_layers}
     if pointer_weight is not None:
         overrides["pointer.weight"] = pointer_weight
     lora = resolve_config(preset, overrides).adapter.method == "lora"
@@ -217,11 +226,22 @@ def _write_sets(out: Path, sets, **options) -> Path:
 
 
 def _drill_data(work: Path, cfg: RecipeConfig) -> Path:
-    """``work/drill``: the drill's synthetic base-pose sets, one per robot; sets already there are kept."""
+    """``work/drill``: the drill's synthetic base-pose sets, one per robot; sets already there are kept.
+    With ``drill_mix_weights``, ``work/drill-mix``: those sets and the last-mile data side by side
+    (hard links, no copy; the reader does not follow symbolic links)."""
     for robot, seed, train, val in cfg.drill_sets:
         _write_sets(work / "drill", ((robot, DRILL_IMAGE_SIZE, seed, train, val),), stages=("base_pose",),
                     robot=robot, pose_rule="arm")
-    return work / "drill"
+    if not cfg.drill_mix_weights:
+        return work / "drill"
+    mix = work / "drill-mix"
+    if not mix.is_dir():
+        partial = work / "drill-mix.partial"
+        shutil.rmtree(partial, ignore_errors=True)
+        shutil.copytree(work / "drill", partial / "drill", copy_function=os.link)
+        shutil.copytree(work / "data", partial / "last-mile", copy_function=os.link)
+        partial.rename(mix)
+    return mix
 
 
 def _vision_pretrain(model: Path, data: Path, synthetic: Path, out: Path, cfg: RecipeConfig) -> Path:
@@ -256,8 +276,13 @@ def run(cfg: RecipeConfig) -> dict:
     if cfg.drill_steps:
         from unilm_nav.engine.robots import get_robot
 
+        from unilm_nav.finetune.config import AdapterConfig, DataConfig
+
         for robot, *_ in cfg.drill_sets:
             get_robot(robot)  # an unknown robot is refused here, not after the earlier steps
+        DataConfig(stage_weights=tuple(cfg.drill_mix_weights)).weights()  # unknown stages, negative weights
+        if cfg.drill_layers is not None:  # the same for layers the default architecture lacks
+            AdapterConfig(language_layers=tuple(cfg.drill_layers)).resolved_layers(DEFAULT_TINY_CONFIG.text_layers)
     work = Path(cfg.work)
     timings: dict[str, float] = {}
 
@@ -295,8 +320,12 @@ def run(cfg: RecipeConfig) -> dict:
     report = {"recipe": asdict(cfg), "timings_s": timings, "base": str(base), "adapter": str(adapter)}
     if cfg.drill_steps:  # the pose drill continues the tuned model; its export is then the default
         tuned, drill_data = merged, timed("data_drill", lambda: _drill_data(work, cfg))
+        # mixed-in base-pose records teach what step 7's did (a drill record has no feasible set to relabel)
+        label = cfg.tune_base_pose_label if cfg.drill_mix_weights else "labelled"
         merged = timed("train_drill", lambda: _tune("scratch-tiny", str(tuned), drill_data, work / "drilled",
-                                                    cfg.drill_steps, cfg.seed, pointer_weight=0.0))
+                                                    cfg.drill_steps, cfg.seed, cfg.drill_mix_weights,
+                                                    base_pose_label=label, pointer_weight=0.0,
+                                                    language_layers=cfg.drill_layers))
         report["drilled_from"] = str(tuned)
     report.update(merged=str(merged), first_run_timings_s=_first_run_timings(work / "recipe.json", cfg, timings))
     atomic_write_json(work / "recipe.json", report)

@@ -25,6 +25,16 @@ def parse_stage_weight(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"--stage-weight {text!r}: {weight!r} is not a number") from None
 
 
+def parse_layers(text: str) -> tuple[int, ...]:
+    """``--language-layers 3`` / ``2,3`` / ``-1`` -> the layer indices (negative counts from the last)."""
+    try:
+        layers = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--language-layers expects comma-separated layer indices (e.g. -1 or 2,3), "
+                                         f"got {text!r}") from None
+    return layers
+
+
 def overrides_from_args(args: argparse.Namespace) -> dict:
     """CLI options → ``resolve_config`` overrides (``None`` = keep the preset's value)."""
     if args.freeze_vision and (args.tune_vision or args.tune_merger):
@@ -34,7 +44,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict:
         "model": args.model, "data_dir": args.data, "out": args.out, "resume": args.resume or None,
         "adapter.method": args.method, "adapter.r": args.lora_r, "adapter.alpha": args.lora_alpha,
         "adapter.dropout": args.lora_dropout, "adapter.tune_vision": args.tune_vision or frozen,
-        "adapter.tune_merger": args.tune_merger or frozen,
+        "adapter.tune_merger": args.tune_merger or frozen, "adapter.language_layers": args.language_layers,
         "optim.lr": args.lr, "optim.schedule": args.schedule, "optim.warmup_steps": args.warmup_steps,
         "loop.epochs": args.epochs, "loop.max_steps": args.max_steps, "loop.stop_after_steps": args.stop_after_steps,
         "loop.batch_size": args.batch_size, "loop.grad_accum": args.grad_accum, "loop.precision": args.precision,
@@ -106,6 +116,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--freeze-vision", action="store_true",
                       help="keep the vision tower and merger as they are, whatever the preset says "
                            "(after vision_pretrain --objective code; docs/finetune.md)")
+    tune.add_argument("--language-layers", type=parse_layers, metavar="I[,J...]",
+                      help="train only these text decoder layers (-1: the last); full tuning then freezes the "
+                           "token embeddings too, so what lower layers compute stays exactly as it was")
     tune.add_argument("--epochs", type=float)
     tune.add_argument("--max-steps", type=int, help="optimizer steps (wins over --epochs)")
     tune.add_argument("--stop-after-steps", type=int, help="stop early with a checkpoint, keeping the schedule")

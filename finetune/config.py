@@ -68,6 +68,11 @@ class AdapterConfig:
 
     ``tune_vision`` adds the vision blocks (LoRA) or unfreezes them (full); ``tune_merger`` trains
     the vision-to-language merger in full (saved inside the adapter as peft ``modules_to_save``).
+    ``language_layers`` (``None``: all) names the only text decoder layers that train (negative
+    counts from the last): LoRA wraps only their linears; full tuning also freezes the token
+    embeddings (and a head tied to them), while the final norm and an untied head still train.
+    Why: a lesson taught to the top layers cannot move what the layers under them compute, so a
+    skill read from a lower layer (the pointer head, ``finetune.pointer``) survives it exactly.
     """
 
     method: str = "lora"
@@ -77,16 +82,34 @@ class AdapterConfig:
     modules: tuple[str, ...] = LORA_MODULES
     tune_vision: bool = False
     tune_merger: bool = False
+    language_layers: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"AdapterConfig.method must be one of {METHODS}, got {self.method!r}")
         if self.r <= 0:
             raise ValueError(f"AdapterConfig.r must be positive, got {self.r}")
+        if self.language_layers is not None:
+            if not self.language_layers:
+                raise ValueError("AdapterConfig.language_layers is empty; leave it None to train every layer")
+            if any(isinstance(i, bool) or not isinstance(i, int) for i in self.language_layers):
+                raise ValueError(f"AdapterConfig.language_layers must be integers, got {self.language_layers!r}")
 
-    def target_regex(self) -> str:
-        """peft ``target_modules`` (full match): the language model's linears, and the vision blocks'."""
-        language = rf".*\.language_model\..*\.({'|'.join(self.modules)})"
+    def resolved_layers(self, count: int) -> tuple[int, ...] | None:
+        """``language_layers`` as sorted indices in ``range(count)`` (``None``: every layer trains)."""
+        if self.language_layers is None:
+            return None
+        for index in self.language_layers:
+            if not -count <= index < count:
+                raise ValueError(f"AdapterConfig.language_layers: layer {index} does not exist in a language model "
+                                 f"of {count} layers")
+        return tuple(sorted({index % count for index in self.language_layers}))
+
+    def target_regex(self, layers: tuple[int, ...] | None = None) -> str:
+        """peft ``target_modules`` (full match): the language model's linears (only those of the
+        decoder ``layers`` when given, resolved indices), and the vision blocks'."""
+        where = rf"layers\.({'|'.join(map(str, layers))})\." if layers is not None else ""
+        language = rf".*\.language_model\.{where}.*\.({'|'.join(self.modules)})"
         if not self.tune_vision:
             return language
         return rf"{language}|.*\.visual\.blocks\.\d+\..*\.({'|'.join(VISION_LORA_MODULES)})"

@@ -5,17 +5,20 @@ The class is the one the engine serves (``Qwen3VLForConditionalGeneration``,
 ``model.language_model`` / ``model.visual``; an adapter trained on a text-only class would not.
 LoRA (peft) wraps the language model's linear layers by a full-match regex, so the vision blocks'
 own ``gate_proj``/``up_proj`` (Qwen2.5-VL) stay untouched unless ``tune_vision`` is set; full tuning
-freezes the vision tower and merger unless told otherwise.
+freezes the vision tower and merger unless told otherwise. ``AdapterConfig.language_layers``
+narrows either to some decoder layers.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from .config import AdapterConfig
 from .engine_view import model_class_for
 
 MERGER_MODULES = ("merger", "deepstack_merger_list")  # Qwen3-VL also merges at intermediate vision layers
+_LANGUAGE_LAYER = re.compile(r"(?:^|\.)language_model\.layers\.(\d+)\.")
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,26 @@ def _is_merger(name: str) -> bool:
     return _is_vision(name) and any(f".{m}." in f".{name}." for m in MERGER_MODULES)
 
 
+def language_layer_count(model) -> int:
+    """How many decoder layers the language model has (0 for a model without one)."""
+    found = {int(m.group(1)) for name, _ in model.named_parameters() if (m := _LANGUAGE_LAYER.search(name))}
+    return max(found) + 1 if found else 0
+
+
+def trained_language_layers(model, cfg: AdapterConfig) -> tuple[int, ...] | None:
+    """``cfg.language_layers`` resolved against ``model`` (``None``: every layer trains)."""
+    return cfg.resolved_layers(language_layer_count(model))
+
+
+def _frozen_by_layers(name: str, layers: tuple[int, ...]) -> bool:
+    """Full tuning of ``layers`` only: another decoder layer's parameter, or the token embeddings
+    (which feed the frozen layers; a head tied to them is the same parameter), stays as it is."""
+    found = _LANGUAGE_LAYER.search(name)
+    if found:
+        return int(found.group(1)) not in layers
+    return "embed_tokens" in name
+
+
 def merger_modules(model) -> list[str]:
     """Name suffixes of the merger modules (peft ``modules_to_save`` matches by suffix and cannot wrap a
     ``ModuleList``, so Qwen3-VL's deepstack mergers are listed one by one)."""
@@ -74,6 +97,7 @@ def prepare_for_tuning(model, cfg: AdapterConfig, gradient_checkpointing: bool =
         else:
             model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
         model.config.use_cache = False
+    layers = trained_language_layers(model, cfg)
     if cfg.method == "lora":
         from peft import LoraConfig, get_peft_model
 
@@ -81,7 +105,7 @@ def prepare_for_tuning(model, cfg: AdapterConfig, gradient_checkpointing: bool =
             r=cfg.r,
             lora_alpha=cfg.alpha,
             lora_dropout=cfg.dropout,
-            target_modules=cfg.target_regex(),
+            target_modules=cfg.target_regex(layers),
             modules_to_save=merger_modules(model) if cfg.tune_merger else None,
             bias="none",
             task_type="CAUSAL_LM",
@@ -92,6 +116,8 @@ def prepare_for_tuning(model, cfg: AdapterConfig, gradient_checkpointing: bool =
         frozen = (_is_merger(name) and not cfg.tune_merger) or (
             _is_vision(name) and not _is_merger(name) and not cfg.tune_vision
         )
+        if layers is not None and not _is_vision(name):
+            frozen = _frozen_by_layers(name, layers)
         parameter.requires_grad_(not frozen)
     return model
 

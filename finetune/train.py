@@ -87,6 +87,25 @@ def _evaluate(cfg, accelerator, model, data, checkpoint, processor) -> dict:
     return metrics
 
 
+def _check_pointer_layers(cfg: TuneConfig, model) -> None:
+    """Refuse a pointer loss that no trained parameter can lower: the supervised head's attention
+    depends only on its own layer and the ones under it, so ``adapter.language_layers`` must reach
+    that low (or ``--pointer-weight 0``)."""
+    from .model import language_layer_count, trained_language_layers
+
+    try:
+        layers = trained_language_layers(model, cfg.adapter)
+    except ValueError as error:
+        raise TuneError(str(error)) from None
+    if not cfg.pointer.enabled or layers is None:
+        return
+    pointer_layer = cfg.pointer.layer % language_layer_count(model)
+    if min(layers) > pointer_layer:
+        raise TuneError(f"the pointer loss (pointer.weight {cfg.pointer.weight:g}) supervises text layer {pointer_layer}, "
+                        f"below every trained layer {list(layers)} (adapter.language_layers): it could not change; "
+                        "pass --pointer-weight 0 or train that layer")
+
+
 def _pointer_head_note(cfg, checkpoint) -> dict:
     """``unilm_nav.json``'s ``pointer_head`` for a full export. Why: the engine's pointer readout
     reads the head a checkpoint names, and a run without the pointer loss (a base-pose drill, say)
@@ -228,8 +247,9 @@ def _run(cfg: TuneConfig) -> TuneResult:
                           accelerator.process_index, accelerator.num_processes, pointer=cfg.pointer)
     # Pointer supervision reads attention weights, which only eager attention returns.
     attention = "eager" if cfg.pointer.enabled else "sdpa"
-    model = prepare_for_tuning(load_base_model(checkpoint, _base_dtype(cfg), attention), cfg.adapter,
-                               loop.gradient_checkpointing)
+    base = load_base_model(checkpoint, _base_dtype(cfg), attention)
+    _check_pointer_layers(cfg, base)
+    model = prepare_for_tuning(base, cfg.adapter, loop.gradient_checkpointing)
     if cfg.adapter.method == "lora":
         check_language_model_targets(model)
     summary = trainable_summary(model)

@@ -216,3 +216,38 @@ def test_recipe_pose_drill_continues_the_tuned_model_on_arm_rule_records(tmp_pat
     assert any(not (tuned[k] == final[k]).all() for k in tuned if k not in vision)
     again = run(cfg)
     assert again["merged"] == report["merged"] and again["timings_s"]["train_drill"] < 1.0
+
+
+def test_recipe_drill_on_the_top_layer_with_last_mile_records_mixed_in(tmp_path):
+    """``drill_layers`` and ``drill_mix_weights``: the drill trains the last text layer alone, so every
+    lower layer (where the pointer head reads) and the embeddings stay step 7's bit for bit, on the
+    drill's records and the last-mile data linked beside them, weighted per stage. Bad values are
+    refused before any step."""
+    from safetensors.torch import load_file
+    from unilm_nav.checkpoints.default_model import RecipeConfig, run
+    from unilm_nav.finetune.data import load_split
+
+    cfg = RecipeConfig(work=str(tmp_path / "top"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
+                       tune_steps=1, vision_pretrain_steps=1, workers=1, image_scale=0.25, readout_steps=0,
+                       synthetic_sets=(("square", (96, 64), 1, 8, 2),), drill_steps=3,
+                       drill_sets=(("stretch", 3, 6, 2),), drill_layers=(-1,),
+                       drill_mix_weights=(("view_selection", 1.0), ("affordance", 0.0)))
+    for bad, match in (({"drill_layers": (7,)}, "layer 7 does not exist"),
+                       ({"drill_mix_weights": (("pose", 1.0),)}, "unknown stage 'pose'")):
+        with pytest.raises(ValueError, match=match):
+            run(RecipeConfig(**{**cfg.__dict__, **bad, "work": str(tmp_path / "bad")}))
+    assert not (tmp_path / "bad").exists()
+    report = run(cfg)
+    work = tmp_path / "top"
+    drilled = json.loads((work / "drilled" / "config.json").read_text())
+    assert drilled["data_dir"] == str(work / "drill-mix") and drilled["adapter"]["language_layers"] == [-1]
+    assert drilled["data"]["stage_weights"] == [["view_selection", 1.0], ["affordance", 0.0]]
+    mixed = load_split(str(work / "drill-mix"), "train")
+    last_mile = load_split(str(work / "data"), "train")
+    assert {row["stage"] for row in mixed} == {"base_pose", "view_selection", "affordance"}
+    assert len(mixed) == 6 + len(last_mile)
+    tuned, final = (load_file(str(Path(d) / "model.safetensors")) for d in (report["drilled_from"], report["merged"]))
+    top = max(int(k.split("layers.")[1].split(".")[0]) for k in tuned if "language_model.layers." in k)
+    changed = {k for k in tuned if not (tuned[k] == final[k]).all()}
+    assert changed and all(f"language_model.layers.{top}." in k or k.endswith("language_model.norm.weight")
+                           for k in changed), sorted(changed)

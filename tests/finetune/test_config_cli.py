@@ -6,6 +6,8 @@ import json
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from unilm_nav.engine.cli import build_parser, main
 from unilm_nav.finetune.cli import overrides_from_args
 from unilm_nav.finetune.config import AdapterConfig, TuneConfig, config_differences
@@ -125,7 +127,8 @@ def test_build_default_options_reach_the_recipe_config_and_omitted_ones_keep_its
         "--tune-stage-weight", "affordance=3", "--tune-stage-weight", "base_pose=0.5", "--tune-steps", "300",
         "--no-vision-on-synthetic", "--vision-palette-scale", "4", "--readout-steps", "0",
         "--tune-pointer-target", "pixel", "--tune-preset", "lora-default", "--tune-base-pose-label", "labelled",
-        "--synthetic-pose-rule", "arm", "--drill-steps", "0"]))
+        "--synthetic-pose-rule", "arm", "--drill-steps", "0", "--drill-layers", "2,3",
+        "--drill-mix-weight", "affordance=0.5"]))
     assert (cfg.arm_check, cfg.vision_objective, cfg.vision_pretrain_steps, cfg.synthetic_scene_nouns,
             cfg.vision_on_synthetic, cfg.vision_palette_scale, cfg.readout_steps) == (False, "palette", 200, False,
                                                                                       False, 4.0, 0)
@@ -135,6 +138,8 @@ def test_build_default_options_reach_the_recipe_config_and_omitted_ones_keep_its
     assert cfg.tune_preset == "lora-default" and cfg.tune_base_pose_label == "labelled"
     assert cfg.synthetic_pose_rule == "arm" and plain.synthetic_pose_rule == "front"
     assert cfg.drill_steps == 0 and plain.drill_steps == 800 and cfg.drill_sets == plain.drill_sets
+    assert cfg.drill_layers == (2, 3) and cfg.drill_mix_weights == (("affordance", 0.5),)
+    assert (cfg.drill_layers, cfg.drill_mix_weights) != (plain.drill_layers, plain.drill_mix_weights)
     off = recipe_config_from_args(build_parser().parse_args(
         ["checkpoints", "build-default", "--no-synthetic-scene-nouns", "--no-vision-on-synthetic"]))
     assert off.synthetic_scene_nouns is False and off.vision_on_synthetic is False
@@ -159,3 +164,28 @@ def test_base_pose_label_option_reaches_the_data_config_and_a_typo_is_an_argpars
         build_parser().parse_args(["tune", "--data", "d", "--out", "o"]))).data.base_pose_label == "labelled"
     with pytest.raises(SystemExit):
         build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--base-pose-label", "closest"])
+
+
+def test_language_layers_option_parses_lists_and_negatives_and_a_word_is_an_argparse_error(capsys):
+    def layers(*extra):
+        args = build_parser().parse_args(["tune", "--data", "d", "--out", "o", *extra])
+        return resolve_config("scratch-tiny", overrides_from_args(args)).adapter.language_layers
+
+    assert layers() is None
+    assert layers("--language-layers", "-1") == (-1,)
+    assert layers("--language-layers", "2,3") == (2, 3)
+    with pytest.raises(SystemExit):
+        layers("--language-layers", "top")
+    assert "comma-separated layer indices" in capsys.readouterr().err
+
+
+@given(st.lists(st.integers(-12, 11), min_size=1, max_size=6), st.integers(1, 12))
+def test_resolved_layers_are_the_sorted_distinct_indices_or_a_named_refusal(layers, count):
+    config = AdapterConfig(language_layers=tuple(layers))
+    if all(-count <= i < count for i in layers):
+        resolved = config.resolved_layers(count)
+        assert resolved == tuple(sorted({i % count for i in layers}))
+        assert all(0 <= i < count for i in resolved)
+    else:
+        with pytest.raises(ValueError, match="does not exist in a language model of"):
+            config.resolved_layers(count)

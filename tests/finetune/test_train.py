@@ -168,3 +168,47 @@ def test_a_full_run_without_the_pointer_loss_keeps_its_bases_pointer_head(tmp_pa
     plain = run(_config("full-tiny", str(tmp_path / "off" / "model"), memorise_records, tmp_path / "plain",
                         **{"loop.max_steps": 1, "pointer.weight": 0.0}))
     assert pointer_head_in(plain.export_dir) == PointerHead(-2, 0)
+
+
+def _text_weights(model_dir) -> dict:
+    return {k: v for k, v in load_file(str(Path(model_dir) / "model.safetensors")).items() if ".visual." not in f".{k}"}
+
+
+def test_language_layers_train_the_top_layer_only_and_lower_layers_stay_bit_for_bit(tiny_qwen3_vl, memorise_records,
+                                                                                     tmp_path):
+    """``--language-layers -1``: a full run changes the last decoder layer and the final norm, while
+    the embeddings and every lower layer leave the export byte-identical to the base; a LoRA run
+    wraps the last layer's linears alone."""
+    import re
+
+    out = run(_config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "top",
+                      **{"loop.max_steps": 5, "adapter.language_layers": (-1,)}))
+    before, after = _text_weights(tiny_qwen3_vl), _text_weights(out.export_dir)
+    layer = re.compile(r"language_model\.layers\.(\d+)\.")
+    last = max(int(m.group(1)) for k in before if (m := layer.search(k)))
+    assert last >= 1, "the fixture needs two layers or more"
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed, "the top layer trained"
+    for key in changed:
+        found = layer.search(key)
+        assert (found and int(found.group(1)) == last) or key.endswith("language_model.norm.weight"), key
+    assert any(f"layers.{last}.mlp" in k for k in changed)
+    assert not any("embed_tokens" in k for k in changed)
+
+    lora = run(_config("lora-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "lora-top",
+                       **{"loop.max_steps": 1, "loop.eval_records": 0, "adapter.language_layers": (last,)}))
+    keys = _adapter_tensors(lora.out)
+    assert keys and all(f"layers.{last}." in k for k in keys), sorted(keys)[:3]
+
+
+def test_language_layers_refuse_a_layer_that_does_not_exist_and_a_pointer_loss_they_cannot_lower(
+        tiny_qwen3_vl, memorise_records, tmp_path):
+    with pytest.raises(TuneError, match="layer 9 does not exist"):
+        run(_config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "nine",
+                    **{"loop.max_steps": 1, "adapter.language_layers": (9,)}))
+    with pytest.raises(TuneError, match="pointer loss .* supervises text layer 0"):
+        run(_config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "pointer",
+                    **{"loop.max_steps": 1, "adapter.language_layers": (-1,), "pointer.weight": 1.0,
+                       "pointer.layer": 0}))
+    with pytest.raises(ValueError, match="language_layers is empty"):
+        _config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "empty", **{"adapter.language_layers": ()})
