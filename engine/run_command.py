@@ -23,6 +23,7 @@ class RunConfig:
     device: str = "auto"
     picture: bool = True
     pointer_readout: bool = False
+    pointer_views: bool = False
 
 
 def build_backends(cfg: RunConfig):
@@ -30,7 +31,8 @@ def build_backends(cfg: RunConfig):
 
     backends = {"default": create_backend(cfg.backend, BackendConfig(model=cfg.model, answers=cfg.answers,
                                                                      adapter=cfg.adapter, device=cfg.device,
-                                                                     pointer_readout=cfg.pointer_readout))}
+                                                                     pointer_readout=cfg.pointer_readout,
+                                                                     pointer_views=cfg.pointer_views))}
     if cfg.thinking_model:
         backends["thinking"] = create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))
     return backends
@@ -77,7 +79,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-picture", action="store_true")
     parser.add_argument("--pointer-readout", action="store_true",
                         help="read the affordance point from the model's pointer head (engine/backends/pointer_readout.py)")
+    parser.add_argument("--pointer-views", action="store_true",
+                        help="choose the view the model's pointer head attends most (the same module)")
     parser.set_defaults(handler=lambda a: 0 if run(RunConfig(
         episode_dir=a.episode_dir, model=a.model, backend=a.backend, answers=a.answers, preset=a.preset, out=a.out,
         adapter=a.adapter, thinking_model=a.thinking_model, device=a.device, picture=not a.no_picture,
-        pointer_readout=a.pointer_readout)).ok else 3)
+        pointer_readout=a.pointer_readout, pointer_views=a.pointer_views)).ok else 3)

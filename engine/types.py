@@ -104,4 +104,5 @@ class Generation:
     reasoning: str = ""
     token_ids: tuple[int, ...] = ()
     pointer_readout: tuple[float, float] | None = None  # the point the pointer head gave (original pixels)
+    view_readout: int | None = None  # the view the pointer head chose (``BackendConfig.pointer_views``)
     model_text: str = ""  # the model's own text where the pointer readout rewrote ``text``

@@ -25,7 +25,7 @@ def eval_config(args: argparse.Namespace):
     method = MethodConfig(baseline=args.baseline, model=args.model or "", backend=args.backend, adapter=args.adapter,
                           answers=args.answers, preset=args.preset, thinking_model=args.thinking_model,
                           device=args.device, dtype=args.dtype, max_batch_size=max(args.batch, 1),
-                          pointer_readout=args.pointer_readout)
+                          pointer_readout=args.pointer_readout, pointer_views=args.pointer_views)
     settings = EpisodeSettings(image_scale=args.image_scale, point_format=args.format)
     return EvalConfig(method=method, out=args.out, split=args.split, episodes=args.episodes, workers=args.workers,
                       batch=args.batch, settings=settings, progress=not args.no_progress)
@@ -67,6 +67,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--pointer-readout", action="store_true",
                         help="read affordance points from the checkpoint's pointer head, not its digits "
                              "(our tiny models; engine/backends/pointer_readout.py)")
+    parser.add_argument("--pointer-views", action="store_true",
+                        help="choose the view the pointer head attends most at the view ID, not the model's digit "
+                             "(the same module)")
     parser.add_argument("--split", default="smoke", choices=["smoke", "val", "test"])
     parser.add_argument("--episodes", type=int, help="only the first N episodes of the split")
     parser.add_argument("--workers", type=int, default=1, help="worker processes (each loads its own backend)")

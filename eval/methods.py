@@ -33,6 +33,7 @@ class MethodConfig:
     dtype: str = "auto"
     max_batch_size: int = 8
     pointer_readout: bool = False  # affordance points from the model's pointer head (engine.backends.pointer_readout)
+    pointer_views: bool = False  # view-selection answers from the same head
 
     def __post_init__(self) -> None:
         if self.baseline is not None:
@@ -51,7 +52,7 @@ class MethodConfig:
             return self.baseline
         model = Path(self.model.rstrip("/")).name if self.model else self.backend
         adapter = f"+{Path(self.adapter.rstrip('/')).name}" if self.adapter else ""
-        readout = "+pointer" if self.pointer_readout else ""
+        readout = ("+pointer" if self.pointer_readout else "") + ("+views" if self.pointer_views else "")
         return f"{self.preset}/{model}{adapter}{readout}"
 
 
@@ -82,7 +83,7 @@ class PipelineMethod(Method):
         preset = get_preset(cfg.preset)
         backend_cfg = BackendConfig(model=cfg.model, adapter=cfg.adapter, answers=cfg.answers, device=cfg.device,
                                     dtype=cfg.dtype, max_batch_size=cfg.max_batch_size,
-                                    pointer_readout=cfg.pointer_readout)
+                                    pointer_readout=cfg.pointer_readout, pointer_views=cfg.pointer_views)
         self.backends = {"default": create_backend(cfg.backend, backend_cfg)}
         if any(key == "thinking" for _, key in preset.stage_backends):
             self.backends["thinking"] = (create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))

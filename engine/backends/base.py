@@ -41,6 +41,7 @@ class BackendConfig:
     trust_remote_code: bool = False
     answers: str | None = None
     pointer_readout: bool = False  # affordance points from the pointer head (backends/pointer_readout.py)
+    pointer_views: bool = False  # view-selection answers from the pointer head (the same module)
     extra: tuple[tuple[str, Any], ...] = ()
 
 

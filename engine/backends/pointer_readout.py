@@ -20,7 +20,12 @@ name it (``+pointer`` in the method name), and each answer it rewrites carries t
 model's own text (``Generation.pointer_readout``, ``Generation.model_text``).
 
 Only single-image grounding requests are read (the affordance, zoom and refinement stages): the head was
-supervised on the coordinate digits of those answers. Thinking checkpoints' two-phase answers are
+supervised on the coordinate digits of those answers. With ``BackendConfig.pointer_views``
+(``--pointer-views``) view-selection answers are read too: the same head was supervised to attend to
+every token of the labelled view where the view ID is predicted, and the readout answers the view
+holding the most of its attention (``view_choice``; on 150 held-out last-mile records of the
+drilled ``unilm-nav-tiny`` that view was acceptable 0.80 of the time, its own digit 0.69, random
+0.66). Thinking checkpoints' two-phase answers are
 not read (their answer is generated after a free reasoning prefix the head was never trained on).
 A checkpoint without a pointer head is refused.
 """
@@ -30,6 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 READOUT_STAGES = ("affordance", "affordance_zoom", "refinement")
+VIEW_READOUT_STAGES = ("view_selection",)  # read only with BackendConfig.pointer_views
 WINDOW = 1  # cells on each side of the most-attended one that the centre averages over (3 x 3)
 
 
@@ -128,6 +134,17 @@ def rewrite_first_point(text: str, point_px: tuple[float, float], answer_format,
     return answer_format.format_answer(dataclasses.replace(parsed.value, points=points), geometry)
 
 
+def rewrite_view(text: str, view: int, answer_format, num_views: int) -> str | None:
+    """``text`` with its view ID replaced by ``view``, in the format's canonical form; ``None`` when
+    the text does not parse as a view choice (the pipeline then sees the model's own)."""
+    import dataclasses
+
+    parsed = answer_format.try_parse(text, None, num_views)
+    if not parsed.ok or not 0 <= view < num_views:
+        return None
+    return answer_format.format_answer(dataclasses.replace(parsed.value, view_id=int(view)))
+
+
 def read_pointer(model, inputs, sequences, prompt_len: int, rows: dict[int, tuple[int, int]], head: PointerHead,
                  image_token_id: int, merge: int, decode) -> dict[int, tuple[float, float]]:
     """``{row: (u, v)}`` in pixels of the *resized* image, for the batch ``rows`` (``{row: (resized
@@ -136,10 +153,59 @@ def read_pointer(model, inputs, sequences, prompt_len: int, rows: dict[int, tupl
 
     ``inputs``: the processor's batch (left padded); ``sequences``: ``generate``'s output ids.
     """
+    return read_heads(model, inputs, sequences, prompt_len, rows, (), head, image_token_id, merge, decode)[0]
+
+
+def read_heads(model, inputs, sequences, prompt_len: int, rows: dict[int, tuple[int, int]], view_rows, head: PointerHead,
+               image_token_id: int, merge: int, decode) -> tuple[dict[int, tuple[float, float]], dict[int, int]]:
+    """``read_pointer``'s points for ``rows`` and, for the multi-image ``view_rows``, ``{row: view}``:
+    the image on whose tokens the head puts the most attention where the completion's first number
+    (the view ID) is predicted (``view_choice``). One forward pass for both."""
+    if not rows and not view_rows:
+        return {}, {}
+    weights = _head_attention(model, inputs, sequences, prompt_len, head)
+    points: dict[int, tuple[float, float]] = {}
+    spans = image_token_spans(sequences, image_token_id, inputs["image_grid_thw"].tolist(), merge)
+    for row, (width, height) in rows.items():
+        query = _first_number_query(sequences, row, prompt_len, decode)
+        if query is None or row not in spans or len(spans[row]) != 1:
+            continue
+        positions, (cell_rows, cell_cols) = spans[row][0]
+        attention = weights[row, head.head, query, positions].float().cpu().numpy()
+        points[row] = attention_point(attention, cell_rows, cell_cols, width, height)
+    views: dict[int, int] = {}
+    for row in view_rows:
+        query = _first_number_query(sequences, row, prompt_len, decode)
+        if query is None or len(spans.get(row, ())) < 2:
+            continue
+        views[row] = view_choice([float(weights[row, head.head, query, positions].float().sum())
+                                  for positions, _ in spans[row]])
+    return points, views
+
+
+def view_choice(masses) -> int:
+    """The index of the image holding the most attention mass (the first of equals).
+
+    Why: ``finetune.pointer`` supervises the same head to put its attention on every token of the
+    labelled view where the view ID is predicted; on held-out last-mile records the view it attends
+    most was acceptable more often than the model's own digit (``docs/finetune.md``).
+    """
+    import math
+
+    clean = [m if math.isfinite(m) else -math.inf for m in masses]
+    return max(range(len(clean)), key=lambda i: (clean[i], -i))
+
+
+def _first_number_query(sequences, row: int, prompt_len: int, decode) -> int | None:
+    """The position whose logits predict the completion's first number-starting digit, or ``None``."""
+    index = first_coordinate_digit(sequences[row, prompt_len:].tolist(), int(sequences[row, prompt_len - 1]), decode)
+    return None if index is None else prompt_len + index - 1
+
+
+def _head_attention(model, inputs, sequences, prompt_len: int, head: PointerHead):
+    """The head's layer's attention weights ``(batch, heads, T, T)`` over prompt + completion."""
     import torch
 
-    if not rows:
-        return {}
     completion = sequences.shape[1] - prompt_len
     batch = dict(inputs.items())
     batch["input_ids"] = sequences
@@ -150,35 +216,49 @@ def read_pointer(model, inputs, sequences, prompt_len: int, rows: dict[int, tupl
         batch["mm_token_type_ids"] = torch.cat([types, types.new_zeros((types.shape[0], completion))], 1)
     with torch.no_grad():
         out = model(**batch, output_attentions=True)
-    weights = out.attentions[head.layer % len(out.attentions)]
-    images = single_image_tokens(sequences, image_token_id, inputs["image_grid_thw"].tolist(), merge)
-    found: dict[int, tuple[float, float]] = {}
-    for row, (width, height) in rows.items():
-        index = first_coordinate_digit(sequences[row, prompt_len:].tolist(), int(sequences[row, prompt_len - 1]), decode)
-        if index is None or row not in images:
-            continue
-        positions, (cell_rows, cell_cols) = images[row]
-        attention = weights[row, head.head, prompt_len + index - 1, positions].float().cpu().numpy()
-        found[row] = attention_point(attention, cell_rows, cell_cols, width, height)
-    return found
+    return out.attentions[head.layer % len(out.attentions)]
 
 
-def single_image_tokens(sequences, image_token_id: int, grids, merge: int) -> dict:
-    """``{row: (image token positions, (cell rows, cell cols))}`` for the rows holding exactly one
-    image; ``grids`` is the batch's ``image_grid_thw``, whose images follow row order."""
+def image_token_spans(sequences, image_token_id: int, grids, merge: int) -> dict:
+    """``{row: [(image token positions, (cell rows, cell cols)), ...]}``, one entry per image of the
+    row in prompt order, for the rows whose image tokens the grids account for exactly (single
+    frames: ``t`` = 1); ``grids`` is the batch's ``image_grid_thw``, whose images follow row order."""
     out, image = {}, 0
     for row in range(sequences.shape[0]):
         positions = (sequences[row] == image_token_id).nonzero()[:, 0]
-        left, mine = int(positions.numel()), []
-        while left > 0 and image < len(grids):
+        mine, start, frames = [], 0, True
+        while start < int(positions.numel()) and image < len(grids):
             t, h, w = grids[image]
-            mine.append((h // merge, w // merge, t * (h // merge) * (w // merge)))
-            left -= mine[-1][2]
+            rows, cols = h // merge, w // merge
+            mine.append((positions[start:start + t * rows * cols], (rows, cols)))
+            frames = frames and t == 1
+            start += t * rows * cols
             image += 1
-        if len(mine) == 1 and left == 0 and mine[0][0] * mine[0][1] == mine[0][2]:
-            out[row] = (positions, (mine[0][0], mine[0][1]))
+        if mine and frames and start == int(positions.numel()):
+            out[row] = mine
     return out
 
 
-__all__ = ["READOUT_STAGES", "PointerHead", "attention_point", "begins_a_number", "first_coordinate_digit", "pointer_head_in",
-           "pointer_head_of", "read_pointer", "rewrite_first_point", "single_image_tokens"]
+def single_image_tokens(sequences, image_token_id: int, grids, merge: int) -> dict:
+    """``{row: (image token positions, (cell rows, cell cols))}`` for the rows holding exactly one image."""
+    return {row: spans[0] for row, spans in image_token_spans(sequences, image_token_id, grids, merge).items()
+            if len(spans) == 1}
+
+
+__all__ = [
+    "READOUT_STAGES",
+    "VIEW_READOUT_STAGES",
+    "PointerHead",
+    "attention_point",
+    "begins_a_number",
+    "first_coordinate_digit",
+    "image_token_spans",
+    "pointer_head_in",
+    "pointer_head_of",
+    "read_heads",
+    "read_pointer",
+    "rewrite_first_point",
+    "rewrite_view",
+    "single_image_tokens",
+    "view_choice",
+]

@@ -57,8 +57,8 @@ class ReplayBackend(Backend):
     def __init__(self, config: BackendConfig):
         if not config.answers:
             raise BackendError("the replay backend needs an answers file (--answers FILE)")
-        if config.pointer_readout:
-            raise BackendError("--pointer-readout reads a model's attention; the replay backend has no model "
+        if config.pointer_readout or config.pointer_views:
+            raise BackendError("--pointer-readout / --pointer-views read a model's attention; the replay backend has no model "
                                "(its recorded answers already hold the points)")
         self.path = Path(config.answers)
         self.meta, answers = _read_answers(self.path)

@@ -56,7 +56,7 @@ class TransformersBackend(Backend):
         self.tokenizer = self.processor.tokenizer
         self.tokenizer.padding_side = "left"
         model_class = getattr(transformers, MODEL_CLASSES[self.checkpoint.arch])
-        self.pointer_head = self._pointer_head() if config.pointer_readout else None
+        self.pointer_head = self._pointer_head() if config.pointer_readout or config.pointer_views else None
         self.model = model_class.from_pretrained(
             path,
             dtype=self.torch_dtype,
@@ -97,8 +97,9 @@ class TransformersBackend(Backend):
         except ValueError as error:
             raise BackendError(str(error)) from None
         if head is None:
+            flag = "--pointer-readout" if self.config.pointer_readout else "--pointer-views"
             raise BackendError(
-                f"{self.checkpoint.path}: --pointer-readout needs a checkpoint trained with a pointer head "
+                f"{self.checkpoint.path}: {flag} needs a checkpoint trained with a pointer head "
                 "(tune_config.json with pointer.weight > 0, or 'pointer_head' in unilm_nav.json); this one has none"
             )
         return head
@@ -199,18 +200,25 @@ class TransformersBackend(Backend):
         else:
             budget = sampling.max_new_tokens + (sampling.thinking_budget if self.thinking else 0)
         rows, elapsed = self._generate_batch(prompts, images, sampling, grammars, budget)
-        pointed, reading = self._read_pointer(requests, encoded) if self.pointer_head and not two_phase else ({}, 0.0)
+        read = self._read_pointer(requests, encoded) if self.pointer_head and not two_phase else ({}, {}, 0.0)
+        pointed, viewed, reading = read
         model_time += elapsed + reading
         latency = time.perf_counter() - start
         results = []
         for i, (tokens, prompt_tokens) in enumerate(rows):
             answer = self._decode(tokens)
-            readout = pointed.get(i)
+            readout, view = pointed.get(i), viewed.get(i)
             own_text = ""
             if readout is not None:
                 rewritten = self._rewrite(answer, readout, encoded[i], requests[i].answer_format)
                 if rewritten is not None:
                     own_text, answer = answer, rewritten
+            if view is not None:
+                rewritten = self._rewrite_view(answer, view, encoded[i], requests[i].answer_format)
+                if rewritten is not None:
+                    own_text, answer = answer, rewritten
+                else:
+                    view = None
             thought = prompts[i][len(encoded[i].prompt):] if two_phase else ""
             full = thought + answer
             reasoning = full.split(THINK_CLOSE)[0] if THINK_CLOSE in full else ""
@@ -226,29 +234,33 @@ class TransformersBackend(Backend):
                     model_time_s=model_time,
                     reasoning=reasoning.replace("<think>", "").strip(),
                     token_ids=tuple(reasoning_tokens[i] + tokens),
-                    pointer_readout=self._original_pixels(readout, encoded[i]) if own_text else None,
+                    pointer_readout=self._original_pixels(readout, encoded[i]) if own_text and readout else None,
+                    view_readout=view,
                     model_text=own_text,
                 )
             )
         return results
 
     # -- pointer readout (pointer_readout.py) ------------------------------------------------------
-    def _read_pointer(self, requests, encoded) -> tuple[dict, float]:
-        """``({batch row: (u, v) resized pixels}, seconds)`` for the last batch's single-image
-        grounding rows."""
-        from .pointer_readout import READOUT_STAGES, read_pointer
+    def _read_pointer(self, requests, encoded) -> tuple[dict, dict, float]:
+        """``({batch row: (u, v) resized pixels}, {batch row: view}, seconds)`` for the last batch's
+        single-image grounding rows (``pointer_readout``) and multi-image view-selection rows
+        (``pointer_views``)."""
+        from .pointer_readout import READOUT_STAGES, VIEW_READOUT_STAGES, read_heads
 
         wanted = {i: (e.resized_sizes[0].width, e.resized_sizes[0].height) for i, (r, e) in enumerate(zip(requests, encoded))
-                  if r.stage in READOUT_STAGES and len(e.resized_sizes) == 1}
-        if not wanted:
-            return {}, 0.0
+                  if self.config.pointer_readout and r.stage in READOUT_STAGES and len(e.resized_sizes) == 1}
+        views = [i for i, (r, e) in enumerate(zip(requests, encoded))
+                 if self.config.pointer_views and r.stage in VIEW_READOUT_STAGES and len(e.resized_sizes) > 1]
+        if not wanted and not views:
+            return {}, {}, 0.0
         inputs, output, prompt_len = self._last_batch
         start = time.perf_counter()
         merge = int(getattr(self.processor.image_processor, "merge_size", 2))
         image_token = self.tokenizer.convert_tokens_to_ids("<|image_pad|>")
-        found = read_pointer(self.model, inputs, output, prompt_len, wanted, self.pointer_head, image_token, merge,
-                             self._decode_raw)
-        return found, time.perf_counter() - start
+        points, chosen = read_heads(self.model, inputs, output, prompt_len, wanted, views, self.pointer_head, image_token,
+                                    merge, self._decode_raw)
+        return points, chosen, time.perf_counter() - start
 
     def _decode_raw(self, token_ids) -> str:
         return self.tokenizer.decode(token_ids, skip_special_tokens=False)
@@ -269,6 +281,16 @@ class TransformersBackend(Backend):
             return None
         geometry = ImageGeometry.from_sizes(encoded.original_sizes[0], encoded.resized_sizes[0])
         return rewrite_first_point(answer, self._original_pixels(point, encoded), fmt, geometry)
+
+    def _rewrite_view(self, answer: str, view: int, encoded, answer_format: str) -> str | None:
+        """The answer with the readout's view, when the caller parses a view ID."""
+        from ..formats import get_format
+        from .pointer_readout import rewrite_view
+
+        fmt = get_format(answer_format or "view-id")
+        if fmt.kind != "view-id":
+            return None
+        return rewrite_view(answer, view, fmt, len(encoded.resized_sizes))
 
     def generate(self, requests: Sequence[Request]) -> list[Generation]:
         """Answer every request; equal sampling settings share batches of ``max_batch_size``."""

@@ -43,8 +43,8 @@ class VLLMBackend(Backend):
         from .transformers_backend import pick_device_and_dtype
         from .vllm_compat import detect_api
 
-        if config.pointer_readout:
-            raise BackendError("--pointer-readout needs the pointer head's attention weights, which vLLM does not "
+        if config.pointer_readout or config.pointer_views:
+            raise BackendError("--pointer-readout / --pointer-views need the pointer head's attention weights, which vLLM does not "
                                "return; use --backend transformers")
         self.api = detect_api()  # raises a BackendError that says how to install vLLM
         self.config = config

@@ -17,9 +17,12 @@ from unilm_nav.engine.backends.pointer_readout import (
     PointerHead,
     attention_point,
     first_coordinate_digit,
+    image_token_spans,
     pointer_head_in,
     pointer_head_of,
     rewrite_first_point,
+    rewrite_view,
+    view_choice,
 )
 from unilm_nav.engine.formats import get_format
 from unilm_nav.engine.formats.types import ImageGeometry
@@ -91,6 +94,10 @@ def test_the_pointer_head_comes_from_unilm_nav_json_or_the_tune_record(tmp_path)
 def test_a_checkpoint_without_a_pointer_head_the_replay_backend_and_vllm_are_refused(tiny_qwen3_vl, tmp_path):
     with pytest.raises(BackendError, match="pointer head"):
         create_backend("transformers", BackendConfig(model=tiny_qwen3_vl, pointer_readout=True))
+    with pytest.raises(BackendError, match="--pointer-views needs a checkpoint trained with a pointer head"):
+        create_backend("transformers", BackendConfig(model=tiny_qwen3_vl, pointer_views=True))
+    with pytest.raises(BackendError, match="--pointer-views"):
+        create_backend("vllm", BackendConfig(model=tiny_qwen3_vl, pointer_views=True))
     answers = tmp_path / "answers.jsonl"
     answers.write_text(json.dumps({"stage": "affordance", "text": "[(1, 2)]"}) + "\n")
     with pytest.raises(BackendError, match="replay"):
@@ -176,3 +183,75 @@ def test_unilm_nav_run_passes_the_readout_to_its_backend(tiny_qwen3_vl, tmp_path
     with pytest.raises(BackendError, match="pointer head"):
         build_backends(RunConfig(episode_dir=str(tmp_path), model=tiny_qwen3_vl, device="cpu", pointer_readout=True))
     assert build_backends(RunConfig(episode_dir=str(tmp_path), model=tiny_qwen3_vl, device="cpu"))["default"].pointer_head is None
+
+
+@given(st.lists(st.one_of(st.floats(0, 1), st.just(float("nan")), st.just(float("inf"))), min_size=1, max_size=8))
+def test_the_view_is_the_first_image_holding_the_most_finite_attention(masses):
+    chosen = view_choice(masses)
+    assert 0 <= chosen < len(masses)
+    finite = [m if np.isfinite(m) else -np.inf for m in masses]
+    assert finite[chosen] == max(finite) and chosen == finite.index(max(finite))
+
+
+def test_image_token_spans_split_each_rows_tokens_per_image_in_prompt_order():
+    import torch
+
+    pad = 9  # the image token; two rows, left padded: row 0 holds two images (2x2 and 1x2 cells), row 1 one
+    sequences = torch.tensor([[1, pad, pad, pad, pad, 2, pad, pad, 3],
+                              [0, 0, 0, 0, 1, pad, pad, pad, 3]])
+    grids = [[1, 4, 4], [1, 2, 4], [1, 2, 6]]  # merge 2: 2x2, 1x2 and 1x3 cells
+    spans = image_token_spans(sequences, pad, grids, 2)
+    assert [(p.tolist(), cells) for p, cells in spans[0]] == [([1, 2, 3, 4], (2, 2)), ([6, 7], (1, 2))]
+    assert [(p.tolist(), cells) for p, cells in spans[1]] == [([5, 6, 7], (1, 3))]
+    # grids that do not account for a row's tokens exactly leave the row out
+    assert 1 not in image_token_spans(sequences, pad, [[1, 4, 4], [1, 2, 4], [1, 2, 4]], 2)
+
+
+def test_rewrite_view_writes_the_formats_own_text_and_refuses_what_does_not_parse():
+    fmt = get_format("view-id")
+    assert fmt.parse(rewrite_view('{"ID": 2}', 4, fmt, 5), None, 5).view_id == 4
+    assert rewrite_view("no idea", 1, fmt, 5) is None
+    assert rewrite_view('{"ID": 2}', 5, fmt, 5) is None  # out of range: the model's own answer stays
+
+
+def test_the_engine_answers_the_view_its_pointer_head_attends_most(pointed_model):
+    """``pointer_views``: a view-selection answer becomes the view whose image tokens hold most of the
+    head's attention at the view ID (checked against a forward pass of our own on prompt + completion),
+    the model's own text is kept, and affordance requests are not touched without ``pointer_readout``."""
+    import torch
+    from unilm_nav.engine.backends.pointer_readout import pointer_head_in
+    from unilm_nav.engine.episode import Task
+    from unilm_nav.engine.prompts.stages import affordance_prompt
+
+    fmt = get_format("view-id")
+    prompt = "Choose the image in which the red cup is clearly visible. " + fmt.instruction(3)
+
+    def request(seed):
+        return Request(text=prompt, images=tuple(_scene_image(seed + k) for k in range(3)), stage="view_selection",
+                       sampling=SamplingParams(max_new_tokens=16), grammar=fmt.grammar(3), answer_format=fmt.name)
+
+    grounding = get_format("qwen3-vl")
+    pick = Request(text=affordance_prompt(Task("pick", "red cup", "table"), grounding), images=(_scene_image(9),),
+                   stage="affordance", sampling=SamplingParams(max_new_tokens=16), grammar=grounding.grammar())
+    requests = [request(0), request(10), request(20)]
+    plain = create_backend("transformers", BackendConfig(model=pointed_model, device="cpu"))
+    read = create_backend("transformers", BackendConfig(model=pointed_model, device="cpu", pointer_views=True))
+    own, viewed = plain.generate(requests), read.generate(requests)
+    head = pointer_head_in(pointed_model)
+    for request_, mine, theirs in zip(requests, own, viewed):
+        assert theirs.view_readout is not None and fmt.parse(theirs.text, None, 3).view_id == theirs.view_readout
+        assert theirs.model_text == mine.text
+        encoded = read.encode(request_)
+        completion = read.tokenizer.decode(list(theirs.token_ids), skip_special_tokens=False)
+        inputs = read.model_inputs([encoded.prompt + completion], [encoded.images])
+        ids = inputs["input_ids"][0]
+        digit = next(i for i in range(len(ids) - 1, 0, -1) if read.tokenizer.decode([int(ids[i])]).isdigit())
+        with torch.no_grad():
+            attention = read.model(**inputs, output_attentions=True).attentions[head.layer][0, head.head, digit - 1]
+        positions = (ids == read.tokenizer.convert_tokens_to_ids("<|image_pad|>")).nonzero()[:, 0]
+        masses = [float(attention[chunk].sum()) for chunk in positions.chunk(3)]
+        assert theirs.view_readout == int(np.argmax(masses)), masses
+    alone = [read.generate_one(r) for r in requests]
+    assert [g.view_readout for g in alone] == [g.view_readout for g in viewed]  # left padding does not move it
+    untouched = read.generate_one(pick)
+    assert untouched.pointer_readout is None and untouched.text == plain.generate_one(pick).text

@@ -128,3 +128,19 @@ def test_the_pointer_readout_runs_through_the_benchmark_and_is_named_in_the_meth
     assert row["method"] == "default/unilm-nav-tiny+pointer"
     answer = row["legs"][0]["raw"]["affordance"]
     assert answer.startswith('[{"point_2d": [') and row["legs"][0]["goal"]["pixel"] is not None
+
+
+def test_pointer_views_reach_the_benchmark_and_are_named_in_the_method(tmp_path):
+    """``--pointer-views``: the view-selection answer the pipeline parsed is the readout's (canonical
+    ``{"ID": k}``, the leg's chosen view), and the method name says so."""
+    from unilm_nav.engine.cli import build_parser
+    from unilm_nav.eval.cli import eval_config
+
+    args = build_parser().parse_args(["eval", "--model", "unilm-nav-tiny", "--pointer-readout", "--pointer-views",
+                                      "--split", "smoke", "--episodes", "1", "--image-scale", str(SCALE),
+                                      "--out", str(tmp_path / "v"), "--no-progress", "--device", "cpu"])
+    cfg = eval_config(args)
+    assert cfg.method.pointer_views and cfg.method.name == "default/unilm-nav-tiny+pointer+views"
+    assert run(cfg)["episodes"] == 1
+    leg = json.loads((tmp_path / "v" / "predictions.jsonl").read_text().splitlines()[0])["legs"][0]
+    assert leg["raw"]["view_selection"] == json.dumps({"ID": leg["goal"]["view"]})
