@@ -45,6 +45,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict:
         "adapter.method": args.method, "adapter.r": args.lora_r, "adapter.alpha": args.lora_alpha,
         "adapter.dropout": args.lora_dropout, "adapter.tune_vision": args.tune_vision or frozen,
         "adapter.tune_merger": args.tune_merger or frozen, "adapter.language_layers": args.language_layers,
+        "adapter.freeze": args.freeze,
         "optim.lr": args.lr, "optim.schedule": args.schedule, "optim.warmup_steps": args.warmup_steps,
         "loop.epochs": args.epochs, "loop.max_steps": args.max_steps, "loop.stop_after_steps": args.stop_after_steps,
         "loop.batch_size": args.batch_size, "loop.grad_accum": args.grad_accum, "loop.precision": args.precision,
@@ -119,6 +120,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--language-layers", type=parse_layers, metavar="I[,J...]",
                       help="train only these text decoder layers (-1: the last); full tuning then freezes the "
                            "token embeddings too, so what lower layers compute stays exactly as it was")
+    tune.add_argument("--freeze", metavar="REGEX",
+                      help="also keep the parameters whose name this regular expression matches (re.search) "
+                           "as they are, e.g. one layer's attention scores: 'layers\\.2\\.self_attn\\.(q|k)_'")
     tune.add_argument("--epochs", type=float)
     tune.add_argument("--max-steps", type=int, help="optimizer steps (wins over --epochs)")
     tune.add_argument("--stop-after-steps", type=int, help="stop early with a checkpoint, keeping the schedule")

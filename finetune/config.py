@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,6 +74,10 @@ class AdapterConfig:
     embeddings (and a head tied to them), while the final norm and an untied head still train.
     Why: a lesson taught to the top layers cannot move what the layers under them compute, so a
     skill read from a lower layer (the pointer head, ``finetune.pointer``) survives it exactly.
+    ``freeze`` (a regular expression, searched in each parameter's name) keeps the parameters it
+    matches as they are on top of all that; one that matches no trainable parameter is refused.
+    With both, a layer's attention weights can be kept while its values and MLP still train
+    (``--language-layers 2,3 --freeze 'layers\.2\.(input_layernorm|self_attn\.(q|k)_)'``).
     """
 
     method: str = "lora"
@@ -83,8 +88,14 @@ class AdapterConfig:
     tune_vision: bool = False
     tune_merger: bool = False
     language_layers: tuple[int, ...] | None = None
+    freeze: str | None = None
 
     def __post_init__(self) -> None:
+        if self.freeze is not None:
+            try:
+                re.compile(self.freeze)
+            except re.error as error:
+                raise ValueError(f"AdapterConfig.freeze: {self.freeze!r} is not a regular expression ({error})") from None
         if self.method not in METHODS:
             raise ValueError(f"AdapterConfig.method must be one of {METHODS}, got {self.method!r}")
         if self.r <= 0:

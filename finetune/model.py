@@ -111,7 +111,7 @@ def prepare_for_tuning(model, cfg: AdapterConfig, gradient_checkpointing: bool =
             task_type="CAUSAL_LM",
         )
         model = get_peft_model(model, lora)
-        return model
+        return _apply_freeze(model, cfg.freeze)
     for name, parameter in model.named_parameters():
         frozen = (_is_merger(name) and not cfg.tune_merger) or (
             _is_vision(name) and not _is_merger(name) and not cfg.tune_vision
@@ -119,6 +119,18 @@ def prepare_for_tuning(model, cfg: AdapterConfig, gradient_checkpointing: bool =
         if layers is not None and not _is_vision(name):
             frozen = _frozen_by_layers(name, layers)
         parameter.requires_grad_(not frozen)
+    return _apply_freeze(model, cfg.freeze)
+
+
+def _apply_freeze(model, pattern: str | None):
+    """Freeze the trainable parameters whose name ``pattern`` matches (``AdapterConfig.freeze``)."""
+    if pattern is None:
+        return model
+    matched = [p for name, p in model.named_parameters() if p.requires_grad and re.search(pattern, name)]
+    if not matched:
+        raise ValueError(f"AdapterConfig.freeze: {pattern!r} matches no trainable parameter")
+    for parameter in matched:
+        parameter.requires_grad_(False)
     return model
 
 

@@ -249,7 +249,10 @@ def _run(cfg: TuneConfig) -> TuneResult:
     attention = "eager" if cfg.pointer.enabled else "sdpa"
     base = load_base_model(checkpoint, _base_dtype(cfg), attention)
     _check_pointer_layers(cfg, base)
-    model = prepare_for_tuning(base, cfg.adapter, loop.gradient_checkpointing)
+    try:
+        model = prepare_for_tuning(base, cfg.adapter, loop.gradient_checkpointing)
+    except ValueError as error:  # a freeze pattern that matches nothing
+        raise TuneError(str(error)) from None
     if cfg.adapter.method == "lora":
         check_language_model_targets(model)
     summary = trainable_summary(model)

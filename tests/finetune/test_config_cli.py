@@ -174,6 +174,8 @@ def test_language_layers_option_parses_lists_and_negatives_and_a_word_is_an_argp
     assert layers() is None
     assert layers("--language-layers", "-1") == (-1,)
     assert layers("--language-layers", "2,3") == (2, 3)
+    args = build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--freeze", r"layers\.2\.self_attn"])
+    assert resolve_config("scratch-tiny", overrides_from_args(args)).adapter.freeze == r"layers\.2\.self_attn"
     with pytest.raises(SystemExit):
         layers("--language-layers", "top")
     assert "comma-separated layer indices" in capsys.readouterr().err

@@ -212,3 +212,26 @@ def test_language_layers_refuse_a_layer_that_does_not_exist_and_a_pointer_loss_t
                        "pointer.layer": 0}))
     with pytest.raises(ValueError, match="language_layers is empty"):
         _config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "empty", **{"adapter.language_layers": ()})
+
+
+def test_freeze_keeps_the_matched_parameters_and_a_pattern_matching_nothing_is_refused(tiny_qwen3_vl,
+                                                                                     memorise_records, tmp_path):
+    """``--freeze``: with the last layer's attention scores frozen (q/k and their norms, the input
+    norm) its values and MLP still train, and the matched tensors leave the export unchanged."""
+    import re
+
+    pattern = r"layers\.1\.(input_layernorm|self_attn\.(q|k)_)"
+    out = run(_config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "frozen",
+                      **{"loop.max_steps": 5, "adapter.language_layers": (1,), "adapter.freeze": pattern}))
+    before, after = _text_weights(tiny_qwen3_vl), _text_weights(out.export_dir)
+    matched = [k for k in before if re.search(pattern, k)]
+    assert {k.split("layers.1.")[1] for k in matched} >= {"input_layernorm.weight", "self_attn.q_proj.weight",
+                                                         "self_attn.k_proj.weight", "self_attn.q_norm.weight"}
+    assert all(torch.equal(before[k], after[k]) for k in matched)
+    assert not torch.equal(before["model.language_model.layers.1.self_attn.v_proj.weight"],
+                           after["model.language_model.layers.1.self_attn.v_proj.weight"])
+    with pytest.raises(TuneError, match="matches no trainable parameter"):
+        run(_config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "nothing",
+                    **{"loop.max_steps": 1, "adapter.freeze": r"layers\.0\.mlp", "adapter.language_layers": (1,)}))
+    with pytest.raises(ValueError, match="is not a regular expression"):
+        _config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "bad", **{"adapter.freeze": "layers.("})
