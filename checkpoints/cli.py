@@ -141,6 +141,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--drill-mix-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
                        help="mix the last-mile records into the drill's with this repeat factor per stage "
                             "(repeatable; replaces RecipeConfig's)")
+    build.add_argument("--format-steps", type=int, default=None,
+                       help="steps of the format step after the drill (600 measured; default: RecipeConfig's, 0: none)")
     build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
     build.set_defaults(handler=_build_default)
 
@@ -154,6 +156,7 @@ def recipe_config_from_args(args: argparse.Namespace):
                                              ("vision_pretrain_steps", args.vision_pretrain_steps),
                                              ("readout_steps", args.readout_steps),
                                              ("drill_steps", args.drill_steps),
+                                             ("format_steps", args.format_steps),
                                              ("tune_pointer_target", args.tune_pointer_target),
                                              ("tune_preset", args.tune_preset),
                                              ("tune_base_pose_label", args.tune_base_pose_label),

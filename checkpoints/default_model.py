@@ -35,7 +35,13 @@ shipped models' recipe; each step names its option:
 8. the pose drill (``drill_steps``; 0 skips it, and step 7's model is then the default): step 7's
    model trained on, in full, on synthetic base-pose records only, whose answers stand where
    data_gen's labels do (``DRILL_SETS``, pose rule "arm"), without the pointer loss (the export
-   keeps step 7's pointer head): the **tuned** default model, ``unilm-nav-tiny``.
+   keeps step 7's pointer head): the **tuned** default model, ``unilm-nav-tiny``;
+9. optionally, the format step (``format_steps``, 600 measured; 0, the default, skips it): the
+   drilled model's top text layer alone (``format_layers``) on the drill's records with last-mile
+   view-selection and affordance records mixed in (``format_weights``): the drill alone had made the
+   model write base-pose JSON for every prompt left unconstrained; with the layers under the top one
+   frozen, the pointer head reads exactly what the drill's did. Off by default: it cost benchmark
+   success (``docs/finetune.md``, "The format step").
 
 Why step 4 and the freezing: trained jointly from random weights, the vision tower never kept a
 token's position strongly enough for the language model to read it out as coordinate digits
@@ -134,13 +140,23 @@ class RecipeConfig:
     # records instead, the drill taught nothing)
     drill_steps: int = 800
     drill_sets: tuple[tuple[str, int, int, int], ...] = DRILL_SETS
-    # the only text decoder layers the drill trains (None: all, the model shipped on 2026-12-18;
-    # negative counts from the last): with the lower layers frozen, the pointer head (layer -2)
-    # reads exactly what step 7's did
+    # the only text decoder layers the drill trains (None: all, the shipped model; negative counts
+    # from the last): with the lower layers frozen the pointer head (layer -2) reads exactly what
+    # step 7's did, but the top layer alone, or the top two with layer 2's attention scores kept,
+    # did not learn the drill (docs/finetune.md, "The drill above the pointer head")
     drill_layers: tuple[int, ...] | None = None
     # stage weights of step 7's last-mile records mixed into the drill's (empty: the drill's records
-    # alone); a few view-selection and affordance records keep those stages' answer formats
+    # alone, the shipped model; mixed in at about 63 % of the samples the drill taught nothing)
     drill_mix_weights: tuple[tuple[str, float], ...] = ()
+    # steps of the format step after the drill (0: none, the shipped model): the drilled model's top
+    # text layer (format_layers) on the drill's records with last-mile records mixed in
+    # (format_weights), so view selection and affordance answers parse again without the grammar,
+    # while the layers under it, the pointer head's among them, stay the drill's bit for bit. Off
+    # because it cost the benchmark: all-task SR 6.9 -> 4.2 % with the pointer readout (the view
+    # answers moved), affordance hits 12.9 -> 15.9 % (docs/finetune.md, "The format step")
+    format_steps: int = 0
+    format_layers: tuple[int, ...] = (-1,)
+    format_weights: tuple[tuple[str, float], ...] = (("view_selection", 0.2), ("affordance", 1.0))
     synthetic_sets: tuple[tuple[str, tuple[int, int], int, int, int], ...] = SYNTHETIC_SETS
     # call each synthetic target by a random scene noun, so only its colour word names it
     # (finetune.synthetic.SyntheticConfig.nouns); off (the earlier model): "the red cube", each
@@ -227,19 +243,23 @@ def _write_sets(out: Path, sets, **options) -> Path:
 
 def _drill_data(work: Path, cfg: RecipeConfig) -> Path:
     """``work/drill``: the drill's synthetic base-pose sets, one per robot; sets already there are kept.
-    With ``drill_mix_weights``, ``work/drill-mix``: those sets and the last-mile data side by side
-    (hard links, no copy; the reader does not follow symbolic links)."""
+    With ``drill_mix_weights``, ``work/drill-mix`` (``_mixed_data``)."""
     for robot, seed, train, val in cfg.drill_sets:
         _write_sets(work / "drill", ((robot, DRILL_IMAGE_SIZE, seed, train, val),), stages=("base_pose",),
                     robot=robot, pose_rule="arm")
-    if not cfg.drill_mix_weights:
-        return work / "drill"
+    return _mixed_data(work) if cfg.drill_mix_weights else work / "drill"
+
+
+def _mixed_data(work: Path) -> Path:
+    """``work/drill-mix``: the drill's sets and the last-mile data side by side, as hard links (no
+    copy; the reader does not follow symbolic links)."""
     mix = work / "drill-mix"
     if not mix.is_dir():
         partial = work / "drill-mix.partial"
         shutil.rmtree(partial, ignore_errors=True)
         shutil.copytree(work / "drill", partial / "drill", copy_function=os.link)
-        shutil.copytree(work / "data", partial / "last-mile", copy_function=os.link)
+        for part in sorted((work / "data").iterdir()):  # s0, s1: beside drill/, as the measured run had them
+            shutil.copytree(part, partial / part.name, copy_function=os.link)
         partial.rename(mix)
     return mix
 
@@ -280,9 +300,13 @@ def run(cfg: RecipeConfig) -> dict:
 
         for robot, *_ in cfg.drill_sets:
             get_robot(robot)  # an unknown robot is refused here, not after the earlier steps
-        DataConfig(stage_weights=tuple(cfg.drill_mix_weights)).weights()  # unknown stages, negative weights
-        if cfg.drill_layers is not None:  # the same for layers the default architecture lacks
-            AdapterConfig(language_layers=tuple(cfg.drill_layers)).resolved_layers(DEFAULT_TINY_CONFIG.text_layers)
+        if cfg.format_steps < 0:
+            raise ValueError(f"RecipeConfig.format_steps must be >= 0, got {cfg.format_steps}")
+        for weights in (cfg.drill_mix_weights, cfg.format_weights):  # unknown stages, negative weights
+            DataConfig(stage_weights=tuple(weights)).weights()
+        for layers in (cfg.drill_layers, cfg.format_layers):  # the same for layers the architecture lacks
+            if layers is not None:
+                AdapterConfig(language_layers=tuple(layers)).resolved_layers(DEFAULT_TINY_CONFIG.text_layers)
     work = Path(cfg.work)
     timings: dict[str, float] = {}
 
@@ -327,6 +351,13 @@ def run(cfg: RecipeConfig) -> dict:
                                                     base_pose_label=label, pointer_weight=0.0,
                                                     language_layers=cfg.drill_layers))
         report["drilled_from"] = str(tuned)
+        if cfg.format_steps:  # the top layer relearns the other stages' answer formats
+            drilled, mix = merged, timed("data_format", lambda: _mixed_data(work))
+            merged = timed("train_format", lambda: _tune("scratch-tiny", str(drilled), mix, work / "formatted",
+                                                         cfg.format_steps, cfg.seed, cfg.format_weights,
+                                                         base_pose_label=cfg.tune_base_pose_label,
+                                                         pointer_weight=0.0, language_layers=cfg.format_layers))
+            report["formatted_from"] = str(drilled)
     report.update(merged=str(merged), first_run_timings_s=_first_run_timings(work / "recipe.json", cfg, timings))
     atomic_write_json(work / "recipe.json", report)
     if cfg.install:

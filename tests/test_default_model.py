@@ -218,36 +218,50 @@ def test_recipe_pose_drill_continues_the_tuned_model_on_arm_rule_records(tmp_pat
     assert again["merged"] == report["merged"] and again["timings_s"]["train_drill"] < 1.0
 
 
-def test_recipe_drill_on_the_top_layer_with_last_mile_records_mixed_in(tmp_path):
-    """``drill_layers`` and ``drill_mix_weights``: the drill trains the last text layer alone, so every
-    lower layer (where the pointer head reads) and the embeddings stay step 7's bit for bit, on the
-    drill's records and the last-mile data linked beside them, weighted per stage. Bad values are
-    refused before any step."""
+def test_recipe_drill_and_format_step_on_the_top_layer_with_last_mile_records_mixed_in(tmp_path):
+    """``drill_layers`` / ``drill_mix_weights`` and the format step (``format_*``): both train the
+    last text layer alone, so every lower layer (where the pointer head reads) and the embeddings
+    stay step 7's bit for bit, on the drill's records and the last-mile data linked beside them,
+    weighted per stage; the format step's export is then the default. Bad values are refused before
+    any step."""
     from safetensors.torch import load_file
     from unilm_nav.checkpoints.default_model import RecipeConfig, run
     from unilm_nav.finetune.data import load_split
 
     cfg = RecipeConfig(work=str(tmp_path / "top"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
                        tune_steps=1, vision_pretrain_steps=1, workers=1, image_scale=0.25, readout_steps=0,
-                       synthetic_sets=(("square", (96, 64), 1, 8, 2),), drill_steps=3,
+                       synthetic_sets=(("square", (96, 64), 1, 8, 2),), drill_steps=2,
                        drill_sets=(("stretch", 3, 6, 2),), drill_layers=(-1,),
-                       drill_mix_weights=(("view_selection", 1.0), ("affordance", 0.0)))
+                       drill_mix_weights=(("view_selection", 1.0), ("affordance", 0.0)), format_steps=3,
+                       format_weights=(("affordance", 1.0), ("base_pose", 0.5)))
     for bad, match in (({"drill_layers": (7,)}, "layer 7 does not exist"),
-                       ({"drill_mix_weights": (("pose", 1.0),)}, "unknown stage 'pose'")):
+                       ({"format_layers": (-5,)}, "layer -5 does not exist"),
+                       ({"drill_mix_weights": (("pose", 1.0),)}, "unknown stage 'pose'"),
+                       ({"format_weights": (("affordance", -1.0),)}, "must be >= 0"),
+                       ({"format_steps": -1}, "format_steps")):
         with pytest.raises(ValueError, match=match):
             run(RecipeConfig(**{**cfg.__dict__, **bad, "work": str(tmp_path / "bad")}))
     assert not (tmp_path / "bad").exists()
     report = run(cfg)
     work = tmp_path / "top"
+    assert report["drilled_from"] == str(work / "tuned" / "model")
+    assert report["formatted_from"] == str(work / "drilled" / "model") and report["merged"] == str(work / "formatted" / "model")
     drilled = json.loads((work / "drilled" / "config.json").read_text())
     assert drilled["data_dir"] == str(work / "drill-mix") and drilled["adapter"]["language_layers"] == [-1]
     assert drilled["data"]["stage_weights"] == [["view_selection", 1.0], ["affordance", 0.0]]
+    formatted = json.loads((work / "formatted" / "config.json").read_text())
+    assert formatted["model"] == str(work / "drilled" / "model") and formatted["data_dir"] == str(work / "drill-mix")
+    assert formatted["adapter"]["language_layers"] == [-1] and formatted["loop"]["max_steps"] == 3
+    assert formatted["data"]["stage_weights"] == [["affordance", 1.0], ["base_pose", 0.5]]
+    assert formatted["data"]["base_pose_label"] == cfg.tune_base_pose_label and formatted["pointer"]["weight"] == 0.0
     mixed = load_split(str(work / "drill-mix"), "train")
     last_mile = load_split(str(work / "data"), "train")
     assert {row["stage"] for row in mixed} == {"base_pose", "view_selection", "affordance"}
     assert len(mixed) == 6 + len(last_mile)
-    tuned, final = (load_file(str(Path(d) / "model.safetensors")) for d in (report["drilled_from"], report["merged"]))
+    tuned, drill, final = (load_file(str(Path(d) / "model.safetensors"))
+                           for d in (report["drilled_from"], report["formatted_from"], report["merged"]))
     top = max(int(k.split("layers.")[1].split(".")[0]) for k in tuned if "language_model.layers." in k)
-    changed = {k for k in tuned if not (tuned[k] == final[k]).all()}
-    assert changed and all(f"language_model.layers.{top}." in k or k.endswith("language_model.norm.weight")
-                           for k in changed), sorted(changed)
+    for before, after in ((tuned, drill), (drill, final)):
+        changed = {k for k in before if not (before[k] == after[k]).all()}
+        assert changed and all(f"language_model.layers.{top}." in k or k.endswith("language_model.norm.weight")
+                               for k in changed), sorted(changed)

@@ -119,7 +119,8 @@ def test_build_default_options_reach_the_recipe_config_and_omitted_ones_keep_its
         "--vision-on-synthetic", "--vision-pretrain-steps", "600", "--synthetic-scene-nouns",
         "--base-stage-weight", "affordance=2", "--readout-steps", "600", "--tune-steps", "900",
         "--tune-stage-weight", "affordance=3", "--tune-stage-weight", "base_pose=2", "--tune-pointer-target", "region",
-        "--tune-preset", "scratch-tiny", "--tune-base-pose-label", "nearest", "--drill-steps", "800"]))
+        "--tune-preset", "scratch-tiny", "--tune-base-pose-label", "nearest", "--drill-steps", "800",
+        "--format-steps", "0"]))
     assert shipped == plain
     cfg = recipe_config_from_args(build_parser().parse_args([  # every option away from its default
         "checkpoints", "build-default", "--work", "w", "--no-arm-check", "--vision-objective", "palette",
@@ -128,7 +129,7 @@ def test_build_default_options_reach_the_recipe_config_and_omitted_ones_keep_its
         "--no-vision-on-synthetic", "--vision-palette-scale", "4", "--readout-steps", "0",
         "--tune-pointer-target", "pixel", "--tune-preset", "lora-default", "--tune-base-pose-label", "labelled",
         "--synthetic-pose-rule", "arm", "--drill-steps", "0", "--drill-layers", "2,3",
-        "--drill-mix-weight", "affordance=0.5"]))
+        "--drill-mix-weight", "affordance=0.5", "--format-steps", "600"]))
     assert (cfg.arm_check, cfg.vision_objective, cfg.vision_pretrain_steps, cfg.synthetic_scene_nouns,
             cfg.vision_on_synthetic, cfg.vision_palette_scale, cfg.readout_steps) == (False, "palette", 200, False,
                                                                                       False, 4.0, 0)
@@ -139,6 +140,7 @@ def test_build_default_options_reach_the_recipe_config_and_omitted_ones_keep_its
     assert cfg.synthetic_pose_rule == "arm" and plain.synthetic_pose_rule == "front"
     assert cfg.drill_steps == 0 and plain.drill_steps == 800 and cfg.drill_sets == plain.drill_sets
     assert cfg.drill_layers == (2, 3) and cfg.drill_mix_weights == (("affordance", 0.5),)
+    assert cfg.format_steps == 600 and plain.format_steps == 0
     assert (cfg.drill_layers, cfg.drill_mix_weights) != (plain.drill_layers, plain.drill_mix_weights)
     off = recipe_config_from_args(build_parser().parse_args(
         ["checkpoints", "build-default", "--no-synthetic-scene-nouns", "--no-vision-on-synthetic"]))
