@@ -190,7 +190,8 @@ def view_choice(masses) -> int:
 
     Why: ``finetune.pointer`` supervises the same head to put its attention on every token of the
     labelled view where the view ID is predicted; on held-out last-mile records the view it attends
-    most was acceptable more often than the model's own digit (``docs/finetune.md``).
+    most was acceptable more often than the model's own digit, though on the benchmark the legs
+    behind those views did worse (module docstring).
     """
     import math
 
