@@ -163,6 +163,8 @@ class Pipeline:
     def _zoom_affordance(self, states: list[_State]) -> None:
         """Ground the target again on the enlarged crop around the first point (``affordance_zoom``);
         best effort: a second answer that does not parse keeps the first point and the episode."""
+        if not states:  # no leg of a zoomed task kind in this batch
+            return
         fmt = self.point_format("affordance_zoom")
         questions, windows = [], []
         for s in states:
@@ -353,7 +355,7 @@ class Pipeline:
             self._select_views(alive())
             self._ground_affordance(alive())
         if cfg.affordance_zoom > 1.0:
-            self._zoom_affordance(alive())
+            self._zoom_affordance([s for s in alive() if s.episode.task.kind in cfg.affordance_zoom_tasks])
         self._lift(alive())
         grids = self._grids(states, occupancy) if cfg.verify_pose else [None] * len(states)
         grid_of = {id(s): g for s, g in zip(states, grids)}

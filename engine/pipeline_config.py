@@ -35,6 +35,9 @@ class PipelineConfig:
       image token covers more of the scene than a small object does, so its point lands on the right
       token but off the object; in the enlarged crop a token covers ``1 / zoom`` as much. The second
       point replaces the first when it parses (best effort: the first is kept otherwise).
+      ``affordance_zoom_tasks`` names the task kinds that get it: on our tiny models the second look
+      helped pick legs (a small object) and hurt place legs (a receptacle's top), so the
+      ``affordance_zoom_pick`` preset zooms pick legs only.
     - ``verify_pose``: check the pose against an obstacle map and the arm's reach; re-ask once with
       the problems named.
     - ``self_consistency``: sample N answers per stage and take the majority (view) or medoid.
@@ -49,6 +52,7 @@ class PipelineConfig:
     cot: bool = False
     affordance_refinement: bool = False
     affordance_zoom: float = 1.0
+    affordance_zoom_tasks: tuple[str, ...] = ("pick", "place")
     verify_pose: bool = False
     self_consistency: int = 1
     self_consistency_temperature: float = 0.7
@@ -66,6 +70,11 @@ class PipelineConfig:
             raise ValueError(f"PipelineConfig.self_consistency must be >= 1, got {self.self_consistency}")
         if not self.affordance_zoom >= 1.0:  # also refuses NaN
             raise ValueError(f"PipelineConfig.affordance_zoom must be >= 1 (1: off), got {self.affordance_zoom}")
+        from .episode import TASK_KINDS
+
+        unknown = [kind for kind in self.affordance_zoom_tasks if kind not in TASK_KINDS]
+        if unknown:
+            raise ValueError(f"PipelineConfig.affordance_zoom_tasks: {unknown} are not task kinds; use {TASK_KINDS}")
         if self.max_retries < 0:
             raise ValueError(f"PipelineConfig.max_retries must be >= 0, got {self.max_retries}")
         for stage, _ in self.stage_backends:
@@ -93,6 +102,8 @@ PRESETS: dict[str, PipelineConfig] = {
     ),
     "affordance_refinement": dataclasses.replace(_BASE, name="affordance_refinement", affordance_refinement=True),
     "affordance_zoom": dataclasses.replace(_BASE, name="affordance_zoom", affordance_zoom=2.0),
+    "affordance_zoom_pick": dataclasses.replace(_BASE, name="affordance_zoom_pick", affordance_zoom=2.0,
+                                                affordance_zoom_tasks=("pick",)),
     "verify_pose": dataclasses.replace(_BASE, name="verify_pose", verify_pose=True),
     "self_consistency": dataclasses.replace(_BASE, name="self_consistency", self_consistency=5),
 }

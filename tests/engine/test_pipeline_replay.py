@@ -208,6 +208,26 @@ def test_an_unusable_zoom_answer_keeps_the_first_point(tmp_path):
     assert result.stage("affordance_zoom").status == "failed"
 
 
+def test_affordance_zoom_pick_zooms_pick_legs_only(tmp_path):
+    """The ``affordance_zoom_pick`` preset: a pick leg is grounded a second time, a place leg is not
+    (its first point stands, and no zoom call is made); an unknown task kind is refused."""
+    answers = [("view_selection", '{"ID": 1}'), ("affordance", '[{"point_2d": [500, 500]}]'),
+               ("affordance_zoom", '[{"point_2d": [750, 250]}]'), ("base_pose", json.dumps(POSE))]
+    preset = get_preset("affordance_zoom_pick")
+    (tmp_path / "pick").mkdir(), (tmp_path / "place").mkdir()
+    pick = Pipeline(_replay(tmp_path / "pick", answers), preset).run(make_episode(task_kind="pick"))
+    assert pick.ok and "affordance_zoom" in [st.name for st in pick.stages]
+    backend = _replay(tmp_path / "place", [a for a in answers if a[0] != "affordance_zoom"])
+    place = Pipeline(backend, preset).run(make_episode(task_kind="place"))
+    assert place.ok, place.failure
+    assert [st.name for st in place.stages] == ["view_selection", "affordance", "lifting", "base_pose"]
+    K = get_robot("stretch").intrinsics()
+    assert place.affordance_pixel == pytest.approx((K.width / 2, K.height / 2))
+    assert all(call.stage != "affordance_zoom" for call in backend.calls)
+    with pytest.raises(ValueError, match="affordance_zoom_tasks"):
+        PipelineConfig(affordance_zoom=2.0, affordance_zoom_tasks=("push",))
+
+
 @pytest.mark.parametrize("zoom", [0.5, float("nan")])
 def test_a_zoom_below_one_is_refused(zoom):
     with pytest.raises(ValueError, match="affordance_zoom"):
