@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 
@@ -24,17 +24,22 @@ class RunConfig:
     picture: bool = True
     pointer_readout: bool = False
     pointer_views: bool = False
+    stage_models: tuple[tuple[str, str], ...] = ()  # (stage, model): engine.stage_models
 
 
 def build_backends(cfg: RunConfig):
     from .backends import BackendConfig, create_backend
+    from .stage_models import backend_key, expand_stage_models, stage_model_names
 
-    backends = {"default": create_backend(cfg.backend, BackendConfig(model=cfg.model, answers=cfg.answers,
-                                                                     adapter=cfg.adapter, device=cfg.device,
-                                                                     pointer_readout=cfg.pointer_readout,
-                                                                     pointer_views=cfg.pointer_views))}
+    main = BackendConfig(model=cfg.model, answers=cfg.answers, adapter=cfg.adapter, device=cfg.device,
+                         pointer_readout=cfg.pointer_readout, pointer_views=cfg.pointer_views)
+    backends = {"default": create_backend(cfg.backend, main)}
     if cfg.thinking_model:
         backends["thinking"] = create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))
+    if cfg.stage_models and cfg.backend == "replay":
+        raise SystemExit("unilm-nav run: --stage-model needs --backend transformers or vllm (replay answers every stage)")
+    for model in stage_model_names(expand_stage_models(cfg.stage_models)):
+        backends[backend_key(model)] = create_backend(cfg.backend, replace(main, model=model, adapter=None, answers=None))
     return backends
 
 
@@ -45,7 +50,9 @@ def run(cfg: RunConfig):
     from .visualize import draw_result
 
     episode = load_episode(cfg.episode_dir)
-    preset = get_preset(cfg.preset)
+    from .stage_models import with_stage_models
+
+    preset = with_stage_models(get_preset(cfg.preset), cfg.stage_models)
     backends = build_backends(cfg)
     if "thinking" not in backends and any(key == "thinking" for _, key in preset.stage_backends):
         backends["thinking"] = backends["default"]  # no Thinking checkpoint given: same model for every stage
@@ -75,6 +82,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", default="runs/latest")
     parser.add_argument("--adapter", help="LoRA adapter directory")
     parser.add_argument("--thinking-model", help="checkpoint for stages assigned to 'thinking' (thinking_base_pose)")
+    from .stage_models import STAGE_MODEL_HELP, stage_model_argument
+
+    parser.add_argument("--stage-model", action="append", type=stage_model_argument, metavar="STAGE=MODEL",
+                        help=STAGE_MODEL_HELP)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-picture", action="store_true")
     parser.add_argument("--pointer-readout", action="store_true",
@@ -84,4 +95,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=lambda a: 0 if run(RunConfig(
         episode_dir=a.episode_dir, model=a.model, backend=a.backend, answers=a.answers, preset=a.preset, out=a.out,
         adapter=a.adapter, thinking_model=a.thinking_model, device=a.device, picture=not a.no_picture,
-        pointer_readout=a.pointer_readout, pointer_views=a.pointer_views)).ok else 3)
+        pointer_readout=a.pointer_readout, pointer_views=a.pointer_views,
+        stage_models=tuple(a.stage_model or ()))).ok else 3)

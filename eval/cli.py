@@ -25,7 +25,8 @@ def eval_config(args: argparse.Namespace):
     method = MethodConfig(baseline=args.baseline, model=args.model or "", backend=args.backend, adapter=args.adapter,
                           answers=args.answers, preset=args.preset, thinking_model=args.thinking_model,
                           device=args.device, dtype=args.dtype, max_batch_size=max(args.batch, 1),
-                          pointer_readout=args.pointer_readout, pointer_views=args.pointer_views)
+                          pointer_readout=args.pointer_readout, pointer_views=args.pointer_views,
+                          stage_models=tuple(args.stage_model or ()))
     settings = EpisodeSettings(image_scale=args.image_scale, point_format=args.format)
     return EvalConfig(method=method, out=args.out, split=args.split, episodes=args.episodes, workers=args.workers,
                       batch=args.batch, settings=settings, progress=not args.no_progress)
@@ -70,6 +71,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--pointer-views", action="store_true",
                         help="choose the view the pointer head attends most at the view ID, not the model's digit "
                              "(the same module)")
+    from unilm_nav.engine.stage_models import STAGE_MODEL_HELP, stage_model_argument
+
+    parser.add_argument("--stage-model", action="append", type=stage_model_argument, metavar="STAGE=MODEL",
+                        help=STAGE_MODEL_HELP)
     parser.add_argument("--split", default="smoke", choices=["smoke", "val", "test"])
     parser.add_argument("--episodes", type=int, help="only the first N episodes of the split")
     parser.add_argument("--workers", type=int, default=1, help="worker processes (each loads its own backend)")

@@ -9,6 +9,7 @@ the robot's camera rendered at the goal pose in the leg's scene (``observe``).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +21,9 @@ from .goal import Goal, goal_from_pipeline
 class MethodConfig:
     """``baseline`` (oracle | heuristic | no_last_mile | random) or a pipeline run: ``model`` on
     ``backend`` (transformers | vllm | replay with ``answers``), optional LoRA ``adapter``, the
-    pipeline ``preset`` (an ablation) and, for ``thinking_base_pose``, a ``thinking_model``."""
+    pipeline ``preset`` (an ablation), for ``thinking_base_pose`` a ``thinking_model``, and
+    ``stage_models``: ``(stage, model)`` pairs that run those stages on other checkpoints
+    (``engine.stage_models``; the same backend kind and readout options as ``model``)."""
 
     baseline: str | None = None
     model: str = ""
@@ -34,16 +37,24 @@ class MethodConfig:
     max_batch_size: int = 8
     pointer_readout: bool = False  # affordance points from the model's pointer head (engine.backends.pointer_readout)
     pointer_views: bool = False  # view-selection answers from the same head
+    stage_models: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if self.baseline is not None:
             get_baseline(self.baseline)  # raises with the valid names
+            if self.stage_models:
+                raise ValueError(f"MethodConfig: baseline {self.baseline!r} takes no stage models")
         elif not (self.model or self.answers):
             raise ValueError("MethodConfig needs a baseline, a model, or (replay backend) an answers file")
         else:
             from unilm_nav.engine.pipeline_config import get_preset
+            from unilm_nav.engine.stage_models import expand_stage_models
 
             get_preset(self.preset)
+            expand_stage_models(self.stage_models)  # unknown stage, a stage twice: StageModelError
+            if self.stage_models and self.backend == "replay":
+                raise ValueError("MethodConfig.stage_models: the replay backend answers every stage from its file; "
+                                 "stage models need --backend transformers or vllm")
 
     @property
     def name(self) -> str:
@@ -53,7 +64,8 @@ class MethodConfig:
         model = Path(self.model.rstrip("/")).name if self.model else self.backend
         adapter = f"+{Path(self.adapter.rstrip('/')).name}" if self.adapter else ""
         readout = ("+pointer" if self.pointer_readout else "") + ("+views" if self.pointer_views else "")
-        return f"{self.preset}/{model}{adapter}{readout}"
+        stages = "".join(f"+{stage}={Path(name.rstrip('/')).name}" for stage, name in self.stage_models)
+        return f"{self.preset}/{model}{adapter}{readout}{stages}"
 
 
 def observe(leg, pose_world, settings):
@@ -78,13 +90,17 @@ class PipelineMethod(Method):
         from unilm_nav.engine.backends import BackendConfig, create_backend
         from unilm_nav.engine.pipeline import Pipeline
         from unilm_nav.engine.pipeline_config import get_preset
+        from unilm_nav.engine.stage_models import backend_key, expand_stage_models, stage_model_names, with_stage_models
 
         self.name, self.settings = cfg.name, settings
-        preset = get_preset(cfg.preset)
+        preset = with_stage_models(get_preset(cfg.preset), cfg.stage_models)
         backend_cfg = BackendConfig(model=cfg.model, adapter=cfg.adapter, answers=cfg.answers, device=cfg.device,
                                     dtype=cfg.dtype, max_batch_size=cfg.max_batch_size,
                                     pointer_readout=cfg.pointer_readout, pointer_views=cfg.pointer_views)
         self.backends = {"default": create_backend(cfg.backend, backend_cfg)}
+        for model in stage_model_names(expand_stage_models(cfg.stage_models)):  # one backend per distinct model
+            self.backends[backend_key(model)] = create_backend(
+                cfg.backend, dataclasses.replace(backend_cfg, model=model, adapter=None, answers=None))
         if any(key == "thinking" for _, key in preset.stage_backends):
             self.backends["thinking"] = (create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))
                                          if cfg.thinking_model else self.backends["default"])
