@@ -35,6 +35,7 @@ class DemoConfig:
 
     ``baseline`` (oracle | heuristic | no_last_mile | random) replaces the model; ``image_scale``
     renders the robot camera smaller (as ``unilm-nav eval --image-scale``), for quick checks.
+    ``stage_models``: ``(stage, model)`` pairs run on other checkpoints (``engine.stage_models``).
     ``pointer_readout``: ``None`` (the default) reads the affordance point from the checkpoint's
     pointer head when it has one (the embedded models do: the tuned one's head finds the target in
     12.9 % of the test split's affordance legs, its digits in 0.9 %; README) and from the answer's digits otherwise (every real
@@ -50,6 +51,7 @@ class DemoConfig:
     image_scale: float = 1.0
     device: str = "auto"
     pointer_readout: bool | None = None
+    stage_models: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         from .splits import get_split
@@ -77,9 +79,11 @@ class DemoConfig:
         from .methods import MethodConfig
 
         if self.baseline is not None:
+            if self.stage_models:
+                raise DemoError("--stage-model needs a model, not --baseline")
             return MethodConfig(baseline=self.baseline)
         return MethodConfig(model=self.model, adapter=self.adapter, preset=self.preset, device=self.device,
-                            pointer_readout=self.reads_pointer_head())
+                            pointer_readout=self.reads_pointer_head(), stage_models=self.stage_models)
 
     def reads_pointer_head(self) -> bool:
         """Whether the run reads the pointer head (``pointer_readout``, ``None`` resolved)."""
@@ -157,7 +161,8 @@ def _record(cfg: DemoConfig, method_cfg, model_path, episode, goals, outcome, se
                  "instruction": last.episode.task.instruction},
         "model": {"method": method_cfg.name, "baseline": method_cfg.baseline,
                   "model": None if method_cfg.baseline else method_cfg.model, "path": model_path,
-                  "preset": None if method_cfg.baseline else method_cfg.preset, "adapter": method_cfg.adapter},
+                  "preset": None if method_cfg.baseline else method_cfg.preset, "adapter": method_cfg.adapter,
+                  "stage_models": dict(method_cfg.stage_models)},
         "success": bool(outcome.success), "failed_stage": None if outcome.success else outcome.failure_stage,
         "failure_reason": None if outcome.success else (outcome.failure_reason or "failed"),
         "ovmm": {"find_obj": outcome.find_obj, "pick": outcome.pick, "find_rec": outcome.find_rec,
@@ -280,6 +285,7 @@ def _demo(args: argparse.Namespace) -> int:
     from unilm_nav.checkpoints.resolve import CheckpointError
     from unilm_nav.engine.adapters import AdapterError
     from unilm_nav.engine.backends.base import BackendError
+    from unilm_nav.engine.stage_models import StageModelError
 
     from .episodes import EpisodeUnavailable
 
@@ -291,9 +297,11 @@ def _demo(args: argparse.Namespace) -> int:
     try:  # the errors a user can cause (a name, an index, a missing checkpoint); anything else is a bug
         cfg = DemoConfig(model=args.model or DEFAULT_MODEL, baseline=args.baseline, preset=args.preset,
                          adapter=args.adapter, split=args.split, episode=args.episode, out=args.out,
-                         image_scale=args.image_scale, device=args.device, pointer_readout=args.pointer_readout)
+                         image_scale=args.image_scale, device=args.device, pointer_readout=args.pointer_readout,
+                         stage_models=tuple(args.stage_model or ()))
         result = run(cfg)
-    except (DemoError, KeyError, CheckpointError, AdapterError, BackendError, EpisodeUnavailable) as error:
+    except (DemoError, KeyError, CheckpointError, AdapterError, BackendError, EpisodeUnavailable,
+            StageModelError) as error:
         raise SystemExit(f"unilm-nav demo: {error.args[0] if error.args else error}") from None
     print(result.summary)
     return 0
@@ -308,6 +316,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--baseline", help="oracle | heuristic | no_last_mile | random, instead of a model")
     parser.add_argument("--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection")
     parser.add_argument("--adapter", help="LoRA adapter directory")
+    from unilm_nav.engine.stage_models import STAGE_MODEL_HELP, stage_model_argument
+
+    parser.add_argument("--stage-model", action="append", type=stage_model_argument, metavar="STAGE=MODEL",
+                        help=STAGE_MODEL_HELP)
     parser.add_argument("--split", default="smoke", help="benchmark split: smoke | val | test")
     parser.add_argument("--episode", type=int, default=0, help="episode index in the split")
     parser.add_argument("--out", default="runs/demo")

@@ -162,3 +162,8 @@ def test_demo_names_a_checkpoint_whose_metadata_is_not_json(tmp_path, tiny_qwen3
     (broken / "unilm_nav.json").write_text("{not json")
     with pytest.raises(DemoError, match="unilm_nav.json is not valid JSON"):
         DemoConfig(model=str(broken))
+
+
+def test_stage_models_need_a_model_and_name_the_flag():
+    with pytest.raises(DemoError, match="--stage-model"):
+        DemoConfig(baseline="oracle", stage_models=(("affordance", DEFAULT_MODEL),))
