@@ -35,7 +35,10 @@ class DemoConfig:
 
     ``baseline`` (oracle | heuristic | no_last_mile | random) replaces the model; ``image_scale``
     renders the robot camera smaller (as ``unilm-nav eval --image-scale``), for quick checks.
-    ``stage_models``: ``(stage, model)`` pairs run on other checkpoints (``engine.stage_models``).
+    ``preset`` and ``stage_models`` (``(stage, model)`` pairs run on other checkpoints,
+    ``engine.stage_models``): ``None`` takes what the checkpoint recommends
+    (``checkpoints.recommended``: the embedded default's measured best), else ``"default"`` and
+    none; ``use_recommended=False`` ignores the recommendation.
     ``pointer_readout``: ``None`` (the default) reads the affordance point from the checkpoint's
     pointer head when it has one (the embedded models do: the tuned one's head finds the target in
     12.9 % of the test split's affordance legs, its digits in 0.9 %; README) and from the answer's digits otherwise (every real
@@ -43,7 +46,7 @@ class DemoConfig:
 
     model: str = DEFAULT_MODEL
     baseline: str | None = None
-    preset: str = "default"
+    preset: str | None = None
     adapter: str | None = None
     split: str = "smoke"
     episode: int = 0
@@ -51,7 +54,8 @@ class DemoConfig:
     image_scale: float = 1.0
     device: str = "auto"
     pointer_readout: bool | None = None
-    stage_models: tuple[tuple[str, str], ...] = ()
+    stage_models: tuple[tuple[str, str], ...] | None = None
+    use_recommended: bool = True
 
     def __post_init__(self) -> None:
         from .splits import get_split
@@ -82,8 +86,21 @@ class DemoConfig:
             if self.stage_models:
                 raise DemoError("--stage-model needs a model, not --baseline")
             return MethodConfig(baseline=self.baseline)
-        return MethodConfig(model=self.model, adapter=self.adapter, preset=self.preset, device=self.device,
-                            pointer_readout=self.reads_pointer_head(), stage_models=self.stage_models)
+        recommended = self.recommendation()
+        stage_models = recommended.stage_models if self.stage_models is None else self.stage_models
+        return MethodConfig(model=self.model, adapter=self.adapter, preset=self.preset or recommended.preset or "default",
+                            device=self.device, pointer_readout=self.reads_pointer_head(), stage_models=stage_models)
+
+    def recommendation(self):
+        """The checkpoint's ``RecommendedSettings`` (empty for a baseline, with ``use_recommended``
+        off, or when ``model`` is not a local folder)."""
+        from unilm_nav.checkpoints.recommended import RecommendedSettings, recommended_settings
+        from unilm_nav.checkpoints.resolve import locate
+
+        if self.baseline is not None or not self.use_recommended:
+            return RecommendedSettings()
+        path, _entry = locate(self.model)
+        return recommended_settings(path) if path.is_dir() else RecommendedSettings()
 
     def reads_pointer_head(self) -> bool:
         """Whether the run reads the pointer head (``pointer_readout``, ``None`` resolved)."""
@@ -162,7 +179,7 @@ def _record(cfg: DemoConfig, method_cfg, model_path, episode, goals, outcome, se
         "model": {"method": method_cfg.name, "baseline": method_cfg.baseline,
                   "model": None if method_cfg.baseline else method_cfg.model, "path": model_path,
                   "preset": None if method_cfg.baseline else method_cfg.preset, "adapter": method_cfg.adapter,
-                  "stage_models": dict(method_cfg.stage_models)},
+                  "stage_models": dict(method_cfg.stage_models), "recommended_by": _recommended_by(cfg, method_cfg)},
         "success": bool(outcome.success), "failed_stage": None if outcome.success else outcome.failure_stage,
         "failure_reason": None if outcome.success else (outcome.failure_reason or "failed"),
         "ovmm": {"find_obj": outcome.find_obj, "pick": outcome.pick, "find_rec": outcome.find_rec,
@@ -170,6 +187,14 @@ def _record(cfg: DemoConfig, method_cfg, model_path, episode, goals, outcome, se
         "legs": _leg_records(episode, goals, outcome), "seconds": seconds,
         "config": {**dataclasses.asdict(cfg), **({"model": None} if cfg.baseline else {})},
     }
+
+
+def _recommended_by(cfg: DemoConfig, method_cfg) -> str | None:
+    """The checkpoint file whose recommendation this run took (a preset or stage models), if any."""
+    recommended = cfg.recommendation()
+    took = ((cfg.preset is None and recommended.preset is not None)
+            or (cfg.stage_models is None and bool(recommended.stage_models)))
+    return recommended.source if took and method_cfg.baseline is None else None
 
 
 def _point(pixel) -> str:
@@ -296,9 +321,10 @@ def _demo(args: argparse.Namespace) -> int:
     os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")
     try:  # the errors a user can cause (a name, an index, a missing checkpoint); anything else is a bug
         cfg = DemoConfig(model=args.model or DEFAULT_MODEL, baseline=args.baseline, preset=args.preset,
+                         use_recommended=args.recommended,
                          adapter=args.adapter, split=args.split, episode=args.episode, out=args.out,
                          image_scale=args.image_scale, device=args.device, pointer_readout=args.pointer_readout,
-                         stage_models=tuple(args.stage_model or ()))
+                         stage_models=None if args.stage_model is None else tuple(args.stage_model))
         result = run(cfg)
     except (DemoError, KeyError, CheckpointError, AdapterError, BackendError, EpisodeUnavailable,
             StageModelError) as error:
@@ -314,7 +340,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--model", help=f"registry name, Hugging Face id (local cache) or directory "
                                         f"(default: the embedded {DEFAULT_MODEL})")
     parser.add_argument("--baseline", help="oracle | heuristic | no_last_mile | random, instead of a model")
-    parser.add_argument("--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection")
+    parser.add_argument("--preset", help="pipeline preset (an ablation), e.g. no_view_selection; default: the "
+                                         "checkpoint's recommended one (the embedded model's), else default")
+    parser.add_argument("--recommended", action=argparse.BooleanOptionalAction, default=True,
+                        help="take the preset and stage models the checkpoint recommends (unilm_nav.json) where "
+                             "--preset / --stage-model are not given; --no-recommended: the plain method")
     parser.add_argument("--adapter", help="LoRA adapter directory")
     from unilm_nav.engine.stage_models import STAGE_MODEL_HELP, stage_model_argument
 
