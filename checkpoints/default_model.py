@@ -179,10 +179,20 @@ class RecipeConfig:
     # arm-scene collision in the base-pose labels (data_gen LabelConfig.arm_clearance); the earlier
     # model's data predated that check and was made with it off (--no-arm-check)
     arm_check: bool = True
+    # the pipeline preset the installed default recommends to ``unilm-nav demo``
+    # (checkpoints.recommended; None: none): the 2x second look on pick legs only was its best
+    # measured preset (README: all-task SR 6.9 -> 7.9 %, Pick 4.0 -> 8.0, Place kept)
+    demo_preset: str | None = "affordance_zoom_pick"
     workers: int = 2
     seed: int = 0
     image_scale: float = 0.5
     install: bool = False
+
+    def recommended(self) -> dict | None:
+        """The ``recommended`` block the installed default model carries, or ``None``."""
+        if self.demo_preset is None:
+            return None
+        return {"preset": self.demo_preset, "why": "its best measured preset on the benchmark's test split (README)"}
 
 
 def _generate(out: Path, robot: str, scenes: int, seed: int, cfg: RecipeConfig) -> None:
@@ -287,6 +297,10 @@ def run(cfg: RecipeConfig) -> dict:
 
     if cfg.tune_preset not in TUNE_PRESETS:  # refused before hours of earlier steps, not after them
         raise ValueError(f"RecipeConfig.tune_preset must be one of {TUNE_PRESETS}, got {cfg.tune_preset!r}")
+    if cfg.demo_preset is not None:
+        from unilm_nav.engine.pipeline_config import get_preset
+
+        get_preset(cfg.demo_preset)  # an unknown name: KeyError with the valid ones, before any step
     if cfg.tune_base_pose_label not in POSE_LABELS:
         raise ValueError(f"RecipeConfig.tune_base_pose_label must be one of {POSE_LABELS}, got {cfg.tune_base_pose_label!r}")
     if cfg.synthetic_pose_rule not in POSE_RULES:
@@ -362,7 +376,7 @@ def run(cfg: RecipeConfig) -> dict:
     atomic_write_json(work / "recipe.json", report)
     if cfg.install:
         install(base, EMBEDDED_ROOT / BASE_NAME, BASE_NAME)
-        install(merged, EMBEDDED_ROOT / DEFAULT_NAME, DEFAULT_NAME)
+        install(merged, EMBEDDED_ROOT / DEFAULT_NAME, DEFAULT_NAME, cfg.recommended())
     return report
 
 
@@ -387,9 +401,10 @@ INSTALLED_FILES = ("config.json", "generation_config.json", "model.safetensors",
                    "tune_config.json", "data_manifest.json")
 
 
-def install(model_dir: Path, target: Path, registry_name: str) -> Path:
+def install(model_dir: Path, target: Path, registry_name: str, recommended: dict | None = None) -> Path:
     """Copy a trained checkpoint into the package (only the files serving needs), naming its registry
-    entry in ``unilm_nav.json``; the model card (``README.md``) in ``target`` is kept."""
+    entry in ``unilm_nav.json`` and, if given, the ``recommended`` demo settings
+    (``checkpoints.recommended``); the model card (``README.md``) in ``target`` is kept."""
     target.mkdir(parents=True, exist_ok=True)
     for name in INSTALLED_FILES:
         if (model_dir / name).exists():
@@ -399,5 +414,8 @@ def install(model_dir: Path, target: Path, registry_name: str) -> Path:
     metadata["registry_name"] = registry_name
     metadata["recipe"] = "unilm-nav checkpoints build-default (checkpoints/default_model.py)"
     metadata.pop("tuned_from", None)  # absolute paths of the build machine; the card says what it came from
+    metadata.pop("recommended", None)
+    if recommended:
+        metadata["recommended"] = recommended
     metadata_path.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
     return target

@@ -95,12 +95,15 @@ class DemoConfig:
         """The checkpoint's ``RecommendedSettings`` (empty for a baseline, with ``use_recommended``
         off, or when ``model`` is not a local folder)."""
         from unilm_nav.checkpoints.recommended import RecommendedSettings, recommended_settings
-        from unilm_nav.checkpoints.resolve import locate
+        from unilm_nav.checkpoints.resolve import CheckpointError, locate
 
         if self.baseline is not None or not self.use_recommended:
             return RecommendedSettings()
         path, _entry = locate(self.model)
-        return recommended_settings(path) if path.is_dir() else RecommendedSettings()
+        try:
+            return recommended_settings(path) if path.is_dir() else RecommendedSettings()
+        except CheckpointError as error:  # its unilm_nav.json: named, as the pointer-head check names it
+            raise DemoError(str(error)) from None
 
     def reads_pointer_head(self) -> bool:
         """Whether the run reads the pointer head (``pointer_readout``, ``None`` resolved)."""

@@ -265,3 +265,18 @@ def test_recipe_drill_and_format_step_on_the_top_layer_with_last_mile_records_mi
         changed = {k for k in before if not (before[k] == after[k]).all()}
         assert changed and all(f"language_model.layers.{top}." in k or k.endswith("language_model.norm.weight")
                                for k in changed), sorted(changed)
+
+
+def test_install_writes_the_recommended_demo_settings_and_a_reinstall_without_drops_them(tmp_path, tiny_qwen3_vl):
+    from unilm_nav.checkpoints.default_model import RecipeConfig, install, run
+    from unilm_nav.checkpoints.recommended import recommended_settings
+
+    target = tmp_path / "installed"
+    install(Path(tiny_qwen3_vl), target, "mine", RecipeConfig().recommended())
+    assert recommended_settings(target).preset == RecipeConfig().demo_preset == "affordance_zoom_pick"
+    assert json.loads((target / "unilm_nav.json").read_text())["registry_name"] == "mine"
+    install(Path(tiny_qwen3_vl), target, "mine", RecipeConfig(demo_preset=None).recommended())
+    assert recommended_settings(target).preset is None
+    with pytest.raises(KeyError, match="affordance_zoom_pick"):  # refused before any step: nothing written
+        run(RecipeConfig(work=str(tmp_path / "work"), demo_preset="affordance_zoom_pik"))
+    assert not (tmp_path / "work").exists()
