@@ -1,5 +1,6 @@
-"""``unilm-nav eval`` and ``unilm-nav eval compare``: argument parsing only; the handlers build an
-``EvalConfig`` and call ``runner.run``, or call ``report.compare_runs``. Cheap to import."""
+"""``unilm-nav eval``, ``unilm-nav eval compare`` and ``unilm-nav eval legs``: argument parsing only;
+the handlers build an ``EvalConfig`` and call ``runner.run``, or call ``report.compare_runs`` or
+``legs.legs_table``. Cheap to import."""
 
 from __future__ import annotations
 
@@ -56,6 +57,16 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _legs(args: argparse.Namespace) -> int:
+    from .legs import LegsError, legs_table
+
+    try:
+        print(legs_table(args.run_dirs), end="")
+    except LegsError as error:
+        raise SystemExit(f"unilm-nav eval legs: {error}") from None
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("eval", help="run the MuJoCo last-mile benchmark (or compare runs)")
     parser.add_argument("--baseline", help="oracle | heuristic | no_last_mile | random")
@@ -93,3 +104,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     compare.add_argument("--names-from-folders", action="store_true",
                          help="name each row by its run folder instead of its method")
     compare.set_defaults(handler=_compare)
+    legs = commands.add_parser("legs", help="a run's legs counted by robot and leg kind, and its pick-and-place chains")
+    legs.add_argument("run_dirs", nargs="+", help="run folders (each with predictions.jsonl)")
+    legs.set_defaults(handler=_legs)
