@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -29,17 +29,14 @@ class RunConfig:
 
 def build_backends(cfg: RunConfig):
     from .backends import BackendConfig, create_backend
-    from .stage_models import backend_key, expand_stage_models, stage_model_names
+    from .stage_models import create_stage_backends
 
     main = BackendConfig(model=cfg.model, answers=cfg.answers, adapter=cfg.adapter, device=cfg.device,
                          pointer_readout=cfg.pointer_readout, pointer_views=cfg.pointer_views)
     backends = {"default": create_backend(cfg.backend, main)}
     if cfg.thinking_model:
         backends["thinking"] = create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))
-    if cfg.stage_models and cfg.backend == "replay":
-        raise SystemExit("unilm-nav run: --stage-model needs --backend transformers or vllm (replay answers every stage)")
-    for model in stage_model_names(expand_stage_models(cfg.stage_models)):
-        backends[backend_key(model)] = create_backend(cfg.backend, replace(main, model=model, adapter=None, answers=None))
+    backends.update(create_stage_backends(cfg.backend, main, cfg.stage_models))
     return backends
 
 

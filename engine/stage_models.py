@@ -89,5 +89,22 @@ def stage_model_names(pairs) -> tuple[str, ...]:
     return tuple(dict.fromkeys(model for _, model in pairs))
 
 
-__all__ = ["GROUNDING_FOLLOWERS", "STAGE_MODEL_HELP", "StageModelError", "stage_model_argument", "backend_key", "expand_stage_models", "parse_stage_model",
+def create_stage_backends(kind: str, main_config, pairs) -> dict:
+    """One backend per distinct model of ``pairs`` (expanded), keyed by ``backend_key``: backend
+    ``kind`` and ``main_config``'s options (device, readout) with that model and no adapter. The
+    replay backend answers every stage from its file, so it is refused."""
+    import dataclasses
+
+    from .backends import create_backend
+
+    names = stage_model_names(expand_stage_models(pairs))
+    if names and kind == "replay":
+        raise StageModelError("stage models need --backend transformers or vllm: replay answers every stage from its file")
+    return {backend_key(model): create_backend(kind, dataclasses.replace(main_config, model=model, adapter=None,
+                                                                        answers=None))
+            for model in names}
+
+
+__all__ = ["GROUNDING_FOLLOWERS", "STAGE_MODEL_HELP", "StageModelError", "stage_model_argument", "backend_key",
+           "create_stage_backends", "expand_stage_models", "parse_stage_model",
            "stage_model_names", "with_stage_models"]

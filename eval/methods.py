@@ -9,7 +9,6 @@ the robot's camera rendered at the goal pose in the leg's scene (``observe``).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,7 +89,7 @@ class PipelineMethod(Method):
         from unilm_nav.engine.backends import BackendConfig, create_backend
         from unilm_nav.engine.pipeline import Pipeline
         from unilm_nav.engine.pipeline_config import get_preset
-        from unilm_nav.engine.stage_models import backend_key, expand_stage_models, stage_model_names, with_stage_models
+        from unilm_nav.engine.stage_models import create_stage_backends, with_stage_models
 
         self.name, self.settings = cfg.name, settings
         preset = with_stage_models(get_preset(cfg.preset), cfg.stage_models)
@@ -98,9 +97,7 @@ class PipelineMethod(Method):
                                     dtype=cfg.dtype, max_batch_size=cfg.max_batch_size,
                                     pointer_readout=cfg.pointer_readout, pointer_views=cfg.pointer_views)
         self.backends = {"default": create_backend(cfg.backend, backend_cfg)}
-        for model in stage_model_names(expand_stage_models(cfg.stage_models)):  # one backend per distinct model
-            self.backends[backend_key(model)] = create_backend(
-                cfg.backend, dataclasses.replace(backend_cfg, model=model, adapter=None, answers=None))
+        self.backends.update(create_stage_backends(cfg.backend, backend_cfg, cfg.stage_models))
         if any(key == "thinking" for _, key in preset.stage_backends):
             self.backends["thinking"] = (create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))
                                          if cfg.thinking_model else self.backends["default"])

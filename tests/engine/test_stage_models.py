@@ -96,3 +96,12 @@ def test_the_benchmark_names_stage_models_and_refuses_them_where_they_cannot_run
         MethodConfig(baseline="oracle", stage_models=(("affordance", "m"),))
     with pytest.raises(StageModelError):
         MethodConfig(model="m", stage_models=(("affordance", "m"), ("affordance", "n")))
+
+
+def test_stage_backends_are_refused_on_replay_and_none_are_made_for_no_pairs():
+    from unilm_nav.engine.backends import BackendConfig
+    from unilm_nav.engine.stage_models import create_stage_backends
+
+    with pytest.raises(StageModelError, match="replay"):
+        create_stage_backends("replay", BackendConfig(answers="a.jsonl"), [("affordance", "m")])
+    assert create_stage_backends("replay", BackendConfig(answers="a.jsonl"), []) == {}
