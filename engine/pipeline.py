@@ -30,6 +30,7 @@ from .geometry import (
     world_to_base,
 )
 from .geometry.frames import base_pose_to_matrix
+from .geometry.point_snap import SnapConfig, snap_point
 from .overlay import draw_red_dot, draw_view_id
 from .pipeline_config import PipelineConfig
 from .pipeline_result import PipelineResult, StageRecord
@@ -98,6 +99,7 @@ class Pipeline:
                 raise KeyError(f"stage {stage!r} is assigned backend {key!r}, but only {sorted(self.backends)} were given")
         self.view_format = get_format("view-id")
         self.pose_format = get_format("base-pose")
+        self.snap_config = SnapConfig()  # the affordance_snap tolerances (geometry.point_snap)
 
     # -- plumbing ------------------------------------------------------------------------------
     def backend(self, stage: str) -> Backend:
@@ -186,6 +188,24 @@ class Pipeline:
                 backend=self.config.backend_key("affordance_zoom")))
             if point is not None:
                 s.pixel = (float(point[0]), float(point[1]))
+
+    def _snap_affordance(self, states: list[_State]) -> None:
+        """Move each point onto the object or free surface the depth view shows (``affordance_snap``);
+        the stage record keeps the point before and after, and why it moved or did not."""
+        for s in states:
+            tic = time.perf_counter()
+            view = s.selected
+            try:
+                snap = snap_point(s.episode.task.kind, *s.pixel, view.depth, view.intrinsics, view.T_world_cam,
+                                  self.snap_config)
+            except ValueError as error:  # a point outside the view: lifting reports it
+                s.result.stages.append(StageRecord("affordance_snap", status="skipped", error=str(error),
+                                                   latency_s=time.perf_counter() - tic))
+                continue
+            s.result.stages.append(StageRecord(
+                "affordance_snap", parsed={"from": list(s.pixel), **snap.to_dict()},
+                latency_s=time.perf_counter() - tic))
+            s.pixel = snap.pixel
 
     def _merged(self, states: list[_State]) -> None:
         fmt = self.point_format("merged")
@@ -356,6 +376,8 @@ class Pipeline:
             self._ground_affordance(alive())
         if cfg.affordance_zoom > 1.0:
             self._zoom_affordance([s for s in alive() if s.episode.task.kind in cfg.affordance_zoom_tasks])
+        if cfg.affordance_snap:
+            self._snap_affordance(alive())
         self._lift(alive())
         grids = self._grids(states, occupancy) if cfg.verify_pose else [None] * len(states)
         grid_of = {id(s): g for s, g in zip(states, grids)}

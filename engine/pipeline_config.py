@@ -38,6 +38,12 @@ class PipelineConfig:
       ``affordance_zoom_tasks`` names the task kinds that get it: on our tiny models the second look
       helped pick legs (a small object) and hurt place legs (a receptacle's top), so the
       ``affordance_zoom_pick`` preset zooms pick legs only.
+    - ``affordance_snap``: move the point onto what the selected view's depth says is there (after
+      the zoom, before lifting): the nearest small thing standing on the support for a pick, the
+      nearest free spot with clearance on the support for a place (``geometry.point_snap``). Why:
+      a point a few pixels beside a small object, or on a receptacle's rim, lifts to the table or
+      the floor behind it. No labels and no model call: it uses only the depth view, and never
+      moves a point to something farther than ``SnapConfig.radius_fraction`` of the image width.
     - ``verify_pose``: check the pose against an obstacle map and the arm's reach; re-ask once with
       the problems named.
     - ``self_consistency``: sample N answers per stage and take the majority (view) or medoid.
@@ -53,6 +59,7 @@ class PipelineConfig:
     affordance_refinement: bool = False
     affordance_zoom: float = 1.0
     affordance_zoom_tasks: tuple[str, ...] = ("pick", "place")
+    affordance_snap: bool = False
     verify_pose: bool = False
     self_consistency: int = 1
     self_consistency_temperature: float = 0.7
@@ -104,6 +111,10 @@ PRESETS: dict[str, PipelineConfig] = {
     "affordance_zoom": dataclasses.replace(_BASE, name="affordance_zoom", affordance_zoom=2.0),
     "affordance_zoom_pick": dataclasses.replace(_BASE, name="affordance_zoom_pick", affordance_zoom=2.0,
                                                 affordance_zoom_tasks=("pick",)),
+    "affordance_snap": dataclasses.replace(_BASE, name="affordance_snap", affordance_snap=True),
+    # Two switches: the pick-only zoom (the demo's earlier preset) and then the snap.
+    "affordance_zoom_pick_snap": dataclasses.replace(_BASE, name="affordance_zoom_pick_snap", affordance_zoom=2.0,
+                                                     affordance_zoom_tasks=("pick",), affordance_snap=True),
     "verify_pose": dataclasses.replace(_BASE, name="verify_pose", verify_pose=True),
     "self_consistency": dataclasses.replace(_BASE, name="self_consistency", self_consistency=5),
 }
