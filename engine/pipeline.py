@@ -27,6 +27,7 @@ from .geometry import (
     lift_pixel_to_world,
     local_pose_to_world,
     transform_point,
+    world_pose_to_local,
     world_to_base,
 )
 from .geometry.frames import base_pose_to_matrix
@@ -35,6 +36,7 @@ from .overlay import draw_red_dot, draw_view_id
 from .pipeline_config import PipelineConfig
 from .pipeline_result import PipelineResult, StageRecord
 from .pose_check import OccupancyGrid, grid_from_depth, pose_problems
+from .pose_repair import RepairConfig, repair_pose
 from .stage_asker import AnswerRecord, Question, ask
 from .types import Generation, Request
 from .zoom import zoomed_crop
@@ -100,6 +102,7 @@ class Pipeline:
         self.view_format = get_format("view-id")
         self.pose_format = get_format("base-pose")
         self.snap_config = SnapConfig()  # the affordance_snap tolerances (geometry.point_snap)
+        self.repair_config = RepairConfig()  # the pose_repair search (pose_repair)
 
     # -- plumbing ------------------------------------------------------------------------------
     def backend(self, stage: str) -> Backend:
@@ -328,6 +331,24 @@ class Pipeline:
                 rejected.append(s)
         return rejected
 
+    def _repair(self, states: list[_State], grids) -> None:
+        """Replace each pose the checks reject by the nearest one that passes (``pose_repair``); the
+        stage record keeps the model's pose and its problems."""
+        for s, grid in zip(states, grids):
+            tic = time.perf_counter()
+            before = s.result.world_pose
+            repair = repair_pose(s.robot, grid, before, s.target_world, self.repair_config,
+                                 start_xy=s.episode.observations[-1].base_pose[:2])
+            s.result.stages.append(StageRecord("pose_repair", parsed={"from": list(before), **repair.to_dict()},
+                                               latency_s=time.perf_counter() - tic))
+            s.result.pose_problems = [] if repair.repaired else list(repair.problems)
+            if not repair.repaired:
+                continue
+            s.result.world_pose = repair.pose_world
+            s.result.local_pose = world_pose_to_local(s.selected.T_world_base, *repair.pose_world)
+            goal_target = world_to_base(base_pose_to_matrix(*repair.pose_world), s.target_world)
+            s.result.arm_reach = s.robot.reach_of(goal_target)  # the model's reach was for its own pose
+
     def _refine(self, states: list[_State], reobserve: Reobserve | None) -> None:
         if reobserve is None:
             for s in states:
@@ -379,7 +400,7 @@ class Pipeline:
         if cfg.affordance_snap:
             self._snap_affordance(alive())
         self._lift(alive())
-        grids = self._grids(states, occupancy) if cfg.verify_pose else [None] * len(states)
+        grids = self._grids(states, occupancy) if cfg.verify_pose or cfg.pose_repair else [None] * len(states)
         grid_of = {id(s): g for s, g in zip(states, grids)}
         self._base_pose(alive(), grids, {})
         for s in alive():
@@ -392,6 +413,8 @@ class Pipeline:
                 for s in [s for s in rejected if s.alive]:
                     self._finish_pose(s)
                 self._verify([s for s in rejected if s.alive], [grid_of[id(s)] for s in rejected if s.alive])
+        if cfg.pose_repair and cfg.last_mile:
+            self._repair(alive(), [grid_of[id(s)] for s in alive()])
         if cfg.affordance_refinement:
             self._refine(alive(), reobserve)
         elapsed = time.perf_counter() - start

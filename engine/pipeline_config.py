@@ -44,6 +44,11 @@ class PipelineConfig:
       a point a few pixels beside a small object, or on a receptacle's rim, lifts to the table or
       the floor behind it. No labels and no model call: it uses only the depth view, and never
       moves a point to something farther than ``SnapConfig.radius_fraction`` of the image width.
+    - ``pose_repair``: when the pose fails the obstacle-map and reach checks (``pose_check``), stand
+      on the model's side of the target instead, where the arm reaches it, turning around the target
+      until the footprint is free (``pose_repair``). Why: a small model often picks the right side
+      but the wrong distance; re-asking it (``verify_pose``) does not fix that. Uses the depth
+      views and the robot's geometry only.
     - ``verify_pose``: check the pose against an obstacle map and the arm's reach; re-ask once with
       the problems named.
     - ``self_consistency``: sample N answers per stage and take the majority (view) or medoid.
@@ -60,6 +65,7 @@ class PipelineConfig:
     affordance_zoom: float = 1.0
     affordance_zoom_tasks: tuple[str, ...] = ("pick", "place")
     affordance_snap: bool = False
+    pose_repair: bool = False
     verify_pose: bool = False
     self_consistency: int = 1
     self_consistency_temperature: float = 0.7
@@ -115,6 +121,10 @@ PRESETS: dict[str, PipelineConfig] = {
     # Two switches: the pick-only zoom (the demo's earlier preset) and then the snap.
     "affordance_zoom_pick_snap": dataclasses.replace(_BASE, name="affordance_zoom_pick_snap", affordance_zoom=2.0,
                                                      affordance_zoom_tasks=("pick",), affordance_snap=True),
+    "pose_repair": dataclasses.replace(_BASE, name="pose_repair", pose_repair=True),
+    # The geometry around the model: the pick-only zoom, the snap and the pose repair together.
+    "zoom_snap_repair": dataclasses.replace(_BASE, name="zoom_snap_repair", affordance_zoom=2.0,
+                                            affordance_zoom_tasks=("pick",), affordance_snap=True, pose_repair=True),
     "verify_pose": dataclasses.replace(_BASE, name="verify_pose", verify_pose=True),
     "self_consistency": dataclasses.replace(_BASE, name="self_consistency", self_consistency=5),
 }

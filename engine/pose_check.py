@@ -64,10 +64,12 @@ def footprint_collides(grid: OccupancyGrid, pose: tuple[float, float, float], le
 
 
 def pose_problems(robot, grid: OccupancyGrid | None, pose_world: tuple[float, float, float],
-                  target_world: np.ndarray) -> list[str]:
-    """Plain-English problems with a pose (empty when it passes): collisions and reach."""
+                  target_world: np.ndarray, margin: float = 0.02) -> list[str]:
+    """Plain-English problems with a pose (empty when it passes): collisions (the footprint grown by
+    ``margin`` m) and reach."""
     problems = []
-    if grid is not None and footprint_collides(grid, pose_world, robot.footprint_length, robot.footprint_width):
+    if grid is not None and footprint_collides(grid, pose_world, robot.footprint_length, robot.footprint_width,
+                                               margin):
         problems.append("the robot's footprint there overlaps an obstacle seen in the depth images")
     target_base = world_to_base(base_pose_to_matrix(*pose_world), np.asarray(target_world, dtype=np.float64))
     reach = robot.reach_of(target_base)

@@ -1,0 +1,147 @@
+"""The pose repair (``engine.pose_repair``, preset ``pose_repair``): exact geometry on a known map, the
+benchmark's own feasibility check on real MuJoCo episodes, the pipeline, a fuzz."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings as hsettings, strategies as st
+
+from unilm_nav.engine.geometry import world_to_base
+from unilm_nav.engine.geometry.frames import base_pose_to_matrix
+from unilm_nav.engine.pose_check import OccupancyGrid, footprint_collides, grid_from_depth, pose_problems
+from unilm_nav.engine.pose_repair import RepairConfig, repair_pose
+from unilm_nav.engine.robots import get_robot
+
+EMPTY = OccupancyGrid(np.zeros((80, 80), dtype=bool), (-2.0, -2.0), 0.05)
+TARGET = np.array([1.0, 0.0, 0.75])
+
+
+def _reach(robot, pose, target):
+    return robot.reach_of(world_to_base(base_pose_to_matrix(*pose), target))
+
+
+def _bearing(pose, target):
+    return math.atan2(pose[1] - target[1], pose[0] - target[0])
+
+
+@pytest.mark.parametrize("robot_name", ["stretch", "b2z1"])
+def test_too_far_moves_in_along_the_models_bearing(robot_name):
+    robot = get_robot(robot_name)
+    far = (-0.9, 0.3, 0.0)  # ~1.9 m from the target: beyond either arm
+    assert any("beyond its maximum reach" in p for p in pose_problems(robot, EMPTY, far, TARGET))
+    result = repair_pose(robot, EMPTY, far, TARGET)
+    assert result.repaired and result.turn_deg == 0.0 and result.fraction == 0.75
+    assert _reach(robot, result.pose_world, TARGET) == pytest.approx(0.75 * robot.arm.max_reach, abs=1e-6)
+    assert pose_problems(robot, EMPTY, result.pose_world, TARGET) == []
+    # the arm's shoulder sits on the model's side of the target
+    shoulder = base_pose_to_matrix(*result.pose_world) @ np.r_[robot.arm.shoulder, 1.0]
+    assert math.cos(_bearing(shoulder, TARGET) - _bearing(far, TARGET)) > 0.99
+
+
+def test_a_pose_that_passes_is_kept():
+    robot = get_robot("stretch")
+    good = repair_pose(robot, EMPTY, (-0.9, 0.3, 0.0), TARGET).pose_world
+    again = repair_pose(robot, EMPTY, good, TARGET)
+    assert (again.repaired, again.pose_world, again.problems) == (False, good, ())
+
+
+def test_an_obstacle_on_the_models_side_turns_the_pose_around_the_target():
+    robot = get_robot("stretch")
+    first = repair_pose(robot, EMPTY, (-0.9, 0.0, 0.0), TARGET).pose_world
+    occupied = np.zeros((80, 80), dtype=bool)
+    row, col = EMPTY.cell_of(first[0], first[1])
+    occupied[row - 6: row + 7, col - 6: col + 7] = True  # a 65 cm block where the straight repair would stand
+    grid = OccupancyGrid(occupied, EMPTY.origin, EMPTY.resolution)
+    result = repair_pose(robot, grid, (-0.9, 0.0, 0.0), TARGET)
+    assert result.repaired and result.turn_deg != 0.0
+    assert not footprint_collides(grid, result.pose_world, robot.footprint_length, robot.footprint_width, 0.1)
+    assert _reach(robot, result.pose_world, TARGET) == pytest.approx(result.fraction * robot.arm.max_reach, abs=1e-6)
+
+
+def test_nowhere_to_stand_keeps_the_models_pose_and_its_problems():
+    robot = get_robot("stretch")
+    walled = OccupancyGrid(np.ones((80, 80), dtype=bool), EMPTY.origin, EMPTY.resolution)
+    result = repair_pose(robot, walled, (-0.9, 0.0, 0.0), TARGET)
+    assert not result.repaired and result.pose_world == (-0.9, 0.0, 0.0)
+    assert [p.split(" ")[1] for p in result.problems] == ["robot's", "target", "base"]  # footprint, reach, disc
+
+
+def test_bad_input_is_refused_by_name():
+    with pytest.raises(ValueError, match="RepairConfig.fractions"):
+        RepairConfig(fractions=(0.0,))
+    with pytest.raises(ValueError, match="finite pose and target"):
+        repair_pose(get_robot("stretch"), EMPTY, (float("nan"), 0.0, 0.0), TARGET)
+
+
+@hsettings(max_examples=40, deadline=None)
+@given(x=st.floats(-1.9, 1.9), y=st.floats(-1.9, 1.9), theta=st.floats(-3.2, 3.2),
+       robot_name=st.sampled_from(["stretch", "b2z1"]))
+def test_fuzz_the_result_passes_the_checks_or_is_the_models_pose(x, y, theta, robot_name):
+    robot = get_robot(robot_name)
+    result = repair_pose(robot, EMPTY, (x, y, theta), TARGET)
+    if result.repaired:
+        assert pose_problems(robot, EMPTY, result.pose_world, TARGET, 0.1) == []
+    else:
+        assert result.pose_world == (x, y, theta)
+    json.dumps(result.to_dict())
+
+
+def test_repaired_poses_pass_the_benchmarks_check(smoke_episodes, settings):
+    """On real episodes (every smoke leg, both robots): the label pose pushed 0.6 m back is out of
+    reach; the repair, from the depth views' map only, stands where the benchmark can drive to and
+    reach from. Measured: 9 of the 10 legs; the tenth stands within the planner's 0.30 m of
+    furniture no view showed (the map counts unseen cells as free)."""
+    from unilm_nav.eval.attribution import pose_check
+    from unilm_nav.eval.episodes import regenerate
+    from unilm_nav.eval.goal import Goal
+    from unilm_nav.eval.splits import get_split
+
+    episodes = list(smoke_episodes.values()) + [regenerate(spec, settings) for spec in get_split("smoke")
+                                                if spec.robot == "b2z1"]
+    outcomes = []
+    for leg in [leg for episode in episodes for leg in episode.legs]:
+        target = np.asarray(leg.labels.target_world)
+        away = np.asarray(leg.labels.base_pose.pose_world[:2]) - target[:2]
+        far_xy = target[:2] + away / np.linalg.norm(away) * (np.linalg.norm(away) + 0.6)
+        far = (float(far_xy[0]), float(far_xy[1]), 0.0)
+        assert pose_check(leg, Goal(target_world=tuple(target), pose_world=far))[0] is False
+        grid = grid_from_depth([(o.depth, o.intrinsics, o.T_world_cam) for o in leg.episode.observations])
+        result = repair_pose(leg.episode.robot_config, grid, far, target, start_xy=leg.start_pose[:2])
+        assert result.repaired, (leg.leg_id, result.problems)
+        outcomes.append(pose_check(leg, Goal(target_world=tuple(target), pose_world=result.pose_world)))
+    assert len(outcomes) == 10
+    assert sum(feasible for feasible, _ in outcomes) >= 9, outcomes
+    assert all("closer than" in problem for feasible, problem in outcomes if not feasible)
+
+
+def test_pipeline_preset_repairs_a_pose_out_of_reach(tmp_path):
+    """Through the real pipeline (recorded answers on the synthetic episode): ``pose_repair`` replaces
+    an out-of-reach pose and records the model's; the default preset keeps it."""
+    from unilm_nav.engine.backends import BackendConfig, create_backend
+    from unilm_nav.engine.pipeline import Pipeline
+    from unilm_nav.engine.pipeline_config import get_preset
+    from unilm_nav.engine.synthetic_episode import make_episode
+
+    rows = [{"_meta": {"grammar": "qwen3-vl"}}, {"stage": "view_selection", "text": '{"ID": 2}'},
+            {"stage": "affordance", "text": '[{"point_2d": [500, 700], "label": "cup"}]'},
+            {"stage": "base_pose", "text": json.dumps({"x": -1.5, "y": 0.0, "theta": 0.0, "arm_reach": 0.4, "arm_lift": 0.9})}]
+    answers = tmp_path / "answers.jsonl"
+    answers.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    results = {}
+    for preset in ("default", "pose_repair"):
+        backend = create_backend("replay", BackendConfig(answers=str(answers)))
+        results[preset] = Pipeline(backend, get_preset(preset)).run(make_episode("stretch", "pick"))
+        assert results[preset].ok, results[preset].failure
+    robot = get_robot("stretch")
+    target = np.asarray(results["default"].target_world)
+    assert _reach(robot, results["default"].world_pose, target) > robot.arm.max_reach
+    repaired = results["pose_repair"]
+    assert _reach(robot, repaired.world_pose, target) == pytest.approx(0.75 * robot.arm.max_reach, abs=1e-6)
+    assert repaired.arm_reach == pytest.approx(0.75 * robot.arm.max_reach, abs=1e-6)
+    record = next(r for r in repaired.stages if r.name == "pose_repair")
+    assert record.parsed["repaired"] and record.parsed["from"] == pytest.approx(list(results["default"].world_pose))
+    assert repaired.pose_problems == []
