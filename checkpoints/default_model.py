@@ -180,9 +180,9 @@ class RecipeConfig:
     # model's data predated that check and was made with it off (--no-arm-check)
     arm_check: bool = True
     # the pipeline preset the installed default recommends to ``unilm-nav demo``
-    # (checkpoints.recommended; None: none): the 2x second look on pick legs only was its best
-    # measured preset (README: all-task SR 6.9 -> 7.9 %, Pick 4.0 -> 8.0, Place kept)
-    demo_preset: str | None = "affordance_zoom_pick"
+    # (checkpoints.recommended; None: none): the 2x second look on pick legs, the depth snap and the
+    # pose repair was its best measured preset (README: all-task SR 7.9 -> 24.9 %, Overall 0 -> 9.1)
+    demo_preset: str | None = "zoom_snap_repair"
     workers: int = 2
     seed: int = 0
     image_scale: float = 0.5

@@ -273,7 +273,7 @@ def test_install_writes_the_recommended_demo_settings_and_a_reinstall_without_dr
 
     target = tmp_path / "installed"
     install(Path(tiny_qwen3_vl), target, "mine", RecipeConfig().recommended())
-    assert recommended_settings(target).preset == RecipeConfig().demo_preset == "affordance_zoom_pick"
+    assert recommended_settings(target).preset == RecipeConfig().demo_preset == "zoom_snap_repair"
     assert json.loads((target / "unilm_nav.json").read_text())["registry_name"] == "mine"
     install(Path(tiny_qwen3_vl), target, "mine", RecipeConfig(demo_preset=None).recommended())
     assert recommended_settings(target).preset is None

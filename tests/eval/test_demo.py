@@ -127,7 +127,7 @@ def test_demo_runs_the_embedded_default_model(tmp_path):
     assert result.record["model"]["model"] == DEFAULT_MODEL
     assert result.record["model"]["method"].endswith("+pointer")  # its head is read by default
     # its measured best preset, recommended in its unilm_nav.json, and the record says where it came from
-    assert result.record["model"]["preset"] == "affordance_zoom_pick"
+    assert result.record["model"]["preset"] == "zoom_snap_repair"
     assert result.record["model"]["recommended_by"] == str(EMBEDDED_ROOT / DEFAULT_MODEL / "unilm_nav.json")
     assert DemoConfig(use_recommended=False).method_config().preset == "default"
     assert str(result.record["model"]["path"]).startswith(str(EMBEDDED_ROOT))
