@@ -71,6 +71,12 @@ class SnapResult:
     reason: str
     support_height: float | None = None
 
+    def __post_init__(self) -> None:  # plain Python numbers, so the stage record is JSON
+        object.__setattr__(self, "pixel", (float(self.pixel[0]), float(self.pixel[1])))
+        object.__setattr__(self, "moved", bool(self.moved))
+        if self.support_height is not None:
+            object.__setattr__(self, "support_height", float(self.support_height))
+
     def to_dict(self) -> dict:
         return {"pixel": list(self.pixel), "moved": self.moved, "reason": self.reason,
                 "support_height": self.support_height}

@@ -71,6 +71,7 @@ def test_place_point_on_the_rim_moves_to_a_valid_spot(smoke_episodes):
         snap = snap_point("place", u, v, obs.depth, obs.intrinsics, obs.T_world_cam)
         assert snap.moved, (leg.leg_id, snap.reason)
         assert place_point_valid(leg, lift(leg, view, snap.pixel)), (leg.leg_id, snap.reason)
+        assert json.loads(json.dumps(snap.to_dict()))["moved"] is True  # the stage record is JSON
 
 
 def test_a_view_without_a_horizontal_surface_keeps_the_point():
@@ -146,3 +147,5 @@ def test_pipeline_preset_snaps_the_grounded_point(tmp_path, smoke_episodes):
     record = next(r for r in results["affordance_snap"].stages if r.name == "affordance_snap")
     assert record.parsed["moved"] and record.parsed["from"] == pytest.approx(list(raw))
     assert "affordance_snap" not in [r.name for r in results["default"].stages]
+    saved = json.loads(results["affordance_snap"].write_json(tmp_path / "result.json").read_text())
+    assert next(r for r in saved["stages"] if r["name"] == "affordance_snap")["parsed"] == json.loads(json.dumps(record.parsed))

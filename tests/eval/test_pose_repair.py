@@ -145,3 +145,5 @@ def test_pipeline_preset_repairs_a_pose_out_of_reach(tmp_path):
     record = next(r for r in repaired.stages if r.name == "pose_repair")
     assert record.parsed["repaired"] and record.parsed["from"] == pytest.approx(list(results["default"].world_pose))
     assert repaired.pose_problems == []
+    saved = json.loads(results["pose_repair"].write_json(tmp_path / "result.json").read_text())
+    assert next(r for r in saved["stages"] if r["name"] == "pose_repair")["parsed"] == json.loads(json.dumps(record.parsed))
