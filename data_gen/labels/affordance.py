@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from unilm_nav.engine.geometry.camera import CameraIntrinsics
+from unilm_nav.engine.geometry.point_snap import distance_inside  # noqa: F401  (re-exported: labels, baselines)
 
 from .errors import LabelError
 
@@ -60,16 +61,6 @@ class AffordanceLabel:
         import dataclasses
 
         return dataclasses.asdict(self)
-
-
-def distance_inside(mask: np.ndarray) -> np.ndarray:
-    """Per pixel of a bool mask: Euclidean distance (pixels) to the nearest pixel outside it, with
-    everything beyond the image border counting as outside; 0 outside the mask."""
-    import cv2
-
-    padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), dtype=np.uint8)
-    padded[1:-1, 1:-1] = mask
-    return cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
 
 
 def _bbox(mask: np.ndarray) -> tuple[int, int, int, int]:

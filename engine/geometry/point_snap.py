@@ -139,7 +139,10 @@ def support_height(heights: np.ndarray, horizontal: np.ndarray, near: np.ndarray
     return float(values[int(np.argmax(counts))] * cfg.height_bin)
 
 
-def _distance_inside(mask: np.ndarray) -> np.ndarray:
+def distance_inside(mask: np.ndarray) -> np.ndarray:
+    """Per pixel of a bool mask: Euclidean distance (pixels) to the nearest pixel outside it, with
+    everything beyond the image border counting as outside; 0 outside the mask. (The labels'
+    grasp and place pixels use it too: ``data_gen.labels.affordance``.)"""
     import cv2
 
     padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), dtype=np.uint8)
@@ -182,7 +185,7 @@ def snap_pick(points: np.ndarray, depth: np.ndarray, u: float, v: float, cfg: Sn
             best, best_distance = label, distance
     if best == 0 or best_distance > radius:
         return SnapResult((u, v), False, "no small thing on the support near the point", h)
-    inside = _distance_inside(labels == best)
+    inside = distance_inside(labels == best)
     row, col = np.unravel_index(int(np.argmax(inside)), inside.shape)
     return SnapResult((float(col) + 0.5, float(row) + 0.5), True,
                       f"moved {best_distance:.1f} px to a thing on the {h:.2f} m surface", h)
@@ -214,7 +217,7 @@ def snap_place(points: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsi
     # Clearance in metres: pixels to the region's edge times the pixel's footprint (z / f); an
     # oblique view foreshortens the surface, so this underestimates the clearance: conservative.
     metres_per_pixel = np.where(valid_depth_mask(depth), depth, np.inf) / max(intrinsics.fx, intrinsics.fy)
-    clearance = _distance_inside(region) * metres_per_pixel
+    clearance = distance_inside(region) * metres_per_pixel
     ok = region & (clearance >= cfg.place_margin_m)
     rows, cols = np.nonzero(ok if ok.any() else region & (clearance >= clearance[region].max()))
     distance = np.hypot(cols + 0.5 - u, rows + 0.5 - v)
