@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from unilm_nav.engine.geometry.occupancy import OccupancyGrid
+from unilm_nav.engine.geometry.occupancy import OccupancyGrid, clearance_map  # noqa: F401  (the planner's clearances)
 
 _SQRT2 = math.sqrt(2.0)
 
@@ -57,17 +57,6 @@ class Path:
         i = int(np.clip(np.searchsorted(cumulative, s, side="right") - 1, 0, len(lengths) - 1))
         t = 0.0 if lengths[i] == 0 else (s - cumulative[i]) / lengths[i]
         return pts[i] + t * seg[i], float(math.atan2(seg[i, 1], seg[i, 0]))
-
-
-def clearance_map(grid: OccupancyGrid) -> np.ndarray:
-    """H x W float32: metres from each cell centre to the nearest occupied cell's edge (0 on occupied
-    cells); the grid border counts as occupied, since nothing is known beyond it."""
-    import cv2
-
-    free = np.zeros((grid.shape[0] + 2, grid.shape[1] + 2), dtype=np.uint8)
-    free[1:-1, 1:-1] = ~grid.occupied
-    cells = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
-    return np.where(grid.occupied, 0.0, np.maximum(cells - 0.5, 0.0) * grid.resolution).astype(np.float32)
 
 
 def traversable(grid: OccupancyGrid, radius: float) -> np.ndarray:

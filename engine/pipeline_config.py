@@ -1,7 +1,9 @@
 """The pipeline's switches as one frozen config, with the paper's ablations as named presets.
 
 ``get_preset("no_view_selection")`` etc.; a typo lists the valid names with the nearest one. Each
-preset is the full method with one switch changed, so results compare one design choice at a time.
+paper ablation is the full method with one switch changed, so results compare one design choice at
+a time; a few of our presets combine switches that were measured best together
+(``affordance_zoom_pick``, ``affordance_zoom_pick_snap``, ``zoom_snap_repair``).
 """
 
 from __future__ import annotations

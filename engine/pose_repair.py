@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import wrap_angle
+from .geometry import heading_to_face, wrap_angle
+from .geometry.occupancy import clearance_map
 from .pose_check import OccupancyGrid, pose_problems
 
 
@@ -92,10 +93,7 @@ class _DiscMap:
         self.grid, self.radius = grid, radius
         if grid is None:
             return
-        free = np.ones((grid.shape[0] + 2, grid.shape[1] + 2), dtype=np.uint8)
-        free[1:-1, 1:-1] = ~grid.occupied
-        cells = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
-        self.fits = np.where(grid.occupied, 0.0, np.maximum(cells - 0.5, 0.0) * grid.resolution) >= radius
+        self.fits = clearance_map(grid, outside_occupied=False) >= radius
         _, self.component = cv2.connectedComponents(self.fits.astype(np.uint8), connectivity=8)
         start = self._cell(start_xy) if start_xy is not None else None
         self.start_component = self.component[start] if start is not None and self.fits[start] else None
@@ -132,9 +130,9 @@ def repair_pose(robot, grid: OccupancyGrid | None, pose_world: tuple[float, floa
     if not problems:
         return RepairResult(tuple(float(v) for v in pose_world), False, ())
     # The model's bearing: the direction the robot's manipulation axis points from its pose to the target.
-    if math.hypot(target[0] - pose_world[0], target[1] - pose_world[1]) > 1e-6:
-        heading = math.atan2(target[1] - pose_world[1], target[0] - pose_world[0]) - robot.arm.mount_angle
-    else:
+    try:
+        heading = heading_to_face(pose_world[:2], target[:2], robot.arm.mount_angle)
+    except ValueError:  # the pose stands on the target: no bearing, keep its yaw
         heading = float(pose_world[2])
     for fraction in cfg.fractions:
         for turn in _turns(cfg):

@@ -5,7 +5,8 @@
 - ``depth``: ``sample_depth`` (robust median) and ``DepthUnavailableError``.
 - ``lifting``: pixel + depth -> camera / base / world points; ``world_to_base``.
 - ``planar``: ``wrap_angle``, ``heading_to_face``, local <-> world base poses.
-- ``occupancy``: ``OccupancyGrid`` (the one floor grid type) and vectorised footprint checks.
+- ``occupancy``: ``OccupancyGrid`` (the one floor grid type), vectorised footprint checks and
+  ``clearance_map`` (metres to the nearest obstacle, for the planner's disc).
 - ``serial_arm``: a revolute chain as data, its URDF and numpy FK.
 - ``ik``: ``solve_position_ik`` (not re-exported here: it lazily imports Pinocchio and takes a
   ``RobotConfig``; import it from ``unilm_nav.engine.geometry.ik``).

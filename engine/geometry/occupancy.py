@@ -133,3 +133,16 @@ def footprints_collide(
     wy = poses[:, 1:2] + s * local[None, :, 0] + c * local[None, :, 1]
     hits = grid.occupied_at(np.stack([wx.ravel(), wy.ravel()], axis=1), outside=outside_occupied)
     return hits.reshape(len(poses), -1).any(axis=1)
+
+
+def clearance_map(grid: OccupancyGrid, outside_occupied: bool = True) -> np.ndarray:
+    """H x W float32: metres from each cell centre to the nearest occupied cell's edge (0 on occupied
+    cells). ``outside_occupied``: whether the space beyond the grid counts as occupied (a scene's
+    true map, where nothing is known beyond the room) or free (a map built from depth views, whose
+    edge is only where the views stopped)."""
+    import cv2
+
+    free = np.full((grid.shape[0] + 2, grid.shape[1] + 2), 0 if outside_occupied else 1, dtype=np.uint8)
+    free[1:-1, 1:-1] = ~grid.occupied
+    cells = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    return np.where(grid.occupied, 0.0, np.maximum(cells - 0.5, 0.0) * grid.resolution).astype(np.float32)

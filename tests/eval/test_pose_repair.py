@@ -70,6 +70,20 @@ def test_nowhere_to_stand_keeps_the_models_pose_and_its_problems():
     assert [p.split(" ")[1] for p in result.problems] == ["robot's", "target", "base"]  # footprint, reach, disc
 
 
+def test_clearance_beyond_a_depth_map_is_free_and_beyond_a_scene_map_is_not():
+    """The repair's disc check reads the space past a depth-built map as free (the views stopped
+    there); the planner's scene map counts it as occupied (the room ends there)."""
+    from unilm_nav.engine.geometry.occupancy import clearance_map
+
+    occupied = np.zeros((20, 20), dtype=bool)
+    occupied[10, 10] = True
+    grid = OccupancyGrid(occupied, (0.0, 0.0), 0.05)
+    scene, depth = clearance_map(grid), clearance_map(grid, outside_occupied=False)
+    assert scene[0, 0] == pytest.approx(0.025) and scene[10, 10] == depth[10, 10] == 0.0  # half a cell to the edge
+    assert depth[0, 0] == pytest.approx(0.05 * (math.hypot(10, 10) - 0.5), abs=1e-3)  # to the one obstacle
+    assert depth[10, 12] == scene[10, 12] == pytest.approx(0.075, abs=1e-6)
+
+
 def test_bad_input_is_refused_by_name():
     with pytest.raises(ValueError, match="RepairConfig.fractions"):
         RepairConfig(fractions=(0.0,))
