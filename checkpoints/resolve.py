@@ -23,6 +23,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from unilm_nav.errors import UserError
+
 from .registry import (
     DEFAULT_GRAMMAR_BY_ARCH,
     DEFAULT_PIXELS_BY_ARCH,
@@ -37,7 +39,7 @@ METADATA_FILE = "unilm_nav.json"
 SUPPORTED_ARCHES = ("qwen3_vl", "qwen3_vl_moe", "qwen2_5_vl")
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(UserError, RuntimeError):
     """A checkpoint is missing, incomplete or of an unsupported kind; the message says what to do."""
 
 

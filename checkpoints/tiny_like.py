@@ -18,13 +18,15 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+from unilm_nav.errors import UserError
+
 # Files that carry weights or executable code: never copied.
 _SKIPPED_SUFFIXES = (".safetensors", ".bin", ".pt", ".pth", ".gguf", ".py", ".pyc")
 _SKIPPED_NAMES = ("config.json", "model.safetensors.index.json", "pytorch_model.bin.index.json", "README.md")
 LIKE_ARCHES = ("qwen3_vl", "qwen2_5_vl")
 
 
-class TinyLikeError(ValueError):
+class TinyLikeError(UserError, ValueError):
     """The source directory cannot be shrunk; the message names the file and field."""
 
 

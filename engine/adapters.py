@@ -16,6 +16,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from unilm_nav.errors import UserError
+
 ADAPTER_CONFIG = "adapter_config.json"
 ADAPTER_WEIGHTS = "adapter_model.safetensors"
 PEFT_PREFIX = "base_model.model."
@@ -25,7 +27,7 @@ LANGUAGE_MARK = "language_model"
 VISION_MARK = "visual"
 
 
-class AdapterError(ValueError):
+class AdapterError(UserError, ValueError):
     """An adapter directory cannot be used with this model; ``where`` is the file or tensor key."""
 
     def __init__(self, path: str | Path, where: str, problem: str):

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+from unilm_nav.errors import UserError
 
 # Modules exposing ``register(subparsers)``; each adds its subcommands with a ``handler``.
 COMMAND_MODULES = (
@@ -24,7 +27,8 @@ COMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="unilm-nav", description="UniLM-Nav: last-mile navigation with a local MLLM")
+    parser = argparse.ArgumentParser(prog="unilm-nav", description="UniLM-Nav: last-mile navigation with a local MLLM",
+                                     epilog="--debug (anywhere) or UNILM_NAV_DEBUG=1: show the traceback of an input error")
     subparsers = parser.add_subparsers(dest="command", required=True)
     for name in COMMAND_MODULES:
         try:
@@ -37,33 +41,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-# Errors that mean "this input is wrong" and carry a message saying what to change: printed as one
-# line with exit status 2, never as a traceback. Looked up only in modules already imported, so
-# naming one here imports nothing.
-USER_ERRORS = (
-    ("unilm_nav.checkpoints.resolve", "CheckpointError"),
-    ("unilm_nav.checkpoints.tiny_like", "TinyLikeError"),
-    ("unilm_nav.engine.backends.base", "BackendError"),
-    ("unilm_nav.engine.episode", "EpisodeError"),
-)
-
-
-def _is_user_error(error: BaseException) -> bool:
-    for module_name, class_name in USER_ERRORS:
-        module = sys.modules.get(module_name)
-        if module is not None and isinstance(error, getattr(module, class_name)):
-            return True
-    return False
+def _debug_requested(argv: list[str]) -> bool:
+    """``--debug`` anywhere on the command line, or ``UNILM_NAV_DEBUG`` set to anything but 0/empty."""
+    return "--debug" in argv or os.environ.get("UNILM_NAV_DEBUG", "") not in ("", "0")
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run one command. A ``UserError`` (a wrong file, field, flag or checkpoint: ``unilm_nav.errors``)
+    is one line on stderr and exit status 2; ``--debug`` or ``UNILM_NAV_DEBUG=1`` re-raises it with its
+    traceback. Anything else is a bug and keeps its traceback."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = _debug_requested(argv)
+    args = build_parser().parse_args([a for a in argv if a != "--debug"])
     try:
         result = args.handler(args)
     except KeyboardInterrupt:
         return 130
-    except Exception as error:  # noqa: BLE001 - only the user errors above are caught; the rest re-raise
-        if not _is_user_error(error):
+    except UserError as error:
+        if debug:
             raise
         print(f"unilm-nav {args.command}: {error}", file=sys.stderr)
         return 2

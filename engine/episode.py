@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from unilm_nav.errors import UserError
+
 from .geometry.camera import CameraIntrinsics
 from .geometry.depth import valid_depth_mask
 from .geometry.frames import base_pose_to_matrix, invert_pose, rigid_transform_problem
@@ -39,7 +41,7 @@ _VIEW_FILE = re.compile(r"(rgb|depth)_(\d+)\.(png|npy)")
 _MAX_PLAUSIBLE_MEDIAN_DEPTH_M = 20.0
 
 
-class EpisodeError(ValueError):
+class EpisodeError(UserError, ValueError):
     """An episode (in memory or on disk) is malformed; ``path`` and ``field`` say where."""
 
     def __init__(self, path: str | Path, field: str, problem: str):

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from unilm_nav.errors import UserError
+
 from .geometry.camera import CameraIntrinsics
 from .geometry.frames import optical_rotation, pose_matrix
 from .geometry.serial_arm import RevoluteJoint, SerialArm, shoulder_position
@@ -29,7 +31,7 @@ def _num(value: float) -> str:
     return "0" if text in ("-0", "") else text
 
 
-class UnknownRobotError(ValueError):
+class UnknownRobotError(UserError, ValueError):
     """A robot name that is not in the registry."""
 
 

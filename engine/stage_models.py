@@ -15,13 +15,15 @@ from __future__ import annotations
 
 import dataclasses
 
+from unilm_nav.errors import UserError
+
 from .pipeline_config import STAGES, PipelineConfig
 
 # stages that ground the target again and follow the model given for ``affordance``
 GROUNDING_FOLLOWERS = {"affordance": ("affordance_zoom", "refinement")}
 
 
-class StageModelError(ValueError):
+class StageModelError(UserError, ValueError):
     """A ``STAGE=MODEL`` pair that names no stage, no model, or a stage twice."""
 
 

@@ -19,11 +19,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from unilm_nav.errors import UserError
+
 from .outcome import EpisodeOutcome
 from .statistics import McNemarResult, mcnemar_paired
 
 
-class CompareError(ValueError):
+class CompareError(UserError, ValueError):
     """A folder given to ``eval compare`` holds no finished run (its ``metrics.json`` or
     ``predictions.jsonl`` is missing or broken)."""
 

@@ -24,8 +24,10 @@ from pathlib import Path
 
 from unilm_nav.checkpoints.registry import DEFAULT_MODEL  # the embedded default model (registry name)
 
+from unilm_nav.errors import UserError
 
-class DemoError(ValueError):
+
+class DemoError(UserError, ValueError):
     """A demo option names something that does not exist (an episode index, a split)."""
 
 

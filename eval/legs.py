@@ -13,8 +13,10 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from unilm_nav.errors import UserError
 
-class LegsError(ValueError):
+
+class LegsError(UserError, ValueError):
     """A run folder without a readable ``predictions.jsonl``."""
 
 

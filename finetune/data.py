@@ -16,11 +16,13 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+from unilm_nav.errors import UserError
+
 DATA_GEN_MANIFESTS = "manifests"
 DATA_GEN_SUMMARY = "dataset.json"
 
 
-class DataError(ValueError):
+class DataError(UserError, ValueError):
     """A dataset directory is missing, empty for a split, or holds rows that are not records."""
 
 

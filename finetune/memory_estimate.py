@@ -35,11 +35,13 @@ import json
 import math
 from dataclasses import dataclass, field
 
+from unilm_nav.errors import UserError
+
 GB = 1e9
 _TRAINED_BYTES = 16  # fp32 weight + fp32 gradient + AdamW exp_avg + exp_avg_sq
 
 
-class MemoryBudgetError(RuntimeError):
+class MemoryBudgetError(UserError, RuntimeError):
     """The estimated peak exceeds the memory available; the message names the flags that would fit."""
 
 

@@ -22,13 +22,15 @@ from typing import Any
 
 from unilm_nav.engine.images import ARCH_PATCH_SIZE, resized_size
 
+from unilm_nav.errors import UserError
+
 IGNORE_INDEX = -100
 IM_END = "<|im_end|>"
 THINK_CLOSE_PREFIX = "</think>\n\n"
 SAMPLE_KEYS = ("input_ids", "attention_mask", "labels", "mm_token_type_ids", "pixel_values", "image_grid_thw")
 
 
-class SampleError(ValueError):
+class SampleError(UserError, ValueError):
     """A record cannot become a training sample (boundary mismatch, too long); names the record."""
 
 

@@ -18,13 +18,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from unilm_nav.errors import UserError
+
 from .checkpointing import TrainingProgress, install_trainable_only_hooks, latest_checkpoint, save_checkpoint
 from .config import TuneConfig, config_differences
 from .pointer import POINTER_KEYS, pointer_loss
 from .supervised_loss import language_model_loss
 
 
-class TuneError(RuntimeError):
+class TuneError(UserError, RuntimeError):
     """A run cannot start or continue (missing inputs, a resume that does not match)."""
 
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from unilm_nav.errors import UserError
 
-class LabelError(ValueError):
+
+class LabelError(UserError, ValueError):
     """A label cannot be satisfied. ``reason`` is a short key counted in shard manifests
     (e.g. ``"no_visible_view"``); ``detail`` says what was wrong in words."""
 

@@ -14,10 +14,12 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Sequence
 
+from unilm_nav.errors import UserError
+
 from ..types import Generation, ImageSize, Request
 
 
-class BackendError(RuntimeError):
+class BackendError(UserError, RuntimeError):
     """A backend could not serve a request (bad configuration, missing dependency, missing answer)."""
 
 

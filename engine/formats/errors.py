@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from unilm_nav.errors import UserError
+
 _PREVIEW_CHARS = 160
 
 
@@ -18,7 +20,7 @@ def _preview(raw: str) -> str:
     return repr(text)
 
 
-class AnswerRejected(ValueError):
+class AnswerRejected(UserError, ValueError):
     """Raised by helpers (conventions, extraction) with only a reason; formats wrap it."""
 
     def __init__(self, reason: str) -> None:
@@ -29,7 +31,7 @@ class AnswerRejected(ValueError):
         return (type(self), (self.reason,))
 
 
-class FormatParseError(ValueError):
+class FormatParseError(UserError, ValueError):
     """A model answer that the named format could not read.
 
     ``format_name`` is the registry key (``qwen3-vl``, ``view-id``, ...), ``reason`` says what was
@@ -54,7 +56,7 @@ class FormatParseError(ValueError):
         }
 
 
-class UnknownFormatError(ValueError):
+class UnknownFormatError(UserError, ValueError):
     """A format name that is not in the registry; the message lists the valid names."""
 
     def __init__(self, name: str, valid: tuple[str, ...], suggestion: str | None) -> None:

@@ -13,8 +13,10 @@ import math
 
 import numpy as np
 
+from unilm_nav.errors import UserError
 
-class DepthUnavailableError(ValueError):
+
+class DepthUnavailableError(UserError, ValueError):
     """No valid depth near a pixel, even in the widest window tried.
 
     ``u, v`` is the continuous pixel asked about; ``window`` the side (pixels) of the largest

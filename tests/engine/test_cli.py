@@ -69,3 +69,17 @@ def test_a_missing_checkpoint_or_episode_is_one_line_and_exit_2(tmp_path, capsys
     assert main(["run", str(tmp_path), "--backend", "replay", "--answers", str(tmp_path / "a.jsonl")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("unilm-nav run: ") and "episode.json" in err[0]
+
+
+def test_a_user_error_from_any_command_is_one_line_and_debug_shows_the_traceback(tmp_path):
+    # `run` on a folder that is no episode: the EpisodeError names the file, exit status 2, no traceback
+    missing = tmp_path / "not-an-episode"
+    missing.mkdir()
+    plain = _cli("run", str(missing), "--backend", "replay", "--answers", str(tmp_path / "a.jsonl"))
+    assert plain.returncode == 2, plain.stderr
+    assert "Traceback" not in plain.stderr
+    assert len(plain.stderr.strip().splitlines()) == 1
+    assert plain.stderr.startswith("unilm-nav run: ")
+    debug = _cli("run", str(missing), "--backend", "replay", "--answers", str(tmp_path / "a.jsonl"), "--debug")
+    assert debug.returncode == 1 and "Traceback" in debug.stderr
+    assert plain.stderr.strip().splitlines()[0].removeprefix("unilm-nav run: ") in debug.stderr
