@@ -21,10 +21,19 @@ from typing import Any
 
 import numpy as np
 
-from .episode import Episode, EpisodeError, Observation, Task
+from .episode import (
+    Episode,
+    EpisodeError,
+    Observation,
+    Task,
+    check_image_size,
+    check_pose,
+    intrinsics_from_doc,
+)
 from .geometry.camera import CameraIntrinsics
-from .geometry.frames import base_pose_to_matrix, invert_pose, rigid_transform_problem
+from .geometry.frames import base_pose_to_matrix, invert_pose
 from .goal_message import DEFAULT_WORLD_FRAME, Stamp
+from .input_limits import MAX_FOCAL_PX, MAX_VIEWS, numeric_array_problem, short_repr
 from .robots import UnknownRobotError, get_robot
 
 WHERE = "make_episode"
@@ -75,15 +84,15 @@ def _intrinsics(value: Any, width: int, height: int, where: str) -> CameraIntrin
     if isinstance(value, CameraIntrinsics):
         return value
     if isinstance(value, dict):
-        try:
-            return CameraIntrinsics(**{"width": width, "height": height, **value})
-        except (TypeError, ValueError) as exc:
-            raise EpisodeError(WHERE, where, f"{exc}; expected fx, fy, cx, cy in pixels (width, height optional)") from None
-    K = np.asarray(value, dtype=np.float64) if not isinstance(value, (str, bytes)) else None
-    if K is None or K.shape != (3, 3):
-        raise EpisodeError(WHERE, where, f"must be CameraIntrinsics, a 3x3 K or a dict of fx, fy, cx, cy; got {value!r}")
-    if not np.all(np.isfinite(K)):
-        raise EpisodeError(WHERE, where, f"K has NaN or inf: {K.tolist()}")
+        return intrinsics_from_doc({"width": width, "height": height, **value}, WHERE, where,
+                                   "fx, fy, cx, cy in pixels (width, height optional)")
+    if not isinstance(value, (list, tuple, np.ndarray)):
+        raise EpisodeError(WHERE, where, f"must be CameraIntrinsics, a 3x3 K or a dict of fx, fy, cx, cy; "
+                                         f"got {short_repr(value)}")
+    problem = numeric_array_problem(value, (3, 3), MAX_FOCAL_PX)
+    if problem:
+        raise EpisodeError(WHERE, where, f"K must be a 3x3 matrix of pixel numbers: {problem}")
+    K = np.asarray(value, dtype=np.float64)
     if not np.allclose(K[2], [0.0, 0.0, 1.0]) or abs(K[1, 0]) > 1e-9 or abs(K[0, 1]) > 1e-6 * abs(K[0, 0]):
         raise EpisodeError(WHERE, where, f"K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew); got {K.tolist()}")
     try:
@@ -105,6 +114,7 @@ def _check_principal_point(K: CameraIntrinsics, tolerance: float, where: str) ->
 def _depth_metres(depth: Any, where: str) -> np.ndarray:
     if not isinstance(depth, np.ndarray) or depth.ndim != 2:
         raise EpisodeError(WHERE, where, f"must be an H x W array, got shape {getattr(depth, 'shape', type(depth))}")
+    check_image_size(depth.shape, WHERE, where)
     if depth.dtype == np.uint16:
         valid = depth[depth > 0]
         if valid.size and float(np.median(valid)) < _MIN_PLAUSIBLE_MEDIAN_MM:
@@ -143,13 +153,12 @@ def _view(view: Any, robot, tolerances: Tolerances, where: str) -> Observation:
         raise EpisodeError(WHERE, f"{where}.rgb", f"must be H x W x 3, got shape {getattr(rgb, 'shape', type(rgb))}{extra}")
     if rgb.dtype != np.uint8:
         raise EpisodeError(WHERE, f"{where}.rgb", f"must be uint8 (0-255), got dtype {rgb.dtype}")
+    check_image_size(rgb.shape, WHERE, f"{where}.rgb")
     height, width = rgb.shape[:2]
     depth = _depth_metres(view.depth, f"{where}.depth")
     intrinsics = _intrinsics(view.intrinsics, width, height, f"{where}.intrinsics")
     _check_principal_point(intrinsics, tolerances.principal_point_offset, f"{where}.intrinsics")
-    problem = rigid_transform_problem(view.T_world_cam)
-    if problem:
-        raise EpisodeError(WHERE, f"{where}.T_world_cam", f"is not a rigid 4x4 transform: {problem}")
+    check_pose(view.T_world_cam, WHERE, f"{where}.T_world_cam")
     try:
         obs = Observation(rgb, depth, intrinsics, np.asarray(view.T_world_cam, dtype=np.float64), view.base_pose)
     except EpisodeError as exc:  # Observation names only its own field: put the view in front
@@ -194,6 +203,8 @@ def make_episode(task: Task, robot: str, views: Sequence[View], *, world_frame: 
     views = list(views) if isinstance(views, (list, tuple)) else views
     if not isinstance(views, list) or not views:
         raise EpisodeError(WHERE, "views", f"must be a non-empty list of View, oldest first; got {views!r:.80}")
+    if len(views) > MAX_VIEWS:
+        raise EpisodeError(WHERE, "views", f"{len(views)} views, over the limit of {MAX_VIEWS}")
     observations = tuple(_view(view, robot_config, tolerances, f"views[{k}]") for k, view in enumerate(views))
     extras: dict = {EXTRAS_WORLD_FRAME: world_frame}
     stamps = _stamps(views)

@@ -11,13 +11,17 @@ Folder layout (DESIGN "Episode"), views numbered ``k = 0 .. K-1`` oldest first::
 and the bad value, because a silently wrong episode (millimetres read as metres, a transposed
 pose) turns into a confidently wrong base pose much later. ``save_episode`` writes
 ``episode.json`` last, so a folder with it is complete.
+
+Nothing is read from outside the folder: a file that resolves elsewhere (a symlink out) is
+refused. The input limits of ``input_limits`` apply here and to the in-memory constructors alike:
+image size (checked from the PNG or .npy header, before any pixel is decoded), names and
+instruction (length, control characters, lone surrogates), number magnitudes, views per
+episode, and ``episode.json``'s size and nesting.
 """
 
 from __future__ import annotations
 
 import json
-import math
-import numbers
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +35,24 @@ from unilm_nav.errors import UserError
 from .geometry.camera import CameraIntrinsics
 from .geometry.depth import valid_depth_mask
 from .geometry.frames import base_pose_to_matrix, invert_pose, rigid_transform_problem
+from .input_limits import (
+    MAX_ABS_POSE_VALUE,
+    MAX_EPISODE_JSON_BYTES,
+    MAX_FOCAL_PX,
+    MAX_IMAGE_PIXELS,
+    MAX_IMAGE_SIDE_PX,
+    MAX_INSTRUCTION_CHARS,
+    MAX_NAME_CHARS,
+    MAX_VIEWS,
+    JsonLimitError,
+    image_size_problem,
+    number_problem,
+    numeric_array_problem,
+    png_header_problem,
+    read_bounded_json,
+    short_repr,
+    text_problem,
+)
 from .robots import UnknownRobotError, get_robot
 
 FORMAT_VERSION = 1
@@ -64,9 +86,13 @@ class Task:
         for name in ("object_name", "receptacle_name"):
             value = getattr(self, name)
             if not isinstance(value, str) or not value.strip():
-                raise EpisodeError("Task", name, f"must be a non-empty string, got {value!r}")
-        if not isinstance(self.instruction, str):
-            raise EpisodeError("Task", "instruction", f"must be a string, got {self.instruction!r}")
+                raise EpisodeError("Task", name, f"must be a non-empty string, got {short_repr(value)}")
+            problem = text_problem(value, MAX_NAME_CHARS)
+            if problem:
+                raise EpisodeError("Task", name, problem)
+        problem = text_problem(self.instruction, MAX_INSTRUCTION_CHARS, allow_newlines=True)
+        if problem:
+            raise EpisodeError("Task", "instruction", problem)
 
 
 def _check_rgb(rgb: Any, path: str | Path, name: str) -> None:
@@ -74,11 +100,20 @@ def _check_rgb(rgb: Any, path: str | Path, name: str) -> None:
         raise EpisodeError(path, name, f"must be H x W x 3 RGB, got shape {getattr(rgb, 'shape', type(rgb))}")
     if rgb.dtype != np.uint8:
         raise EpisodeError(path, name, f"must be uint8, got dtype {rgb.dtype}")
+    check_image_size(rgb.shape, path, name)
+
+
+def check_image_size(shape: tuple, path: str | Path, name: str) -> None:
+    """Refuse an image (``H x W`` or ``H x W x C`` ``shape``) over ``input_limits.MAX_IMAGE_SIDE_PX`` / ``MAX_IMAGE_PIXELS``."""
+    problem = image_size_problem(int(shape[1]), int(shape[0]))
+    if problem:
+        raise EpisodeError(path, name, problem)
 
 
 def _check_depth(depth: Any, path: str | Path, name: str) -> None:
     if not isinstance(depth, np.ndarray) or depth.ndim != 2:
         raise EpisodeError(path, name, f"must be H x W, got shape {getattr(depth, 'shape', type(depth))}")
+    check_image_size(depth.shape, path, name)
     if depth.dtype != np.float32:
         raise EpisodeError(path, name, f"must be float32 metres, got dtype {depth.dtype}")
     negative = np.isfinite(depth) & (depth < 0)
@@ -113,9 +148,42 @@ def _check_intrinsics(intrinsics: Any, rgb_shape: tuple, path: str | Path, name:
             f"width x height {intrinsics.width}x{intrinsics.height} does not match the image "
             f"{rgb_shape[1]}x{rgb_shape[0]}; give the intrinsics of the image as stored",
         )
+    for axis in ("fx", "fy"):
+        problem = number_problem(getattr(intrinsics, axis), MAX_FOCAL_PX, positive=True)
+        if problem:
+            raise EpisodeError(path, f"{name}.{axis}", f"{problem} px")
+    # A principal point more than one image size outside the image is no real camera's.
+    for axis, size in (("cx", intrinsics.width), ("cy", intrinsics.height)):
+        value = getattr(intrinsics, axis)
+        if not -size <= value <= 2 * size:
+            raise EpisodeError(
+                path, f"{name}.{axis}", f"{value:g} px is far outside the {intrinsics.width}x{intrinsics.height} image"
+            )
 
 
-def _check_pose(T: Any, path: str | Path, name: str) -> None:
+def intrinsics_from_doc(doc: Any, path: str | Path, name: str, expected: str) -> CameraIntrinsics:
+    """``CameraIntrinsics(**doc)`` from JSON or a user's dict, its numbers checked first (no ``OverflowError``).
+
+    ``expected`` says in the refusal which keys the caller wants.
+    """
+    if isinstance(doc, dict):
+        for key in ("fx", "fy", "cx", "cy", "width", "height"):
+            if key in doc:
+                limit = MAX_FOCAL_PX if key in ("fx", "fy", "cx", "cy") else MAX_IMAGE_SIDE_PX
+                problem = number_problem(doc[key], limit)
+                if problem:
+                    raise EpisodeError(path, f"{name}.{key}", problem)
+    try:
+        return CameraIntrinsics(**doc)
+    except (TypeError, ValueError) as exc:
+        raise EpisodeError(path, name, f"{exc}; expected {expected}, got {short_repr(doc, 200)}") from None
+
+
+def check_pose(T: Any, path: str | Path, name: str) -> None:
+    """Refuse ``T`` unless it is a rigid 4x4 transform of plain numbers within ``MAX_ABS_POSE_VALUE``."""
+    problem = numeric_array_problem(T, (4, 4), MAX_ABS_POSE_VALUE)
+    if problem:
+        raise EpisodeError(path, name, f"must be a 4x4 matrix of numbers (metres): {problem}")
     problem = rigid_transform_problem(T)
     if problem:
         raise EpisodeError(
@@ -124,15 +192,11 @@ def _check_pose(T: Any, path: str | Path, name: str) -> None:
 
 
 def _check_base_pose(pose: Any, path: str | Path, name: str) -> None:
-    values = list(pose) if isinstance(pose, (list, tuple, np.ndarray)) else None
-    if (
-        values is None
-        or len(values) != 3
-        or not all(
-            isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v) for v in values
+    problem = numeric_array_problem(pose, (3,), MAX_ABS_POSE_VALUE)
+    if problem:
+        raise EpisodeError(
+            path, name, f"must be 3 finite numbers [x m, y m, theta rad], got {short_repr(pose, 120)}: {problem}"
         )
-    ):
-        raise EpisodeError(path, name, f"must be 3 finite numbers [x m, y m, theta rad], got {pose!r}")
 
 
 @dataclass(frozen=True)
@@ -155,7 +219,7 @@ class Observation:
         _check_depth(self.depth, "Observation", "depth")
         _check_same_size(self.rgb.shape, self.depth.shape, "Observation", "depth")
         _check_intrinsics(self.intrinsics, self.rgb.shape, "Observation", "intrinsics")
-        _check_pose(self.T_world_cam, "Observation", "T_world_cam")
+        check_pose(self.T_world_cam, "Observation", "T_world_cam")
         _check_base_pose(self.base_pose, "Observation", "base_pose")
         object.__setattr__(self, "base_pose", tuple(float(v) for v in self.base_pose))
         object.__setattr__(self, "T_world_cam", np.asarray(self.T_world_cam, dtype=np.float64))
@@ -189,6 +253,11 @@ class Episode:
         object.__setattr__(self, "observations", tuple(self.observations))
         if not self.observations or not all(isinstance(o, Observation) for o in self.observations):
             raise EpisodeError("Episode", "observations", "must be one or more Observation objects")
+        if len(self.observations) > MAX_VIEWS:
+            raise EpisodeError("Episode", "observations", f"{len(self.observations)} views, over the limit of {MAX_VIEWS}")
+        problem = text_problem(self.episode_id, MAX_NAME_CHARS)
+        if problem:
+            raise EpisodeError("Episode", "episode_id", problem)
 
     @property
     def num_views(self) -> int:
@@ -266,10 +335,11 @@ def load_episode(directory: str | Path, *, expected_views: int | None = None) ->
     mpath = root / MANIFEST
     if not mpath.is_file():
         raise EpisodeError(mpath, "file", f"missing; an episode folder needs {MANIFEST}")
+    _check_inside(root, mpath)
     try:
-        manifest = json.loads(mpath.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise EpisodeError(mpath, "file", f"is not valid JSON: {exc}") from None
+        manifest = read_bounded_json(mpath, max_bytes=MAX_EPISODE_JSON_BYTES)
+    except JsonLimitError as exc:
+        raise EpisodeError(mpath, "file", str(exc)) from None
     if not isinstance(manifest, dict):
         raise EpisodeError(mpath, "file", f"must hold a JSON object, got {type(manifest).__name__}")
     if manifest.get("format_version") != FORMAT_VERSION:
@@ -295,8 +365,10 @@ def load_episode(directory: str | Path, *, expected_views: int | None = None) ->
     except UnknownRobotError as exc:
         raise EpisodeError(mpath, "robot", str(exc)) from None
     views, k_declared = manifest.get("views"), manifest.get("num_views")
-    if isinstance(k_declared, bool) or not isinstance(k_declared, int) or k_declared < 1:
-        raise EpisodeError(mpath, "num_views", f"must be a positive integer K, got {k_declared!r}")
+    if isinstance(k_declared, bool) or not isinstance(k_declared, int) or not 1 <= k_declared <= MAX_VIEWS:
+        raise EpisodeError(
+            mpath, "num_views", f"must be an integer K from 1 to {MAX_VIEWS}, got {short_repr(k_declared)}"
+        )
     if not isinstance(views, list) or len(views) != k_declared:
         got = len(views) if isinstance(views, list) else repr(views)
         raise EpisodeError(
@@ -316,8 +388,9 @@ def load_episode(directory: str | Path, *, expected_views: int | None = None) ->
     if not isinstance(extras, dict):
         raise EpisodeError(mpath, "extras", f"must be a JSON object, got {extras!r}")
     episode_id = manifest.get("episode_id", "")
-    if not isinstance(episode_id, str):
-        raise EpisodeError(mpath, "episode_id", f"must be a string, got {episode_id!r}")
+    problem = text_problem(episode_id, MAX_NAME_CHARS)
+    if problem:
+        raise EpisodeError(mpath, "episode_id", problem)
     observations = tuple(_load_view(root, mpath, k, view) for k, view in enumerate(views))
     return Episode(task=task, robot=robot, observations=observations, episode_id=episode_id, extras=extras)
 
@@ -326,31 +399,27 @@ def _load_view(root: Path, mpath: Path, k: int, view: Any) -> Observation:
     """One view: its manifest entry, ``rgb_k.png`` and ``depth_k.npy`` / ``depth_k.png``, all checked."""
     if not isinstance(view, dict):
         raise EpisodeError(mpath, f"views[{k}]", f"must be an object, got {view!r}")
-    doc = view.get("intrinsics")
-    try:
-        intrinsics = CameraIntrinsics(**doc)
-    except (TypeError, ValueError) as exc:
-        raise EpisodeError(
-            mpath, f"views[{k}].intrinsics", f"{exc}; expected fx, fy, cx, cy, width, height, got {doc!r}"
-        ) from None
+    intrinsics = intrinsics_from_doc(
+        view.get("intrinsics"), mpath, f"views[{k}].intrinsics", "fx, fy, cx, cy, width, height"
+    )
     T = view.get("T_world_cam")
-    _check_pose(T, mpath, f"views[{k}].T_world_cam")
+    check_pose(T, mpath, f"views[{k}].T_world_cam")
     _check_base_pose(view.get("base_pose"), mpath, f"views[{k}].base_pose")
     rgb_path = root / f"rgb_{k}.png"
     if not rgb_path.is_file():
         raise EpisodeError(rgb_path, "file", f"missing; view {k} needs {rgb_path.name} (8-bit RGB)")
+    _check_inside(root, rgb_path)
     rgb = _read_png(rgb_path, "rgb")  # mode RGB checked: H x W x 3 uint8
     npy_path, png_path = root / f"depth_{k}.npy", root / f"depth_{k}.png"
     if npy_path.is_file() and png_path.is_file():
         raise EpisodeError(npy_path, "file", f"both {npy_path.name} and {png_path.name} exist; keep one")
     if npy_path.is_file():
         depth_path = npy_path
-        try:
-            depth = np.load(npy_path, allow_pickle=False)
-        except (ValueError, OSError) as exc:
-            raise EpisodeError(npy_path, "file", f"is not a readable .npy array: {exc}") from None
+        _check_inside(root, npy_path)
+        depth = _read_npy(npy_path)
     elif png_path.is_file():
         depth_path = png_path
+        _check_inside(root, png_path)
         raw = _read_png(png_path, "depth")
         if raw.dtype not in (np.uint16, np.int32) or raw.ndim != 2:
             raise EpisodeError(
@@ -376,13 +445,56 @@ def _load_view(root: Path, mpath: Path, k: int, view: Any) -> Observation:
     return Observation(rgb, depth, intrinsics, np.asarray(T, dtype=np.float64), tuple(view["base_pose"]))
 
 
+def _check_inside(root: Path, path: Path) -> None:
+    """Refuse ``path`` when it resolves outside ``root`` (a symlink out of the episode folder)."""
+    target, folder = path.resolve(), root.resolve()
+    if not target.is_relative_to(folder):
+        raise EpisodeError(
+            path, "file", f"resolves to {target}, outside the episode folder {folder}; copy the file in instead"
+        )
+
+
 def _read_png(path: Path, name: str) -> np.ndarray:
+    """Pixels of a PNG, after its signature and its header's size are checked (nothing decoded before)."""
+    with path.open("rb") as handle:
+        head = handle.read(24)
+    problem, size = png_header_problem(head)
+    if problem:  # no size: not a PNG at all; a size: a PNG too big to decode
+        raise EpisodeError(path, "file" if size is None else name, problem)
     try:
-        with Image.open(path) as image:
+        with Image.open(path, formats=["PNG"]) as image:
             if name == "rgb" and image.mode != "RGB":
                 raise EpisodeError(path, name, f"PNG mode is {image.mode}; store 8-bit RGB")
             return np.array(image)
     except EpisodeError:
         raise
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
         raise EpisodeError(path, "file", f"is not a readable PNG: {exc}") from None
+
+
+def _read_npy(path: Path) -> np.ndarray:
+    """A ``.npy`` array without pickle: header (dtype, shape) checked before the data is read."""
+    with path.open("rb") as handle:
+        try:
+            version = np.lib.format.read_magic(handle)
+            if version == (1, 0):
+                shape, _, dtype = np.lib.format.read_array_header_1_0(handle)
+            elif version == (2, 0):
+                shape, _, dtype = np.lib.format.read_array_header_2_0(handle)
+            else:
+                raise ValueError(f"npy format version {version} is not supported; save with numpy.save")
+        except (ValueError, OSError, SyntaxError) as exc:
+            raise EpisodeError(path, "file", f"is not a readable .npy array: {exc}") from None
+        if dtype.hasobject:
+            raise EpisodeError(
+                path, "file", f"holds Python objects (dtype {dtype}), which need pickle; store float32 metres"
+            )
+        if len(shape) >= 2:
+            check_image_size(shape, path, "depth")
+        if int(np.prod(shape, dtype=np.int64)) > MAX_IMAGE_PIXELS:
+            raise EpisodeError(path, "depth", f"shape {shape} holds more than {MAX_IMAGE_PIXELS:,} values")
+        handle.seek(0)
+        try:
+            return np.load(handle, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as exc:
+            raise EpisodeError(path, "file", f"is not a readable .npy array: {exc}") from None
