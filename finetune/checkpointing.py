@@ -1,12 +1,13 @@
-"""Training checkpoints: accelerate's ``save_state`` plus our progress, written atomically.
+"""Training checkpoints: our resume state (``resume_state``), written atomically.
 
-A checkpoint is ``OUT/checkpoints/step-NNNNNNN/``: accelerate writes the model's *trainable* tensors
-(a pre-hook drops the frozen base weights, which the base checkpoint already holds), the optimizer,
-every process's RNG states and the registered objects (LR scheduler, ``TrainingProgress`` with the
-data position and the loss history). It is written under a temporary name and renamed when complete,
-then ``OUT/checkpoints/latest`` is replaced atomically, so a run killed mid-save resumes from the
-previous checkpoint. FSDP and DeepSpeed save their own shards (accelerate handles them; the hooks
-see no weights then).
+A checkpoint is ``OUT/checkpoints/step-NNNNNNN/``: the model's *trainable* tensors (the frozen base
+weights are the base checkpoint's), the optimizer's tensors, every process's RNG states and, last,
+``resume_state.json`` with the LR scheduler, ``TrainingProgress`` (the data position and the loss
+history) and every file's hash: safetensors and JSON only, so resuming runs no code from the folder.
+It is written under a temporary name and renamed when complete, then ``OUT/checkpoints/latest`` is
+replaced atomically, so a run killed mid-save resumes from the previous checkpoint. Under FSDP and
+DeepSpeed (sharded weights and optimizer) no checkpoint is written and ``--resume`` is refused: their
+own formats are pickles (``train`` says so).
 """
 
 from __future__ import annotations
@@ -16,9 +17,10 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .resume_state import load_resume_state, write_resume_state, write_rng_state
+
 CHECKPOINT_DIR = "checkpoints"
 LATEST = "latest"
-WEIGHTS_FILE = "model.safetensors"
 
 
 @dataclass
@@ -39,39 +41,6 @@ class TrainingProgress:
     def load_state_dict(self, state: dict) -> None:
         for key, value in state.items():
             setattr(self, key, value)
-
-
-def trainable_names(model) -> set[str]:
-    return {name for name, parameter in model.named_parameters() if parameter.requires_grad}
-
-
-def install_trainable_only_hooks(accelerator) -> None:
-    """Save only trainable tensors; load them back strictly (every trainable tensor must be there)."""
-    import torch
-    from safetensors.torch import load_file
-
-    def save_hook(models, weights, output_dir):
-        for model, state in zip(models, weights):
-            keep = trainable_names(model)
-            for key in [k for k in state if k not in keep]:
-                del state[key]  # tied copies (lm_head of a tied model) go too: named_parameters dedups
-
-    def load_hook(models, input_dir):
-        for index, model in enumerate(list(models)):
-            path = Path(input_dir) / (WEIGHTS_FILE if index == 0 else f"model_{index}.safetensors")
-            state = load_file(str(path), device="cpu")
-            missing = trainable_names(model) - set(state)
-            if missing:
-                raise RuntimeError(f"{path}: checkpoint lacks trainable tensor(s) {sorted(missing)[:3]}; "
-                                   f"was it written by a run with another adapter config?")
-            with torch.no_grad():
-                parameters = dict(model.named_parameters())
-                for key, value in state.items():
-                    parameters[key].copy_(value.to(parameters[key].device, parameters[key].dtype))
-        models.clear()
-
-    accelerator.register_save_state_pre_hook(save_hook)
-    accelerator.register_load_state_pre_hook(load_hook)
 
 
 def checkpoint_root(out: str | Path) -> Path:
@@ -96,18 +65,26 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def save_checkpoint(accelerator, out: str | Path, step: int, keep: int = 2) -> Path:
-    """Write a complete checkpoint for ``step`` (all processes call this), keep the newest ``keep``."""
+def _torch_optimizer(optimizer):
+    return getattr(optimizer, "optimizer", optimizer)  # accelerate's AcceleratedOptimizer wraps it
+
+
+def save_checkpoint(accelerator, out: str | Path, model, optimizer, scheduler, progress: TrainingProgress,
+                    keep: int = 2) -> Path:
+    """Write a complete checkpoint for ``progress.step`` (all processes call this), keep the newest ``keep``."""
     root = checkpoint_root(out)
-    final = root / f"step-{step:07d}"
-    tmp = root / f".tmp-step-{step:07d}"
+    final = root / f"step-{progress.step:07d}"
+    tmp = root / f".tmp-step-{progress.step:07d}"
     if accelerator.is_main_process:
         root.mkdir(parents=True, exist_ok=True)
         shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
     accelerator.wait_for_everyone()
-    accelerator.save_state(output_dir=str(tmp))
+    write_rng_state(tmp, accelerator.process_index, progress.step)
     accelerator.wait_for_everyone()
     if accelerator.is_main_process:
+        write_resume_state(tmp, accelerator.unwrap_model(model), _torch_optimizer(optimizer), scheduler, progress,
+                           accelerator.step, accelerator.num_processes)
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
         _write_atomic(root / LATEST, final.name + "\n")
@@ -115,3 +92,9 @@ def save_checkpoint(accelerator, out: str | Path, step: int, keep: int = 2) -> P
             shutil.rmtree(old, ignore_errors=True)
     accelerator.wait_for_everyone()
     return final
+
+
+def resume_checkpoint(accelerator, folder: str | Path, model, optimizer, scheduler, progress: TrainingProgress) -> None:
+    """Load ``folder`` (every process); ``resume_state.ResumeStateError`` names what cannot be resumed."""
+    accelerator.step = load_resume_state(folder, accelerator.unwrap_model(model), _torch_optimizer(optimizer),
+                                         scheduler, progress, accelerator.process_index, accelerator.num_processes)

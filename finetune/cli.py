@@ -8,7 +8,14 @@ transformers and peft load inside the handlers.
 from __future__ import annotations
 
 import argparse
-import sys
+
+from unilm_nav.engine.cli_types import (
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    unit_interval_float,
+)
 
 from .config import LOSS_LOGITS  # a tuple of names: importing config loads no torch
 from .pointer import POINTER_TARGETS  # a tuple of names: importing it loads no torch
@@ -44,6 +51,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict:
     frozen = False if args.freeze_vision else None
     return {
         "model": args.model, "data_dir": args.data, "out": args.out, "resume": args.resume or None,
+        "allow_partial": args.allow_partial or None,
         "adapter.method": args.method, "adapter.r": args.lora_r, "adapter.alpha": args.lora_alpha,
         "adapter.dropout": args.lora_dropout, "adapter.tune_vision": args.tune_vision or frozen,
         "adapter.tune_merger": args.tune_merger or frozen, "adapter.language_layers": args.language_layers,
@@ -72,23 +80,20 @@ def _run_tune(args: argparse.Namespace) -> int:
             print(f"{name:22s} {preset.adapter.method:4s} model={preset.model or '(give --model)'} "
                   f"r={preset.adapter.r} lr={preset.optim.lr:g} {preset.loop.precision}")
         return 0
-    missing = [flag for flag, value in (("--data", args.data), ("--out", args.out)) if not value]
-    if missing:
-        raise SystemExit(f"unilm-nav tune: {' and '.join(missing)} required (or --list-presets)")
-    try:
-        cfg = resolve_config(args.preset, overrides_from_args(args))
-    except (KeyError, ValueError) as error:
-        raise SystemExit(f"unilm-nav tune: {error}") from None
-    from .memory_estimate import MemoryBudgetError
     from .train import TuneError, run
 
+    missing = [flag for flag, value in (("--data", args.data), ("--out", args.out)) if not value]
+    if missing:
+        raise TuneError(f"{' and '.join(missing)} required (or --list-presets)")
     try:
-        result = run(cfg, dry_run=args.dry_run)
-    except TuneError as error:
-        raise SystemExit(f"unilm-nav tune: {error}") from None
-    except MemoryBudgetError as error:  # exit status 2: the run was refused before it loaded anything
-        print(f"unilm-nav tune: {error}", file=sys.stderr)
-        return 2
+        cfg = resolve_config(args.preset, overrides_from_args(args))
+    except KeyError as error:
+        raise TuneError(error.args[0] if error.args else str(error)) from None
+    except ValueError as error:
+        raise TuneError(str(error)) from None
+    # A TuneError, MemoryBudgetError or CheckpointError is a UserError: the console script
+    # (engine.cli.main) prints it as one line with exit status 2.
+    result = run(cfg, dry_run=args.dry_run)
     if args.dry_run:
         print(f"tune --dry-run: {result.total_steps} steps planned; nothing loaded or written")
         return 0
@@ -118,10 +123,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                       "see --list-presets")
     tune.add_argument("--list-presets", action="store_true")
     tune.add_argument("--resume", action="store_true", help="continue from OUT/checkpoints/latest")
+    tune.add_argument("--allow-partial", action="store_true",
+                      help="load a base checkpoint with missing tensors (left at random init) or non-finite "
+                           "values anyway; refused by default (checkpoints/weights_check.py)")
     tune.add_argument("--method", choices=["lora", "full"])
-    tune.add_argument("--lora-r", type=int)
-    tune.add_argument("--lora-alpha", type=float)
-    tune.add_argument("--lora-dropout", type=float)
+    tune.add_argument("--lora-r", type=positive_int)
+    tune.add_argument("--lora-alpha", type=positive_float)
+    tune.add_argument("--lora-dropout", type=unit_interval_float)
     tune.add_argument("--tune-vision", action="store_true", help="also tune the vision tower (LoRA on its blocks)")
     tune.add_argument("--tune-merger", action="store_true", help="also train the vision-language merger in full")
     tune.add_argument("--freeze-vision", action="store_true",
@@ -133,31 +141,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--freeze", metavar="REGEX",
                       help="also keep the parameters whose name this regular expression matches (re.search) "
                            "as they are, e.g. one layer's attention scores: 'layers\\.2\\.self_attn\\.(q|k)_'")
-    tune.add_argument("--epochs", type=float)
-    tune.add_argument("--max-steps", type=int, help="optimizer steps (wins over --epochs)")
-    tune.add_argument("--stop-after-steps", type=int, help="stop early with a checkpoint, keeping the schedule")
-    tune.add_argument("--batch-size", type=int)
-    tune.add_argument("--grad-accum", type=int)
-    tune.add_argument("--lr", type=float)
+    tune.add_argument("--epochs", type=positive_float)
+    tune.add_argument("--max-steps", type=positive_int, help="optimizer steps, 1 or more (wins over --epochs)")
+    tune.add_argument("--stop-after-steps", type=positive_int, help="stop early with a checkpoint, keeping the schedule")
+    tune.add_argument("--batch-size", type=positive_int)
+    tune.add_argument("--grad-accum", type=positive_int)
+    tune.add_argument("--lr", type=positive_float)
     tune.add_argument("--schedule", choices=["cosine", "linear", "constant"])
-    tune.add_argument("--warmup-steps", type=int)
+    tune.add_argument("--warmup-steps", type=non_negative_int)
     tune.add_argument("--precision", choices=["fp32", "bf16"])
     tune.add_argument("--gradient-checkpointing", action="store_true", default=None)
-    tune.add_argument("--seed", type=int)
+    tune.add_argument("--seed", type=non_negative_int)
     tune.add_argument("--device", help="auto | cpu (under accelerate launch the launcher decides)")
-    tune.add_argument("--eval-every", type=int)
-    tune.add_argument("--eval-records", type=int, help="val records to generate answers for at each evaluation")
-    tune.add_argument("--save-every", type=int)
+    tune.add_argument("--eval-every", type=non_negative_int, help="evaluate every N steps (0: only at the end)")
+    tune.add_argument("--eval-records", type=non_negative_int, help="val records to generate answers for at each evaluation")
+    tune.add_argument("--save-every", type=non_negative_int, help="checkpoint every N steps (0: only at the end)")
     tune.add_argument("--stage-weight", action="append", type=parse_stage_weight, metavar="STAGE=W",
                       help="repeat factor per epoch for a stage, e.g. affordance=2 (repeatable)")
-    tune.add_argument("--max-records", type=int)
+    tune.add_argument("--max-records", type=positive_int)
     tune.add_argument("--train-split", help="split to train on (default train)")
     tune.add_argument("--val-split", help="split to evaluate on (default val; a missing split skips evaluation)")
-    tune.add_argument("--num-workers", type=int)
+    tune.add_argument("--num-workers", type=non_negative_int)
     tune.add_argument("--base-pose-label", choices=POSE_LABELS,
                       help="which feasible pose a base-pose record teaches: data_gen's label, or the one on its "
                            "ring nearest the robot (finetune/pose_labels.py)")
-    tune.add_argument("--pointer-weight", type=float,
+    tune.add_argument("--pointer-weight", type=non_negative_float,
                       help="weight of the pointer-attention loss (finetune/pointer.py; 0 = off)")
     tune.add_argument("--pointer-target", choices=POINTER_TARGETS,
                       help="an affordance answer's target tokens: the labelled pixel's patch, or every patch of "
@@ -165,7 +173,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--loss-logits", choices=LOSS_LOGITS,
                       help="where the LM head runs for the loss: the supervised positions only (default), or "
                            "all (transformers' own loss; the reference, far more memory; finetune/supervised_loss.py)")
-    tune.add_argument("--memory-budget-gb", type=float,
+    tune.add_argument("--memory-budget-gb", type=non_negative_float,
                       help="refuse to start when the estimated peak exceeds this (default: the memory the device "
                            "reports free; 0 turns the check off; finetune/memory_estimate.py)")
     tune.add_argument("--dry-run", action="store_true",

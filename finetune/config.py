@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +26,26 @@ METHODS = ("lora", "full")
 PRECISIONS = ("fp32", "bf16")
 LOSS_LOGITS = ("supervised", "all")
 SCHEDULES = ("cosine", "linear", "constant")
+SEED_LIMIT = 2**32  # numpy's seed range, which accelerate's set_seed also feeds
+
+
+def check_number(owner: str, name: str, value: Any, *, integer: bool = False, minimum: float | None = None,
+                 above: float | None = None, below: float | None = None, optional: bool = False) -> None:
+    """Refuse ``owner.name`` unless it is a (finite) number in range, with one line naming the field.
+
+    Why here and not only on the command line: the Python API and a hand-edited ``config.json`` reach
+    the loop without argparse, and a batch size of 0 there ends in a ``ZeroDivisionError`` mid-run."""
+    if value is None and optional:
+        return
+    kind = "a whole number" if integer else "a number"
+    if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+        raise ValueError(f"{owner}.{name} must be {kind}, got {value!r}")
+    if not integer and not math.isfinite(value):
+        raise ValueError(f"{owner}.{name} must be a finite number, got {value!r}")
+    for bound, holds, words in ((minimum, lambda b: value >= b, "at least"), (above, lambda b: value > b, "above"),
+                                (below, lambda b: value < b, "below")):
+        if bound is not None and not holds(bound):
+            raise ValueError(f"{owner}.{name} must be {words} {bound:g}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -52,6 +73,10 @@ class DataConfig:
 
         if self.base_pose_label not in POSE_LABELS:
             raise ValueError(f"DataConfig.base_pose_label must be one of {POSE_LABELS}, got {self.base_pose_label!r}")
+        check_number("DataConfig", "max_records", self.max_records, integer=True, minimum=1, optional=True)
+        check_number("DataConfig", "max_length", self.max_length, integer=True, minimum=1)
+        check_number("DataConfig", "group_size", self.group_size, integer=True, minimum=1)
+        check_number("DataConfig", "num_workers", self.num_workers, integer=True, minimum=0)
 
     def weights(self) -> dict[str, float]:
         weights = {stage: 1.0 for stage in RECORD_STAGES}
@@ -99,8 +124,9 @@ class AdapterConfig:
                 raise ValueError(f"AdapterConfig.freeze: {self.freeze!r} is not a regular expression ({error})") from None
         if self.method not in METHODS:
             raise ValueError(f"AdapterConfig.method must be one of {METHODS}, got {self.method!r}")
-        if self.r <= 0:
-            raise ValueError(f"AdapterConfig.r must be positive, got {self.r}")
+        check_number("AdapterConfig", "r", self.r, integer=True, minimum=1)
+        check_number("AdapterConfig", "alpha", self.alpha, above=0)
+        check_number("AdapterConfig", "dropout", self.dropout, minimum=0, below=1)
         if self.language_layers is not None:
             if not self.language_layers:
                 raise ValueError("AdapterConfig.language_layers is empty; leave it None to train every layer")
@@ -142,6 +168,15 @@ class OptimConfig:
     def __post_init__(self) -> None:
         if self.schedule not in SCHEDULES:
             raise ValueError(f"OptimConfig.schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        check_number("OptimConfig", "lr", self.lr, above=0)
+        check_number("OptimConfig", "weight_decay", self.weight_decay, minimum=0)
+        if not isinstance(self.betas, (tuple, list)) or len(self.betas) != 2:
+            raise ValueError(f"OptimConfig.betas must be two numbers, got {self.betas!r}")
+        for beta in self.betas:
+            check_number("OptimConfig", "betas", beta, minimum=0, below=1)
+        check_number("OptimConfig", "warmup_ratio", self.warmup_ratio, minimum=0, below=1)
+        check_number("OptimConfig", "warmup_steps", self.warmup_steps, integer=True, minimum=0, optional=True)
+        check_number("OptimConfig", "max_grad_norm", self.max_grad_norm, minimum=0)  # 0: no clipping
 
     def warmup(self, total_steps: int) -> int:
         return self.warmup_steps if self.warmup_steps is not None else round(self.warmup_ratio * total_steps)
@@ -190,26 +225,37 @@ class LoopConfig:
             raise ValueError(f"LoopConfig.precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.loss_logits not in LOSS_LOGITS:
             raise ValueError(f"LoopConfig.loss_logits must be one of {LOSS_LOGITS}, got {self.loss_logits!r}")
-        if self.memory_budget_gb is not None and self.memory_budget_gb < 0:
-            raise ValueError(f"LoopConfig.memory_budget_gb must be >= 0 (0: no check), got {self.memory_budget_gb}")
+        check_number("LoopConfig", "memory_budget_gb", self.memory_budget_gb, minimum=0, optional=True)  # 0: no check
+        for name in ("batch_size", "grad_accum", "eval_max_new_tokens", "keep_checkpoints", "log_every"):
+            check_number("LoopConfig", name, getattr(self, name), integer=True, minimum=1)
+        for name in ("max_steps", "stop_after_steps", "eval_loss_records"):  # None: unset
+            check_number("LoopConfig", name, getattr(self, name), integer=True, minimum=1, optional=True)
+        for name in ("eval_every", "save_every", "eval_records"):  # every/save 0: at the end only
+            check_number("LoopConfig", name, getattr(self, name), integer=True, minimum=0)
+        check_number("LoopConfig", "epochs", self.epochs, above=0)
+        check_number("LoopConfig", "seed", self.seed, integer=True, minimum=0, below=SEED_LIMIT)
+        check_number("LoopConfig", "point_tolerance_px", self.point_tolerance_px, minimum=0)
+        check_number("LoopConfig", "pose_tolerance_m", self.pose_tolerance_m, minimum=0)
 
 
 # Fields that may change between a run and its ``--resume`` without changing what is computed.
 RESUMABLE_FIELDS = {"resume", "loop.stop_after_steps", "loop.eval_every", "loop.save_every", "loop.log_every",
                     "loop.progress", "loop.keep_checkpoints", "loop.eval_records", "loop.eval_loss_records",
-                    "data.num_workers", "data.cache", "loop.loss_logits", "loop.memory_budget_gb"}
+                    "data.num_workers", "data.cache", "loop.loss_logits", "loop.memory_budget_gb", "allow_partial"}
 
 
 @dataclass(frozen=True)
 class TuneConfig:
     """One tuning run: base model, records, output folder and the component configs (``pointer``: the
-auxiliary attention supervision of ``finetune.pointer``, off unless its weight is set)."""
+auxiliary attention supervision of ``finetune.pointer``, off unless its weight is set). ``allow_partial``
+loads a base checkpoint with missing or non-finite tensors anyway (``checkpoints.weights_check``)."""
 
     model: str = ""
     data_dir: str = ""
     out: str = ""
     preset: str = ""
     resume: bool = False
+    allow_partial: bool = False
     data: DataConfig = field(default_factory=DataConfig)
     adapter: AdapterConfig = field(default_factory=AdapterConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)

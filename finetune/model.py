@@ -33,13 +33,26 @@ class TrainableSummary:
         return f"{self.trainable:,} of {self.total:,} parameters trainable ({100 * self.trainable / self.total:.2f} %)"
 
 
-def load_base_model(checkpoint, dtype: str = "float32", attn_implementation: str = "sdpa"):
-    """The checkpoint in the engine's architecture class, on CPU, in ``dtype``."""
+def load_base_model(checkpoint, dtype: str = "float32", attn_implementation: str = "sdpa",
+                    allow_partial: bool = False):
+    """The checkpoint in the engine's architecture class, on CPU, in ``dtype``.
+
+    A checkpoint with missing tensors (which transformers would leave at random init with only a
+    warning) or NaN/inf weights raises ``CheckpointError`` naming the folder and the first bad
+    tensor (``checkpoints.weights_check``); ``allow_partial`` loads it anyway with a warning."""
+    import warnings
+
     import torch
+    from unilm_nav.checkpoints.weights_check import check_loaded_weights
 
     cls = model_class_for(checkpoint.arch)
-    return cls.from_pretrained(str(checkpoint.path), dtype=getattr(torch, dtype), local_files_only=True,
-                               attn_implementation=attn_implementation, use_safetensors=True)
+    model, loading_info = cls.from_pretrained(str(checkpoint.path), dtype=getattr(torch, dtype), local_files_only=True,
+                                              attn_implementation=attn_implementation, use_safetensors=True,
+                                              output_loading_info=True)
+    report = check_loaded_weights(model, loading_info, checkpoint.path, allow_partial=allow_partial)
+    if not report.complete:
+        warnings.warn(f"--allow-partial: {report.describe()}", stacklevel=2)
+    return model
 
 
 def _is_vision(name: str) -> bool:

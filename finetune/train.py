@@ -6,7 +6,8 @@ Started plainly it runs on one device; started by ``accelerate launch`` it runs 
 no change. Output folder (``OUT``):
 
 - ``config.json`` (resolved ``TuneConfig``), ``data_manifest.json``, ``metrics.jsonl``, ``loss_curve.png``
-- ``checkpoints/step-N/`` + ``checkpoints/latest`` (see ``checkpointing``); ``--resume`` continues there
+- ``checkpoints/step-N/`` + ``checkpoints/latest`` (see ``checkpointing``, ``resume_state``); ``--resume``
+  continues there, loading safetensors and JSON only
 - ``adapter/`` (LoRA) or ``model/`` (full tuning), each with ``tune_config.json`` (see ``export``)
 """
 
@@ -20,7 +21,7 @@ from pathlib import Path
 
 from unilm_nav.errors import UserError
 
-from .checkpointing import TrainingProgress, install_trainable_only_hooks, latest_checkpoint, save_checkpoint
+from .checkpointing import TrainingProgress, latest_checkpoint, resume_checkpoint, save_checkpoint
 from .config import TuneConfig, config_differences
 from .pointer import POINTER_KEYS, pointer_loss
 from .supervised_loss import language_model_loss
@@ -206,6 +207,23 @@ def _check_strategy(accelerator) -> None:
             f"({DistributedType.MULTI_CPU.value} on CPU)")
 
 
+def _check_sharded_resume(cfg: TuneConfig, accelerator) -> bool:
+    """Whether the strategy shards weights and optimizer (FSDP, DeepSpeed), which our resume state
+    (``finetune.resume_state``: every process holds the whole model) cannot save; their own formats are
+    pickles, which ``--resume`` never loads. Such a run keeps no checkpoints, so a resume or a planned
+    stop is refused before it starts."""
+    from accelerate.utils import DistributedType
+
+    sharded = accelerator.distributed_type in (DistributedType.FSDP, DistributedType.DEEPSPEED,
+                                               DistributedType.MEGATRON_LM)
+    if sharded and (cfg.resume or cfg.loop.stop_after_steps):
+        flag = "--resume" if cfg.resume else "--stop-after-steps"
+        raise TuneError(f"{flag} under {accelerator.distributed_type.value}: sharded runs write no resumable "
+                        "checkpoint (their formats are pickles, which resume never loads); train with DDP to "
+                        "stop and resume, or run to the end")
+    return sharded
+
+
 def run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
     """Tune ``cfg.model`` on ``cfg.data_dir`` into ``cfg.out``; resumes from the latest checkpoint.
 
@@ -250,6 +268,7 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
                               gradient_accumulation_steps=loop.grad_accum, cpu=_on_cpu(loop.device),
                               kwargs_handlers=[unused])
     _check_strategy(accelerator)
+    sharded = _check_sharded_resume(cfg, accelerator)
     set_seed(loop.seed)
     checkpoint = resolve_checkpoint(cfg.model)
     processor = load_processor(checkpoint)
@@ -272,7 +291,7 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
                           last_loss=None, memory=memory)
     # Pointer supervision reads attention weights, which only eager attention returns.
     attention = "eager" if cfg.pointer.enabled else "sdpa"
-    base = load_base_model(checkpoint, _base_dtype(cfg), attention)
+    base = load_base_model(checkpoint, _base_dtype(cfg), attention, allow_partial=cfg.allow_partial)
     _check_pointer_layers(cfg, base)
     try:
         model = prepare_for_tuning(base, cfg.adapter, loop.gradient_checkpointing)
@@ -285,11 +304,8 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
     scheduler = get_scheduler(cfg.optim.schedule, getattr(optimizer, "optimizer", optimizer),
                               num_warmup_steps=cfg.optim.warmup(total_steps), num_training_steps=total_steps)
     progress = TrainingProgress()
-    install_trainable_only_hooks(accelerator)
-    accelerator.register_for_checkpointing(scheduler)
-    accelerator.register_for_checkpointing(progress)
-    if cfg.resume:
-        accelerator.load_state(str(latest_checkpoint(out)))
+    if cfg.resume:  # safetensors and JSON only: nothing in the folder can run code (finetune.resume_state)
+        resume_checkpoint(accelerator, latest_checkpoint(out), model, optimizer, scheduler, progress)
     if accelerator.is_main_process:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(cfg.to_json() + "\n")
@@ -364,8 +380,8 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
                 log({"step": progress.step, **metrics})
                 bar.write(f"step {progress.step}: " + ", ".join(f"{k}={v:.4f}" for k, v in metrics.items()
                                                                if isinstance(v, float)))
-            if done or (loop.save_every and progress.step % loop.save_every == 0):
-                save_checkpoint(accelerator, out, progress.step, loop.keep_checkpoints)
+            if not sharded and (done or (loop.save_every and progress.step % loop.save_every == 0)):
+                save_checkpoint(accelerator, out, model, optimizer, scheduler, progress, loop.keep_checkpoints)
     bar.close()
     finished = progress.step >= total_steps
     export_dir = _export(cfg, accelerator, model, checkpoint, processor, data, progress) if finished else None

@@ -100,8 +100,10 @@ def test_unilm_nav_tune_runs_from_the_command_line(tiny_qwen3_vl, affordance_rec
     assert "tune: step 2/2" in capsys.readouterr().out
     assert json.loads((out / "config.json").read_text())["adapter"]["r"] == 4
     assert (Path(out) / "adapter" / "adapter_model.safetensors").exists()
-    with pytest.raises(SystemExit, match="already holds checkpoints"):
-        main(argv)
+    capsys.readouterr()
+    assert main(argv) == 2  # a TuneError is a UserError: one line, exit status 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"unilm-nav tune: {out} already holds checkpoints; pass --resume to continue or choose another --out"]
     assert main(["tune", "--list-presets"]) == 0
     assert "lora-robobrain25-4b" in capsys.readouterr().out
 

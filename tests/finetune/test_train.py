@@ -108,13 +108,15 @@ def test_stop_and_resume_equals_training_straight_through(tiny_qwen3_vl, mixed_r
     a, b = _adapter_tensors(tmp_path / "a"), _adapter_tensors(tmp_path / "b")
     assert a.keys() == b.keys()
     for key in a:
-        torch.testing.assert_close(a[key], b[key], atol=1e-6, rtol=1e-5)
+        assert torch.equal(a[key], b[key]), key  # bit for bit: the resume state is the exact tensors
     def losses(out):
         entries = [json.loads(line) for line in (Path(out) / "metrics.jsonl").read_text().splitlines()]
         return [(e["step"], e["loss"]) for e in entries if "loss" in e]
 
-    assert [s for s, _ in losses(tmp_path / "a")] == [s for s, _ in losses(tmp_path / "b")]
-    assert [v for _, v in losses(tmp_path / "a")] == pytest.approx([v for _, v in losses(tmp_path / "b")], rel=1e-5)
+    assert losses(tmp_path / "a") == losses(tmp_path / "b")
+    assert resumed.last_loss == straight.last_loss
+    checkpoint = Path(stopped.out) / "checkpoints" / "step-0000004"
+    assert not [p.name for p in checkpoint.iterdir() if p.suffix not in (".json", ".safetensors")]
 
 
 def test_resume_refuses_a_changed_config_and_a_fresh_run_refuses_old_checkpoints(full_run, tiny_qwen3_vl,
@@ -149,7 +151,7 @@ def test_bf16_lora_on_qwen2_5_vl_trains_and_serves(tiny_qwen2_5_vl, tmp_path):
 
 def test_a_full_run_without_the_pointer_loss_keeps_its_bases_pointer_head(tmp_path, memorise_records):
     """A drill with ``--pointer-weight 0`` from the embedded model (trained with a pointer head): the
-    export still names that head, so ``--pointer-readout`` reads it; a run with the loss names its own."""
+    export still names that head, so ``--backend transformers-pointer`` reads it; a run with the loss names its own."""
     import shutil
 
     from unilm_nav.checkpoints.resolve import resolve_checkpoint
@@ -161,7 +163,7 @@ def test_a_full_run_without_the_pointer_loss_keeps_its_bases_pointer_head(tmp_pa
     off = run(_config("scratch-tiny", str(base), memorise_records, tmp_path / "off",
                       **{"loop.max_steps": 1, "pointer.weight": 0.0}))
     assert pointer_head_in(off.export_dir) == PointerHead(-2, 0)
-    create_backend("transformers", BackendConfig(model=off.export_dir, device="cpu", pointer_readout=True)).close()
+    create_backend("transformers-pointer", BackendConfig(model=off.export_dir, device="cpu")).close()
     own = run(_config("scratch-tiny", str(base), memorise_records, tmp_path / "own",
                       **{"loop.max_steps": 1, "pointer.weight": 1.0, "pointer.head": 1}))
     assert pointer_head_in(own.export_dir) == PointerHead(-2, 1)

@@ -1,0 +1,70 @@
+"""argparse ``type=`` functions for numeric flags: a bad value is refused while parsing.
+
+Why at parse time: a ``--batch-size 0`` that reaches the loop ends in a ``ZeroDivisionError`` and a
+``--max-steps -1`` in an untrained export with exit status 0. argparse turns the
+``ArgumentTypeError`` raised here into its usage line and ``error: argument --flag: <message>``
+with exit status 2, so the message says only what the value must be (argparse names the flag).
+Every float type refuses NaN and infinities, which no flag of ours means.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer of 1 or more (a batch size, a step count)."""
+    value = _integer(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, got {text!r}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """An integer of 0 or more (0 usually means "off" or "at the end only": the flag's help says which)."""
+    value = _integer(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number above 0 (a learning rate, a number of epochs)."""
+    value = _finite(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be above 0, got {text!r}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """A finite number of 0 or more (a loss weight, a memory budget where 0 turns the check off)."""
+    value = _finite(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text!r}")
+    return value
+
+
+def unit_interval_float(text: str) -> float:
+    """A finite number in [0, 1) (a dropout probability)."""
+    value = _finite(text)
+    if not 0 <= value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 0 and below 1, got {text!r}")
+    return value

@@ -1,0 +1,325 @@
+"""A run's resume state in safetensors and JSON: nothing a resume reads can run code.
+
+Why not accelerate's ``save_state`` / ``load_state``: it pickles the registered objects
+(``custom_checkpoint_*.pkl``, loaded with ``weights_only=False``), the RNG states, the optimizer and
+the scheduler, so a file planted in a run folder runs code on ``--resume``; and it resumes with
+exit 0 and other weights when ``random_states_0.pkl`` is missing. A checkpoint folder here holds:
+
+- ``model.safetensors``: the trainable tensors by parameter name (the frozen base is the base checkpoint's);
+- ``optimizer.safetensors``: the optimizer's per-parameter tensors as ``<index>.<name>`` (AdamW's
+  ``exp_avg``, ``exp_avg_sq``, ``step``);
+- ``rng-<rank>.json``: each process's Python, NumPy, torch CPU and CUDA generator states as integers;
+- ``resume_state.json``, written last: format, step, world size, the data position and history
+  (``TrainingProgress``), the scheduler's and the optimizer's non-tensor state, the parameter names
+  in optimizer order, and every other file's size and sha256.
+
+``load_resume_state`` checks all of it before it changes anything: a file it does not know (a
+``.pkl``, a ``.bin``), a missing or altered file, a step that disagrees between the folder name, the
+state, the scheduler and a process's RNG file, another world size, or tensors of other names or
+shapes are each refused by name with ``ResumeStateError``. Only DDP-style runs (every process holds
+the whole model and optimizer) are covered; ``train`` refuses resume under FSDP / DeepSpeed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import random
+import re
+from pathlib import Path
+from typing import Any
+
+from unilm_nav.errors import UserError
+
+FORMAT = 1
+STATE_FILE = "resume_state.json"
+MODEL_FILE = "model.safetensors"
+OPTIMIZER_FILE = "optimizer.safetensors"
+_RNG_FILE = re.compile(r"rng-(\d+)\.json")
+_STEP_FOLDER = re.compile(r"step-(\d+)")
+_PROGRESS_FIELDS = {"step": int, "epoch": int, "batches_done": int, "samples_seen": int, "losses": list, "evals": list}
+_REDO = "start a fresh run into another --out, or resume from an intact copy"
+
+
+class ResumeStateError(UserError, RuntimeError):
+    """A checkpoint folder cannot be resumed from (missing, altered, foreign or inconsistent state)."""
+
+
+def rng_file(rank: int) -> str:
+    return f"rng-{rank}.json"
+
+
+def _sha256(path: Path) -> str:
+    with path.open("rb") as handle:
+        return hashlib.file_digest(handle, "sha256").hexdigest()
+
+
+def _write_json(path: Path, value: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(value, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+# -- what is saved ------------------------------------------------------------------------------------
+def trainable_tensors(model) -> dict:
+    """The trainable parameters of ``model`` (unwrapped) by name, as contiguous CPU copies."""
+    return {name: parameter.detach().to("cpu").contiguous().clone()
+            for name, parameter in model.named_parameters() if parameter.requires_grad}
+
+
+def _optimizer_names(model, optimizer) -> list[list[str]]:
+    """Each param group's parameter names, in the optimizer's order (how its integer ids map to names)."""
+    by_id = {id(parameter): name for name, parameter in model.named_parameters()}
+    return [[by_id.get(id(p), "?") for p in group["params"]] for group in optimizer.param_groups]
+
+
+def _rng_state(step: int) -> dict:
+    import numpy as np
+    import torch
+
+    version, internal, gauss = random.getstate()
+    kind, keys, position, has_gauss, cached = np.random.get_state()
+    state = {"step": step, "python": [version, list(internal), gauss],
+             "numpy": [kind, [int(k) for k in keys], int(position), int(has_gauss), float(cached)],
+             "torch": torch.get_rng_state().tolist(), "cuda": None}
+    if torch.cuda.is_available():
+        state["cuda"] = [s.tolist() for s in torch.cuda.get_rng_state_all()]
+    return state
+
+
+def write_rng_state(folder: Path, rank: int, step: int) -> None:
+    """This process's generator states (every process calls this for its own rank)."""
+    _write_json(folder / rng_file(rank), _rng_state(step))
+
+
+def write_resume_state(folder: Path, model, optimizer, scheduler, progress, accelerator_step: int,
+                       world_size: int) -> None:
+    """The main process's part: tensors, then ``resume_state.json`` naming every file with its hash.
+
+    Call after every process's ``write_rng_state`` is on disk; ``model`` is the unwrapped model and
+    ``optimizer`` the torch optimizer (not accelerate's wrapper)."""
+    import torch
+    from safetensors.torch import save_file
+
+    save_file(trainable_tensors(model), str(folder / MODEL_FILE), metadata={"format": "pt"})
+    state = optimizer.state_dict()
+    tensors, scalars = {}, {}
+    for index, values in state["state"].items():
+        for name, value in values.items():
+            if isinstance(value, torch.Tensor):
+                tensors[f"{index}.{name}"] = value.detach().to("cpu").contiguous().clone()
+            elif isinstance(value, (bool, int, float)):
+                scalars.setdefault(str(index), {})[name] = value
+            else:
+                raise TypeError(f"optimizer state {index}.{name} is a {type(value).__name__}; resume stores tensors "
+                                "and numbers only")
+    save_file(tensors, str(folder / OPTIMIZER_FILE), metadata={"format": "pt"})
+    files = [MODEL_FILE, OPTIMIZER_FILE] + [rng_file(rank) for rank in range(world_size)]
+    _write_json(folder / STATE_FILE, {
+        "format": FORMAT, "step": progress.step, "world_size": world_size, "accelerator_step": accelerator_step,
+        "progress": progress.state_dict(), "scheduler": scheduler.state_dict(),
+        "optimizer": {"param_groups": state["param_groups"], "param_names": _optimizer_names(model, optimizer),
+                      "scalars": scalars},
+        "files": {name: {"bytes": (folder / name).stat().st_size, "sha256": _sha256(folder / name)} for name in files},
+    })
+
+
+# -- what is checked before anything is loaded --------------------------------------------------------
+def _refuse(folder: Path, what: str) -> ResumeStateError:
+    return ResumeStateError(f"--resume: {folder}: {what}; {_REDO}")
+
+
+def _check_listing(folder: Path) -> None:
+    for entry in sorted(folder.iterdir()):
+        name = entry.name
+        known = name in (STATE_FILE, MODEL_FILE, OPTIMIZER_FILE) or _RNG_FILE.fullmatch(name)
+        if known and entry.is_file() and not entry.is_symlink():
+            continue
+        if entry.suffix in (".pkl", ".bin", ".pt", ".pth", ".pickle"):
+            raise _refuse(folder, f"{name} is a pickle file, which resume never loads (it can run code); it was "
+                                  "written by accelerate's save_state (unilm-nav before issue 28) or planted")
+        kind = "a symlink" if entry.is_symlink() else "a folder" if entry.is_dir() else "a file"
+        raise _refuse(folder, f"{name} is {kind} a resume folder does not hold (only {STATE_FILE}, {MODEL_FILE}, "
+                              f"{OPTIMIZER_FILE}, rng-<rank>.json)")
+
+
+def _read_json(path: Path, folder: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise _refuse(folder, f"{path.name} is missing (an incomplete or foreign checkpoint)") from None
+    except (ValueError, UnicodeDecodeError, RecursionError) as error:
+        raise _refuse(folder, f"{path.name} is not valid JSON ({type(error).__name__}: {str(error)[:120]})") from None
+
+
+def _field(mapping: Any, key: str, kind: type, where: str, folder: Path) -> Any:
+    value = mapping.get(key) if isinstance(mapping, dict) else None
+    if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
+        raise _refuse(folder, f"{where}: {key} must be {kind.__name__}, got {value!r:.80}")
+    return value
+
+
+def _check_files(folder: Path, listed: Any, world_size: int) -> None:
+    expected = {MODEL_FILE, OPTIMIZER_FILE} | {rng_file(rank) for rank in range(world_size)}
+    if not isinstance(listed, dict) or set(listed) != expected:
+        names = sorted(listed) if isinstance(listed, dict) else listed
+        raise _refuse(folder, f"{STATE_FILE} lists files {names!r:.200}, expected {sorted(expected)}")
+    for name in sorted(expected):
+        path = folder / name
+        if not path.is_file():
+            raise _refuse(folder, f"{name} is missing")
+        entry = listed[name] if isinstance(listed[name], dict) else {}
+        size = path.stat().st_size
+        if entry.get("bytes") != size:
+            raise _refuse(folder, f"{name} is {size} bytes, {STATE_FILE} says {entry.get('bytes')!r:.40} "
+                                  "(truncated or replaced)")
+        if entry.get("sha256") != _sha256(path):
+            raise _refuse(folder, f"{name} does not match its sha256 in {STATE_FILE} (altered after it was saved)")
+
+
+def _check_rng(state: Any, name: str, step: int, folder: Path) -> None:
+    where = name
+    if _field(state, "step", int, where, folder) != step:
+        raise _refuse(folder, f"{name} is for step {state['step']}, the checkpoint for step {step}")
+    python = _field(state, "python", list, where, folder)
+    if len(python) != 3 or not isinstance(python[1], list) or len(python[1]) != 625:
+        raise _refuse(folder, f"{name}: python must be [version, 625 integers, gauss]")
+    numpy = _field(state, "numpy", list, where, folder)
+    if len(numpy) != 5 or numpy[0] != "MT19937" or not isinstance(numpy[1], list) or len(numpy[1]) != 624:
+        raise _refuse(folder, f"{name}: numpy must be ['MT19937', 624 integers, pos, has_gauss, cached]")
+    torch_state = _field(state, "torch", list, where, folder)
+    cuda = state.get("cuda")
+    lists = [python[1], numpy[1], torch_state] + (cuda if isinstance(cuda, list) else [])
+    if cuda is not None and not (isinstance(cuda, list) and all(isinstance(s, list) for s in cuda)):
+        raise _refuse(folder, f"{name}: cuda must be null or a list of generator states")
+    for values in lists:
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+            raise _refuse(folder, f"{name}: a generator state holds something other than integers")
+    if not all(0 <= v < 256 for v in torch_state) or any(not all(0 <= v < 256 for v in s) for s in cuda or []):
+        raise _refuse(folder, f"{name}: a torch generator state must hold bytes (0-255)")
+    import torch
+
+    seen = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    if len(cuda or []) != seen:
+        raise _refuse(folder, f"{name} holds {len(cuda or [])} CUDA generator state(s), this process sees {seen} "
+                              "CUDA device(s): resume on the machine kind the run was saved on")
+
+
+def _check_steps(folder: Path, state: dict, scheduler_state: dict, world_size: int) -> int:
+    found = _STEP_FOLDER.fullmatch(folder.name)
+    step = _field(state, "step", int, STATE_FILE, folder)
+    if found and int(found.group(1)) != step:
+        raise _refuse(folder, f"{STATE_FILE} is for step {step}, the folder name says {int(found.group(1))}")
+    if _field(state, "format", int, STATE_FILE, folder) != FORMAT:
+        raise _refuse(folder, f"{STATE_FILE} has format {state['format']}, this unilm-nav reads format {FORMAT}")
+    if _field(state, "world_size", int, STATE_FILE, folder) != world_size:
+        raise _refuse(folder, f"saved by {state['world_size']} process(es), resumed by {world_size}: the data "
+                              "order and the RNG states are per process; resume with the same number")
+    progress = _field(state, "progress", dict, STATE_FILE, folder)
+    if set(progress) != set(_PROGRESS_FIELDS):
+        raise _refuse(folder, f"{STATE_FILE}: progress must hold {sorted(_PROGRESS_FIELDS)}, got {sorted(progress)}")
+    for key, kind in _PROGRESS_FIELDS.items():
+        _field(progress, key, kind, f"{STATE_FILE} progress", folder)
+    if progress["step"] != step:
+        raise _refuse(folder, f"{STATE_FILE}: progress.step {progress['step']} disagrees with step {step}")
+    saved_scheduler = _field(state, "scheduler", dict, STATE_FILE, folder)
+    if set(saved_scheduler) != set(scheduler_state):
+        raise _refuse(folder, f"{STATE_FILE}: the scheduler state has keys {sorted(saved_scheduler)}, this run's "
+                              f"scheduler {sorted(scheduler_state)}")
+    if saved_scheduler.get("lr_lambdas") != scheduler_state.get("lr_lambdas"):
+        raise _refuse(folder, f"{STATE_FILE}: scheduler lr_lambdas {saved_scheduler.get('lr_lambdas')!r:.80} "
+                              "differ from this run's")
+    if "last_epoch" in saved_scheduler and saved_scheduler["last_epoch"] != step:
+        raise _refuse(folder, f"{STATE_FILE}: the scheduler is at step {saved_scheduler['last_epoch']!r:.20}, the "
+                              f"checkpoint at step {step}")
+    _field(state, "accelerator_step", int, STATE_FILE, folder)
+    return step
+
+
+def _read_tensors(folder: Path, name: str) -> dict:
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    try:
+        return load_file(str(folder / name), device="cpu")
+    except (SafetensorError, OSError, RuntimeError, ValueError) as error:
+        raise _refuse(folder, f"{name} cannot be read as safetensors ({error})") from None
+
+
+def _model_tensors(folder: Path, model) -> dict:
+    tensors = _read_tensors(folder, MODEL_FILE)
+    parameters = {n: p for n, p in model.named_parameters() if p.requires_grad}
+    missing, extra = sorted(set(parameters) - set(tensors)), sorted(set(tensors) - set(parameters))
+    if missing or extra:
+        first = f"lacks {missing[0]}" if missing else f"holds {extra[0]}, which this run does not train"
+        raise _refuse(folder, f"{MODEL_FILE} {first} ({len(missing)} missing, {len(extra)} extra); was it "
+                              "written by a run with another adapter config?")
+    for key, value in tensors.items():
+        if value.shape != parameters[key].shape or value.dtype != parameters[key].dtype:
+            raise _refuse(folder, f"{MODEL_FILE}: {key} is {value.dtype} {tuple(value.shape)}, this run's "
+                                  f"{parameters[key].dtype} {tuple(parameters[key].shape)}")
+    return tensors
+
+
+def _optimizer_state(folder: Path, saved: Any, model, optimizer) -> dict:
+    where = f"{STATE_FILE} optimizer"
+    groups = _field(saved, "param_groups", list, STATE_FILE, folder)
+    names = _field(saved, "param_names", list, where, folder)
+    scalars = _field(saved, "scalars", dict, where, folder)
+    if names != _optimizer_names(model, optimizer) or len(groups) != len(optimizer.param_groups):
+        raise _refuse(folder, f"{where}: the parameters in optimizer order differ from this run's (another "
+                              "adapter config or freeze pattern)")
+    count = sum(len(group) for group in names)
+    state: dict[int, dict] = {}
+    for key, value in _read_tensors(folder, OPTIMIZER_FILE).items():
+        index, _, name = key.partition(".")
+        if not index.isdigit() or int(index) >= count or not name:
+            raise _refuse(folder, f"{OPTIMIZER_FILE}: tensor {key!r:.80} is not <parameter index>.<state name>")
+        state.setdefault(int(index), {})[name] = value
+    for index, values in scalars.items():
+        if not index.isdigit() or int(index) >= count or not isinstance(values, dict):
+            raise _refuse(folder, f"{where}: scalars {index!r:.40} is not a parameter index")
+        state.setdefault(int(index), {}).update(values)
+    return {"state": state, "param_groups": groups}
+
+
+def load_resume_state(folder: str | Path, model, optimizer, scheduler, progress, rank: int, world_size: int) -> int:
+    """Check ``folder`` completely, then load it into ``model`` (unwrapped), ``optimizer`` (the torch
+    optimizer), ``scheduler``, ``progress`` and this process's generators; returns accelerate's step
+    counter. Raises ``ResumeStateError`` naming the file and what is wrong, having changed nothing."""
+    import numpy as np
+    import torch
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise _refuse(folder, "is not a folder")
+    _check_listing(folder)
+    state = _read_json(folder / STATE_FILE, folder)
+    if not isinstance(state, dict):
+        raise _refuse(folder, f"{STATE_FILE} must hold a JSON object")
+    step = _check_steps(folder, state, scheduler.state_dict(), world_size)
+    _check_files(folder, state.get("files"), world_size)
+    rng = _read_json(folder / rng_file(rank), folder)
+    _check_rng(rng, rng_file(rank), step, folder)
+    tensors = _model_tensors(folder, model)
+    optimizer_state = _optimizer_state(folder, state.get("optimizer"), model, optimizer)
+
+    try:
+        optimizer.load_state_dict(optimizer_state)
+        scheduler.load_state_dict(state["scheduler"])
+    except (ValueError, KeyError, TypeError, RuntimeError) as error:
+        raise _refuse(folder, f"the optimizer or scheduler state does not fit this run ({error})") from None
+    with torch.no_grad():
+        parameters = dict(model.named_parameters())
+        for key, value in tensors.items():
+            parameters[key].copy_(value.to(parameters[key].device))
+    progress.load_state_dict(state["progress"])
+    version, internal, gauss = rng["python"]
+    random.setstate((version, tuple(internal), gauss))
+    kind, keys, position, has_gauss, cached = rng["numpy"]
+    np.random.set_state((kind, np.asarray(keys, dtype=np.uint32), position, has_gauss, cached))
+    torch.set_rng_state(torch.tensor(rng["torch"], dtype=torch.uint8))
+    if rng["cuda"]:
+        torch.cuda.set_rng_state_all([torch.tensor(s, dtype=torch.uint8) for s in rng["cuda"]])
+    return state["accelerator_step"]
