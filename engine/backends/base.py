@@ -42,6 +42,14 @@ class BackendConfig:
     allow_pickle_weights: bool = False
     trust_remote_code: bool = False
     answers: str | None = None
+    # the openai backend (backends/openai_backend.py): a server's URL, the environment variable holding
+    # its bearer token, per-request timeouts (s), retries on 429/5xx, and the bound on requests in flight
+    base_url: str | None = None
+    api_key_env: str | None = None
+    request_timeout_s: float = 300.0
+    connect_timeout_s: float = 10.0
+    max_retries: int = 3
+    max_in_flight: int = 16
     pointer_readout: bool = False  # affordance points from the pointer head (backends/pointer_readout.py)
     pointer_views: bool = False  # view-selection answers from the pointer head (the same module)
     extra: tuple[tuple[str, Any], ...] = ()
@@ -84,6 +92,7 @@ BACKENDS: dict[str, str] = {
     "transformers": "unilm_nav.engine.backends.transformers_backend:TransformersBackend",
     "replay": "unilm_nav.engine.backends.replay:ReplayBackend",
     "vllm": "unilm_nav.engine.backends.vllm_backend:VLLMBackend",
+    "openai": "unilm_nav.engine.backends.openai_backend:OpenAIBackend",
 }
 
 
