@@ -192,7 +192,8 @@ class RecipeConfig:
         """The ``recommended`` block the installed default model carries, or ``None``."""
         if self.demo_preset is None:
             return None
-        return {"preset": self.demo_preset, "why": "its best measured preset on the benchmark's test split (README)"}
+        return {"preset": self.demo_preset, "backend": "transformers-pointer",
+                "why": "its best measured preset on the benchmark's test split, read from its pointer head (README)"}
 
 
 def _generate(out: Path, robot: str, scenes: int, seed: int, cfg: RecipeConfig) -> None:

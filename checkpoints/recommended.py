@@ -6,10 +6,10 @@ a demo default for all checkpoints would change what a real checkpoint runs. So 
 choice travels with the checkpoint, as its pointer head does, and only the demo reads it; the
 benchmark's command lines stay explicit. The block::
 
-    "recommended": {"preset": "affordance_zoom_pick", "stage_models": {"affordance": "unilm-nav-tiny-grounder"},
-                    "why": "README: the embedded model's rows"}
+    "recommended": {"preset": "affordance_zoom_pick", "backend": "transformers-pointer",
+                    "stage_models": {"affordance": "unilm-nav-tiny-grounder"}, "why": "README: the embedded model's rows"}
 
-``preset`` and ``stage_models`` are optional; a checkpoint without the block recommends nothing.
+``preset``, ``backend`` and ``stage_models`` are optional; a checkpoint without the block recommends nothing.
 """
 
 from __future__ import annotations
@@ -25,10 +25,11 @@ METADATA_FILE = "unilm_nav.json"
 
 @dataclass(frozen=True)
 class RecommendedSettings:
-    """``preset`` (``None``: none recommended), ``stage_models`` as ``(stage, model)`` pairs, and
+    """``preset`` and ``backend`` (``None``: none recommended), ``stage_models`` as ``(stage, model)`` pairs, and
     ``source``, the file they came from (empty when there was none)."""
 
     preset: str | None = None
+    backend: str | None = None
     stage_models: tuple[tuple[str, str], ...] = ()
     source: str = ""
 
@@ -54,6 +55,13 @@ def recommended_settings(checkpoint_dir) -> RecommendedSettings:
 
         if not isinstance(preset, str) or preset not in PRESETS:
             raise CheckpointError(f"{file}: recommended.preset {preset!r} is not a preset; presets: {', '.join(PRESETS)}")
+    backend = block.get("backend")
+    if backend is not None:
+        from unilm_nav.engine.backends.base import BACKENDS
+
+        if not isinstance(backend, str) or backend not in BACKENDS:
+            raise CheckpointError(f"{file}: recommended.backend {backend!r} is not a backend; "
+                                  f"backends: {', '.join(sorted(BACKENDS))}")
     stages = block.get("stage_models") or {}
     if not isinstance(stages, dict) or not all(isinstance(m, str) and m for m in stages.values()):
         raise CheckpointError(f"{file}: recommended.stage_models must map stage names to model names, got {stages!r}")
@@ -64,7 +72,7 @@ def recommended_settings(checkpoint_dir) -> RecommendedSettings:
         expand_stage_models(pairs)
     except StageModelError as error:
         raise CheckpointError(f"{file}: recommended.stage_models: {error}") from None
-    return RecommendedSettings(preset=preset, stage_models=pairs, source=str(file))
+    return RecommendedSettings(preset=preset, backend=backend, stage_models=pairs, source=str(file))
 
 
 __all__ = ["METADATA_FILE", "RecommendedSettings", "recommended_settings"]

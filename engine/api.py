@@ -40,13 +40,15 @@ class Navigator:
     @classmethod
     def load(cls, model: str | None = None, *, backend: str = "transformers", preset: str | PipelineConfig = "default",
              answers: str | None = None, adapter: str | None = None, device: str = "auto",
-             pointer_readout: bool = False, max_batch_size: int = 8) -> Navigator:
+             max_batch_size: int = 8) -> Navigator:
         """Load ``model`` (a registry name, a local Hugging Face id or a directory; default: the embedded
-        model) into ``backend`` (``transformers``, ``vllm``, or ``replay`` with an ``answers`` file).
+        model) into ``backend`` (``transformers``, ``vllm``, or ``replay`` with an ``answers`` file;
+        ``engine.backends.BACKENDS`` lists them all).
 
         ``preset`` is a pipeline preset name (``unilm_nav.engine.pipeline_config.PRESETS``) or a
-        ``PipelineConfig``; the embedded model does best with ``preset="zoom_snap_repair",
-        pointer_readout=True`` (README, Results). Errors name the missing checkpoint or bad setting.
+        ``PipelineConfig``; the embedded model's own recommendation (its ``unilm_nav.json``) is
+        ``preset="zoom_snap_repair", backend="transformers-pointer"``. Errors name the missing
+        checkpoint or bad setting.
         """
         from unilm_nav.checkpoints.registry import DEFAULT_MODEL
 
@@ -56,7 +58,7 @@ class Navigator:
         if model is None:
             model = "" if backend == "replay" else DEFAULT_MODEL
         served = create_backend(backend, BackendConfig(model=model, answers=answers, adapter=adapter, device=device,
-                                                       pointer_readout=pointer_readout, max_batch_size=max_batch_size))
+                                                       max_batch_size=max_batch_size))
         backends: dict[str, Backend] = {"default": served}
         if any(key == "thinking" for _, key in config.stage_backends):
             backends["thinking"] = served  # as `unilm-nav run` without --thinking-model: one model for every stage

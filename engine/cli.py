@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "unilm_nav.checkpoints.cli",
     "unilm_nav.engine.commands",
     "unilm_nav.engine.run_command",
+    "unilm_nav.engine.robot_logs.command",
     "unilm_nav.engine.serve.command",
     "unilm_nav.data_gen.cli",
     "unilm_nav.eval.cli",
@@ -35,9 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as error:
-            if error.name != name:
+            if not error.name or not (name == error.name or name.startswith(error.name + ".")):
                 raise  # a real missing dependency inside the module: say so, do not hide the command
-            continue  # that part has no commands yet
+            continue  # that part (or its package) is not there yet: no commands from it
         module.register(subparsers)
     return parser
 

@@ -9,6 +9,7 @@ that episode with a typed failure in its result, never an exception.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
@@ -78,6 +79,34 @@ def _geometry(image: np.ndarray, generation: Generation, index: int = 0) -> Imag
     return ImageGeometry(width, height)
 
 
+def _read_point(answer, generation: Generation, geometry: ImageGeometry):
+    """``answer`` with its first point replaced by the backend's ``Reading.point`` (kept inside the
+    image), when it has both; a box-only answer or a plain backend's keeps its own."""
+    reading = generation.reading
+    if reading is None or reading.point is None or not answer.points:
+        return answer
+    u = min(max(float(reading.point[0]), 0.0), float(geometry.width))
+    v = min(max(float(reading.point[1]), 0.0), float(geometry.height))
+    return dataclasses.replace(answer, points=(PixelPoint(u, v),) + tuple(answer.points[1:]))
+
+
+def _read_view(view_id: int, generation: Generation, num_views: int) -> int:
+    """The backend's ``Reading.view`` when it gave a valid one, else the parsed ``view_id``."""
+    reading = generation.reading
+    if reading is None or reading.view is None or not 0 <= reading.view < num_views:
+        return view_id
+    return int(reading.view)
+
+
+def _reading_notes(generation: Generation) -> list[str]:
+    """The stage record's note that the answer's point or view came from the backend's reading."""
+    reading = generation.reading
+    if reading is None:
+        return []
+    what = [name for name, value in (("point", reading.point), ("view", reading.view)) if value is not None]
+    return [f"{' and '.join(what)} read by {reading.source or 'the backend'}"] if what else []
+
+
 def _majority(values: list[int]) -> int:
     return collections.Counter(values).most_common(1)[0][0]
 
@@ -121,8 +150,7 @@ class Pipeline:
         grammar = (answer_format.grammar(num_views=num_views, geometry=geometry)
                    if constrained and answer_format is not None else None)
         return Request(text=text, images=images, stage=stage, sampling=self.config.sampling, grammar=grammar,
-                       request_id=f"{state.episode.episode_id}/{stage}",
-                       answer_format=answer_format.name if answer_format is not None else "")
+                       request_id=f"{state.episode.episode_id}/{stage}")
 
     def _ask(self, stage: str, states: list[_State], questions: list[Question], aggregate) -> list[AnswerRecord]:
         records = ask(self.backend(stage), questions, self.config.max_retries, samples=self.config.self_consistency,
@@ -144,7 +172,7 @@ class Pipeline:
         return Question(self._request(s, stage, text, (image,), fmt),
                         parse=lambda g: self._pixel(fmt, g, image, 0),
                         reminder=lambda e: prompts.format_reminder(fmt, e),
-                        notes=lambda g: list(fmt.parse(g.text, _geometry(image, g, 0)).clipped))
+                        notes=lambda g: list(fmt.parse(g.text, _geometry(image, g, 0)).clipped) + _reading_notes(g))
 
     # -- stages --------------------------------------------------------------------------------
     def _select_views(self, states: list[_State]) -> None:
@@ -160,8 +188,9 @@ class Pipeline:
             text = prompts.view_selection_prompt(s.episode.task, k, self.view_format, cot=self.config.cot)
             questions.append(Question(
                 self._request(s, "view_selection", text, images, self.view_format, num_views=k),
-                parse=lambda g, k=k: self.view_format.parse(g.text, num_views=k).view_id,
-                reminder=lambda e, k=k: prompts.format_reminder(self.view_format, e, k)))
+                parse=lambda g, k=k: _read_view(self.view_format.parse(g.text, num_views=k).view_id, g, k),
+                reminder=lambda e, k=k: prompts.format_reminder(self.view_format, e, k),
+                notes=_reading_notes))
         for s, record in zip(states, self._ask("view_selection", states, questions, _majority)):
             if record.ok:
                 s.view = int(record.value)
@@ -248,7 +277,8 @@ class Pipeline:
 
     @staticmethod
     def _pixel(fmt, generation: Generation, image: np.ndarray, index: int) -> tuple[float, float]:
-        point: PixelPoint = fmt.parse(generation.text, _geometry(image, generation, index)).target_point()
+        geometry = _geometry(image, generation, index)
+        point: PixelPoint = _read_point(fmt.parse(generation.text, geometry), generation, geometry).target_point()
         return float(point.u), float(point.v)
 
     def _lift(self, states: list[_State]) -> None:

@@ -23,8 +23,6 @@ class RunConfig:
     thinking_model: str | None = None
     device: str = "auto"
     picture: bool = True
-    pointer_readout: bool = False
-    pointer_views: bool = False
     stage_models: tuple[tuple[str, str], ...] = ()  # (stage, model): engine.stage_models
     print_as: str = "summary"  # "summary": one line; "ros": the goal as PoseStamped YAML on stdout (PRINT_CHOICES)
 
@@ -36,8 +34,7 @@ def build_backends(cfg: RunConfig):
     from .backends import BackendConfig, create_backend
     from .stage_models import create_stage_backends
 
-    main = BackendConfig(model=cfg.model, answers=cfg.answers, adapter=cfg.adapter, device=cfg.device,
-                         pointer_readout=cfg.pointer_readout, pointer_views=cfg.pointer_views)
+    main = BackendConfig(model=cfg.model, answers=cfg.answers, adapter=cfg.adapter, device=cfg.device)
     backends = {"default": create_backend(cfg.backend, main)}
     if cfg.thinking_model:
         backends["thinking"] = create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))
@@ -90,7 +87,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     parser.add_argument("--model", default=DEFAULT_MODEL,
                         help=f"registry name, Hugging Face id (local cache) or directory (default: the embedded {DEFAULT_MODEL})")
-    parser.add_argument("--backend", default="transformers", choices=["transformers", "replay", "vllm"])
+    from .backends.base import BACKENDS
+
+    parser.add_argument("--backend", default="transformers", choices=sorted(BACKENDS),
+                        help="how the model runs (default transformers; transformers-pointer reads the embedded "
+                             "model's pointer head, see docs/backends.md)")
     parser.add_argument("--answers", help="recorded answers (replay backend)")
     parser.add_argument("--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection")
     parser.add_argument("--out", default="runs/latest")
@@ -102,15 +103,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=STAGE_MODEL_HELP)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-picture", action="store_true")
-    parser.add_argument("--pointer-readout", action="store_true",
-                        help="read the affordance point from the model's pointer head (engine/backends/pointer_readout.py)")
-    parser.add_argument("--pointer-views", action="store_true",
-                        help="choose the view the model's pointer head attends most (the same module)")
     parser.add_argument("--print", dest="print_as", default="summary", choices=PRINT_CHOICES,
                         help="summary: one line; ros: the goal as geometry_msgs/PoseStamped YAML for `ros2 topic pub` "
                              "(the summary goes to stderr; nothing on stdout if the run failed)")
     parser.set_defaults(handler=lambda a: 0 if run(RunConfig(
         episode_dir=a.episode_dir, model=a.model, backend=a.backend, answers=a.answers, preset=a.preset, out=a.out,
         adapter=a.adapter, thinking_model=a.thinking_model, device=a.device, picture=not a.no_picture,
-        pointer_readout=a.pointer_readout, pointer_views=a.pointer_views,
         stage_models=tuple(a.stage_model or ()), print_as=a.print_as)).ok else 3)

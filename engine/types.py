@@ -62,9 +62,7 @@ class Request:
     """One model call: zero or more images (in prompt order) and the user text.
 
     ``stage`` names the pipeline stage (view_selection, affordance, base_pose, ...) for logs and the
-    replay backend; ``grammar`` optionally constrains the answer; ``answer_format`` names the format
-    the caller will parse the answer with ("" when it does not say; the pointer readout then writes
-    in the checkpoint's own grounding format).
+    replay backend; ``grammar`` optionally constrains the answer.
     """
 
     text: str
@@ -74,7 +72,6 @@ class Request:
     grammar: Grammar | None = None
     system: str | None = None
     request_id: str = ""
-    answer_format: str = ""
 
     def __post_init__(self) -> None:
         for index, image in enumerate(self.images):
@@ -86,6 +83,23 @@ class Request:
 
     def with_text(self, text: str) -> "Request":
         return dataclasses.replace(self, text=text)
+
+
+@dataclass(frozen=True)
+class Reading:
+    """What a backend read from its model besides the text: a grounding ``point`` (original-image
+    pixels) or a ``view`` index, and ``source``, what read it.
+
+    Why: a backend plug-in may know the answer by other means than the digits its model wrote (the
+    embedded model's pointer head: ``backends/transformers_pointer.py``). It hands that over as a
+    value, never as rewritten text: the pipeline takes ``point`` for the first point of the parsed
+    answer and ``view`` for the parsed view, the text stays the model's own, and the stage record
+    notes the source.
+    """
+
+    point: tuple[float, float] | None = None
+    view: int | None = None
+    source: str = ""
 
 
 @dataclass(frozen=True)
@@ -106,7 +120,5 @@ class Generation:
     model_time_s: float = 0.0
     reasoning: str = ""
     token_ids: tuple[int, ...] = ()
-    pointer_readout: tuple[float, float] | None = None  # the point the pointer head gave (original pixels)
-    view_readout: int | None = None  # the view the pointer head chose (``BackendConfig.pointer_views``)
-    model_text: str = ""  # the model's own text where the pointer readout rewrote ``text``
+    reading: Reading | None = None  # what the backend read besides ``text`` (``Reading``)
     sampling: dict = field(default_factory=dict)  # the decoding settings applied (prompting.effective_sampling)

@@ -26,7 +26,6 @@ def eval_config(args: argparse.Namespace):
     method = MethodConfig(baseline=args.baseline, model=args.model or "", backend=args.backend, adapter=args.adapter,
                           answers=args.answers, preset=args.preset, thinking_model=args.thinking_model,
                           device=args.device, dtype=args.dtype, max_batch_size=max(args.batch, 1),
-                          pointer_readout=args.pointer_readout, pointer_views=args.pointer_views,
                           stage_models=tuple(args.stage_model or ()))
     settings = EpisodeSettings(image_scale=args.image_scale, point_format=args.format)
     return EvalConfig(method=method, out=args.out, split=args.split, episodes=args.episodes, workers=args.workers,
@@ -77,17 +76,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("eval", help="run the MuJoCo last-mile benchmark (or compare runs)")
     parser.add_argument("--baseline", help="oracle | heuristic | no_last_mile | random")
     parser.add_argument("--model", help="checkpoint: registry name, Hugging Face id (local cache) or directory")
-    parser.add_argument("--backend", default="transformers", choices=["transformers", "vllm", "replay"])
+    from unilm_nav.engine.backends.base import BACKENDS
+
+    parser.add_argument("--backend", default="transformers", choices=sorted(BACKENDS),
+                        help="how the model runs (default transformers; transformers-pointer reads the embedded "
+                             "model's pointer head, see docs/backends.md)")
     parser.add_argument("--answers", help="recorded answers (replay backend)")
     parser.add_argument("--adapter", help="LoRA adapter directory")
     parser.add_argument("--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection")
     parser.add_argument("--thinking-model", help="checkpoint for stages assigned to 'thinking' (thinking_base_pose)")
-    parser.add_argument("--pointer-readout", action="store_true",
-                        help="read affordance points from the checkpoint's pointer head, not its digits "
-                             "(our tiny models; engine/backends/pointer_readout.py)")
-    parser.add_argument("--pointer-views", action="store_true",
-                        help="choose the view the pointer head attends most at the view ID, not the model's digit "
-                             "(the same module)")
     from unilm_nav.engine.stage_models import STAGE_MODEL_HELP, stage_model_argument
 
     parser.add_argument("--stage-model", action="append", type=stage_model_argument, metavar="STAGE=MODEL",

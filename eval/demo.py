@@ -41,10 +41,8 @@ class DemoConfig:
     ``engine.stage_models``): ``None`` takes what the checkpoint recommends
     (``checkpoints.recommended``: the embedded default's measured best), else ``"default"`` and
     none; ``use_recommended=False`` ignores the recommendation.
-    ``pointer_readout``: ``None`` (the default) reads the affordance point from the checkpoint's
-    pointer head when it has one (the embedded models do: the tuned one's head finds the target in
-    12.9 % of the test split's affordance legs, its digits in 0.9 %; README) and from the answer's digits otherwise (every real
-    checkpoint); ``True`` / ``False`` force it."""
+    ``backend``: ``None`` takes the checkpoint's recommended backend the same way (the embedded
+    models recommend ``transformers-pointer``, which reads their pointer head), else ``transformers``."""
 
     model: str = DEFAULT_MODEL
     baseline: str | None = None
@@ -55,7 +53,7 @@ class DemoConfig:
     out: str = "runs/demo"
     image_scale: float = 1.0
     device: str = "auto"
-    pointer_readout: bool | None = None
+    backend: str | None = None
     stage_models: tuple[tuple[str, str], ...] | None = None
     use_recommended: bool = True
 
@@ -91,7 +89,8 @@ class DemoConfig:
         recommended = self.recommendation()
         stage_models = recommended.stage_models if self.stage_models is None else self.stage_models
         return MethodConfig(model=self.model, adapter=self.adapter, preset=self.preset or recommended.preset or "default",
-                            device=self.device, pointer_readout=self.reads_pointer_head(), stage_models=stage_models)
+                            device=self.device, backend=self.backend or recommended.backend or "transformers",
+                            stage_models=stage_models)
 
     def recommendation(self):
         """The checkpoint's ``RecommendedSettings`` (empty for a baseline, with ``use_recommended``
@@ -104,22 +103,7 @@ class DemoConfig:
         path, _entry = locate(self.model)
         try:
             return recommended_settings(path) if path.is_dir() else RecommendedSettings()
-        except CheckpointError as error:  # its unilm_nav.json: named, as the pointer-head check names it
-            raise DemoError(str(error)) from None
-
-    def reads_pointer_head(self) -> bool:
-        """Whether the run reads the pointer head (``pointer_readout``, ``None`` resolved)."""
-        if self.baseline is not None:
-            return False
-        if self.pointer_readout is not None:
-            return self.pointer_readout
-        from unilm_nav.checkpoints.resolve import locate
-        from unilm_nav.engine.backends.pointer_readout import pointer_head_in
-
-        path, _entry = locate(self.model)
-        try:
-            return path.is_dir() and pointer_head_in(path) is not None
-        except ValueError as error:  # a checkpoint's JSON that does not parse: named, as the backend names it
+        except CheckpointError as error:  # its unilm_nav.json: named
             raise DemoError(str(error)) from None
 
 
@@ -328,7 +312,7 @@ def _demo(args: argparse.Namespace) -> int:
         cfg = DemoConfig(model=args.model or DEFAULT_MODEL, baseline=args.baseline, preset=args.preset,
                          use_recommended=args.recommended,
                          adapter=args.adapter, split=args.split, episode=args.episode, out=args.out,
-                         image_scale=args.image_scale, device=args.device, pointer_readout=args.pointer_readout,
+                         image_scale=args.image_scale, device=args.device, backend=args.backend,
                          stage_models=None if args.stage_model is None else tuple(args.stage_model))
         result = run(cfg)
     except (DemoError, KeyError, CheckpointError, AdapterError, BackendError, EpisodeUnavailable,
@@ -348,8 +332,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--preset", help="pipeline preset (an ablation), e.g. no_view_selection; default: the "
                                          "checkpoint's recommended one (the embedded model's), else default")
     parser.add_argument("--recommended", action=argparse.BooleanOptionalAction, default=True,
-                        help="take the preset and stage models the checkpoint recommends (unilm_nav.json) where "
-                             "--preset / --stage-model are not given; --no-recommended: the plain method")
+                        help="take the preset, backend and stage models the checkpoint recommends (unilm_nav.json) "
+                             "where --preset / --backend / --stage-model are not given; --no-recommended: the plain method")
     parser.add_argument("--adapter", help="LoRA adapter directory")
     from unilm_nav.engine.stage_models import STAGE_MODEL_HELP, stage_model_argument
 
@@ -360,9 +344,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", default="runs/demo")
     parser.add_argument("--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]")
     parser.add_argument("--device", default="auto")
-    parser.add_argument("--pointer-readout", action=argparse.BooleanOptionalAction, default=None,
-                        help="read the affordance point from the model's pointer head (engine/backends/pointer_readout.py); "
-                             "default: when the checkpoint has one (the embedded models)")
+    from unilm_nav.engine.backends.base import BACKENDS
+
+    parser.add_argument("--backend", choices=sorted(BACKENDS),
+                        help="how the model runs; default: the checkpoint's recommended backend (the embedded "
+                             "model's: transformers-pointer), else transformers")
     parser.set_defaults(handler=_demo)
 
 

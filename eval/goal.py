@@ -38,6 +38,7 @@ class Goal:
     retries: int = 0
     parse_failures: int = 0
     raw: dict = field(default_factory=dict)
+    notes: dict = field(default_factory=dict)  # stage -> its record's notes (clipped coordinates, readings)
 
     @property
     def ok(self) -> bool:
@@ -74,4 +75,5 @@ def goal_from_pipeline(result) -> Goal:
         failed_stage="" if result.ok else (result.failed_stage or "pipeline"), failure=result.failure,
         stage_latency_s=latency, retries=retries, parse_failures=unparsed,
         raw={s.name: s.raw_texts[-1] for s in result.stages if s.raw_texts},
+        notes={s.name: list(s.notes) for s in result.stages if s.notes},
     )

@@ -15,6 +15,10 @@ from pathlib import Path
 from .baselines import BASELINES, Method, get_baseline
 from .goal import Goal, goal_from_pipeline
 
+# Backends whose answers differ from the model's text get a tag in the run's name, so two runs of one
+# model read differently never share a row name (the names earlier runs were written under).
+BACKEND_TAGS = {"transformers-pointer": "+pointer", "transformers-pointer-views": "+pointer+views"}
+
 
 @dataclass(frozen=True)
 class MethodConfig:
@@ -34,8 +38,6 @@ class MethodConfig:
     device: str = "auto"
     dtype: str = "auto"
     max_batch_size: int = 8
-    pointer_readout: bool = False  # affordance points from the model's pointer head (engine.backends.pointer_readout)
-    pointer_views: bool = False  # view-selection answers from the same head
     stage_models: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
@@ -62,7 +64,7 @@ class MethodConfig:
             return self.baseline
         model = Path(self.model.rstrip("/")).name if self.model else self.backend
         adapter = f"+{Path(self.adapter.rstrip('/')).name}" if self.adapter else ""
-        readout = ("+pointer" if self.pointer_readout else "") + ("+views" if self.pointer_views else "")
+        readout = BACKEND_TAGS.get(self.backend, "")
         stages = "".join(f"+{stage}={Path(name.rstrip('/')).name}" for stage, name in self.stage_models)
         return f"{self.preset}/{model}{adapter}{readout}{stages}"
 
@@ -94,8 +96,7 @@ class PipelineMethod(Method):
         self.name, self.settings = cfg.name, settings
         preset = with_stage_models(get_preset(cfg.preset), cfg.stage_models)
         backend_cfg = BackendConfig(model=cfg.model, adapter=cfg.adapter, answers=cfg.answers, device=cfg.device,
-                                    dtype=cfg.dtype, max_batch_size=cfg.max_batch_size,
-                                    pointer_readout=cfg.pointer_readout, pointer_views=cfg.pointer_views)
+                                    dtype=cfg.dtype, max_batch_size=cfg.max_batch_size)
         self.backends = {"default": create_backend(cfg.backend, backend_cfg)}
         self.backends.update(create_stage_backends(cfg.backend, backend_cfg, cfg.stage_models))
         if any(key == "thinking" for _, key in preset.stage_backends):

@@ -29,6 +29,7 @@ def _leg_record(leg, goal, diagnostics, execution) -> dict:
                   "pose_world": [round(float(v), 4) for v in leg.labels.base_pose.pose_world],
                   "target_world": [round(float(v), 4) for v in leg.labels.target_world]},
         "stage_latency_s": dict(goal.stage_latency_s), "raw": dict(goal.raw),
+        "notes": dict(goal.notes),
     }
 
 

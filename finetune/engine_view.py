@@ -33,7 +33,6 @@ class EngineView(TransformersBackend):
         self.think_close_id = self.tokenizer.convert_tokens_to_ids(THINK_CLOSE)
         self._grammar_compiler = None
         self.model_time_s = 0.0
-        self.pointer_head = None  # training measures the model's own digits, never the readout
         if model is not None:
             self.stop_token_ids = self._stop_token_ids()
             pad = self.tokenizer.pad_token_id

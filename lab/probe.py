@@ -20,7 +20,7 @@ records locate the break along the path the answer has to take:
    wrong object of it; near the share: the query does not carry the colour word.
 5. **readout**: on records with a region box, how often the head's most-attended image token (at
    the first coordinate digit) is one of the region's tokens, and how often the point the engine's
-   pointer readout makes of that attention (``--pointer-readout``) lies in the region box.
+   pointer readout makes of that attention (``--backend transformers-pointer``) lies in the region box.
 
 If (a) is high and (b) low, the value projection drops the position; if (c) is high and 3 at
 chance, the unembedding never learned to read it. The probes standardise their features (is the
@@ -71,7 +71,7 @@ class ProbeReport:
     attention_on_region: float = 0.0
     region_token_share: float = 0.0
     top_token_in_region: float = 0.0  # the head's most-attended image token is a region token (first digit)
-    readout_in_region: float = 0.0  # the pointer readout's point (engine --pointer-readout) lies in the region box
+    readout_in_region: float = 0.0  # the pointer readout's point (engine --backend transformers-pointer) lies in the region box
     config: dict = field(default_factory=dict)
 
     def lines(self) -> list[str]:

@@ -6,7 +6,7 @@ the model (through the engine, under the view-id grammar, as the pipeline does) 
 held-out view-selection records and reports how often the chosen view is acceptable by the
 benchmark's rule (``eval.attribution.view_acceptable``: reachable, and scoring at least 0.8 of the
 best view): the model's own digit, the view its pointer head attends most
-(``BackendConfig.pointer_views``; only for a checkpoint with a pointer head), always the last view,
+(``--backend transformers-pointer-views``; only for a checkpoint with a pointer head), always the last view,
 and a uniformly random view (its expectation).
 """
 
@@ -55,8 +55,9 @@ def run(model: str, data: str, split: str = "val", records: int = 150, batch: in
     texts = [record_text(row) for row in rows[:records]]
     fmt = get_format("view-id")
     has_head = pointer_head_in(resolve_checkpoint(model).path) is not None
-    backend = create_backend("transformers", BackendConfig(model=model, max_batch_size=batch, pointer_views=has_head))
-    requests = [Request(text=t.prompt, images=tuple(t.images), stage="view_selection", answer_format=fmt.name,
+    backend = create_backend("transformers-pointer-views" if has_head else "transformers",
+                             BackendConfig(model=model, max_batch_size=batch))
+    requests = [Request(text=t.prompt, images=tuple(t.images), stage="view_selection",
                         grammar=fmt.grammar(len(t.images)), sampling=SamplingParams(max_new_tokens=16),
                         request_id=str(i)) for i, t in enumerate(texts)]
     try:
@@ -65,9 +66,10 @@ def run(model: str, data: str, split: str = "val", records: int = 150, batch: in
         backend.close()
     digit = pointer = 0
     for text, generation in zip(texts, generations):
-        own = fmt.try_parse(generation.model_text or generation.text, None, len(text.images))
+        own = fmt.try_parse(generation.text, None, len(text.images))
         digit += own.ok and acceptable(text.label, own.value.view_id)
-        pointer += generation.view_readout is not None and acceptable(text.label, generation.view_readout)
+        view = generation.reading.view if generation.reading is not None else None
+        pointer += view is not None and acceptable(text.label, view)
     n = len(texts)
     return ViewProbeReport(
         records=n, digit_acceptable=digit / n, pointer_acceptable=pointer / n if has_head else None,

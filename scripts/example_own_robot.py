@@ -10,7 +10,7 @@ The views come as numpy arrays in one ``.npz`` file, oldest first (K views of H 
     stamps       K seconds (optional), the images' times
 
     python scripts/example_own_robot.py views.npz --task pick --object "red mug" --receptacle table
-    python scripts/example_own_robot.py views.npz ... --preset zoom_snap_repair --pointer-readout
+    python scripts/example_own_robot.py views.npz ... --preset zoom_snap_repair --backend transformers-pointer
 
 It prints the goal as ``geometry_msgs/msg/PoseStamped`` YAML (``ros2 topic pub`` takes it) and,
 with ``--json``, the goal and arm settings as JSON. Exit 0: a goal; 3: the episode failed (the
@@ -61,17 +61,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--robot", default="stretch", help="a registered robot (unilm_nav.robot_names())")
     parser.add_argument("--world-frame", default="map", help="the frame the poses are in (nav2's global frame)")
     parser.add_argument("--model", help="checkpoint (default: the embedded model)")
-    parser.add_argument("--backend", default="transformers", choices=["transformers", "vllm", "replay"])
+    parser.add_argument("--backend", default="transformers",
+                        help="transformers | vllm | replay | transformers-pointer (the embedded model's pointer head)")
     parser.add_argument("--answers", help="recorded answers (replay backend)")
     parser.add_argument("--preset", default="default")
-    parser.add_argument("--pointer-readout", action="store_true")
     parser.add_argument("--json", action="store_true", help="print the goal and the arm settings as JSON instead")
     args = parser.parse_args(argv)
     try:
         episode = make_episode(Task(args.task, args.object, args.receptacle, args.instruction), args.robot,
                                views_from_npz(args.views), world_frame=args.world_frame)
-        navigator = Navigator.load(args.model, backend=args.backend, preset=args.preset, answers=args.answers,
-                                   pointer_readout=args.pointer_readout)
+        navigator = Navigator.load(args.model, backend=args.backend, preset=args.preset, answers=args.answers)
     except (EpisodeError, BackendError, CheckpointError, KeyError) as error:  # bad input: one line, exit 2
         print(f"example_own_robot: {error.args[0] if isinstance(error, KeyError) else error}", file=sys.stderr)
         return 2

@@ -50,8 +50,6 @@ class BackendConfig:
     connect_timeout_s: float = 10.0
     max_retries: int = 3
     max_in_flight: int = 16
-    pointer_readout: bool = False  # affordance points from the pointer head (backends/pointer_readout.py)
-    pointer_views: bool = False  # view-selection answers from the pointer head (the same module)
     extra: tuple[tuple[str, Any], ...] = ()
 
 
@@ -93,6 +91,10 @@ BACKENDS: dict[str, str] = {
     "replay": "unilm_nav.engine.backends.replay:ReplayBackend",
     "vllm": "unilm_nav.engine.backends.vllm_backend:VLLMBackend",
     "openai": "unilm_nav.engine.backends.openai_backend:OpenAIBackend",
+    # the embedded demo model's pointer head: its points (and with -views its view choice) read from
+    # one attention head instead of its digits; refuses a checkpoint without that head
+    "transformers-pointer": "unilm_nav.engine.backends.transformers_pointer:PointerBackend",
+    "transformers-pointer-views": "unilm_nav.engine.backends.transformers_pointer:PointerViewsBackend",
 }
 
 

@@ -1,35 +1,15 @@
-"""Pointer readout: an affordance point read from the model's supervised pointer head, not its digits.
+"""Reading the embedded model's pointer head: where one supervised attention head looks.
 
-Why: ``finetune.pointer`` trains one text-attention head to look at the target's image tokens at the
-positions that predict the answer's coordinate digits. On a small model trained from scratch with
-the region target and a full last-mile step (``runs/dm11`` in ``docs/finetune.md``, "Reading the
-pointer head") that head finds the target (in MuJoCo scenes its most-attended token is one of the
-target's in 0.46 of held-out Stretch records) while the digits it should feed stay at the majority
-rate: read from the head, its affordance hit rate is 17-19 % over two seeds, against 0.4-9.9 % from
-its digits. What the readout gains depends on how well the head learned to find the target: that
-recipe with nearest-pose labels (the recipe's step 7) goes from 5.2 to 18.5 %, the shipped
-``unilm-nav-tiny`` (step 7 + the pose drill, which does not train the head) from 0.9 to 12.9 %, its
-base from 0.0 to 2.6 %; an earlier model, whose head was trained on the pixel target in a LoRA
-step, from 6.4 to 12.4 %.
-
-The readout takes the model's answer as written and replaces its first point with where that head
-looks: the attention-weighted centre of the 3 x 3 cells around its most-attended image token. The
-head is part of the checkpoint (named in its ``tune_config.json`` or ``unilm_nav.json``); the
-readout is switched on per run (``BackendConfig.pointer_readout``, ``--pointer-readout``), runs
-name it (``+pointer`` in the method name), and each answer it rewrites carries the point and the
-model's own text (``Generation.pointer_readout``, ``Generation.model_text``).
-
-Only single-image grounding requests are read (the affordance, zoom and refinement stages): the head was
-supervised on the coordinate digits of those answers. With ``BackendConfig.pointer_views``
-(``--pointer-views``) view-selection answers are read too: the same head was supervised to attend to
-every token of the labelled view where the view ID is predicted, and the readout answers the view
-holding the most of its attention (``view_choice``). On 150 held-out last-mile records
-(``lab.view_probe``) the shipped ``unilm-nav-tiny``'s head chose an acceptable view 0.807 of
-the time, its digit 0.633; on the benchmark's test split, view accuracy rose only 68.7 -> 70.8 % and
-the legs behind it did worse (all-task SR 6.9 -> 2.6 %), so it is off by default
-(``docs/finetune.md``, "The view from the pointer head"). Thinking checkpoints' two-phase answers are
-not read (their answer is generated after a free reasoning prefix the head was never trained on).
-A checkpoint without a pointer head is refused.
+``finetune.pointer`` trains one text-attention head to look at the target's image tokens at the
+positions that predict an answer's first coordinate digit (and, for view selection, at the chosen
+view's tokens where the view ID is predicted). These functions read that head after a batch has been
+generated: one forward pass over prompt and answer with attention weights, then the
+attention-weighted centre of the 3 x 3 cells around the most-attended image token (a point in the
+resized image), or the image holding the most attention mass (a view). The backends that use them
+are ``transformers_pointer.py``'s; the head is named by the checkpoint (``unilm_nav.json``'s
+``pointer_head`` or its ``tune_config.json``). Only single-image grounding answers (affordance, zoom,
+refinement) and multi-image view-selection answers are read: those are what the head was trained on.
+How much the readout helps the embedded models is measured in ``lab/LOG.md``.
 """
 
 from __future__ import annotations
@@ -37,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 READOUT_STAGES = ("affordance", "affordance_zoom", "refinement")
-VIEW_READOUT_STAGES = ("view_selection",)  # read only with BackendConfig.pointer_views
+VIEW_READOUT_STAGES = ("view_selection",)  # read only by transformers-pointer-views
 WINDOW = 1  # cells on each side of the most-attended one that the centre averages over (3 x 3)
 
 
@@ -118,33 +98,6 @@ def first_coordinate_digit(tokens, previous: int, decode) -> int | None:
             return index
         before = text
     return None
-
-
-def rewrite_first_point(text: str, point_px: tuple[float, float], answer_format, geometry) -> str | None:
-    """``text`` with its first point replaced by ``point_px`` (original-image pixels), in the format's
-    canonical form; ``None`` when the text does not parse (the pipeline then sees the model's own)."""
-    import dataclasses
-
-    from ..formats.types import PixelPoint
-
-    parsed = answer_format.try_parse(text, geometry, 1)
-    if not parsed.ok or not parsed.value.points:
-        return None
-    u = min(max(float(point_px[0]), 0.0), float(geometry.width))
-    v = min(max(float(point_px[1]), 0.0), float(geometry.height))
-    points = (PixelPoint(u, v),) + tuple(parsed.value.points[1:])
-    return answer_format.format_answer(dataclasses.replace(parsed.value, points=points), geometry)
-
-
-def rewrite_view(text: str, view: int, answer_format, num_views: int) -> str | None:
-    """``text`` with its view ID replaced by ``view``, in the format's canonical form; ``None`` when
-    the text does not parse as a view choice (the pipeline then sees the model's own)."""
-    import dataclasses
-
-    parsed = answer_format.try_parse(text, None, num_views)
-    if not parsed.ok or not 0 <= view < num_views:
-        return None
-    return answer_format.format_answer(dataclasses.replace(parsed.value, view_id=int(view)))
 
 
 def read_pointer(model, inputs, sequences, prompt_len: int, rows: dict[int, tuple[int, int]], head: PointerHead,
@@ -260,8 +213,6 @@ __all__ = [
     "pointer_head_of",
     "read_heads",
     "read_pointer",
-    "rewrite_first_point",
-    "rewrite_view",
     "single_image_tokens",
     "view_choice",
 ]

@@ -57,9 +57,6 @@ class ReplayBackend(Backend):
     def __init__(self, config: BackendConfig):
         if not config.answers:
             raise BackendError("the replay backend needs an answers file (--answers FILE)")
-        if config.pointer_readout or config.pointer_views:
-            raise BackendError("--pointer-readout / --pointer-views read a model's attention; the replay backend has no model "
-                               "(its recorded answers already hold the points)")
         self.path = Path(config.answers)
         self.meta, answers = _read_answers(self.path)
         extra = dict(config.extra)

@@ -13,7 +13,7 @@ import time
 from typing import Sequence
 
 from ..images import PixelBudget, resized_size
-from ..types import Generation, ImageSize, Request, SamplingParams
+from ..types import Generation, ImageSize, Reading, Request, SamplingParams
 from .base import Backend, BackendConfig, BackendError
 from .prompting import EncodedRequest, effective_sampling, encode_request, pixel_budget, stop_token_ids
 
@@ -57,12 +57,10 @@ class TransformersBackend(Backend):
         self.tokenizer = self.processor.tokenizer
         self.tokenizer.padding_side = "left"
         model_class = getattr(transformers, MODEL_CLASSES[self.checkpoint.arch])
-        self.pointer_head = self._pointer_head() if config.pointer_readout or config.pointer_views else None
         self.model = model_class.from_pretrained(
             path,
             dtype=self.torch_dtype,
-            # the readout needs the pointer head's attention weights, which only eager attention returns
-            attn_implementation="eager" if self.pointer_head else config.attn_implementation,
+            attn_implementation=self.attention_implementation(),
             local_files_only=True,
             trust_remote_code=config.trust_remote_code,
             use_safetensors=not config.allow_pickle_weights or None,
@@ -94,20 +92,18 @@ class TransformersBackend(Backend):
     def _pixel_budget(self) -> PixelBudget:
         return pixel_budget(self.checkpoint, self.config, self.processor)
 
-    def _pointer_head(self):
-        from .pointer_readout import pointer_head_in
+    # -- hooks for plug-ins built on this backend (transformers_pointer.py) ----------------------
+    keeps_last_batch = False  # True: ``_generate_batch`` keeps its inputs and output ids for ``readings``
 
-        try:
-            head = pointer_head_in(self.checkpoint.path)
-        except ValueError as error:
-            raise BackendError(str(error)) from None
-        if head is None:
-            flag = "--pointer-readout" if self.config.pointer_readout else "--pointer-views"
-            raise BackendError(
-                f"{self.checkpoint.path}: {flag} needs a checkpoint trained with a pointer head "
-                "(tune_config.json with pointer.weight > 0, or 'pointer_head' in unilm_nav.json); this one has none"
-            )
-        return head
+    def attention_implementation(self) -> str:
+        """The attention kernel to load the model with; called once the checkpoint is resolved and
+        before its weights load, so a plug-in can refuse a checkpoint early or ask for eager attention."""
+        return self.config.attn_implementation
+
+    def readings(self, requests: Sequence[Request], encoded: Sequence[EncodedRequest]) -> dict[int, Reading]:
+        """``{batch row: Reading}``: what the model says besides its text, for the last batch (kept when
+        ``keeps_last_batch``). The plain backend reads nothing; its answers are its text."""
+        return {}
 
     def _neutral_generation_config(self) -> dict:
         """Replace the checkpoint's generation defaults with none, and return what they were.
@@ -184,8 +180,8 @@ class TransformersBackend(Backend):
             stops = set(self.stop_token_ids) | set(extra_stop)
             end = next((k + 1 for k, t in enumerate(completion) if t in stops), len(completion))
             rows.append((completion[:end], int(prompt_tokens[i])))
-        if self.pointer_head:  # kept for the readout's forward pass (_read_pointer), only when it runs
-            self._last_batch = (inputs, output, prompt_len)
+        if self.keeps_last_batch:
+            self.last_batch = (inputs, output, prompt_len)
         return rows, elapsed
 
     def _decode(self, token_ids: list[int]) -> str:
@@ -221,25 +217,14 @@ class TransformersBackend(Backend):
         else:
             budget = sampling.max_new_tokens + (sampling.thinking_budget if self.thinking else 0)
         rows, elapsed = self._generate_batch(prompts, images, sampling, grammars, budget)
-        read = self._read_pointer(requests, encoded) if self.pointer_head and not two_phase else ({}, {}, 0.0)
-        pointed, viewed, reading = read
-        model_time += elapsed + reading
+        # a thinking model's answer follows a free reasoning prefix: nothing but its text is read
+        tic = time.perf_counter()
+        read = {} if two_phase else self.readings(requests, encoded)
+        model_time += elapsed + (time.perf_counter() - tic if read else 0.0)
         latency = time.perf_counter() - start
         results = []
         for i, (tokens, prompt_tokens) in enumerate(rows):
             answer = self._decode(tokens)
-            readout, view = pointed.get(i), viewed.get(i)
-            own_text = ""
-            if readout is not None:
-                rewritten = self._rewrite(answer, readout, encoded[i], requests[i].answer_format)
-                if rewritten is not None:
-                    own_text, answer = answer, rewritten
-            if view is not None:
-                rewritten = self._rewrite_view(answer, view, encoded[i], requests[i].answer_format)
-                if rewritten is not None:
-                    own_text, answer = answer, rewritten
-                else:
-                    view = None
             thought = prompts[i][len(encoded[i].prompt):] if two_phase else ""
             full = thought + answer
             reasoning = full.split(THINK_CLOSE)[0] if THINK_CLOSE in full else ""
@@ -255,64 +240,11 @@ class TransformersBackend(Backend):
                     model_time_s=model_time,
                     reasoning=reasoning.replace("<think>", "").strip(),
                     token_ids=tuple(reasoning_tokens[i] + tokens),
-                    pointer_readout=self._original_pixels(readout, encoded[i]) if own_text and readout else None,
-                    view_readout=view,
-                    model_text=own_text,
+                    reading=read.get(i),
                     sampling=effective_sampling(sampling, budget),
                 )
             )
         return results
-
-    # -- pointer readout (pointer_readout.py) ------------------------------------------------------
-    def _read_pointer(self, requests, encoded) -> tuple[dict, dict, float]:
-        """``({batch row: (u, v) resized pixels}, {batch row: view}, seconds)`` for the last batch's
-        single-image grounding rows (``pointer_readout``) and multi-image view-selection rows
-        (``pointer_views``)."""
-        from .pointer_readout import READOUT_STAGES, VIEW_READOUT_STAGES, read_heads
-
-        wanted = {i: (e.resized_sizes[0].width, e.resized_sizes[0].height) for i, (r, e) in enumerate(zip(requests, encoded))
-                  if self.config.pointer_readout and r.stage in READOUT_STAGES and len(e.resized_sizes) == 1}
-        views = [i for i, (r, e) in enumerate(zip(requests, encoded))
-                 if self.config.pointer_views and r.stage in VIEW_READOUT_STAGES and len(e.resized_sizes) > 1]
-        if not wanted and not views:
-            return {}, {}, 0.0
-        inputs, output, prompt_len = self._last_batch
-        start = time.perf_counter()
-        merge = int(getattr(self.processor.image_processor, "merge_size", 2))
-        image_token = self.tokenizer.convert_tokens_to_ids("<|image_pad|>")
-        points, chosen = read_heads(self.model, inputs, output, prompt_len, wanted, views, self.pointer_head, image_token,
-                                    merge, self._decode_raw)
-        return points, chosen, time.perf_counter() - start
-
-    def _decode_raw(self, token_ids) -> str:
-        return self.tokenizer.decode(token_ids, skip_special_tokens=False)
-
-    @staticmethod
-    def _original_pixels(point, encoded) -> tuple[float, float]:
-        original, resized = encoded.original_sizes[0], encoded.resized_sizes[0]
-        return point[0] * original.width / resized.width, point[1] * original.height / resized.height
-
-    def _rewrite(self, answer: str, point, encoded, answer_format: str) -> str | None:
-        """The answer with the readout's point, in the format the caller parses (else the checkpoint's)."""
-        from ..formats import get_format
-        from ..formats.types import ImageGeometry
-        from .pointer_readout import rewrite_first_point
-
-        fmt = get_format(answer_format or self.coordinate_format)
-        if fmt.kind != "grounding":
-            return None
-        geometry = ImageGeometry.from_sizes(encoded.original_sizes[0], encoded.resized_sizes[0])
-        return rewrite_first_point(answer, self._original_pixels(point, encoded), fmt, geometry)
-
-    def _rewrite_view(self, answer: str, view: int, encoded, answer_format: str) -> str | None:
-        """The answer with the readout's view, when the caller parses a view ID."""
-        from ..formats import get_format
-        from .pointer_readout import rewrite_view
-
-        fmt = get_format(answer_format or "view-id")
-        if fmt.kind != "view-id":
-            return None
-        return rewrite_view(answer, view, fmt, len(encoded.resized_sizes))
 
     def generate(self, requests: Sequence[Request]) -> list[Generation]:
         """Answer every request; equal sampling settings share batches of ``max_batch_size``."""

@@ -43,9 +43,6 @@ class VLLMBackend(Backend):
         from .transformers_backend import pick_device_and_dtype
         from .vllm_compat import detect_api
 
-        if config.pointer_readout or config.pointer_views:
-            raise BackendError("--pointer-readout / --pointer-views need the pointer head's attention weights, which vLLM does not "
-                               "return; use --backend transformers")
         self.api = detect_api()  # raises a BackendError that says how to install vLLM
         self.config = config
         self.checkpoint = resolve_checkpoint(config.model, config.allow_pickle_weights, grammar=grammar)

@@ -216,7 +216,7 @@ def test_the_example_script_runs_the_embedded_model(tmp_path, mujoco_leg):
     task = mujoco_leg.episode.task
     views = _npz(tmp_path / "views.npz", mujoco_leg.episode)
     run = _example(str(views), "--task", task.kind, "--object", task.object_name, "--receptacle", task.receptacle_name,
-                   "--preset", "zoom_snap_repair", "--pointer-readout")
+                   "--preset", "zoom_snap_repair", "--backend", "transformers-pointer")
     assert run.returncode in (0, 3), run.stderr
     if run.returncode == 0:
         message = yaml.safe_load(run.stdout)

@@ -1,4 +1,5 @@
-"""The pointer readout: the affordance point read from a checkpoint's pointer head, served by the engine."""
+"""The embedded model's pointer head read by its backend plug-in (``transformers-pointer``) and handed
+to the pipeline as a value (``Generation.reading``)."""
 
 from __future__ import annotations
 
@@ -20,8 +21,6 @@ from unilm_nav.engine.backends.pointer_readout import (
     image_token_spans,
     pointer_head_in,
     pointer_head_of,
-    rewrite_first_point,
-    rewrite_view,
     view_choice,
 )
 from unilm_nav.engine.formats import get_format
@@ -65,17 +64,24 @@ def test_first_coordinate_digit_skips_the_digit_of_point_2d(tiny_qwen3_vl):
     assert first_coordinate_digit(tokenizer.encode('{"view": "none"}', add_special_tokens=False), 0, decode) is None
 
 
-def test_rewrite_puts_the_readout_point_in_the_formats_own_text():
+def test_the_read_point_replaces_the_answers_first_point_inside_the_image_and_keeps_the_rest():
+    import dataclasses
+
+    from unilm_nav.engine.formats.types import PixelBox
+    from unilm_nav.engine.pipeline import _read_point
+    from unilm_nav.engine.types import Generation, Reading
+
     fmt = get_format("qwen3-vl")
     geometry = ImageGeometry(width=240, height=320)
-    text = '[{"point_2d": [552, 27], "label": "yellow apple"}]'
-    rewritten = rewrite_first_point(text, (120.0, 80.0), fmt, geometry)
-    answer = fmt.parse(rewritten, geometry)
-    assert answer.labels == ("yellow apple",)
-    assert (answer.points[0].u, answer.points[0].v) == pytest.approx((120.0, 80.0), abs=0.5)
-    assert rewrite_first_point("no point here", (1.0, 1.0), fmt, geometry) is None
-    clamped = fmt.parse(rewrite_first_point(text, (500.0, -3.0), fmt, geometry), geometry).points[0]
-    assert (clamped.u, clamped.v) == pytest.approx((240.0, 0.0), abs=0.5)
+    answer = fmt.parse('[{"point_2d": [552, 27], "label": "yellow apple"}, {"point_2d": [10, 10]}]', geometry)
+    read = _read_point(answer, Generation("", 0, 0, reading=Reading(point=(120.0, 80.0))), geometry)
+    assert read.labels == answer.labels and read.points[1:] == answer.points[1:]
+    assert (read.points[0].u, read.points[0].v) == (120.0, 80.0)  # the value itself: no text, no rounding
+    clamped = _read_point(answer, Generation("", 0, 0, reading=Reading(point=(500.0, -3.0))), geometry).points[0]
+    assert (clamped.u, clamped.v) == (240.0, 0.0)
+    assert _read_point(answer, Generation("", 0, 0), geometry) is answer  # a plain backend: its own answer
+    boxed = dataclasses.replace(answer, points=(), boxes=(PixelBox(10, 20, 30, 40),), labels=("",))
+    assert _read_point(boxed, Generation("", 0, 0, reading=Reading(point=(1.0, 1.0))), geometry) is boxed  # no point
 
 
 def test_the_pointer_head_comes_from_unilm_nav_json_or_the_tune_record(tmp_path):
@@ -91,19 +97,11 @@ def test_the_pointer_head_comes_from_unilm_nav_json_or_the_tune_record(tmp_path)
         pointer_head_in(tmp_path)
 
 
-def test_a_checkpoint_without_a_pointer_head_the_replay_backend_and_vllm_are_refused(tiny_qwen3_vl, tmp_path):
-    with pytest.raises(BackendError, match="pointer head"):
-        create_backend("transformers", BackendConfig(model=tiny_qwen3_vl, pointer_readout=True))
-    with pytest.raises(BackendError, match="--pointer-views needs a checkpoint trained with a pointer head"):
-        create_backend("transformers", BackendConfig(model=tiny_qwen3_vl, pointer_views=True))
-    with pytest.raises(BackendError, match="--pointer-views"):
-        create_backend("vllm", BackendConfig(model=tiny_qwen3_vl, pointer_views=True))
-    answers = tmp_path / "answers.jsonl"
-    answers.write_text(json.dumps({"stage": "affordance", "text": "[(1, 2)]"}) + "\n")
-    with pytest.raises(BackendError, match="replay"):
-        create_backend("replay", BackendConfig(answers=str(answers), pointer_readout=True))
-    with pytest.raises(BackendError, match="vLLM"):  # refused before vLLM is even looked for
-        create_backend("vllm", BackendConfig(model=tiny_qwen3_vl, pointer_readout=True))
+def test_a_checkpoint_without_a_pointer_head_is_refused_by_both_pointer_backends(tiny_qwen3_vl):
+    with pytest.raises(BackendError, match="--backend transformers-pointer needs a checkpoint trained with a pointer head"):
+        create_backend("transformers-pointer", BackendConfig(model=tiny_qwen3_vl))
+    with pytest.raises(BackendError, match="--backend transformers-pointer-views needs a checkpoint trained"):
+        create_backend("transformers-pointer-views", BackendConfig(model=tiny_qwen3_vl))
 
 
 def _scene_image(seed: int, size=(160, 120)) -> np.ndarray:
@@ -138,51 +136,58 @@ def test_the_engine_reads_the_point_from_the_head_and_keeps_the_models_own_text(
 
     requests = [request(0), request(1), request(2, stage="view_selection"), request(3)]
     plain = create_backend("transformers", BackendConfig(model=pointed_model, device="cpu"))
-    read = create_backend("transformers", BackendConfig(model=pointed_model, device="cpu", pointer_readout=True))
+    read = create_backend("transformers-pointer", BackendConfig(model=pointed_model, device="cpu"))
     own, pointed = plain.generate(requests), read.generate(requests)
     for i, (mine, theirs) in enumerate(zip(own, pointed)):
-        if requests[i].stage == "view_selection":  # not a grounding stage: untouched
-            assert theirs.text == mine.text and theirs.pointer_readout is None
+        assert theirs.text == mine.text  # the model's own text, and eager attention answers exactly as sdpa did
+        if requests[i].stage == "view_selection":  # not a grounding stage: nothing read
+            assert theirs.reading is None
             continue
-        assert theirs.model_text == mine.text  # eager attention answers exactly as sdpa did
-        geometry = ImageGeometry.from_sizes(theirs.original_sizes[0], theirs.resized_sizes[0])
-        point = fmt.parse(theirs.text, geometry).points[0]
-        assert (point.u, point.v) == pytest.approx(theirs.pointer_readout, abs=0.2 + 160 / 1000)
+        assert theirs.reading.source == "pointer-head" and theirs.reading.view is None
+        u, v = theirs.reading.point
+        assert 0 <= u <= 160 and 0 <= v <= 120  # original-image pixels
     # left padding must not move the head: each request read alone gives the same point as in the batch
     alone = [read.generate_one(r) for r in requests]
     for together, single in zip(pointed, alone):
-        if together.pointer_readout is not None:
-            assert together.pointer_readout == pytest.approx(single.pointer_readout, abs=1e-3)
-    points = {tuple(np.round(g.pointer_readout, 1)) for g in pointed if g.pointer_readout is not None}
+        if together.reading is not None:
+            assert together.reading.point == pytest.approx(single.reading.point, abs=1e-3)
+    points = {tuple(np.round(g.reading.point, 1)) for g in pointed if g.reading is not None}
     assert len(points) > 1, "different images should be read to different points"
 
 
 
-def test_the_readout_writes_in_the_format_the_caller_parses(pointed_model):
-    """A pipeline asking in another grounding format (``PipelineConfig.point_format``) gets the
-    readout's point back in that format, not in the checkpoint's own."""
-    from unilm_nav.engine.episode import Task
-    from unilm_nav.engine.prompts.stages import affordance_prompt
+def test_the_pipeline_takes_the_read_point_over_the_parsed_one_and_notes_it(pointed_model):
+    """The pipeline's affordance stage acts on ``Generation.reading.point`` (not a re-parsed text), its
+    record keeps the model's own text and notes the reading; the plain backend's run acts on the digits."""
+    from unilm_nav.engine.pipeline import Pipeline
+    from unilm_nav.engine.pipeline_config import get_preset
+    from unilm_nav.engine.synthetic_episode import make_episode
 
-    fmt = get_format("normalized")
-    request = Request(text=affordance_prompt(Task("pick", "red cup", "table"), fmt), images=(_scene_image(4),),
-                      stage="affordance", sampling=SamplingParams(max_new_tokens=48), grammar=fmt.grammar(),
-                      answer_format=fmt.name)
-    read = create_backend("transformers", BackendConfig(model=pointed_model, device="cpu", pointer_readout=True))
-    generation = read.generate_one(request)
-    assert generation.pointer_readout is not None and generation.model_text
-    geometry = ImageGeometry.from_sizes(generation.original_sizes[0], generation.resized_sizes[0])
-    point = fmt.parse(generation.text, geometry).points[0]
-    assert (point.u, point.v) == pytest.approx(generation.pointer_readout, abs=0.2 + 160 / 1000)
+    episode = make_episode()
+    preset = get_preset("no_view_selection")
+    runs = {}
+    for name in ("transformers", "transformers-pointer"):
+        backend = create_backend(name, BackendConfig(model=pointed_model, device="cpu"))
+        try:
+            runs[name] = Pipeline(backend, preset).run(episode)
+        finally:
+            backend.close()
+    plain, read = ({s.name: s for s in runs[n].stages}["affordance"] for n in ("transformers", "transformers-pointer"))
+    assert read.raw_texts == plain.raw_texts  # the same model text: the reading travels beside it
+    assert "point read by pointer-head" in read.notes and not any("read by" in n for n in plain.notes)
+    assert read.parsed != plain.parsed  # the point acted on is the head's, not the digits'
 
 
-def test_unilm_nav_run_passes_the_readout_to_its_backend(tiny_qwen3_vl, tmp_path):
-    """``unilm-nav run --pointer-readout`` reaches the backend (a checkpoint without a head is refused)."""
+def test_unilm_nav_run_takes_the_pointer_backend_by_name(tiny_qwen3_vl, tmp_path):
+    """``unilm-nav run --backend transformers-pointer`` reaches the plug-in (a checkpoint without a head
+    is refused); the plain backend has no reading hook of its own."""
     from unilm_nav.engine.run_command import RunConfig, build_backends
 
     with pytest.raises(BackendError, match="pointer head"):
-        build_backends(RunConfig(episode_dir=str(tmp_path), model=tiny_qwen3_vl, device="cpu", pointer_readout=True))
-    assert build_backends(RunConfig(episode_dir=str(tmp_path), model=tiny_qwen3_vl, device="cpu"))["default"].pointer_head is None
+        build_backends(RunConfig(episode_dir=str(tmp_path), model=tiny_qwen3_vl, device="cpu",
+                                 backend="transformers-pointer"))
+    plain = build_backends(RunConfig(episode_dir=str(tmp_path), model=tiny_qwen3_vl, device="cpu"))["default"]
+    assert plain.name == "transformers" and not plain.keeps_last_batch
 
 
 @given(st.lists(st.one_of(st.floats(0, 1), st.just(float("nan")), st.just(float("inf"))), min_size=1, max_size=8))
@@ -207,17 +212,10 @@ def test_image_token_spans_split_each_rows_tokens_per_image_in_prompt_order():
     assert 1 not in image_token_spans(sequences, pad, [[1, 4, 4], [1, 2, 4], [1, 2, 4]], 2)
 
 
-def test_rewrite_view_writes_the_formats_own_text_and_refuses_what_does_not_parse():
-    fmt = get_format("view-id")
-    assert fmt.parse(rewrite_view('{"ID": 2}', 4, fmt, 5), None, 5).view_id == 4
-    assert rewrite_view("no idea", 1, fmt, 5) is None
-    assert rewrite_view('{"ID": 2}', 5, fmt, 5) is None  # out of range: the model's own answer stays
-
-
 def test_the_engine_answers_the_view_its_pointer_head_attends_most(pointed_model):
-    """``pointer_views``: a view-selection answer becomes the view whose image tokens hold most of the
-    head's attention at the view ID (checked against a forward pass of our own on prompt + completion),
-    the model's own text is kept, and affordance requests are not touched without ``pointer_readout``."""
+    """``transformers-pointer-views``: a view-selection answer's reading is the view whose image tokens
+    hold most of the head's attention at the view ID (checked against a forward pass of our own on
+    prompt + completion), the model's own text is kept; ``transformers-pointer`` reads no views."""
     import torch
     from unilm_nav.engine.backends.pointer_readout import pointer_head_in
     from unilm_nav.engine.episode import Task
@@ -228,19 +226,19 @@ def test_the_engine_answers_the_view_its_pointer_head_attends_most(pointed_model
 
     def request(seed):
         return Request(text=prompt, images=tuple(_scene_image(seed + k) for k in range(3)), stage="view_selection",
-                       sampling=SamplingParams(max_new_tokens=16), grammar=fmt.grammar(3), answer_format=fmt.name)
+                       sampling=SamplingParams(max_new_tokens=16), grammar=fmt.grammar(3))
 
     grounding = get_format("qwen3-vl")
     pick = Request(text=affordance_prompt(Task("pick", "red cup", "table"), grounding), images=(_scene_image(9),),
                    stage="affordance", sampling=SamplingParams(max_new_tokens=16), grammar=grounding.grammar())
     requests = [request(0), request(10), request(20)]
     plain = create_backend("transformers", BackendConfig(model=pointed_model, device="cpu"))
-    read = create_backend("transformers", BackendConfig(model=pointed_model, device="cpu", pointer_views=True))
+    read = create_backend("transformers-pointer-views", BackendConfig(model=pointed_model, device="cpu"))
     own, viewed = plain.generate(requests), read.generate(requests)
     head = pointer_head_in(pointed_model)
     for request_, mine, theirs in zip(requests, own, viewed):
-        assert theirs.view_readout is not None and fmt.parse(theirs.text, None, 3).view_id == theirs.view_readout
-        assert theirs.model_text == mine.text
+        assert theirs.reading is not None and theirs.reading.view is not None
+        assert theirs.text == mine.text
         encoded = read.encode(request_)
         completion = read.tokenizer.decode(list(theirs.token_ids), skip_special_tokens=False)
         inputs = read.model_inputs([encoded.prompt + completion], [encoded.images])
@@ -250,8 +248,9 @@ def test_the_engine_answers_the_view_its_pointer_head_attends_most(pointed_model
             attention = read.model(**inputs, output_attentions=True).attentions[head.layer][0, head.head, digit - 1]
         positions = (ids == read.tokenizer.convert_tokens_to_ids("<|image_pad|>")).nonzero()[:, 0]
         masses = [float(attention[chunk].sum()) for chunk in positions.chunk(3)]
-        assert theirs.view_readout == int(np.argmax(masses)), masses
+        assert theirs.reading.view == int(np.argmax(masses)), masses
     alone = [read.generate_one(r) for r in requests]
-    assert [g.view_readout for g in alone] == [g.view_readout for g in viewed]  # left padding does not move it
-    untouched = read.generate_one(pick)
-    assert untouched.pointer_readout is None and untouched.text == plain.generate_one(pick).text
+    assert [g.reading.view for g in alone] == [g.reading.view for g in viewed]  # left padding does not move it
+    points_only = create_backend("transformers-pointer", BackendConfig(model=pointed_model, device="cpu"))
+    assert all(g.reading is None for g in points_only.generate(requests))
+    assert points_only.generate_one(pick).text == plain.generate_one(pick).text

@@ -21,9 +21,10 @@ def _write(folder, block) -> None:
 
 def test_a_block_is_read_and_a_checkpoint_without_one_recommends_nothing(tmp_path):
     _write(tmp_path / "a", {"preset": "affordance_zoom_pick", "stage_models": {"affordance": "unilm-nav-tiny-base"},
-                            "why": "measured"})
+                            "backend": "transformers-pointer", "why": "measured"})
     got = recommended_settings(tmp_path / "a")
     assert got.preset == "affordance_zoom_pick" and got.stage_models == (("affordance", "unilm-nav-tiny-base"),)
+    assert got.backend == "transformers-pointer"
     assert got.source == str(tmp_path / "a" / "unilm_nav.json")
     assert recommended_settings(tmp_path / "none") == RecommendedSettings()
     (tmp_path / "plain").mkdir()
@@ -33,6 +34,7 @@ def test_a_block_is_read_and_a_checkpoint_without_one_recommends_nothing(tmp_pat
 
 @pytest.mark.parametrize("block, field", [
     ({"preset": "zoom"}, "recommended.preset"), ({"preset": 3}, "recommended.preset"),
+    ({"backend": "pointer"}, "recommended.backend"), ({"backend": ["vllm"]}, "recommended.backend"),
     ({"stage_models": {"grasp": "m"}}, "recommended.stage_models"),
     ({"stage_models": ["affordance", "m"]}, "recommended.stage_models"),
     ({"stage_models": {"affordance": ""}}, "recommended.stage_models"), ("fast", "'recommended'")])

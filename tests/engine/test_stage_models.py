@@ -59,7 +59,7 @@ def test_the_affordance_stage_runs_on_the_other_checkpoint(tmp_path):
     stage-to-model map with the other model as default: every answer is the same, so each stage
     really ran on the model it was given."""
     save_episode(make_episode("stretch", "pick"), tmp_path / "episode")
-    common = dict(episode_dir=str(tmp_path / "episode"), device="cpu", pointer_readout=True,
+    common = dict(episode_dir=str(tmp_path / "episode"), device="cpu", backend="transformers-pointer",
                   preset="affordance_zoom", picture=False)
     run(RunConfig(model="unilm-nav-tiny", out=str(tmp_path / "a"),
                   stage_models=(("affordance", "unilm-nav-tiny-base"),), **common))
@@ -83,7 +83,7 @@ def test_the_benchmark_names_stage_models_and_refuses_them_where_they_cannot_run
     from unilm_nav.eval.cli import eval_config
     from unilm_nav.eval.methods import MethodConfig
 
-    args = build_parser().parse_args(["eval", "--model", "unilm-nav-tiny", "--pointer-readout", "--out", "x",
+    args = build_parser().parse_args(["eval", "--model", "unilm-nav-tiny", "--backend", "transformers-pointer", "--out", "x",
                                       "--stage-model", "affordance=runs/grounder/model/"])
     method = eval_config(args).method
     assert method.stage_models == (("affordance", "runs/grounder/model/"),)

@@ -135,27 +135,27 @@ def test_demo_runs_the_embedded_default_model(tmp_path):
     assert result.result_png.exists()
 
 
-def test_cli_demo_pointer_readout_reaches_the_method_and_a_model_without_a_head_exits_with_the_message(tmp_path, tiny_qwen3_vl):
+def test_cli_demo_pointer_backend_reaches_the_method_and_a_model_without_a_head_exits_with_the_message(tmp_path, tiny_qwen3_vl):
     from unilm_nav.engine.cli import main
 
-    assert DemoConfig(pointer_readout=True).method_config().pointer_readout
+    assert DemoConfig(backend="transformers-pointer").method_config().backend == "transformers-pointer"
     with pytest.raises(SystemExit, match="pointer head"):
-        main(["demo", "--model", tiny_qwen3_vl, "--pointer-readout", "--image-scale", str(SCALE),
+        main(["demo", "--model", tiny_qwen3_vl, "--backend", "transformers-pointer", "--image-scale", str(SCALE),
               "--out", str(tmp_path / "d")])
 
 
-def test_demo_reads_the_pointer_head_by_default_only_where_the_checkpoint_has_one(tiny_qwen3_vl):
+def test_demo_takes_the_backend_the_checkpoint_recommends_as_it_takes_the_preset(tiny_qwen3_vl):
     from unilm_nav.engine.cli import build_parser
 
-    assert DemoConfig().reads_pointer_head()  # the embedded default was trained with a pointer loss
-    assert not DemoConfig(model=tiny_qwen3_vl).reads_pointer_head()  # no head: read from its digits
-    assert not DemoConfig(model=tiny_qwen3_vl).method_config().pointer_readout
-    assert not DemoConfig(pointer_readout=False).method_config().pointer_readout
-    assert not DemoConfig(baseline="oracle").reads_pointer_head()
+    recommended = DemoConfig().method_config()  # the embedded default recommends reading its pointer head
+    assert recommended.backend == "transformers-pointer" and recommended.name.endswith("+pointer")
+    assert DemoConfig(model=tiny_qwen3_vl).method_config().backend == "transformers"  # recommends nothing
+    assert DemoConfig(use_recommended=False).method_config().backend == "transformers"
+    assert DemoConfig(backend="transformers").method_config().backend == "transformers"
+    assert DemoConfig(baseline="oracle").method_config().baseline == "oracle"
     parse = build_parser().parse_args
-    assert parse(["demo"]).pointer_readout is None
-    assert parse(["demo", "--no-pointer-readout"]).pointer_readout is False
-    assert parse(["demo", "--pointer-readout"]).pointer_readout is True
+    assert parse(["demo"]).backend is None
+    assert parse(["demo", "--backend", "transformers"]).backend == "transformers"
 
 
 def test_demo_names_a_checkpoint_whose_metadata_is_not_json(tmp_path, tiny_qwen3_vl):

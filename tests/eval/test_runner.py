@@ -113,34 +113,35 @@ def test_tiny_checkpoint_runs_through_the_benchmark(tmp_path, tiny_qwen3_vl):
 
 
 def test_the_pointer_readout_runs_through_the_benchmark_and_is_named_in_the_method(tmp_path):
-    """The embedded default (trained with a pointer head) with ``--pointer-readout``: the run's method
-    name says so, and each affordance answer is the format's canonical text of the readout's point."""
+    """The embedded default (trained with a pointer head) on ``--backend transformers-pointer``: the
+    run's method name says so, the leg keeps the model's own answer and notes the head's reading."""
     from unilm_nav.engine.cli import build_parser
     from unilm_nav.eval.cli import eval_config
 
-    args = build_parser().parse_args(["eval", "--model", "unilm-nav-tiny", "--pointer-readout", "--split", "smoke",
+    args = build_parser().parse_args(["eval", "--model", "unilm-nav-tiny", "--backend", "transformers-pointer", "--split", "smoke",
                                       "--episodes", "1", "--image-scale", str(SCALE), "--out", str(tmp_path / "p"),
                                       "--no-progress", "--device", "cpu"])
     cfg = eval_config(args)
-    assert cfg.method.pointer_readout and cfg.method.name == "default/unilm-nav-tiny+pointer"
+    assert cfg.method.name == "default/unilm-nav-tiny+pointer"
     assert run(cfg)["episodes"] == 1
     row = json.loads((tmp_path / "p" / "predictions.jsonl").read_text().splitlines()[0])
     assert row["method"] == "default/unilm-nav-tiny+pointer"
-    answer = row["legs"][0]["raw"]["affordance"]
-    assert answer.startswith('[{"point_2d": [') and row["legs"][0]["goal"]["pixel"] is not None
+    leg = row["legs"][0]
+    assert leg["raw"]["affordance"].startswith('[{"point_2d": [') and leg["goal"]["pixel"] is not None
+    assert "point read by pointer-head" in leg["notes"]["affordance"]
 
 
 def test_pointer_views_reach_the_benchmark_and_are_named_in_the_method(tmp_path):
-    """``--pointer-views``: the view-selection answer the pipeline parsed is the readout's (canonical
-    ``{"ID": k}``, the leg's chosen view), and the method name says so."""
+    """``--backend transformers-pointer-views``: the leg's view is the head's reading (noted beside the
+    model's own answer), and the method name says so."""
     from unilm_nav.engine.cli import build_parser
     from unilm_nav.eval.cli import eval_config
 
-    args = build_parser().parse_args(["eval", "--model", "unilm-nav-tiny", "--pointer-readout", "--pointer-views",
+    args = build_parser().parse_args(["eval", "--model", "unilm-nav-tiny", "--backend", "transformers-pointer-views",
                                       "--split", "smoke", "--episodes", "1", "--image-scale", str(SCALE),
                                       "--out", str(tmp_path / "v"), "--no-progress", "--device", "cpu"])
     cfg = eval_config(args)
-    assert cfg.method.pointer_views and cfg.method.name == "default/unilm-nav-tiny+pointer+views"
+    assert cfg.method.name == "default/unilm-nav-tiny+pointer+views"
     assert run(cfg)["episodes"] == 1
     leg = json.loads((tmp_path / "v" / "predictions.jsonl").read_text().splitlines()[0])["legs"][0]
-    assert leg["raw"]["view_selection"] == json.dumps({"ID": leg["goal"]["view"]})
+    assert "view read by pointer-head" in leg["notes"]["view_selection"]
