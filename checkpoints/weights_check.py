@@ -10,7 +10,9 @@ noise that looks like a bad model rather than a broken download. Two entry point
   (tied weights already dropped from ``missing_keys``), and the parameters are checked for NaN/inf;
 - ``check_weight_files(folder)`` on the safetensors files themselves, for a loader that never hands
   us the model (vLLM): unreadable or truncated files, tensors the index names but no file holds,
-  and non-finite values.
+  and non-finite values (it reads every tensor once);
+- ``check_weight_headers(folder)``: only that every file opens (a truncated file is named), before
+  any loader runs.
 
 ``allow_partial`` is the escape hatch (``--allow-partial``): nothing is refused and the returned
 ``WeightsReport`` says what was wrong, for the caller to print as a warning.
@@ -111,6 +113,24 @@ def _index_weight_map(folder: Path) -> dict[str, str] | None:
     if not isinstance(weight_map, dict) or not all(isinstance(v, str) for v in weight_map.values()):
         raise CheckpointError(f"{index}: weight_map must map tensor names to file names; re-download it")
     return weight_map
+
+
+def check_weight_headers(folder: str | Path, files: Iterable[str] | None = None) -> None:
+    """Open each safetensors file's header only (no tensor is read): a truncated file, or one that is
+    not safetensors, raises ``CheckpointError`` naming it, where transformers would raise a bare
+    ``SafetensorError`` ("incomplete metadata") that names no file. Cheap enough to run before every load."""
+    from safetensors import SafetensorError, safe_open
+
+    folder = Path(folder)
+    names = sorted(files) if files is not None else sorted(p.name for p in folder.glob("*.safetensors"))
+    for name in names:
+        path = folder / name
+        try:
+            with safe_open(str(path), framework="pt", device="cpu") as handle:
+                handle.keys()
+        except (SafetensorError, OSError, RuntimeError) as error:
+            raise CheckpointError(f"{path} cannot be read as safetensors ({error}); it is truncated or not a "
+                                  "safetensors file: re-download or re-export it") from None
 
 
 def check_weight_files(folder: str | Path, files: Iterable[str] | None = None, expected: Iterable[str] | None = None,

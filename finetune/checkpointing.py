@@ -17,7 +17,7 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .resume_state import load_resume_state, write_resume_state, write_rng_state
+from .resume_state import check_resume_folder, load_resume_state, write_resume_state, write_rng_state
 
 CHECKPOINT_DIR = "checkpoints"
 LATEST = "latest"
@@ -92,6 +92,13 @@ def save_checkpoint(accelerator, out: str | Path, model, optimizer, scheduler, p
             shutil.rmtree(old, ignore_errors=True)
     accelerator.wait_for_everyone()
     return final
+
+
+def check_resumable(accelerator, out: str | Path) -> Path:
+    """The checkpoint ``--resume`` continues from, checked as far as it can be before the model loads."""
+    folder = latest_checkpoint(out)
+    check_resume_folder(folder, accelerator.process_index, accelerator.num_processes)
+    return folder
 
 
 def resume_checkpoint(accelerator, folder: str | Path, model, optimizer, scheduler, progress: TrainingProgress) -> None:

@@ -37,14 +37,15 @@ def load_base_model(checkpoint, dtype: str = "float32", attn_implementation: str
                     allow_partial: bool = False):
     """The checkpoint in the engine's architecture class, on CPU, in ``dtype``.
 
-    A checkpoint with missing tensors (which transformers would leave at random init with only a
-    warning) or NaN/inf weights raises ``CheckpointError`` naming the folder and the first bad
-    tensor (``checkpoints.weights_check``); ``allow_partial`` loads it anyway with a warning."""
+    A truncated weight file, missing tensors (which transformers would leave at random init with only
+    a warning) or NaN/inf weights raise ``CheckpointError`` naming the folder (or file) and the first
+    bad tensor (``checkpoints.weights_check``); ``allow_partial`` loads the last two anyway, with a warning."""
     import warnings
 
     import torch
-    from unilm_nav.checkpoints.weights_check import check_loaded_weights
+    from unilm_nav.checkpoints.weights_check import check_loaded_weights, check_weight_headers
 
+    check_weight_headers(checkpoint.path, [f for f in checkpoint.weight_files if f.endswith(".safetensors")])
     cls = model_class_for(checkpoint.arch)
     model, loading_info = cls.from_pretrained(str(checkpoint.path), dtype=getattr(torch, dtype), local_files_only=True,
                                               attn_implementation=attn_implementation, use_safetensors=True,

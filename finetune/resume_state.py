@@ -206,7 +206,7 @@ def _check_rng(state: Any, name: str, step: int, folder: Path) -> None:
                               "CUDA device(s): resume on the machine kind the run was saved on")
 
 
-def _check_steps(folder: Path, state: dict, scheduler_state: dict, world_size: int) -> int:
+def _check_steps(folder: Path, state: dict, world_size: int) -> int:
     found = _STEP_FOLDER.fullmatch(folder.name)
     step = _field(state, "step", int, STATE_FILE, folder)
     if found and int(found.group(1)) != step:
@@ -224,17 +224,20 @@ def _check_steps(folder: Path, state: dict, scheduler_state: dict, world_size: i
     if progress["step"] != step:
         raise _refuse(folder, f"{STATE_FILE}: progress.step {progress['step']} disagrees with step {step}")
     saved_scheduler = _field(state, "scheduler", dict, STATE_FILE, folder)
-    if set(saved_scheduler) != set(scheduler_state):
-        raise _refuse(folder, f"{STATE_FILE}: the scheduler state has keys {sorted(saved_scheduler)}, this run's "
-                              f"scheduler {sorted(scheduler_state)}")
-    if saved_scheduler.get("lr_lambdas") != scheduler_state.get("lr_lambdas"):
-        raise _refuse(folder, f"{STATE_FILE}: scheduler lr_lambdas {saved_scheduler.get('lr_lambdas')!r:.80} "
-                              "differ from this run's")
     if "last_epoch" in saved_scheduler and saved_scheduler["last_epoch"] != step:
         raise _refuse(folder, f"{STATE_FILE}: the scheduler is at step {saved_scheduler['last_epoch']!r:.20}, the "
                               f"checkpoint at step {step}")
     _field(state, "accelerator_step", int, STATE_FILE, folder)
     return step
+
+
+def _check_scheduler(folder: Path, saved: dict, scheduler_state: dict) -> None:
+    if set(saved) != set(scheduler_state):
+        raise _refuse(folder, f"{STATE_FILE}: the scheduler state has keys {sorted(saved)}, this run's "
+                              f"scheduler {sorted(scheduler_state)}")
+    if saved.get("lr_lambdas") != scheduler_state.get("lr_lambdas"):
+        raise _refuse(folder, f"{STATE_FILE}: scheduler lr_lambdas {saved.get('lr_lambdas')!r:.80} differ from "
+                              "this run's")
 
 
 def _read_tensors(folder: Path, name: str) -> dict:
@@ -284,6 +287,24 @@ def _optimizer_state(folder: Path, saved: Any, model, optimizer) -> dict:
     return {"state": state, "param_groups": groups}
 
 
+def check_resume_folder(folder: str | Path, rank: int, world_size: int) -> tuple[dict, dict]:
+    """What can be checked before the model exists (so a broken folder is refused before a large
+    model loads): the listing, ``resume_state.json``, every step, every file's size and hash, and this
+    process's RNG file. Returns ``(state, rng)`` for ``load_resume_state``."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise _refuse(folder, "is not a folder")
+    _check_listing(folder)
+    state = _read_json(folder / STATE_FILE, folder)
+    if not isinstance(state, dict):
+        raise _refuse(folder, f"{STATE_FILE} must hold a JSON object")
+    step = _check_steps(folder, state, world_size)
+    _check_files(folder, state.get("files"), world_size)
+    rng = _read_json(folder / rng_file(rank), folder)
+    _check_rng(rng, rng_file(rank), step, folder)
+    return state, rng
+
+
 def load_resume_state(folder: str | Path, model, optimizer, scheduler, progress, rank: int, world_size: int) -> int:
     """Check ``folder`` completely, then load it into ``model`` (unwrapped), ``optimizer`` (the torch
     optimizer), ``scheduler``, ``progress`` and this process's generators; returns accelerate's step
@@ -292,16 +313,8 @@ def load_resume_state(folder: str | Path, model, optimizer, scheduler, progress,
     import torch
 
     folder = Path(folder)
-    if not folder.is_dir():
-        raise _refuse(folder, "is not a folder")
-    _check_listing(folder)
-    state = _read_json(folder / STATE_FILE, folder)
-    if not isinstance(state, dict):
-        raise _refuse(folder, f"{STATE_FILE} must hold a JSON object")
-    step = _check_steps(folder, state, scheduler.state_dict(), world_size)
-    _check_files(folder, state.get("files"), world_size)
-    rng = _read_json(folder / rng_file(rank), folder)
-    _check_rng(rng, rng_file(rank), step, folder)
+    state, rng = check_resume_folder(folder, rank, world_size)
+    _check_scheduler(folder, state["scheduler"], scheduler.state_dict())
     tensors = _model_tensors(folder, model)
     optimizer_state = _optimizer_state(folder, state.get("optimizer"), model, optimizer)
 

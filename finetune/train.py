@@ -21,7 +21,13 @@ from pathlib import Path
 
 from unilm_nav.errors import UserError
 
-from .checkpointing import TrainingProgress, latest_checkpoint, resume_checkpoint, save_checkpoint
+from .checkpointing import (
+    TrainingProgress,
+    check_resumable,
+    latest_checkpoint,
+    resume_checkpoint,
+    save_checkpoint,
+)
 from .config import TuneConfig, config_differences
 from .pointer import POINTER_KEYS, pointer_loss
 from .supervised_loss import language_model_loss
@@ -269,6 +275,7 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
                               kwargs_handlers=[unused])
     _check_strategy(accelerator)
     sharded = _check_sharded_resume(cfg, accelerator)
+    resume_from = check_resumable(accelerator, out) if cfg.resume else None  # before loading anything
     set_seed(loop.seed)
     checkpoint = resolve_checkpoint(cfg.model)
     processor = load_processor(checkpoint)
@@ -305,7 +312,7 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
                               num_warmup_steps=cfg.optim.warmup(total_steps), num_training_steps=total_steps)
     progress = TrainingProgress()
     if cfg.resume:  # safetensors and JSON only: nothing in the folder can run code (finetune.resume_state)
-        resume_checkpoint(accelerator, latest_checkpoint(out), model, optimizer, scheduler, progress)
+        resume_checkpoint(accelerator, resume_from, model, optimizer, scheduler, progress)
     if accelerator.is_main_process:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(cfg.to_json() + "\n")
