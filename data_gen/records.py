@@ -4,18 +4,29 @@ One record per (episode, stage): the images exactly as the pipeline sends them (
 drawn), the exact engine prompt, the answer text in the target grammar, the structured label as
 JSON, and provenance (scene seed and index, generator and prompt versions). Stored with
 ``datasets`` (Parquet shards, images as a sequence of the ``Image`` feature).
+
+:func:`check_record_file` is what every reader asks of a Parquet file before ``datasets`` sees it:
+the record schema (column names and Arrow types), and rows that are records (a known stage, at
+least one image held as bytes, a non-blank answer); a refusal is a :class:`DataError` naming the file.
 """
 
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from unilm_nav.errors import UserError
+
 RECORD_STAGES = ("view_selection", "affordance", "base_pose")
 SPLITS = ("train", "val", "test")
+
+
+class DataError(UserError, ValueError):
+    """A dataset folder, shard manifest or record file is missing, tampered with or holds rows that are not records."""
 
 
 @dataclass(frozen=True)
@@ -100,6 +111,64 @@ def record_features():
             "extra": Value("string"),
         }
     )
+
+
+def record_schema() -> dict[str, str]:
+    """Column name -> Arrow type of a record table, as text (what a shard manifest records)."""
+    return {f.name: str(f.type) for f in record_features().arrow_schema}
+
+
+def check_record_file(path: str | Path, rows: int | None = None) -> None:
+    """Refuse a Parquet file that is not a record table (module docstring); ``rows`` pins its row count.
+
+    Reads the footer (schema, row count) and then the ``stage``, ``answer``, ``images`` and
+    ``episode_id`` columns; raises :class:`DataError` naming ``path``, the field and the first bad row.
+    """
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    try:
+        metadata = pq.read_metadata(path)
+        schema = metadata.schema.to_arrow_schema()
+    except (OSError, pa.ArrowException) as exc:
+        raise DataError(f"{path}: file: is not a readable Parquet file (truncated or not Parquet?): {exc}") from None
+    want = record_features().arrow_schema
+    missing, extra = sorted(set(want.names) - set(schema.names)), sorted(set(schema.names) - set(want.names))
+    if missing or extra:
+        raise DataError(f"{path}: schema: columns {schema.names} are not a record table's "
+                        f"(missing {missing}, unexpected {extra}); expected {want.names}")
+    for column in want:
+        got = schema.field(column.name).type
+        if not got.equals(column.type):
+            raise DataError(f"{path}: schema: column {column.name!r} is {got}, expected {column.type}")
+    if rows is not None and metadata.num_rows != rows:
+        raise DataError(f"{path}: rows: holds {metadata.num_rows} rows but its manifest says {rows}")
+    try:
+        table = pq.read_table(path, columns=["stage", "answer", "images", "episode_id"])
+    except (OSError, pa.ArrowException) as exc:
+        raise DataError(f"{path}: file: cannot be read: {exc}") from None
+
+    images = table["images"].combine_chunks()
+    image_bytes = pc.struct_field(pc.list_flatten(images), "bytes")
+    unbacked = pc.fill_null(pc.equal(pc.binary_length(image_bytes), 0), True)
+    first_unbacked = pc.index(unbacked, True).as_py()
+    checks = (
+        ("stage", pc.invert(pc.is_in(table["stage"], value_set=pa.array(RECORD_STAGES))),
+         lambda row: f"has stage {table['stage'][row].as_py()!r}, not one of {RECORD_STAGES}"),
+        ("answer", pc.equal(pc.utf8_trim_whitespace(table["answer"]), ""), lambda row: "has an empty answer"),
+        ("images", pc.less(pc.list_value_length(images), 1), lambda row: "has no image"),
+    )
+    for field_name, bad, problem in checks:
+        row = pc.index(pc.fill_null(bad, True), True).as_py()
+        if row >= 0:
+            raise DataError(f"{path}: {field_name}: row {row} (episode_id {table['episode_id'][row].as_py()!r}) "
+                            f"{problem(row)}")
+    if first_unbacked >= 0:
+        row = pc.list_parent_indices(images)[first_unbacked].as_py()
+        raise DataError(f"{path}: images: row {row} (episode_id {table['episode_id'][row].as_py()!r}) has an image "
+                        "without bytes (a path only, or empty); records carry their images as PNG bytes")
 
 
 def row_images(row: dict[str, Any]) -> tuple[np.ndarray, ...]:

@@ -12,7 +12,16 @@ records go to the split ``records.split_of_scene(index)`` says, so no scene is i
 file is written to a temporary name in the same folder and renamed into place, so a killed job
 leaves either nothing or a whole file, never a torn one; a shard without its manifest is redone
 from scratch on the next run (same seed, same bytes), so a resumed run has no gaps or duplicates.
-Readers (``load_records``) only read shards whose manifest exists.
+Readers (``load_records``, ``finetune.data.load_split``) only read shards whose manifest exists.
+
+A manifest (``MANIFEST_VERSION`` 2) records each file's ``path`` (relative to ``OUT``), ``rows``
+and ``sha256``, and the shard's ``record_schema`` (``records.record_schema``). Before a file is
+read, :func:`verify_shard_file` checks that its path resolves inside ``OUT``, its bytes hash to
+the manifest's sha256, the schema recorded is this version's, and the file itself holds that
+many rows of that schema with record rows (``records.check_record_file``); any failure is a
+``DataError`` naming the file. Version-1 manifests (no ``manifest_version``: written before the
+schema was recorded, but with path, rows and sha256) are read with the same checks except the
+recorded schema: the file's own schema is still checked against ``record_features``.
 """
 
 from __future__ import annotations
@@ -24,9 +33,14 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from .records import SPLITS, record_features, split_of_scene
+from unilm_nav.engine.input_limits import JsonLimitError, read_bounded_json
+
+from .records import SPLITS, DataError, check_record_file, record_features, record_schema, split_of_scene
 
 CONFIG_FILE, DATASET_FILE = "config.json", "dataset.json"
+MANIFEST_VERSION = 2
+# A shard manifest lists at most three files and counts of rejected episodes: a few kB.
+MAX_MANIFEST_BYTES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -112,7 +126,11 @@ def _quiet_datasets():
 
 
 def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def write_shard(out: Path, shard: Shard, results, provenance: dict) -> dict:
@@ -141,6 +159,8 @@ def write_shard(out: Path, shard: Shard, results, provenance: dict) -> dict:
         files[split] = {"path": str(path.relative_to(out)), "rows": len(rows), "sha256": _sha256(path)}
     manifest = {
         **provenance,
+        "manifest_version": MANIFEST_VERSION,
+        "record_schema": record_schema(),
         "shard": shard.number,
         "scenes": [shard.start, shard.stop],
         "episodes": episodes,
@@ -176,17 +196,94 @@ def dataset_summary(out: Path, shards: list[Shard], provenance: dict) -> dict:
     }
 
 
-def record_files(directory: str | Path, split: str) -> list[str]:
-    """Parquet files of ``split`` in complete shards (manifest present), sorted by scene range."""
+@dataclass(frozen=True)
+class ShardFile:
+    """One Parquet file a manifest lists, with what the manifest says of it (``schema`` ``None``: version 1)."""
+
+    path: Path
+    manifest: Path
+    rows: int
+    sha256: str
+    schema: dict | None
+
+
+def _manifest_entry(out: Path, manifest: Path, split: str) -> ShardFile | None:
+    """The ``split`` file of one manifest, its fields and path checked (not the file's bytes)."""
+    try:
+        doc = read_bounded_json(manifest, max_bytes=MAX_MANIFEST_BYTES)
+    except JsonLimitError as exc:
+        raise DataError(f"{manifest}: file: {exc}") from None
+    version = doc.get("manifest_version", 1) if isinstance(doc, dict) else None
+    if version not in (1, MANIFEST_VERSION):
+        raise DataError(f"{manifest}: manifest_version: {version!r} is not readable here (1 or {MANIFEST_VERSION}); "
+                        "a newer unilm-nav wrote it")
+    files = doc.get("files")
+    if not isinstance(files, dict):
+        raise DataError(f"{manifest}: files: must be an object of split -> file entry, got {str(files)[:80]}")
+    entry = files.get(split)
+    if not entry:
+        return None
+    where = f"{manifest}: files.{split}"
+    if not isinstance(entry, dict) or not isinstance(entry.get("path"), str):
+        raise DataError(f"{where}.path: must be a file path relative to the dataset folder, got {str(entry)[:80]}")
+    folder, path = out.resolve(), out / entry["path"]
+    try:
+        target = path.resolve()
+    except (ValueError, OSError, RuntimeError) as exc:  # a NUL byte, a link loop
+        raise DataError(f"{where}.path: {entry['path']!r} is not a usable file path: {exc}") from None
+    if not target.is_relative_to(folder):
+        raise DataError(f"{where}.path: {entry['path']!r} resolves to {target}, outside the dataset "
+                        f"folder {folder}; a manifest may only list files inside it")
+    if not path.is_file():
+        raise DataError(f"{out}: a shard manifest lists {path}, which does not exist (manifest {manifest})")
+    rows, sha256 = entry.get("rows"), entry.get("sha256")
+    if isinstance(rows, bool) or not isinstance(rows, int) or rows < 0:
+        raise DataError(f"{where}.rows: must be the file's row count, got {rows!r}")
+    if not isinstance(sha256, str) or len(sha256) != 64:
+        raise DataError(f"{where}.sha256: must be the file's 64-digit hex sha256, got {str(sha256)[:80]!r}")
+    schema = doc.get("record_schema") if version == MANIFEST_VERSION else None
+    if version == MANIFEST_VERSION and not isinstance(schema, dict):
+        raise DataError(f"{manifest}: record_schema: must be an object of column -> type, got {str(schema)[:80]}")
+    return ShardFile(path, manifest, rows, sha256, schema)
+
+
+def shard_files(directory: str | Path, split: str) -> list[ShardFile]:
+    """The ``split`` files of complete shards (manifest present), sorted by scene range, paths checked.
+
+    Raises ``DataError`` naming the manifest for an unreadable manifest, a path outside the folder or
+    a listed file that does not exist; the bytes are checked by :func:`verify_shard_file`.
+    """
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
     out = Path(directory)
     files = []
     for manifest in sorted((out / "manifests").glob("shard-*.json")):
-        entry = json.loads(manifest.read_text())["files"].get(split)
-        if entry:
-            files.append(str(out / entry["path"]))
+        shard = _manifest_entry(out, manifest, split)
+        if shard is not None:
+            files.append(shard)
     return files
+
+
+def record_files(directory: str | Path, split: str) -> list[str]:
+    """Parquet files of ``split`` in complete shards, each verified (:func:`verify_shard_file`) first."""
+    shards = shard_files(directory, split)
+    for shard in shards:
+        verify_shard_file(shard)
+    return [str(shard.path) for shard in shards]
+
+
+def verify_shard_file(shard: ShardFile) -> None:
+    """Refuse a shard file that does not match its manifest: sha256, schema, rows (module docstring)."""
+    digest = _sha256(shard.path)
+    if digest != shard.sha256:
+        raise DataError(f"{shard.path}: sha256: is {digest}, but its manifest {shard.manifest.name} records "
+                        f"{shard.sha256}: the file was changed or replaced after the shard was written")
+    if shard.schema is not None and shard.schema != record_schema():
+        changed = sorted(k for k in set(shard.schema) | set(record_schema())
+                         if shard.schema.get(k) != record_schema().get(k))
+        raise DataError(f"{shard.manifest}: record_schema: differs from this version's in {changed}; "
+                        "regenerate the dataset with this version of unilm-nav gen")
+    check_record_file(shard.path, rows=shard.rows)
 
 
 def load_records(directory: str | Path, split: str = "train", cache_dir: str | None = None):
