@@ -272,3 +272,39 @@ def last_mile_episode(body: Any, limits: Limits):
         raise RequestProblem(400, str(error), "invalid_episode") from None
     except (TypeError, ValueError) as error:
         raise RequestProblem(400, f"episode: {error}", "invalid_episode") from None
+
+
+def _b64_png(array: np.ndarray) -> str:
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    Image.fromarray(array).save(buffer, format="PNG")
+    return base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def encode_episode(episode, depth: str = "npy") -> dict:
+    """The last-mile JSON of an ``Episode`` (what a robot-side client sends; ``last_mile_episode`` reads it).
+
+    ``depth="npy"`` sends float32 metres exactly; ``"png"`` 16-bit millimetres (0.5 mm steps, far smaller)."""
+    from ..api_inputs import EXTRAS_STAMPS, EXTRAS_WORLD_FRAME
+
+    if depth not in ("npy", "png"):
+        raise ValueError(f"depth must be 'npy' or 'png', got {depth!r}")
+    stamps = (episode.extras or {}).get(EXTRAS_STAMPS)
+    views = []
+    for k, obs in enumerate(episode.observations):
+        if depth == "npy":
+            buffer = io.BytesIO()
+            np.save(buffer, obs.depth.astype(np.float32), allow_pickle=False)
+            depth_text = base64.b64encode(buffer.getvalue()).decode("ascii")
+        else:
+            valid = np.isfinite(obs.depth) & (obs.depth > 0)
+            depth_text = _b64_png(np.where(valid, np.round(np.nan_to_num(obs.depth) * 1000.0), 0).astype(np.uint16))
+        views.append({"rgb": _b64_png(obs.rgb), "depth": depth_text, "intrinsics": obs.intrinsics.to_dict(),
+                      "T_world_cam": np.asarray(obs.T_world_cam).tolist(), "base_pose": list(obs.base_pose),
+                      "stamp": stamps[k] if stamps else None})
+    task = episode.task
+    return {"task": {"kind": task.kind, "object_name": task.object_name, "receptacle_name": task.receptacle_name,
+                     "instruction": task.instruction},
+            "robot": episode.robot, "world_frame": (episode.extras or {}).get(EXTRAS_WORLD_FRAME, "map"),
+            "episode_id": episode.episode_id, "views": views}

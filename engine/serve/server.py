@@ -112,6 +112,8 @@ def run(cfg: ServeConfig) -> int:
               "can use the model", file=sys.stderr)
     try:
         _uvicorn_server(app).run(sockets=[sock])
+    except KeyboardInterrupt:
+        pass  # uvicorn re-raises the Ctrl-C it shut down on: stopping a server that way is the normal end
     finally:
         app.close()
         backend.close()
