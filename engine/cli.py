@@ -19,7 +19,6 @@ COMMAND_MODULES = (
     "unilm_nav.checkpoints.cli",
     "unilm_nav.engine.commands",
     "unilm_nav.engine.run_command",
-    "unilm_nav.engine.serve.command",
     "unilm_nav.engine.robot_logs.command",
     "unilm_nav.engine.serve.command",
     "unilm_nav.data_gen.cli",
