@@ -447,7 +447,10 @@ def _load_view(root: Path, mpath: Path, k: int, view: Any) -> Observation:
 
 def _check_inside(root: Path, path: Path) -> None:
     """Refuse ``path`` when it resolves outside ``root`` (a symlink out of the episode folder)."""
-    target, folder = path.resolve(), root.resolve()
+    try:
+        target, folder = path.resolve(), root.resolve()
+    except (OSError, RuntimeError) as exc:  # a link loop
+        raise EpisodeError(path, "file", f"cannot be resolved: {exc}") from None
     if not target.is_relative_to(folder):
         raise EpisodeError(
             path, "file", f"resolves to {target}, outside the episode folder {folder}; copy the file in instead"
