@@ -9,6 +9,12 @@ A format is one grammar a model answers in (``qwen3-vl``, ``view-id``, ...). It 
   one-sentence ``instruction`` prompts embed, so the model is asked for exactly what is parsed.
 
 Formats are stateless; the registry hands out one shared instance per name.
+
+Input limits: every scan here is linear in the text, and two caps bound the work and what an error
+can carry. A text over ``MAX_TEXT_CHARS`` is refused before anything reads it; reasoning is split
+off by regular expressions, and an answer part over ``MAX_ANSWER_CHARS`` is refused before the
+character-level scanners see it. Both are typed ``FormatParseError`` failures naming the length.
+``docs/robustness.md`` has the parse times by input size (``python -m unilm_nav.engine.formats.parse_bench``).
 """
 
 from __future__ import annotations
@@ -19,13 +25,20 @@ from typing import ClassVar
 
 from ..types import Grammar
 from .conventions import CoordinateConvention
-from .errors import AnswerRejected, FormatParseError
+from .errors import AnswerRejected, FormatParseError, excerpt
 from .text_cleanup import split_reasoning
 from .types import BasePoseAnswer, GroundingAnswer, ImageGeometry, ViewChoice
 
 Answer = GroundingAnswer | ViewChoice | BasePoseAnswer
 
 KINDS = ("grounding", "view-id", "base-pose")
+
+MAX_TEXT_CHARS = 2_000_000
+"""The longest model text ``parse`` reads, reasoning included (far above any output the registry's
+``max_new_tokens`` and ``thinking_budget`` allow; a few characters per token)."""
+MAX_ANSWER_CHARS = 100_000
+"""The longest answer part (after reasoning, inside ``<answer>``) the scanners read; a grounding,
+view or pose answer is tens of characters, a list of points a few thousand."""
 
 
 @dataclass(frozen=True)
@@ -45,7 +58,13 @@ def answer_part(text: str) -> str:
             "the answer is missing: '<think>' was opened and never closed (output cut off while "
             "reasoning? raise max_new_tokens or lower thinking_budget)"
         )
-    return split.answer.strip()
+    answer = split.answer.strip()
+    if len(answer) > MAX_ANSWER_CHARS:
+        raise AnswerRejected(
+            f"the answer part is {len(answer)} characters, over the {MAX_ANSWER_CHARS}-character limit "
+            "(MAX_ANSWER_CHARS) for one answer: a model repeating itself until max_new_tokens?"
+        )
+    return answer
 
 
 class AnswerFormat(abc.ABC):
@@ -61,7 +80,14 @@ class AnswerFormat(abc.ABC):
         """Read ``text`` (the full model output); raises ``FormatParseError`` and nothing else."""
         if not isinstance(text, str):
             raise FormatParseError(
-                self.name, f"the answer must be a str, got {type(text).__name__}", repr(text)
+                self.name, f"the answer must be a str, got {type(text).__name__}", excerpt(text)
+            )
+        if len(text) > MAX_TEXT_CHARS:
+            raise FormatParseError(
+                self.name,
+                f"the model text is {len(text)} characters, over the {MAX_TEXT_CHARS}-character limit "
+                "(MAX_TEXT_CHARS); no answer is that long",
+                text,
             )
         try:
             return self._parse(text, geometry, num_views)

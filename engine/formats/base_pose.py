@@ -16,7 +16,7 @@ from typing import Any
 
 from ..types import Grammar
 from .base import AnswerFormat, answer_part
-from .errors import AnswerRejected
+from .errors import AnswerRejected, excerpt
 from .lenient_json import JsonObject, as_number, iter_objects, scan_values
 from .text_cleanup import preferred_regions
 from .types import BasePoseAnswer, ImageGeometry
@@ -51,7 +51,7 @@ def _number(field: str, value: Any, required: bool) -> float | None:
         return None
     number = as_number(value)
     if number is None:
-        raise AnswerRejected(f"{field}={value!r} is not a number (metres or radians)")
+        raise AnswerRejected(f"{field}={excerpt(value, 60)} is not a number (metres or radians)")
     if not math.isfinite(number):
         raise AnswerRejected(f"{field}={number!r} is not a finite number")
     if field == "theta" and abs(number) > THETA_LIMIT:

@@ -20,6 +20,7 @@ in text order.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import re
 from dataclasses import dataclass
@@ -45,13 +46,12 @@ _DICT_BOX_KEYS = (("x1", "y1", "x2", "y2"), ("u1", "v1", "u2", "v2"))
 
 _SEPARATORS_ONLY = re.compile(r"[\s,;]*(?:(?:and|&)[\s,;]*)?")
 _NUM = r"[-+]?\d+(?:\.\d+)?"
-_QWEN2_BOX = re.compile(
-    r"(?:<\|object_ref_start\|>(?P<label>.*?)<\|object_ref_end\|>\s*)?<\|box_start\|>(?P<body>.*?)<\|box_end\|>",
-    re.DOTALL,
-)
-_QWEN2_REF = re.compile(r"<\|object_ref_start\|>.*?<\|object_ref_end\|>", re.DOTALL)
+_BOX_START, _BOX_END = "<|box_start|>", "<|box_end|>"
+_REF_START, _REF_END = "<|object_ref_start|>", "<|object_ref_end|>"
+_TRAILING_SPACE = re.compile(r"\s*\Z")
 _XML_POINTS = re.compile(r"<\s*points?\b(?P<attrs>[^<>]*)>", re.IGNORECASE)
-_XML_COORD = re.compile(rf"\b(?P<axis>[xy])(?P<index>\d*)\s*=\s*[\"']?\s*(?P<value>{_NUM})", re.IGNORECASE)
+# One whitespace run per gap: "\s*[\"']?\s*" would try every split of a long run of spaces.
+_XML_COORD = re.compile(rf"\b(?P<axis>[xy])(?P<index>\d*)\s*=\s*(?:[\"']\s*)?(?P<value>{_NUM})", re.IGNORECASE)
 _XML_ALT = re.compile(r"\balt\s*=\s*\"(?P<alt>[^\"]*)\"", re.IGNORECASE)
 _PLAIN_BOX_LINE = re.compile(
     rf"^[ \t]*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})(?P<label>[^\n]*)$", re.MULTILINE
@@ -211,12 +211,13 @@ def _walk_object(obj: JsonObject, out: list[RawItem]) -> None:
             _walk(value, counted=name is None, out=out)  # nested objects still count; bare numbers not
     entries.sort(key=lambda entry: entry[0])
     labels_first = bool(labels) and bool(entries) and labels[0][0] < entries[0][0]
+    label_positions = [at for at, _ in labels]  # ascending: pairs are enumerated in order
     for index, found in entries:
         if labels_first:  # {"object_name": a, "bbox": A, "object_name": b, "bbox": B}
-            label = [text for at, text in labels if at < index][-1]
+            label = labels[bisect.bisect_left(label_positions, index) - 1][1]
         else:  # {"bbox_2d": A, "label": a}
-            following = [text for at, text in labels if at > index]
-            label = following[0] if following else ""
+            following = bisect.bisect_right(label_positions, index)
+            label = labels[following][1] if following < len(labels) else ""
         out.extend(item if item.label else dataclasses.replace(item, label=label) for item in found)
 
 
@@ -224,15 +225,14 @@ def _special_forms(answer: str) -> tuple[list[RawItem], list[tuple[int, int]]]:
     """Qwen2-VL box tokens and ``<points>`` tags, and the spans to blank before the JSON scan."""
     items: list[RawItem] = []
     spans: list[tuple[int, int]] = []
-    for match in _QWEN2_BOX.finditer(answer):
-        numbers = [float(n) for n in re.findall(_NUM, match.group("body"))]
-        label = (match.group("label") or "").strip()
+    for start, end, label, body in _qwen2_boxes(answer):
+        numbers = [float(n) for n in re.findall(_NUM, body)]
         for i in range(0, len(numbers) - len(numbers) % 4, 4):
-            items.append(RawItem("box", tuple(numbers[i : i + 4]), label, match.start()))
+            items.append(RawItem("box", tuple(numbers[i : i + 4]), label, start))
         if len(numbers) == 2:
-            items.append(RawItem("point", tuple(numbers), label, match.start()))
-        spans.append(match.span())
-    spans += [m.span() for m in _QWEN2_REF.finditer(answer)]
+            items.append(RawItem("point", tuple(numbers), label, start))
+        spans.append((start, end))
+    spans += _delimited_spans(answer, _REF_START, _REF_END)
     for match in _XML_POINTS.finditer(answer):
         coords: dict[tuple[str, str], float] = {}
         for coord in _XML_COORD.finditer(match.group("attrs")):
@@ -244,6 +244,44 @@ def _special_forms(answer: str) -> tuple[list[RawItem], list[tuple[int, int]]]:
                 items.append(RawItem("point", values, alt.group("alt").strip() if alt else "", match.start()))
         spans.append(match.span())
     return items, spans
+
+
+def _delimited_spans(text: str, opening: str, closing: str) -> list[tuple[int, int]]:
+    """``(start, end)`` of each ``opening ... closing`` (shortest, non-overlapping), by ``str.find``.
+
+    A regex ``opening.*?closing`` rescans to the end of the text from every unclosed opening, which
+    is quadratic in a text of openings; here each character is passed once.
+    """
+    spans = []
+    position = 0
+    while (start := text.find(opening, position)) != -1:
+        end = text.find(closing, start + len(opening))
+        if end == -1:
+            break  # no closing after this opening, so none after any later one either
+        position = end + len(closing)
+        spans.append((start, position))
+    return spans
+
+
+def _qwen2_boxes(answer: str) -> list[tuple[int, int, str, str]]:
+    """``(start, end, label, body)`` of each ``[<|object_ref_start|>label<|object_ref_end|>]
+    <|box_start|>body<|box_end|>``; ``start`` is the label's when the box has one."""
+    boxes = []
+    refs = _delimited_spans(answer, _REF_START, _REF_END)
+    ref_ends = [end for _, end in refs]
+    previous_end = 0
+    for start, end in _delimited_spans(answer, _BOX_START, _BOX_END):
+        body = answer[start + len(_BOX_START) : end - len(_BOX_END)]
+        label = ""
+        index = bisect.bisect_right(ref_ends, start) - 1  # the last ref ending before this box
+        if index >= 0 and refs[index][0] >= previous_end:
+            ref_start, ref_end = refs[index]
+            if _TRAILING_SPACE.match(answer, ref_end, start):  # only whitespace between ref and box
+                label = answer[ref_start + len(_REF_START) : ref_end - len(_REF_END)].strip()
+                start = ref_start
+        boxes.append((start, end, label, body))
+        previous_end = end
+    return boxes
 
 
 def _plain_text_boxes(text: str) -> list[RawItem]:

@@ -14,7 +14,7 @@ the last of duplicate keys. This scanner instead
   being read at the end of the text (a number cut mid-way is not a number).
 
 Nesting deeper than ``MAX_DEPTH`` is flattened rather than recursed into, so no input can exhaust
-the stack; the scan is linear in the text length.
+the stack; the scan is linear in the text length (``parse_bench`` measures it on adversarial texts).
 """
 
 from __future__ import annotations
@@ -84,6 +84,7 @@ class _Scanner:
     def top_level(self) -> list[JsonObject | JsonArray]:
         nodes: list[JsonObject | JsonArray] = []
         text = self.text
+        newline = -1  # the first newline at or after pos + 1 (n when none): found once per line
         while self.pos < self.n:
             ch = text[self.pos]
             if ch in _CLOSER:
@@ -91,10 +92,11 @@ class _Scanner:
                 if isinstance(node, (JsonObject, JsonArray)):
                     nodes.append(node)
             elif ch == '"':  # a quoted phrase in prose: skip it if it closes on the same line
-                end = text.find('"', self.pos + 1)
-                newline = text.find("\n", self.pos + 1)
-                closes = end != -1 and (newline == -1 or end < newline)
-                self.pos = end + 1 if closes else self.pos + 1
+                if newline <= self.pos:
+                    found = text.find("\n", self.pos + 1)
+                    newline = self.n if found == -1 else found
+                end = text.find('"', self.pos + 1, newline)  # searching past the line would be quadratic
+                self.pos = end + 1 if end != -1 else self.pos + 1
             else:
                 self.pos += 1
         return nodes

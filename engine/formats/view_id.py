@@ -15,7 +15,7 @@ from typing import Any
 
 from ..types import Grammar
 from .base import AnswerFormat, answer_part
-from .errors import AnswerRejected
+from .errors import AnswerRejected, excerpt, shorten
 from .lenient_json import iter_objects, scan_values
 from .text_cleanup import preferred_regions
 from .types import ImageGeometry, ViewChoice
@@ -34,15 +34,18 @@ _VIEW_KEYS = frozenset(
         "image_index",
     )
 )
-_STRING_ID = re.compile(r"\s*(?:view|image)?\s*#?\s*(-?\d+)\s*", re.IGNORECASE)
-_PROSE_ID = re.compile(r"\bID\b\s*(?:[:=#]|is)?\s*[\"']?\s*(-?\d+)\b", re.IGNORECASE)
-_PROSE_VIEW = re.compile(r"\b(?:view|image)\s*(?:id)?\s*#?\s*(-?\d+)\b", re.IGNORECASE)
+# Each whitespace run is matched by one ``\s*``: adjacent optional parts each followed by their own
+# ``\s*`` (``\s*#?\s*``) would try every split of a long run of spaces (cubic in its length).
+_STRING_ID = re.compile(r"\s*(?:(?:view|image)\s*)?(?:#\s*)?(-?\d+)\s*", re.IGNORECASE)
+_PROSE_ID = re.compile(r"\bID\b\s*(?:(?:[:=#]|is)\s*)?(?:[\"']\s*)?(-?\d+)\b", re.IGNORECASE)
+_PROSE_VIEW = re.compile(r"\b(?:view|image)\s*(?:id\s*)?(?:#\s*)?(-?\d+)\b", re.IGNORECASE)
+_LISTED_IDS = 8  # how many of the views an ambiguous answer names the error lists
 _BARE_INTEGER = re.compile(r"[^\w-]*(-?\d+)[^\w]*")
 
 
 def _view_id_value(key: str, value: Any) -> int:
     if isinstance(value, bool):
-        raise AnswerRejected(f"{key}={value!r} is not a view ID (expected an integer)")
+        raise AnswerRejected(f"{shorten(key)}={value!r} is not a view ID (expected an integer)")
     if isinstance(value, int):
         return value
     if isinstance(value, float) and math.isfinite(value) and value.is_integer():
@@ -50,8 +53,15 @@ def _view_id_value(key: str, value: Any) -> int:
     if isinstance(value, str):
         match = _STRING_ID.fullmatch(value)
         if match:
-            return int(match.group(1))
-    raise AnswerRejected(f"{key}={value!r} is not a view ID (expected an integer)")
+            return _integer(match.group(1))
+    raise AnswerRejected(f"{shorten(key)}={excerpt(value, 60)} is not a view ID (expected an integer)")
+
+
+def _integer(digits: str) -> int:
+    """A view ID's digits as an int; refused past 20 digits (``int`` refuses over 4300, no K is that big)."""
+    if len(digits.lstrip("-")) > 20:
+        raise AnswerRejected(f"view ID {excerpt(digits, 30)} is out of range: {len(digits)} digits")
+    return int(digits)
 
 
 def _structured_id(answer: str) -> int | None:
@@ -71,16 +81,17 @@ def _structured_id(answer: str) -> int | None:
 
 def _prose_id(answer: str) -> int | None:
     for pattern in (_PROSE_ID, _PROSE_VIEW):
-        found = [int(match.group(1)) for match in pattern.finditer(answer)]
-        if len(set(found)) > 1:
+        found = [_integer(match.group(1)) for match in pattern.finditer(answer)]
+        named = sorted(set(found))
+        if len(named) > 1:
+            listed = ", ".join(map(str, named[:_LISTED_IDS])) + (f", ... ({len(named)} in all)" if len(named) > _LISTED_IDS else "")
             raise AnswerRejected(
-                f"the answer names several views ({', '.join(map(str, sorted(set(found))))}) and no "
-                'object says which one; expected {"ID": k}'
+                f'the answer names several views ({listed}) and no object says which one; expected {{"ID": k}}'
             )
         if found:
             return found[0]
     match = _BARE_INTEGER.fullmatch(answer)
-    return int(match.group(1)) if match else None
+    return _integer(match.group(1)) if match else None
 
 
 def _check_num_views(num_views: Any) -> int | None:

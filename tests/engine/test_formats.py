@@ -194,6 +194,17 @@ NATIVE_CASES = [
     ("other-numbers-ignored", '{"point_2d": [5, 6], "img_idx": 0, "size": [640, 480]}', [(5, 6)], []),
     ("value-1000-is-edge", '[{"point_2d": [1000, 1000]}]', [(1000, 1000)], []),
     ("slight-overshoot-clamps", "[(1006, -4)]", [(1000, 0)], []),
+    # the shapes whose scanners were rewritten to be linear (issue 28): same answers as before
+    (
+        "qwen2-box-tokens-spaced-label-and-point",
+        "<|object_ref_start|> mug <|object_ref_end|>\n <|box_start|>(10,20),(30,40)<|box_end|> then "
+        "<|box_start|>(50,60)<|box_end|>",
+        [(50, 60)],
+        [(10, 20, 30, 40)],
+    ),
+    ("qwen2-unclosed-box-token", "<|box_start|>(10,20),(30,40) <|box_start|>", [(10, 20), (30, 40)], []),
+    ("points-tag-spaced-quotes", '<points x1 = " 10" y1= \'20\' alt="cup">cup</points>', [(10, 20)], []),
+    ("quoted-prose-then-json", 'He said "look at (1, 2)" and "\n[(7, 8)]', [(7, 8)], []),
 ]
 
 
@@ -203,6 +214,16 @@ def test_broken_native_outputs(name, text, points, boxes):
     assert _flat(_got(answer, "points")) == pytest.approx(_flat(points))
     assert _flat(_got(answer, "boxes")) == pytest.approx(_flat(boxes))
     assert len(answer.points) == len(points) and len(answer.boxes) == len(boxes)
+
+
+def test_labels_pair_with_their_boxes_in_long_objects():
+    """``{"label": a, "bbox": A, "label": b, "bbox": B, ...}`` (labels first) and the reverse order."""
+    first = "{" + ", ".join(f'"label": "o{i}", "bbox": [{i}, {i}, {i + 1}, {i + 1}]' for i in range(50)) + "}"
+    after = "{" + ", ".join(f'"bbox": [{i}, {i}, {i + 1}, {i + 1}], "label": "o{i}"' for i in range(50)) + "}"
+    for text in (first, after):
+        answer = get_format("qwen3-vl").parse(text, G1000)
+        assert answer.labels == tuple(f"o{i}" for i in range(50))
+        assert answer.boxes[7] == PixelBox(7.0, 7.0, 8.0, 8.0)
 
 
 REJECTED = [
@@ -261,6 +282,10 @@ VIEW_CASES = [
     ('{"ID": 2.0}', 2),
     ('<think>ID: 0 looks occluded, {"ID": 0}</think>{"ID": 1}', 1),
     ('Checked {"ID": 0}. Final: {"ID": 2}', 2),
+    ('{"ID": "  view  #  2 "}', 2),
+    ('ID  is  "1"', 1),
+    ("image  id # 2", 2),
+    ("ID:\n\n 0", 0),
 ]
 
 
@@ -278,6 +303,8 @@ def test_view_id_answers(text, view_id):
         ('{"ID": true}', "not a view ID"),
         ('{"ID": 2.5}', "not a view ID"),
         ("view 0 or view 2, hard to say", "several views"),
+        (" ".join(f"view {i}" for i in range(1000)), r"0, 1, 2, 3, 4, 5, 6, 7, \.\.\. \(1000 in all\)"),
+        ("ID " + "9" * 5000, "5000 digits"),
         ("no idea", "no view ID"),
         ("<think>ID: 1", "never closed"),
     ],
