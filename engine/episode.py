@@ -42,10 +42,12 @@ from .input_limits import (
     MAX_IMAGE_PIXELS,
     MAX_IMAGE_SIDE_PX,
     MAX_INSTRUCTION_CHARS,
+    MAX_JSON_DEPTH,
     MAX_NAME_CHARS,
     MAX_VIEWS,
     JsonLimitError,
     image_size_problem,
+    json_depth,
     number_problem,
     numeric_array_problem,
     png_header_problem,
@@ -284,31 +286,14 @@ def save_episode(
     old = [p for p in out.iterdir() if p.name == MANIFEST or _VIEW_FILE.fullmatch(p.name)]
     if old and not overwrite:
         raise FileExistsError(f"{out} already holds an episode ({old[0].name}); pass overwrite=True")
-    for path in old:
-        path.unlink()
     try:
         extras = json.loads(json.dumps(episode.extras))
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, RecursionError) as exc:
         raise EpisodeError(out / MANIFEST, "extras", f"must be JSON-serialisable: {exc}") from None
-    views = []
-    for k, obs in enumerate(episode.observations):
-        Image.fromarray(obs.rgb).save(out / f"rgb_{k}.png")
-        if depth_format == "npy":
-            np.save(out / f"depth_{k}.npy", obs.depth, allow_pickle=False)
-        else:
-            mm = np.where(valid_depth_mask(obs.depth), np.round(obs.depth * 1000.0), 0.0)
-            if mm.max() > 65535:
-                raise EpisodeError(
-                    out / f"depth_{k}.png", "depth", f"max {mm.max() / 1000:.2f} m exceeds 65.535 m"
-                )
-            Image.fromarray(mm.astype(np.uint16)).save(out / f"depth_{k}.png")
-        views.append(
-            {
-                "intrinsics": obs.intrinsics.to_dict(),
-                "T_world_cam": obs.T_world_cam.tolist(),
-                "base_pose": list(obs.base_pose),
-            }
-        )
+    views = [
+        {"intrinsics": obs.intrinsics.to_dict(), "T_world_cam": obs.T_world_cam.tolist(), "base_pose": list(obs.base_pose)}
+        for obs in episode.observations
+    ]
     manifest = {
         "format_version": FORMAT_VERSION,
         "episode_id": episode.episode_id,
@@ -323,7 +308,27 @@ def save_episode(
         "views": views,
         "extras": extras,
     }
-    (out / MANIFEST).write_text(json.dumps(manifest, indent=2))
+    text = json.dumps(manifest, indent=2)
+    # Refused here, before any file is touched, what load_episode would refuse to read back.
+    if json_depth(manifest) > MAX_JSON_DEPTH or len(text.encode()) > MAX_EPISODE_JSON_BYTES:
+        raise EpisodeError(
+            out / MANIFEST, "extras", f"makes {MANIFEST} {len(text.encode()):,} bytes nested {json_depth(manifest)} "
+            f"deep; the limits are {MAX_EPISODE_JSON_BYTES:,} bytes and {MAX_JSON_DEPTH} levels",
+        )
+    for path in old:
+        path.unlink()
+    for k, obs in enumerate(episode.observations):
+        Image.fromarray(obs.rgb).save(out / f"rgb_{k}.png")
+        if depth_format == "npy":
+            np.save(out / f"depth_{k}.npy", obs.depth, allow_pickle=False)
+        else:
+            mm = np.where(valid_depth_mask(obs.depth), np.round(obs.depth * 1000.0), 0.0)
+            if mm.max() > 65535:
+                raise EpisodeError(
+                    out / f"depth_{k}.png", "depth", f"max {mm.max() / 1000:.2f} m exceeds 65.535 m"
+                )
+            Image.fromarray(mm.astype(np.uint16)).save(out / f"depth_{k}.png")
+    (out / MANIFEST).write_text(text)
     return out
 
 

@@ -433,3 +433,18 @@ def test_the_console_script_gives_one_line_and_exit_2_for_each_bad_episode(saved
         assert result.returncode == 2, (name, result.stderr)
         assert len(lines) == 1 and "Traceback" not in result.stderr, (name, result.stderr)
         assert lines[0].startswith(f"unilm-nav run: {folder}/"), (name, lines[0])
+
+
+def test_save_refuses_what_load_would_refuse_before_writing_a_file(tmp_path):
+    import dataclasses
+
+    episode = synthetic_episode(num_views=1)
+    deep: list = []
+    for _ in range(MAX_JSON_DEPTH):
+        deep = [deep]
+    for extras in ({"x": deep}, {"x": "a" * MAX_EPISODE_JSON_BYTES}):
+        with pytest.raises(EpisodeError) as info:
+            save_episode(dataclasses.replace(episode, extras=extras), tmp_path / "out")
+        assert info.value.field == "extras" and "the limits are 1,048,576 bytes and 32 levels" in info.value.problem
+        assert list((tmp_path / "out").iterdir()) == []
+    load_episode(save_episode(dataclasses.replace(episode, extras={"x": [[["fine"]]]}), tmp_path / "out"))
