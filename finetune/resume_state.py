@@ -178,49 +178,89 @@ def _check_files(folder: Path, listed: Any, world_size: int) -> None:
             raise _refuse(folder, f"{name} does not match its sha256 in {STATE_FILE} (altered after it was saved)")
 
 
+def _integers(values: Any, low: int, high: int) -> bool:
+    return isinstance(values, list) and all(type(v) is int and low <= v < high for v in values)
+
+
 def _check_rng(state: Any, name: str, step: int, folder: Path) -> None:
-    where = name
-    if _field(state, "step", int, where, folder) != step:
-        raise _refuse(folder, f"{name} is for step {state['step']}, the checkpoint for step {step}")
-    python = _field(state, "python", list, where, folder)
-    if len(python) != 3 or not isinstance(python[1], list) or len(python[1]) != 625:
-        raise _refuse(folder, f"{name}: python must be [version, 625 integers, gauss]")
-    numpy = _field(state, "numpy", list, where, folder)
-    if len(numpy) != 5 or numpy[0] != "MT19937" or not isinstance(numpy[1], list) or len(numpy[1]) != 624:
-        raise _refuse(folder, f"{name}: numpy must be ['MT19937', 624 integers, pos, has_gauss, cached]")
-    torch_state = _field(state, "torch", list, where, folder)
-    cuda = state.get("cuda")
-    lists = [python[1], numpy[1], torch_state] + (cuda if isinstance(cuda, list) else [])
-    if cuda is not None and not (isinstance(cuda, list) and all(isinstance(s, list) for s in cuda)):
-        raise _refuse(folder, f"{name}: cuda must be null or a list of generator states")
-    for values in lists:
-        if not all(isinstance(v, int) and not isinstance(v, bool) for v in values):
-            raise _refuse(folder, f"{name}: a generator state holds something other than integers")
-    if not all(0 <= v < 256 for v in torch_state) or any(not all(0 <= v < 256 for v in s) for s in cuda or []):
-        raise _refuse(folder, f"{name}: a torch generator state must hold bytes (0-255)")
+    """Every generator state must be one that its ``setstate`` accepts as it is: the right version,
+    length and ranges, so nothing is half restored when a value is wrong."""
     import torch
 
+    if _field(state, "step", int, name, folder) != step:
+        raise _refuse(folder, f"{name} is for step {state['step']}, the checkpoint for step {step}")
+    python = _field(state, "python", list, name, folder)
+    if (len(python) != 3 or python[0] != random.getstate()[0] or not _integers(python[1], 0, 2**32)
+            or len(python[1]) != 625 or not (python[2] is None or type(python[2]) is float)):
+        raise _refuse(folder, f"{name}: python must be [{random.getstate()[0]}, 625 integers below 2**32, "
+                              "null or a float]")
+    numpy = _field(state, "numpy", list, name, folder)
+    if (len(numpy) != 5 or numpy[0] != "MT19937" or not _integers(numpy[1], 0, 2**32) or len(numpy[1]) != 624
+            or type(numpy[2]) is not int or not 0 <= numpy[2] <= 624 or numpy[3] not in (0, 1)
+            or type(numpy[4]) not in (int, float)):
+        raise _refuse(folder, f"{name}: numpy must be ['MT19937', 624 integers below 2**32, 0-624, 0 or 1, a float]")
+    size = torch.get_rng_state().numel()
+    if not _integers(_field(state, "torch", list, name, folder), 0, 256) or len(state["torch"]) != size:
+        raise _refuse(folder, f"{name}: torch must be the CPU generator's {size} bytes (0-255)")
+    cuda = state.get("cuda")
     seen = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    if cuda is not None and not (isinstance(cuda, list) and all(_integers(s, 0, 256) for s in cuda)):
+        raise _refuse(folder, f"{name}: cuda must be null or one list of bytes (0-255) per CUDA device")
     if len(cuda or []) != seen:
         raise _refuse(folder, f"{name} holds {len(cuda or [])} CUDA generator state(s), this process sees {seen} "
                               "CUDA device(s): resume on the machine kind the run was saved on")
+    if cuda and any(len(s) != torch.cuda.get_rng_state(i).numel() for i, s in enumerate(cuda)):
+        raise _refuse(folder, f"{name}: a CUDA generator state has the wrong length for this device")
+
+
+def _is_number(value: Any) -> bool:
+    return type(value) in (int, float)
+
+
+def _same_kind(saved: Any, current: Any) -> bool:
+    """Whether a saved optimizer / scheduler value may replace the current one (JSON turns tuples
+    into lists; a number stays a number, a flag a flag, a list the same length)."""
+    if isinstance(current, bool) or current is None:
+        return type(saved) is type(current)
+    if _is_number(current):
+        return _is_number(saved)
+    if isinstance(current, (list, tuple)):
+        return (isinstance(saved, list) and len(saved) == len(current)
+                and all(_same_kind(a, b) for a, b in zip(saved, current)))
+    if isinstance(current, dict):
+        return isinstance(saved, dict) and set(saved) == set(current) and all(
+            _same_kind(saved[k], current[k]) for k in current)
+    return type(saved) is type(current)
+
+
+def _check_progress(folder: Path, progress: dict) -> None:
+    where = f"{STATE_FILE} progress"
+    if set(progress) != set(_PROGRESS_FIELDS):
+        raise _refuse(folder, f"{where} must hold {sorted(_PROGRESS_FIELDS)}, got {sorted(progress)!r:.200}")
+    for key, kind in _PROGRESS_FIELDS.items():
+        _field(progress, key, kind, where, folder)
+        if kind is int and progress[key] < 0:
+            raise _refuse(folder, f"{where}: {key} must be 0 or more, got {progress[key]}")
+    if not all(isinstance(e, list) and len(e) == 3 and type(e[0]) is int and _is_number(e[1]) and _is_number(e[2])
+               for e in progress["losses"]):
+        raise _refuse(folder, f"{where}: losses must be [step, loss, lr] entries")
+    if not all(isinstance(e, list) and len(e) == 2 and type(e[0]) is int and isinstance(e[1], dict)
+               for e in progress["evals"]):
+        raise _refuse(folder, f"{where}: evals must be [step, metrics] entries")
 
 
 def _check_steps(folder: Path, state: dict, world_size: int) -> int:
+    if _field(state, "format", int, STATE_FILE, folder) != FORMAT:
+        raise _refuse(folder, f"{STATE_FILE} has format {state['format']}, this unilm-nav reads format {FORMAT}")
     found = _STEP_FOLDER.fullmatch(folder.name)
     step = _field(state, "step", int, STATE_FILE, folder)
     if found and int(found.group(1)) != step:
         raise _refuse(folder, f"{STATE_FILE} is for step {step}, the folder name says {int(found.group(1))}")
-    if _field(state, "format", int, STATE_FILE, folder) != FORMAT:
-        raise _refuse(folder, f"{STATE_FILE} has format {state['format']}, this unilm-nav reads format {FORMAT}")
     if _field(state, "world_size", int, STATE_FILE, folder) != world_size:
         raise _refuse(folder, f"saved by {state['world_size']} process(es), resumed by {world_size}: the data "
                               "order and the RNG states are per process; resume with the same number")
     progress = _field(state, "progress", dict, STATE_FILE, folder)
-    if set(progress) != set(_PROGRESS_FIELDS):
-        raise _refuse(folder, f"{STATE_FILE}: progress must hold {sorted(_PROGRESS_FIELDS)}, got {sorted(progress)}")
-    for key, kind in _PROGRESS_FIELDS.items():
-        _field(progress, key, kind, f"{STATE_FILE} progress", folder)
+    _check_progress(folder, progress)
     if progress["step"] != step:
         raise _refuse(folder, f"{STATE_FILE}: progress.step {progress['step']} disagrees with step {step}")
     saved_scheduler = _field(state, "scheduler", dict, STATE_FILE, folder)
@@ -238,6 +278,9 @@ def _check_scheduler(folder: Path, saved: dict, scheduler_state: dict) -> None:
     if saved.get("lr_lambdas") != scheduler_state.get("lr_lambdas"):
         raise _refuse(folder, f"{STATE_FILE}: scheduler lr_lambdas {saved.get('lr_lambdas')!r:.80} differ from "
                               "this run's")
+    for key, value in scheduler_state.items():
+        if key != "lr_lambdas" and not _same_kind(saved[key], value):
+            raise _refuse(folder, f"{STATE_FILE}: scheduler {key} is {saved[key]!r:.60}, not the kind of {value!r:.60}")
 
 
 def _read_tensors(folder: Path, name: str) -> dict:
@@ -273,7 +316,19 @@ def _optimizer_state(folder: Path, saved: Any, model, optimizer) -> dict:
     if names != _optimizer_names(model, optimizer) or len(groups) != len(optimizer.param_groups):
         raise _refuse(folder, f"{where}: the parameters in optimizer order differ from this run's (another "
                               "adapter config or freeze pattern)")
-    count = sum(len(group) for group in names)
+    for index, (group, current) in enumerate(zip(groups, optimizer.param_groups)):
+        if not isinstance(group, dict) or set(group) != set(current):
+            raise _refuse(folder, f"{where}: param group {index} has other settings than this run's optimizer")
+        for key, value in current.items():
+            if key != "params" and not _same_kind(group[key], value):
+                raise _refuse(folder, f"{where}: param group {index} {key} is {group[key]!r:.60}, not the kind "
+                                      f"of {value!r:.60}")
+    count, numbering = 0, []
+    for group in names:  # torch's state_dict numbers the parameters 0, 1, ... across the groups in order
+        numbering.append(list(range(count, count + len(group))))
+        count += len(group)
+    if [group.get("params") for group in groups] != numbering:
+        raise _refuse(folder, f"{where}: param groups must number the parameters 0..{count - 1} in order")
     state: dict[int, dict] = {}
     for key, value in _read_tensors(folder, OPTIMIZER_FILE).items():
         index, _, name = key.partition(".")

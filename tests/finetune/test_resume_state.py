@@ -189,12 +189,15 @@ def _truncated_and_rehashed(state, folder):
     (lambda s, f: s["progress"].update(step=1), "progress.step 1 disagrees with step 2"),
     (lambda s, f: s["scheduler"].update(last_epoch=5), "the scheduler is at step 5, the checkpoint at step 2"),
     (_rng_step, "rng-0.json is for step 3, the checkpoint for step 2"),
-    (_rng_not_bytes, "rng-0.json: a torch generator state must hold bytes"),
+    (_rng_not_bytes, r"rng-0.json: torch must be the CPU generator's \d+ bytes \(0-255\)"),
     (lambda s, f: s.update(world_size=2), r"saved by 2 process\(es\), resumed by 1"),
     (lambda s, f: s["files"].pop("rng-0.json"), "resume_state.json lists files"),
     (lambda s, f: s.update(format=0), "has format 0, this unilm-nav reads format 1"),
     (lambda s, f: s["progress"].update(batches_done="4"), "progress: batches_done must be int"),
     (lambda s, f: s["optimizer"]["param_names"][0].reverse(), "the parameters in optimizer order differ"),
+    (lambda s, f: s["optimizer"]["param_groups"][0].update(lr="0.1"), "param group 0 lr is '0.1', not the kind"),
+    (lambda s, f: s["scheduler"].update(base_lrs=[1, 2]), r"scheduler base_lrs is \[1, 2\], not the kind"),
+    (lambda s, f: s["progress"].update(losses=[[1, "x", 0.1]]), r"losses must be \[step, loss, lr\] entries"),
     (_weights_of_another_name, r"model.safetensors lacks .*lora_A.* \(1 missing, 1 extra\)"),
     (_truncated_and_rehashed, "model.safetensors cannot be read as safetensors"),
 ])
@@ -219,3 +222,34 @@ def test_a_refused_resume_is_one_line_with_exit_status_2(broken, tiny_qwen3_vl, 
     assert err.strip().splitlines()[-1] == (f"unilm-nav tune: --resume: {folder}: rng-0.json is missing; start a fresh "
                                             "run into another --out, or resume from an intact copy")
     assert issubclass(ResumeStateError, UserError)
+
+
+@pytest.mark.slow
+def test_two_processes_stop_and_resume_to_the_same_adapter_as_straight_through(tiny_qwen3_vl, mixed_records, tmp_path):
+    """Under torchrun (DDP on gloo) each process writes and reads its own ``rng-<rank>.json``."""
+    import subprocess
+    import sys
+
+    from safetensors.torch import load_file
+
+    torchrun = shutil.which("torchrun", path=os.path.dirname(sys.executable))
+    unilm_nav = shutil.which("unilm-nav", path=os.path.dirname(sys.executable))
+    if torchrun is None or unilm_nav is None:
+        pytest.skip("torchrun / unilm-nav not installed beside this interpreter")
+
+    def tune(out, *extra):
+        result = subprocess.run(
+            [torchrun, "--nproc_per_node", "2", unilm_nav, "tune", "--data", mixed_records, "--model", tiny_qwen3_vl,
+             "--preset", "lora-tiny", "--max-steps", "4", "--batch-size", "1", "--lora-dropout", "0.1",
+             "--eval-records", "0", "--no-progress", "--out", str(out), *extra],
+            capture_output=True, text=True, timeout=900)
+        assert result.returncode == 0, result.stderr[-3000:]
+
+    tune(tmp_path / "a", "--stop-after-steps", "2")
+    assert sorted(p.name for p in (tmp_path / "a" / "checkpoints" / STEP).glob("rng-*.json")) == ["rng-0.json",
+                                                                                                  "rng-1.json"]
+    tune(tmp_path / "a", "--resume")
+    tune(tmp_path / "b")
+    a = load_file(str(tmp_path / "a" / "adapter" / "adapter_model.safetensors"))
+    b = load_file(str(tmp_path / "b" / "adapter" / "adapter_model.safetensors"))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)

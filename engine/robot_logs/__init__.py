@@ -1,0 +1,20 @@
+"""Readers for the logs robots write: a ROS 1 / ROS 2 (sqlite3, MCAP) bag to a standard episode folder.
+
+``unilm-nav bag info BAG`` and ``unilm-nav bag to-episode BAG ...`` (``docs/own_robot.md``, "From a
+robot's bag"). Read ``to_episode.py`` first, then ``frames_to_views.py`` (where the frame and pixel
+conventions are converted).
+
+| module | one line |
+| --- | --- |
+| ``defaults`` | the default frames and tolerances (imports nothing: ``--help`` shows them) |
+| ``errors`` | ``BagError`` (a ``UserError``) and its kinds: topic, encoding, camera info, tf, sync |
+| ``bag_reader`` | open a bag with rosbags' ``AnyReader``; one pass keeping image headers, camera infos, tf |
+| ``images`` | pixels of ``sensor_msgs/Image`` / ``CompressedImage``: RGB, 16UC1 / 32FC1 / compressedDepth depth |
+| ``tf_tree`` | ``/tf`` + ``/tf_static`` as a tree; ``lookup(target, source, stamp)`` interpolated as tf2 does |
+| ``frames_to_views`` | chosen frames to the public API's ``View``: intrinsics from ``CameraInfo``, poses from tf |
+| ``to_episode`` | ``run(BagEpisodeConfig)``: pair RGB and depth, choose K frames, write the episode |
+| ``info`` | ``run_info(bag)``: topics, encodings and the tf tree |
+| ``command`` | the ``unilm-nav bag`` subcommands |
+| ``synthetic_bag`` | bags written from an episode as a robot's drivers write them (tests, benchmark) |
+| ``bench`` | ``python -m unilm_nav.engine.robot_logs.bench``: a K = 5, 640 x 480 bag read into an episode |
+"""
