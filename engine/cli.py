@@ -20,7 +20,6 @@ COMMAND_MODULES = (
     "unilm_nav.engine.commands",
     "unilm_nav.engine.run_command",
     "unilm_nav.engine.robot_logs.command",
-    "unilm_nav.engine.robot_logs.command",
     "unilm_nav.engine.serve.command",
     "unilm_nav.data_gen.cli",
     "unilm_nav.eval.cli",
