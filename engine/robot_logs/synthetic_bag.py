@@ -75,6 +75,7 @@ class WrittenBag:
     stride: int  # camera frames between two view frames
     start_ns: int  # the bag's first receive time (``--before`` seconds count from it)
     messages: int
+    frames: int  # camera frames on each image topic
 
 
 class _Writer:
@@ -276,7 +277,7 @@ def write_robot_bag(episode, path: str | Path, spec: BagSpec = BagSpec()) -> Wri
                     message = image(stamp, spec.depth_frame, name, pixels, width, height)
                 w.write(DEPTH_TOPICS[name], log_ns, message)
     w.writer.close()
-    return WrittenBag(path, tuple(rgb_stamps[n] for n in view_frames), cycle, min(e[0] for e in events), w.count)
+    return WrittenBag(path, tuple(rgb_stamps[n] for n in view_frames), cycle, min(e[0] for e in events), w.count, n_frames)
 
 
 def _camera_info(w: _Writer, stamp: int, intrinsics, size: tuple[int, int] | None = None):
