@@ -448,3 +448,17 @@ def test_save_refuses_what_load_would_refuse_before_writing_a_file(tmp_path):
         assert info.value.field == "extras" and "the limits are 1,048,576 bytes and 32 levels" in info.value.problem
         assert list((tmp_path / "out").iterdir()) == []
     load_episode(save_episode(dataclasses.replace(episode, extras={"x": [[["fine"]]]}), tmp_path / "out"))
+
+
+@pytest.mark.parametrize("name", ["episode.json", "rgb_0.png", "depth_1.npy"])
+def test_a_fifo_or_device_in_place_of_a_file_is_refused_without_blocking(copy, name):
+    (copy / name).unlink()
+    os.mkfifo(copy / name)  # reading it would block forever
+    with pytest.raises(EpisodeError) as info:
+        load_episode(copy)
+    assert (Path(info.value.path).name, info.value.field) == (name, "file") and "missing" in info.value.problem
+    (copy / name).unlink()
+    (copy / name).symlink_to("/dev/zero")  # reading it would never end
+    with pytest.raises(EpisodeError) as info:
+        load_episode(copy)
+    assert (Path(info.value.path).name, info.value.field) == (name, "file")
