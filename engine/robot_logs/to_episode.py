@@ -1,8 +1,8 @@
 """A standard episode folder from a robot's bag: K synced RGB-D frames, their camera, their poses from tf.
 
 ``run(cfg)`` reads the bag once (``bag_reader``), pairs each RGB frame with the depth frame nearest in
-stamp within ``SYNC_TOLERANCE_S`` (a 30 Hz camera's two streams sit a few ms apart; frames without a
-partner are skipped and counted), picks K pairs (the newest before ``--before``, ``--stride`` apart),
+stamp within ``SYNC_TOLERANCE_S`` (10 ms: a 30 Hz camera's two streams sit a few ms apart, and a
+tolerance over half the frame period would pair any offset; frames without a partner are skipped and counted), picks K pairs (the newest before ``--before``, ``--stride`` apart),
 reads their pixels back, turns them into ``View`` objects (``frames_to_views``: where the frame and
 pixel conventions are converted) and writes the episode through ``make_episode`` (every check of the
 public API, the camera-mount check included) and ``save_episode``.
@@ -138,7 +138,7 @@ def choose_frames(pairs: list, views: int, stride: int, before_ns: int, cfg: Bag
         raise StampSyncError(bag, f"{cfg.rgb_topic} and {cfg.depth_topic}",
                              f"no RGB frame has a depth frame within {cfg.sync_tolerance_s * 1e3:g} ms of its stamp "
                              f"(nearest {_nearest_offset_ms(rgb, depth):.1f} ms; {len(rgb)} RGB, {len(depth)} depth "
-                             "frames): are both streams from one camera, stamped by one clock? (--sync-tolerance)")
+                             "frames): are both streams from one camera, stamped by one clock? (--sync-tolerance-ms)")
     before = [p for p in pairs if p[0].stamp_ns <= before_ns]
     chosen = before[::-1][::stride][:views][::-1]
     if len(chosen) < views:
