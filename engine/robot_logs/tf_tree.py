@@ -39,13 +39,14 @@ def quaternion_xyzw_to_rotation(q: np.ndarray) -> np.ndarray:
 def slerp(q0: np.ndarray, q1: np.ndarray, fraction: float) -> np.ndarray:
     """Unit quaternion a ``fraction`` of the way from ``q0`` to ``q1`` along the shorter arc."""
     q0, q1 = q0 / np.linalg.norm(q0), q1 / np.linalg.norm(q1)
-    dot = float(np.dot(q0, q1))
-    if dot < 0.0:
-        q1, dot = -q1, -dot
-    if dot > 0.9995:  # nearly parallel: normalised lerp is exact to ~1e-8 and avoids dividing by sin(~0)
+    if float(np.dot(q0, q1)) < 0.0:
+        q1 = -q1
+    # The angle between the two 4-vectors from atan2, not arccos(dot): arccos loses half the digits near 1,
+    # which is where consecutive tf samples sit.
+    angle = 2.0 * np.arctan2(np.linalg.norm(q1 - q0), np.linalg.norm(q1 + q0))
+    if angle < 1e-9:
         q = q0 + fraction * (q1 - q0)
         return q / np.linalg.norm(q)
-    angle = np.arccos(dot)
     return (np.sin((1 - fraction) * angle) * q0 + np.sin(fraction * angle) * q1) / np.sin(angle)
 
 
