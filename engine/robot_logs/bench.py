@@ -61,17 +61,19 @@ def run(repeats: int = 5, storages=STORAGES, workdir: str | None = None) -> list
                 cfg = BagEpisodeConfig(bag=str(bag), rgb_topic=rgb_topic, depth_topic=DEPTH_TOPICS[depth],
                                        out=str(root / "episode"), object_name="cup", receptacle_name="table",
                                        robot="b2z1", stride=written.stride, overwrite=True)
-                read_s, write_s = [], []
+                read_s, read_cpu_s, write_s = [], [], []
                 for _ in range(repeats):
-                    start = time.perf_counter()
+                    start, start_cpu = time.perf_counter(), time.process_time()
                     report = read_episode(cfg)
-                    middle = time.perf_counter()
+                    middle, middle_cpu = time.perf_counter(), time.process_time()
                     write_episode(cfg, report)
                     read_s.append(middle - start)
+                    read_cpu_s.append(middle_cpu - start_cpu)
                     write_s.append(time.perf_counter() - middle)
                 rows.append({"storage": storage, "case": case, "bag_mb": round(size_mb, 1),
                              "messages": written.messages, "read_best_s": min(read_s),
-                             "read_median_s": statistics.median(read_s), "write_median_s": statistics.median(write_s)})
+                             "read_median_s": statistics.median(read_s), "read_cpu_median_s": statistics.median(read_cpu_s),
+                             "write_median_s": statistics.median(write_s)})
                 shutil.rmtree(bag) if bag.is_dir() else bag.unlink()
     finally:
         if workdir is None:
@@ -84,11 +86,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--storage", action="append", choices=STORAGES, help="default: all three")
     args = parser.parse_args(argv)
-    print("| storage | topics | bag | bag -> checked Episode: best / median | save_episode: median |")
+    print("| storage | topics | bag | bag -> checked Episode: best / median (CPU median) | save_episode: median |")
     print("| --- | --- | --- | --- | --- |")
     for row in run(args.repeats, tuple(args.storage or STORAGES)):
         print(f"| {row['storage']} | {row['case']} | {row['bag_mb']} MB, {row['messages']} messages | "
-              f"{row['read_best_s'] * 1e3:.0f} / {row['read_median_s'] * 1e3:.0f} ms | {row['write_median_s'] * 1e3:.0f} ms |")
+              f"{row['read_best_s'] * 1e3:.0f} / {row['read_median_s'] * 1e3:.0f} ms ({row['read_cpu_median_s'] * 1e3:.0f} ms) | "
+              f"{row['write_median_s'] * 1e3:.0f} ms |")
 
 
 if __name__ == "__main__":

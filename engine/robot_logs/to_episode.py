@@ -47,7 +47,7 @@ class BagEpisodeConfig:
     bag: str
     rgb_topic: str
     depth_topic: str
-    out: str
+    out: str = ""  # read_episode does not need it
     task: str = "pick"
     object_name: str = ""
     receptacle_name: str = ""
@@ -184,6 +184,8 @@ def write_episode(cfg: BagEpisodeConfig, report: BagEpisodeReport) -> BagEpisode
     from ..episode import save_episode
 
     out = Path(cfg.out)
+    if not cfg.out:
+        raise BagError(cfg.bag, "--out", "give the folder to write the episode to")
     if out.exists() and not out.is_dir():
         raise BagError(out, "--out", "is a file; give a folder for the episode")
     try:
