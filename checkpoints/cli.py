@@ -7,13 +7,6 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from unilm_nav.finetune.cli import parse_layers, parse_stage_weight
-from unilm_nav.finetune.pointer import POINTER_TARGETS
-from unilm_nav.finetune.pose_labels import POSE_LABELS
-from unilm_nav.finetune.vision_pretrain import CODED_OBJECTIVES
-
-from .default_model import TUNE_PRESETS
-
 
 @dataclass(frozen=True)
 class ListConfig:
@@ -118,12 +111,30 @@ def run_show(cfg: ShowConfig) -> int:
     return 0
 
 
+def _not_a_folder(flag: str, text: str, may_be_missing: bool) -> str | None:
+    """Why ``text`` cannot be the folder ``flag`` names (a file, inside a file, missing), else ``None``."""
+    path = Path(text)
+    existing = next((p for p in (path, *path.parents) if p.exists()), None)
+    if existing is not None and not existing.is_dir():
+        where = "is" if existing == path else f"is inside {existing}, which is"
+        return f"{flag} {text}: {where} a file, not a folder"
+    if existing != path and not may_be_missing:
+        return f"{flag} {text}: no such folder"
+    return None
+
+
 def run_make_tiny(cfg: MakeTinyConfig) -> Path | int:
     from dataclasses import asdict
 
-    from .default_model import DEFAULT_TINY_CONFIG
-    from .tiny import TinyConfig, make_tiny_checkpoint
+    from .tiny import EMBEDDED_TINY_CONFIG, TinyConfig, make_tiny_checkpoint
 
+    refused = _not_a_folder("--out", cfg.out, may_be_missing=True) or (
+        cfg.like and _not_a_folder("--like", cfg.like, may_be_missing=False))
+    if refused:
+        import sys
+
+        print(f"unilm-nav checkpoints make-tiny: {refused}", file=sys.stderr)
+        return 2
     if cfg.like:
         import sys
 
@@ -142,7 +153,7 @@ def run_make_tiny(cfg: MakeTinyConfig) -> Path | int:
         print(f"wrote a random-weight checkpoint shaped like {cfg.like} to {out}")
         return out
 
-    sizes = asdict(DEFAULT_TINY_CONFIG) if cfg.size == "default" else {}
+    sizes = asdict(EMBEDDED_TINY_CONFIG) if cfg.size == "default" else {}
     tiny = TinyConfig(**{**sizes, "arch": cfg.arch, "seed": cfg.seed, "thinking": cfg.thinking,
                          "vision_pos_init": cfg.vision_pos_init or sizes.get("vision_pos_init", "normal")})
     out = make_tiny_checkpoint(cfg.out, tiny)
@@ -151,7 +162,7 @@ def run_make_tiny(cfg: MakeTinyConfig) -> Path | int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("checkpoints", help="list the model registry; build tiny checkpoints and the default model")
+    parser = subparsers.add_parser("checkpoints", help="list the model registry; show a checkpoint; build tiny random-weight checkpoints")
     sub = parser.add_subparsers(dest="checkpoints_command", required=True)
     listing = sub.add_parser("list", help="registry entries and which are present locally")
     listing.add_argument("--paths", action="store_true", help="print where each local checkpoint is")
@@ -182,88 +193,3 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                                        thinking=a.thinking, size=a.size,
                                                        vision_pos_init=a.vision_pos_init))
     )
-    build = sub.add_parser("build-default", help="rebuild the embedded default model (its recipe, seeded)")
-    build.add_argument("--work", default="runs/default-model", help="folder for data, runs and models (resumes)")
-    build.add_argument("--base-steps", type=int, default=None, help="default: RecipeConfig's")
-    build.add_argument("--tune-steps", type=int, default=None, help="default: RecipeConfig's")
-    build.add_argument("--workers", type=int, default=2, help="data generation worker processes")
-    build.add_argument("--seed", type=int, default=0)
-    build.add_argument("--no-arm-check", action="store_true",
-                       help="labels without the arm-scene collision check (how the model shipped before 2026-12-18 was made)")
-    build.add_argument("--vision-objective", choices=CODED_OBJECTIVES, default=None,
-                       help="the vision pretraining's code (default: RecipeConfig's)")
-    build.add_argument("--base-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
-                       help="repeat factor of a stage in the base's synthetic data (repeatable; replaces RecipeConfig's)")
-    build.add_argument("--tune-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
-                       help="repeat factor of a stage in the last-mile step's data (repeatable; replaces RecipeConfig's)")
-    build.add_argument("--vision-pretrain-steps", type=int, default=None, help="default: RecipeConfig's")
-    build.add_argument("--tune-pointer-target", choices=POINTER_TARGETS, default=None,
-                       help="the last-mile step's pointer target on affordance answers (default: RecipeConfig's, region)")
-    build.add_argument("--tune-preset", choices=TUNE_PRESETS, default=None,
-                       help="the last-mile step: a LoRA adapter, merged, or the language model in full "
-                            "(default: RecipeConfig's, scratch-tiny)")
-    build.add_argument("--tune-base-pose-label", choices=POSE_LABELS, default=None,
-                       help="which feasible pose the last-mile step's base-pose records teach: data_gen's label "
-                            "or the one on its ring nearest the robot (default: RecipeConfig's, nearest)")
-    build.add_argument("--readout-steps", type=int, default=None,
-                       help="steps on one-square records before the base (default: RecipeConfig's; 0: none)")
-    build.add_argument("--vision-palette-scale", type=float, default=None,
-                       help="the palette block's scale in the vision code (default: RecipeConfig's, 1)")
-    build.add_argument("--synthetic-scene-nouns", action=argparse.BooleanOptionalAction, default=None,
-                       help="call each synthetic target by a random scene noun, so only its colour word names it "
-                            "(default: RecipeConfig's, on)")
-    build.add_argument("--synthetic-pose-rule", choices=("front", "arm"), default=None,
-                       help="where the synthetic base-pose answers stand: 75 %% of max reach from the base centre, "
-                            "or the robot's arm geometry as the last-mile labels (default: RecipeConfig's, front)")
-    build.add_argument("--vision-on-synthetic", action=argparse.BooleanOptionalAction, default=None,
-                       help="pretrain the vision tower on the synthetic images too, not only the MuJoCo ones "
-                            "(default: RecipeConfig's, on)")
-    build.add_argument("--drill-steps", type=int, default=None,
-                       help="steps of the pose drill after the last-mile step (0: none; default: RecipeConfig's)")
-    build.add_argument("--drill-layers", type=parse_layers, default=None, metavar="I[,J...]",
-                       help="the only text layers the drill trains (-1: the last; default: RecipeConfig's)")
-    build.add_argument("--drill-mix-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
-                       help="mix the last-mile records into the drill's with this repeat factor per stage "
-                            "(repeatable; replaces RecipeConfig's)")
-    build.add_argument("--format-steps", type=int, default=None,
-                       help="steps of the format step after the drill (600 measured; default: RecipeConfig's, 0: none)")
-    build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
-    build.set_defaults(handler=_build_default)
-
-
-def recipe_config_from_args(args: argparse.Namespace):
-    """``build-default``'s options → ``RecipeConfig`` (options left out keep the config's defaults)."""
-    from .default_model import RecipeConfig
-
-    steps = {name: value for name, value in (("base_steps", args.base_steps), ("tune_steps", args.tune_steps),
-                                             ("vision_objective", args.vision_objective),
-                                             ("vision_pretrain_steps", args.vision_pretrain_steps),
-                                             ("readout_steps", args.readout_steps),
-                                             ("drill_steps", args.drill_steps),
-                                             ("format_steps", args.format_steps),
-                                             ("tune_pointer_target", args.tune_pointer_target),
-                                             ("tune_preset", args.tune_preset),
-                                             ("tune_base_pose_label", args.tune_base_pose_label),
-                                             ("synthetic_pose_rule", args.synthetic_pose_rule),
-                                             ("vision_palette_scale", args.vision_palette_scale)) if value is not None}
-    for name in ("synthetic_scene_nouns", "vision_on_synthetic"):
-        if getattr(args, name) is not None:
-            steps[name] = getattr(args, name)
-    if args.base_stage_weight:
-        steps["base_stage_weights"] = tuple(args.base_stage_weight)
-    if args.tune_stage_weight:
-        steps["tune_stage_weights"] = tuple(args.tune_stage_weight)
-    if args.drill_mix_weight:
-        steps["drill_mix_weights"] = tuple(args.drill_mix_weight)
-    if args.drill_layers is not None:
-        steps["drill_layers"] = args.drill_layers
-    return RecipeConfig(work=args.work, workers=args.workers, seed=args.seed, arm_check=not args.no_arm_check,
-                        install=args.install, **steps)
-
-
-def _build_default(args: argparse.Namespace) -> int:
-    from .default_model import run
-
-    report = run(recipe_config_from_args(args))
-    print(json.dumps(report["timings_s"]))
-    return 0

@@ -11,7 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from unilm_nav.engine.types import SamplingParams
+from .sampling import SamplingParams
+
+# architecture (config.json's model_type) -> the transformers class that loads it
+MODEL_CLASSES = {
+    "qwen3_vl": "Qwen3VLForConditionalGeneration",
+    "qwen3_vl_moe": "Qwen3VLMoeForConditionalGeneration",
+    "qwen2_5_vl": "Qwen2_5_VLForConditionalGeneration",
+}
 
 
 @dataclass(frozen=True)
@@ -107,7 +114,7 @@ MODELS: dict[str, ModelEntry] = {
         ModelEntry("qwen2.5-vl-3b-instruct", "Qwen/Qwen2.5-VL-3B-Instruct", "qwen2_5_vl", "qwen2.5-vl",
                    params_b=3.8, sampling=_QWEN25, **_Q25_PIXELS),
         # Our own: a small Qwen3-VL-architecture model trained from scratch with this kit
-        # (checkpoints/default_model.py); the base, and the base + LoRA adapter merged (the default).
+        # (lab/default_model.py); the base, and the base + LoRA adapter merged (the default).
         *[ModelEntry(name, f"unilm-nav/{name}", "qwen3_vl", "qwen3-vl", params_b=0.003,
                      sampling=SamplingParams(max_new_tokens=96), min_pixels=32 * 32 * 4, max_pixels=224 * 320,
                      notes=note, embedded=name)

@@ -54,6 +54,15 @@ class TinyConfig:
             raise ValueError("TinyConfig.vision_pos_init='sincos' needs arch 'qwen3_vl' (a learned position table)")
 
 
+# The embedded default models' shape (checkpoints/unilm-nav-tiny*, built by lab/default_model.py):
+# Text 4 x 128 (head size 32), vision 4 x 128, patch 16 / merge 2; about 3 M parameters.
+EMBEDDED_TINY_CONFIG = TinyConfig(
+    text_hidden=128, text_layers=4, text_heads=4, text_kv_heads=2, text_intermediate=512,
+    vision_hidden=128, vision_layers=4, vision_heads=4, vision_intermediate=512,
+    init_range=0.02, max_pixels=224 * 320, vision_pos_init="sincos",
+)
+
+
 def vision_sincos_table(num_positions: int, hidden: int, scale: float = 1.0):
     """A Qwen3-VL vision ``pos_embed`` table (``num_positions`` = side x side cells, ``hidden`` wide)
     holding 2-D sine-cosine codes of the cell's column and row, ``scale`` times unit amplitude.

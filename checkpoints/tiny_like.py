@@ -138,7 +138,8 @@ def make_tiny_like(source_dir: str | Path, out_dir: str | Path, cfg: TinyLikeCon
     import torch
     import transformers
     from transformers import AutoConfig
-    from unilm_nav.engine.backends.transformers_backend import MODEL_CLASSES
+
+    from .registry import MODEL_CLASSES
 
     source, out = Path(source_dir).expanduser(), Path(out_dir).expanduser()
     config = _read_config(source)

@@ -13,12 +13,18 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
+from unilm_nav.errors import UserError
+
 from .approach import ApproachConfig
 from .episodes import RenderConfig
 from .labelling import LabelConfig
 
 TASK_KINDS = ("pick", "place")
 TASK_CODES = {"pick": 1, "place": 2}  # fixed, so adding a task never changes another task's episodes
+
+
+class GenConfigError(UserError, ValueError):
+    """A dataset or job setting out of range, or a folder made with other settings; names the field."""
 
 
 @dataclass(frozen=True)
@@ -46,16 +52,19 @@ class DatasetConfig:
         from .scenes import get_family
 
         if self.scenes < 1 or self.seed < 0 or self.shard_size < 1:
-            raise ValueError(
+            raise GenConfigError(
                 f"need scenes >= 1, seed >= 0, shard_size >= 1; got {self.scenes}, {self.seed}, {self.shard_size}"
             )
         get_robot(self.robot)
         grammar_of(self.point_format)
         for family in self.families:
-            get_family(family)
+            try:
+                get_family(family)
+            except KeyError as error:  # the registry's message lists the valid names
+                raise GenConfigError(error.args[0]) from None
         bad = [t for t in self.tasks if t not in TASK_KINDS]
         if bad or not self.tasks or len(set(self.tasks)) != len(self.tasks):
-            raise ValueError(f"tasks must be distinct names from {TASK_KINDS}, got {self.tasks}")
+            raise GenConfigError(f"tasks must be distinct names from {TASK_KINDS}, got {self.tasks}")
 
     @property
     def grammar(self) -> str:
@@ -89,14 +98,14 @@ class GenConfig:
     def __post_init__(self) -> None:
         i, n = self.shard
         if not (n >= 1 and 0 <= i < n):
-            raise ValueError(f"--shard i/n needs 0 <= i < n, got {i}/{n}")
+            raise GenConfigError(f"--shard i/n needs 0 <= i < n, got {i}/{n}")
         if self.workers < 1:
-            raise ValueError(f"--workers must be >= 1, got {self.workers}")
-        from unilm_nav.eval.splits import RESERVED_BASE_SEEDS
+            raise GenConfigError(f"--workers must be >= 1, got {self.workers}")
+        from .reserved_seeds import RESERVED_BASE_SEEDS
 
         if self.dataset.seed in RESERVED_BASE_SEEDS.values():
             split = next(k for k, v in RESERVED_BASE_SEEDS.items() if v == self.dataset.seed)
-            raise ValueError(
+            raise GenConfigError(
                 f"--seed {self.dataset.seed} is reserved for the {split!r} benchmark split; training data must "
                 f"come from other scenes (reserved: {sorted(RESERVED_BASE_SEEDS.values())})"
             )
@@ -111,7 +120,7 @@ def check_same(saved: dict, current: DatasetConfig, path: str) -> None:
             for key in sorted(set(a) | set(b)):
                 walk(a.get(key), b.get(key), f"{prefix}{key}.")
         elif a != b:
-            raise ValueError(
+            raise GenConfigError(
                 f"{path}: this folder holds a dataset made with {prefix.rstrip('.')}={a!r}, but this run has "
                 f"{b!r}; use another --out, or the same settings to resume"
             )

@@ -18,7 +18,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from .resolve import CheckpointError
+from unilm_nav.checkpoints.resolve import CheckpointError
 
 METADATA_FILE = "unilm_nav.json"
 
@@ -51,13 +51,13 @@ def recommended_settings(checkpoint_dir) -> RecommendedSettings:
         raise CheckpointError(f"{file}: 'recommended' must be an object, got {type(block).__name__}")
     preset = block.get("preset")
     if preset is not None:
-        from unilm_nav.engine.pipeline_config import PRESETS
+        from .pipeline_config import PRESETS
 
         if not isinstance(preset, str) or preset not in PRESETS:
             raise CheckpointError(f"{file}: recommended.preset {preset!r} is not a preset; presets: {', '.join(PRESETS)}")
     backend = block.get("backend")
     if backend is not None:
-        from unilm_nav.engine.backends.base import BACKENDS
+        from .backends.base import BACKENDS
 
         if not isinstance(backend, str) or backend not in BACKENDS:
             raise CheckpointError(f"{file}: recommended.backend {backend!r} is not a backend; "
@@ -65,7 +65,7 @@ def recommended_settings(checkpoint_dir) -> RecommendedSettings:
     stages = block.get("stage_models") or {}
     if not isinstance(stages, dict) or not all(isinstance(m, str) and m for m in stages.values()):
         raise CheckpointError(f"{file}: recommended.stage_models must map stage names to model names, got {stages!r}")
-    from unilm_nav.engine.stage_models import StageModelError, expand_stage_models
+    from .stage_models import StageModelError, expand_stage_models
 
     pairs = tuple((str(stage), model) for stage, model in stages.items())
     try:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from unilm_nav.checkpoints.sampling import SamplingParams
 
 
 @dataclass(frozen=True)
@@ -20,29 +21,6 @@ class ImageSize:
 
     width: int
     height: int
-
-
-@dataclass(frozen=True)
-class SamplingParams:
-    """Decoding settings. ``temperature == 0`` means greedy decoding.
-
-    ``max_new_tokens`` is a hard cap on the answer; ``thinking_budget`` caps the free reasoning phase
-    of Thinking models (tokens before ``</think>``) when a constrained answer follows. These are all
-    the settings a backend applies: a checkpoint's ``generation_config.json`` adds nothing to them
-    (``backends.prompting.effective_sampling``).
-    """
-
-    temperature: float = 0.0
-    top_p: float = 1.0
-    top_k: int = 0
-    repetition_penalty: float = 1.0
-    max_new_tokens: int = 128
-    thinking_budget: int = 512
-    seed: int = 0
-
-    @property
-    def greedy(self) -> bool:
-        return self.temperature <= 0.0
 
 
 @dataclass(frozen=True)
@@ -122,3 +100,6 @@ class Generation:
     token_ids: tuple[int, ...] = ()
     reading: Reading | None = None  # what the backend read besides ``text`` (``Reading``)
     sampling: dict = field(default_factory=dict)  # the decoding settings applied (prompting.effective_sampling)
+
+
+__all__ = ["Generation", "Grammar", "ImageSize", "Reading", "Request", "SamplingParams"]

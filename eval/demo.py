@@ -39,7 +39,7 @@ class DemoConfig:
     renders the robot camera smaller (as ``unilm-nav eval --image-scale``), for quick checks.
     ``preset`` and ``stage_models`` (``(stage, model)`` pairs run on other checkpoints,
     ``engine.stage_models``): ``None`` takes what the checkpoint recommends
-    (``checkpoints.recommended``: the embedded default's measured best), else ``"default"`` and
+    (``engine.recommended``: the embedded default's measured best), else ``"default"`` and
     none; ``use_recommended=False`` ignores the recommendation.
     ``backend``: ``None`` takes the checkpoint's recommended backend the same way (the embedded
     models recommend ``transformers-pointer``, which reads their pointer head), else ``transformers``."""
@@ -95,8 +95,8 @@ class DemoConfig:
     def recommendation(self):
         """The checkpoint's ``RecommendedSettings`` (empty for a baseline, with ``use_recommended``
         off, or when ``model`` is not a local folder)."""
-        from unilm_nav.checkpoints.recommended import RecommendedSettings, recommended_settings
         from unilm_nav.checkpoints.resolve import CheckpointError, locate
+        from unilm_nav.engine.recommended import RecommendedSettings, recommended_settings
 
         if self.baseline is not None or not self.use_recommended:
             return RecommendedSettings()

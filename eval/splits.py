@@ -17,9 +17,10 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass
 
+from unilm_nav.data_gen.reserved_seeds import RESERVED_BASE_SEEDS
+
 SPLIT_VERSION = 3  # 3: labels check arm-scene collision (data_gen LABEL_VERSION 2)
 ATTEMPT_STRIDE = 16  # scenes per slot: slot i owns scene indices 16 i .. 16 i + 15
-RESERVED_BASE_SEEDS = {"smoke": 900_001, "val": 900_002, "test": 900_003}
 FAMILIES = ("room", "kitchen", "living_room", "bedroom")
 # The B2+Z1's camera is 0.7 m up and a place surface must lie 0.1 m below it (else no view shows the
 # top): kitchens hold only counters and cabinets (0.8-0.9 m) and under half the plain rooms have a

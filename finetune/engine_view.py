@@ -10,8 +10,9 @@ being trained. Unlike the backend's own constructor it leaves autograd switched 
 
 from __future__ import annotations
 
+from unilm_nav.checkpoints.registry import MODEL_CLASSES
 from unilm_nav.engine.backends.base import BackendConfig
-from unilm_nav.engine.backends.transformers_backend import MODEL_CLASSES, THINK_CLOSE, TransformersBackend
+from unilm_nav.engine.backends.transformers_backend import THINK_CLOSE, TransformersBackend
 
 
 class EngineView(TransformersBackend):

@@ -58,7 +58,7 @@ def centre_in_box(pixel, size: tuple[int, int], grid: tuple[int, int], box) -> b
 def pick_colour(row) -> int | None:
     """The palette index of a pick record's colour word ("pick up the *blue* mug"), or ``None``
     (another stage or task, or a colour word that is not a palette name)."""
-    from unilm_nav.finetune.vision_pretrain import palette_names
+    from lab.vision_pretrain import palette_names
 
     if row.get("stage") != "affordance" or row.get("task_kind") != "pick":
         return None
@@ -68,7 +68,7 @@ def pick_colour(row) -> int | None:
 
 
 def _palette_model(path: Path) -> bool:
-    from unilm_nav.finetune.vision_pretrain import PALETTE_OBJECTIVES
+    from lab.vision_pretrain import PALETTE_OBJECTIVES
 
     report = path / "vision_pretrain.json"
     return report.exists() and json.loads(report.read_text())["config"].get("objective") in PALETTE_OBJECTIVES
@@ -82,7 +82,8 @@ def run(model: str, data: str, split: str = "val", records: int = 200) -> Colour
     from unilm_nav.finetune.engine_view import load_processor
     from unilm_nav.finetune.model import load_base_model
     from unilm_nav.finetune.samples import label_of, record_text
-    from unilm_nav.finetune.vision_pretrain import CODE_GRID, token_palette
+
+    from lab.vision_pretrain import CODE_GRID, token_palette
 
     checkpoint = resolve_checkpoint(model)
     processor = load_processor(checkpoint)

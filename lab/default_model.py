@@ -13,7 +13,7 @@ shipped models' recipe; each step names its option:
    scene noun, all three stages, portrait and landscape; ``SYNTHETIC_SETS``);
 3. a Qwen3-VL-architecture checkpoint with random weights (``DEFAULT_TINY_CONFIG``, ``make-tiny``,
    its vision position table a 2-D sine-cosine table);
-4. ``finetune.vision_pretrain --objective digits`` on the seed-0 MuJoCo images and as many synthetic
+4. ``lab.vision_pretrain --objective digits`` on the seed-0 MuJoCo images and as many synthetic
    ones: the vision tower and merger learn to write into each image token a fixed code of its
    position (in tenths of the image side) and of the named palette colours it holds, the palette
    block at scale 1 (no labels: only the images; ``vision_objective``, ``vision_palette_scale``,
@@ -51,7 +51,7 @@ points within 10 px (``docs/finetune.md``). Why a synthetic base: trained on the
 directly, the language model did not learn to find the named object among the furniture in 900
 steps (validation loss equal with shuffled images); on squares it learns to point first.
 
-``unilm-nav checkpoints build-default --work DIR [--install]`` runs it (every step resumes or is
+``python -m lab.default_model --work DIR [--install]``, from a checkout, runs it (every step resumes or is
 skipped when its output exists; a finished step is not redone when an option changes, so give a
 changed recipe a new ``--work``) and, with ``--install``, copies both models into this package
 (``checkpoints/unilm-nav-tiny*/``), keeping their model cards.
@@ -59,6 +59,7 @@ changed recipe a new ``--work``) and, with ``--install``, copies both models int
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import shutil
@@ -66,15 +67,10 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from .registry import EMBEDDED_ROOT
-from .tiny import TinyConfig
+from unilm_nav.checkpoints.registry import EMBEDDED_ROOT
+from unilm_nav.checkpoints.tiny import EMBEDDED_TINY_CONFIG, TinyConfig
 
-# Text 4 x 128 (head size 32), vision 4 x 128, patch 16 / merge 2; about 3 M parameters.
-DEFAULT_TINY_CONFIG = TinyConfig(
-    text_hidden=128, text_layers=4, text_heads=4, text_kv_heads=2, text_intermediate=512,
-    vision_hidden=128, vision_layers=4, vision_heads=4, vision_intermediate=512,
-    init_range=0.02, max_pixels=224 * 320, vision_pos_init="sincos",
-)
+DEFAULT_TINY_CONFIG = EMBEDDED_TINY_CONFIG  # the shipped models' shape (checkpoints.tiny)
 BASE_NAME, DEFAULT_NAME = "unilm-nav-tiny-base", "unilm-nav-tiny"
 TUNE_PRESETS = ("lora-default", "scratch-tiny")  # the last-mile step: LoRA, or the language model in full
 
@@ -113,7 +109,7 @@ class RecipeConfig:
     vision_pretrain_steps: int = 600
     # "code": the code's colour block is the synthetic colour class, empty on MuJoCo images (the
     # earlier model); "palette": the share of each named scene colour, read from the pixels, so a
-    # colour word finds the same dimension on squares and in MuJoCo scenes (finetune.vision_pretrain;
+    # colour word finds the same dimension on squares and in MuJoCo scenes (lab.vision_pretrain;
     # docs/finetune.md, "The palette code"); "digits": the palette code with the position in
     # tenths of the image side, the answer's first digit, the same for portrait and landscape grids
     vision_objective: str = "digits"
@@ -180,7 +176,7 @@ class RecipeConfig:
     # model's data predated that check and was made with it off (--no-arm-check)
     arm_check: bool = True
     # the pipeline preset the installed default recommends to ``unilm-nav demo``
-    # (checkpoints.recommended; None: none): the 2x second look on pick legs, the depth snap and the
+    # (engine.recommended; None: none): the 2x second look on pick legs, the depth snap and the
     # pose repair was its best measured preset (README: all-task SR 7.9 -> 24.9 %, Overall 0 -> 9.1)
     demo_preset: str | None = "zoom_snap_repair"
     workers: int = 2
@@ -276,7 +272,7 @@ def _mixed_data(work: Path) -> Path:
 
 
 def _vision_pretrain(model: Path, data: Path, synthetic: Path, out: Path, cfg: RecipeConfig) -> Path:
-    from unilm_nav.finetune.vision_pretrain import VisionPretrainConfig, run
+    from lab.vision_pretrain import VisionPretrainConfig, run
 
     if not (out / "config.json").exists():
         run(VisionPretrainConfig(model=str(model), data=str(data), out=str(out), steps=cfg.vision_pretrain_steps,
@@ -288,12 +284,11 @@ def _vision_pretrain(model: Path, data: Path, synthetic: Path, out: Path, cfg: R
 
 def run(cfg: RecipeConfig) -> dict:
     """Every step of the module docstring; returns the timings and where each model went."""
+    from unilm_nav.checkpoints.tiny import make_tiny_checkpoint
     from unilm_nav.data_gen.shards import atomic_write_json
     from unilm_nav.finetune.export import MergeConfig, run_merge
     from unilm_nav.finetune.pose_labels import POSE_LABELS
     from unilm_nav.finetune.synthetic import POSE_RULES
-
-    from .tiny import make_tiny_checkpoint
 
     if cfg.tune_preset not in TUNE_PRESETS:  # refused before hours of earlier steps, not after them
         raise ValueError(f"RecipeConfig.tune_preset must be one of {TUNE_PRESETS}, got {cfg.tune_preset!r}")
@@ -403,7 +398,7 @@ INSTALLED_FILES = ("config.json", "generation_config.json", "model.safetensors",
 def install(model_dir: Path, target: Path, registry_name: str, recommended: dict | None = None) -> Path:
     """Copy a trained checkpoint into the package (only the files serving needs), naming its registry
     entry in ``unilm_nav.json`` and, if given, the ``recommended`` demo settings
-    (``checkpoints.recommended``); the model card (``README.md``) in ``target`` is kept."""
+    (``engine.recommended``); the model card (``README.md``) in ``target`` is kept."""
     target.mkdir(parents=True, exist_ok=True)
     for name in INSTALLED_FILES:
         if (model_dir / name).exists():
@@ -411,10 +406,106 @@ def install(model_dir: Path, target: Path, registry_name: str, recommended: dict
     metadata_path = target / "unilm_nav.json"
     metadata = json.loads(metadata_path.read_text()) if metadata_path.exists() else {}
     metadata["registry_name"] = registry_name
-    metadata["recipe"] = "unilm-nav checkpoints build-default (checkpoints/default_model.py)"
+    metadata["recipe"] = "python -m lab.default_model (lab/default_model.py in the source checkout)"
     metadata.pop("tuned_from", None)  # absolute paths of the build machine; the card says what it came from
     metadata.pop("recommended", None)
     if recommended:
         metadata["recommended"] = recommended
     metadata_path.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
     return target
+
+
+# -- the command line: ``python -m lab.default_model`` -----------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    """The recipe's options; each left out keeps ``RecipeConfig``'s default."""
+    from unilm_nav.finetune.cli import parse_layers, parse_stage_weight
+    from unilm_nav.finetune.pointer import POINTER_TARGETS
+    from unilm_nav.finetune.pose_labels import POSE_LABELS
+
+    from lab.vision_pretrain import CODED_OBJECTIVES
+
+    build = argparse.ArgumentParser(prog="python -m lab.default_model", description="rebuild the embedded default model (its recipe, seeded)")
+    build.add_argument("--work", default="runs/default-model", help="folder for data, runs and models (resumes)")
+    build.add_argument("--base-steps", type=int, default=None, help="default: RecipeConfig's")
+    build.add_argument("--tune-steps", type=int, default=None, help="default: RecipeConfig's")
+    build.add_argument("--workers", type=int, default=2, help="data generation worker processes")
+    build.add_argument("--seed", type=int, default=0)
+    build.add_argument("--no-arm-check", action="store_true",
+                       help="labels without the arm-scene collision check (how the model shipped before 2026-12-18 was made)")
+    build.add_argument("--vision-objective", choices=CODED_OBJECTIVES, default=None,
+                       help="the vision pretraining's code (default: RecipeConfig's)")
+    build.add_argument("--base-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
+                       help="repeat factor of a stage in the base's synthetic data (repeatable; replaces RecipeConfig's)")
+    build.add_argument("--tune-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
+                       help="repeat factor of a stage in the last-mile step's data (repeatable; replaces RecipeConfig's)")
+    build.add_argument("--vision-pretrain-steps", type=int, default=None, help="default: RecipeConfig's")
+    build.add_argument("--tune-pointer-target", choices=POINTER_TARGETS, default=None,
+                       help="the last-mile step's pointer target on affordance answers (default: RecipeConfig's, region)")
+    build.add_argument("--tune-preset", choices=TUNE_PRESETS, default=None,
+                       help="the last-mile step: a LoRA adapter, merged, or the language model in full "
+                            "(default: RecipeConfig's, scratch-tiny)")
+    build.add_argument("--tune-base-pose-label", choices=POSE_LABELS, default=None,
+                       help="which feasible pose the last-mile step's base-pose records teach: data_gen's label "
+                            "or the one on its ring nearest the robot (default: RecipeConfig's, nearest)")
+    build.add_argument("--readout-steps", type=int, default=None,
+                       help="steps on one-square records before the base (default: RecipeConfig's; 0: none)")
+    build.add_argument("--vision-palette-scale", type=float, default=None,
+                       help="the palette block's scale in the vision code (default: RecipeConfig's, 1)")
+    build.add_argument("--synthetic-scene-nouns", action=argparse.BooleanOptionalAction, default=None,
+                       help="call each synthetic target by a random scene noun, so only its colour word names it "
+                            "(default: RecipeConfig's, on)")
+    build.add_argument("--synthetic-pose-rule", choices=("front", "arm"), default=None,
+                       help="where the synthetic base-pose answers stand: 75 %% of max reach from the base centre, "
+                            "or the robot's arm geometry as the last-mile labels (default: RecipeConfig's, front)")
+    build.add_argument("--vision-on-synthetic", action=argparse.BooleanOptionalAction, default=None,
+                       help="pretrain the vision tower on the synthetic images too, not only the MuJoCo ones "
+                            "(default: RecipeConfig's, on)")
+    build.add_argument("--drill-steps", type=int, default=None,
+                       help="steps of the pose drill after the last-mile step (0: none; default: RecipeConfig's)")
+    build.add_argument("--drill-layers", type=parse_layers, default=None, metavar="I[,J...]",
+                       help="the only text layers the drill trains (-1: the last; default: RecipeConfig's)")
+    build.add_argument("--drill-mix-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
+                       help="mix the last-mile records into the drill's with this repeat factor per stage "
+                            "(repeatable; replaces RecipeConfig's)")
+    build.add_argument("--format-steps", type=int, default=None,
+                       help="steps of the format step after the drill (600 measured; default: RecipeConfig's, 0: none)")
+    build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
+    return build
+
+
+def recipe_config_from_args(args: argparse.Namespace):
+    """``build-default``'s options → ``RecipeConfig`` (options left out keep the config's defaults)."""
+    steps = {name: value for name, value in (("base_steps", args.base_steps), ("tune_steps", args.tune_steps),
+                                             ("vision_objective", args.vision_objective),
+                                             ("vision_pretrain_steps", args.vision_pretrain_steps),
+                                             ("readout_steps", args.readout_steps),
+                                             ("drill_steps", args.drill_steps),
+                                             ("format_steps", args.format_steps),
+                                             ("tune_pointer_target", args.tune_pointer_target),
+                                             ("tune_preset", args.tune_preset),
+                                             ("tune_base_pose_label", args.tune_base_pose_label),
+                                             ("synthetic_pose_rule", args.synthetic_pose_rule),
+                                             ("vision_palette_scale", args.vision_palette_scale)) if value is not None}
+    for name in ("synthetic_scene_nouns", "vision_on_synthetic"):
+        if getattr(args, name) is not None:
+            steps[name] = getattr(args, name)
+    if args.base_stage_weight:
+        steps["base_stage_weights"] = tuple(args.base_stage_weight)
+    if args.tune_stage_weight:
+        steps["tune_stage_weights"] = tuple(args.tune_stage_weight)
+    if args.drill_mix_weight:
+        steps["drill_mix_weights"] = tuple(args.drill_mix_weight)
+    if args.drill_layers is not None:
+        steps["drill_layers"] = args.drill_layers
+    return RecipeConfig(work=args.work, workers=args.workers, seed=args.seed, arm_check=not args.no_arm_check,
+                        install=args.install, **steps)
+
+
+def main(argv: list[str] | None = None) -> int:
+    report = run(recipe_config_from_args(build_parser().parse_args(argv)))
+    print(json.dumps(report["timings_s"]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

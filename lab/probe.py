@@ -136,9 +136,8 @@ COLOUR_SHARE = 0.1  # a token "holds" a colour when at least this share of its p
 def named_colour_mask(row, image, rows: int, cols: int):
     """Raster-order bool mask of the tokens holding the prompt's colour word (``COLOUR_SHARE``), or
     ``None`` when ``row`` is not a pick record whose colour word is a palette name."""
-    from unilm_nav.finetune.vision_pretrain import token_palette
-
     from lab.colour_probe import pick_colour
+    from lab.vision_pretrain import token_palette
 
     colour = pick_colour(row)
     if colour is None:

@@ -1,5 +1,5 @@
 """Vision-only pretraining: every merged image token learns to say where it is (and what colour is under
-it), before the language model is trained. ``python -m unilm_nav.finetune.vision_pretrain``.
+it), before the language model is trained. ``python -m lab.vision_pretrain``.
 
 Why: ``lab.probe`` found that a small model trained from scratch never carries a token's position
 strongly enough for the language model to read it out as coordinates (``docs/finetune.md``). This
@@ -94,8 +94,7 @@ def token_targets(image, rows: int, cols: int):
     """``(row, col, colour)`` per merged token in raster order: the colour class is 1 + the index of
     the ``SHAPES`` colour at the token's centre pixel, 0 when it is none of them."""
     import numpy as np
-
-    from .synthetic import SHAPES
+    from unilm_nav.finetune.synthetic import SHAPES
 
     colours = np.array([rgb for _, rgb in SHAPES])
     height, width = image.shape[:2]
@@ -121,7 +120,7 @@ def palette_names() -> tuple[str, ...]:
 
 def colour_block_width(objective: str = "code") -> int:
     """Width of the code's colour block: one-hot synthetic colour class, or the palette histogram."""
-    from .synthetic import SHAPES
+    from unilm_nav.finetune.synthetic import SHAPES
 
     return len(palette_names()) if objective in PALETTE_OBJECTIVES else len(SHAPES) + 1
 
@@ -210,8 +209,7 @@ def code_targets(targets, width: int, scale: float, colours=None, palette=None, 
     times ``scale`` (the palette times ``palette_scale`` if given), in the first ``code_width()``
     dimensions; zero elsewhere."""
     import torch
-
-    from .synthetic import SHAPES
+    from unilm_nav.finetune.synthetic import SHAPES
 
     code = torch.zeros(len(targets), width)
     block = len(SHAPES) + 1 if palette is None else palette.shape[1]
@@ -238,9 +236,8 @@ def pretraining_images(cfg: VisionPretrainConfig) -> list:
     """The first image of ``cfg.records`` train records, the same number from ``cfg.data`` and
     each of ``cfg.more_data``, spread evenly over each folder's split."""
     import numpy as np
-
-    from .data import load_split
-    from .samples import record_text
+    from unilm_nav.finetune.data import load_split
+    from unilm_nav.finetune.samples import record_text
 
     folders = (cfg.data, *cfg.more_data)
     images = []
@@ -259,10 +256,9 @@ def run(cfg: VisionPretrainConfig) -> dict:
     import numpy as np
     import torch
     from unilm_nav.checkpoints.resolve import resolve_checkpoint
-
-    from .engine_view import load_processor
-    from .model import load_base_model
-    from .synthetic import SHAPES
+    from unilm_nav.finetune.engine_view import load_processor
+    from unilm_nav.finetune.model import load_base_model
+    from unilm_nav.finetune.synthetic import SHAPES
 
     checkpoint = resolve_checkpoint(cfg.model)
     processor = load_processor(checkpoint)
@@ -341,7 +337,7 @@ def run(cfg: VisionPretrainConfig) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m unilm_nav.finetune.vision_pretrain", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m lab.vision_pretrain", description=__doc__.splitlines()[0])
     parser.add_argument("--model", required=True)
     parser.add_argument("--data", required=True, nargs="+",
                         help="record folders whose train images it learns from (several: the same number from each)")

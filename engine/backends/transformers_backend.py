@@ -12,17 +12,14 @@ from __future__ import annotations
 import time
 from typing import Sequence
 
+from unilm_nav.checkpoints.registry import MODEL_CLASSES
+
 from ..images import PixelBudget, resized_size
 from ..types import Generation, ImageSize, Reading, Request, SamplingParams
 from .base import Backend, BackendConfig, BackendError
 from .prompting import EncodedRequest, effective_sampling, encode_request, pixel_budget, stop_token_ids
 
 THINK_CLOSE = "</think>"
-MODEL_CLASSES = {
-    "qwen3_vl": "Qwen3VLForConditionalGeneration",
-    "qwen3_vl_moe": "Qwen3VLMoeForConditionalGeneration",
-    "qwen2_5_vl": "Qwen2_5_VLForConditionalGeneration",
-}
 
 
 def pick_device_and_dtype(device: str, dtype: str):
@@ -57,14 +54,7 @@ class TransformersBackend(Backend):
         self.tokenizer = self.processor.tokenizer
         self.tokenizer.padding_side = "left"
         model_class = getattr(transformers, MODEL_CLASSES[self.checkpoint.arch])
-        self.model = model_class.from_pretrained(
-            path,
-            dtype=self.torch_dtype,
-            attn_implementation=self.attention_implementation(),
-            local_files_only=True,
-            trust_remote_code=config.trust_remote_code,
-            use_safetensors=not config.allow_pickle_weights or None,
-        )
+        self.model = self._load_verified(model_class, path)
         if config.adapter:
             from unilm_nav.engine.adapters import attach_adapter
 
@@ -91,6 +81,29 @@ class TransformersBackend(Backend):
 
     def _pixel_budget(self) -> PixelBudget:
         return pixel_budget(self.checkpoint, self.config, self.processor)
+
+    def _load_verified(self, model_class, path: str):
+        """The model, refused by name when its files are truncated or it loads with missing or
+        non-finite tensors (``checkpoints.weights_check``): transformers would fill a missing tensor
+        with random init and warn only. ``BackendConfig.allow_partial`` loads it with a warning."""
+        import warnings
+
+        from unilm_nav.checkpoints.weights_check import check_loaded_weights, check_weight_headers
+
+        check_weight_headers(self.checkpoint.path, [f for f in self.checkpoint.weight_files if f.endswith(".safetensors")])
+        model, loading_info = model_class.from_pretrained(
+            path,
+            dtype=self.torch_dtype,
+            attn_implementation=self.attention_implementation(),
+            local_files_only=True,
+            trust_remote_code=self.config.trust_remote_code,
+            use_safetensors=not self.config.allow_pickle_weights or None,
+            output_loading_info=True,
+        )
+        report = check_loaded_weights(model, loading_info, self.checkpoint.path, allow_partial=self.config.allow_partial)
+        if not report.complete:
+            warnings.warn(f"allow_partial: {report.describe()}", stacklevel=3)
+        return model
 
     # -- hooks for plug-ins built on this backend (transformers_pointer.py) ----------------------
     keeps_last_batch = False  # True: ``_generate_batch`` keeps its inputs and output ids for ``readings``

@@ -48,6 +48,11 @@ class VLLMBackend(Backend):
         self.checkpoint = resolve_checkpoint(config.model, config.allow_pickle_weights, grammar=grammar)
         path = str(self.checkpoint.path)
         check_preprocessor(self.checkpoint.path)
+        from unilm_nav.checkpoints.weights_check import check_weight_headers
+
+        # a truncated download is named before vLLM's loader fails on it (reading every tensor for
+        # NaN, as the transformers backend checks its loaded model, would double an 8B model's start)
+        check_weight_headers(self.checkpoint.path, [f for f in self.checkpoint.weight_files if f.endswith(".safetensors")])
         self.processor = AutoProcessor.from_pretrained(
             path, local_files_only=True, trust_remote_code=config.trust_remote_code
         )

@@ -153,3 +153,23 @@ def test_tune_refuses_a_partial_base_with_exit_2_and_trains_on_it_with_allow_par
     with pytest.warns(UserWarning, match="--allow-partial"):
         assert main(argv + ["--out", str(tmp_path / "partial"), "--allow-partial"]) == 0
     assert (tmp_path / "partial" / "adapter" / "adapter_model.safetensors").exists()
+
+
+def test_the_engine_refuses_a_broken_checkpoint_by_name_and_loads_it_with_allow_partial(copy):
+    """The transformers backend runs the same checks as tuning: a run never answers with random-init
+    or NaN weights it did not ask for."""
+    from unilm_nav.engine.backends import BackendConfig, create_backend
+
+    first = _half_the_tensors(copy)[0]
+    with pytest.raises(CheckpointError, match=rf"{copy}.*missing.*{first}"):
+        create_backend("transformers", BackendConfig(model=str(copy), device="cpu"))
+    with pytest.warns(UserWarning, match="allow_partial"):
+        create_backend("transformers", BackendConfig(model=str(copy), device="cpu", allow_partial=True)).close()
+
+
+def test_the_engine_refuses_a_nan_weight_naming_the_tensor(copy):
+    from unilm_nav.engine.backends import BackendConfig, create_backend
+
+    name = _nan_into(copy)
+    with pytest.raises(CheckpointError, match=rf"^{copy}: tensor {name} holds 1 non-finite value"):
+        create_backend("transformers", BackendConfig(model=str(copy), device="cpu"))

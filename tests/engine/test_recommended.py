@@ -1,4 +1,4 @@
-"""``checkpoints.recommended``: the settings a checkpoint's ``unilm_nav.json`` recommends for the
+"""``engine.recommended``: the settings a checkpoint's ``unilm_nav.json`` recommends for the
 demo, checked field by field (fuzzed), and the demo taking them only where the user gave none."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import shutil
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from unilm_nav.checkpoints.recommended import RecommendedSettings, recommended_settings
 from unilm_nav.checkpoints.resolve import CheckpointError
+from unilm_nav.engine.recommended import RecommendedSettings, recommended_settings
 from unilm_nav.eval.demo import DemoConfig
 
 

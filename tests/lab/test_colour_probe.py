@@ -43,8 +43,9 @@ def test_centre_in_box_is_the_cell_centre():
 
 def test_a_palette_model_reports_its_vision_tower_and_it_learns_the_lookup(tmp_path):
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
-    from unilm_nav.finetune.vision_pretrain import VisionPretrainConfig
-    from unilm_nav.finetune.vision_pretrain import run as pretrain
+
+    from lab.vision_pretrain import VisionPretrainConfig
+    from lab.vision_pretrain import run as pretrain
 
     model = make_tiny_checkpoint(tmp_path / "wide", TinyConfig(arch="qwen3_vl", text_hidden=96, text_heads=3))
     data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=32, val=12, image_size=(128, 96),

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from unilm_nav.checkpoints.default_model import BASE_NAME, DEFAULT_NAME, DEFAULT_TINY_CONFIG
 from unilm_nav.checkpoints.registry import EMBEDDED_ROOT, MODELS
 from unilm_nav.checkpoints.resolve import resolve_checkpoint
+
+from lab.default_model import BASE_NAME, DEFAULT_NAME, DEFAULT_TINY_CONFIG
 
 MAX_BYTES = 60 * 1024 * 1024
 
@@ -24,7 +25,7 @@ def test_embedded_model_resolves_by_name_and_is_small(name):
     metadata = json.loads((checkpoint.path / "unilm_nav.json").read_text())
     assert metadata["registry_name"] == name
     card = (checkpoint.path / "README.md").read_text()
-    assert "unilm-nav checkpoints build-default" in card, "the model card gives the recipe command"
+    assert "python -m lab.default_model" in card, "the model card gives the recipe command"
     config = json.loads((checkpoint.path / "config.json").read_text())
     assert config["text_config"]["hidden_size"] == DEFAULT_TINY_CONFIG.text_hidden
     assert config["vision_config"]["depth"] == DEFAULT_TINY_CONFIG.vision_layers
@@ -73,7 +74,7 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
     """``build-default``'s code path end to end, tiny: data for both seeds, random init, vision
     pretraining, the one-square phase, the scratch-tiny base and the LoRA step with the vision tower
     frozen, the merge; a second run skips or resumes every step."""
-    from unilm_nav.checkpoints.default_model import RecipeConfig, run
+    from lab.default_model import RecipeConfig, run
 
     cfg = RecipeConfig(work=str(tmp_path / "recipe"), base_scenes=6, tune_scenes=(("stretch", 6),),
                        base_steps=2, tune_steps=2, vision_pretrain_steps=2, workers=1, image_scale=0.25,
@@ -138,11 +139,12 @@ def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
     before any training, and so are an unknown base-pose label policy and synthetic pose rule; the
     step's data config carries the policy it was given, the base's synthetic poses the rule."""
     from safetensors.torch import load_file
-    from unilm_nav.checkpoints.default_model import RecipeConfig, run
     from unilm_nav.engine.geometry import world_to_base
     from unilm_nav.engine.geometry.frames import base_pose_to_matrix
     from unilm_nav.engine.robots import get_robot
     from unilm_nav.finetune.data import load_split
+
+    from lab.default_model import RecipeConfig, run
 
     cfg = RecipeConfig(work=str(tmp_path / "full"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
                        tune_steps=3, vision_pretrain_steps=1, workers=1, image_scale=0.25,
@@ -184,12 +186,13 @@ def test_recipe_pose_drill_continues_the_tuned_model_on_arm_rule_records(tmp_pat
     arm-rule base-pose records alone, without the pointer loss; its export is the default model,
     keeps the tuned model's pointer head and vision tower; a re-run skips the drill."""
     from safetensors.torch import load_file
-    from unilm_nav.checkpoints.default_model import RecipeConfig, run
     from unilm_nav.engine.backends.pointer_readout import pointer_head_in
     from unilm_nav.engine.geometry import world_to_base
     from unilm_nav.engine.geometry.frames import base_pose_to_matrix
     from unilm_nav.engine.robots import get_robot
     from unilm_nav.finetune.data import load_split
+
+    from lab.default_model import RecipeConfig, run
 
     cfg = RecipeConfig(work=str(tmp_path / "drill"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
                        tune_steps=1, vision_pretrain_steps=1, workers=1, image_scale=0.25, readout_steps=0,
@@ -225,8 +228,9 @@ def test_recipe_drill_and_format_step_on_the_top_layer_with_last_mile_records_mi
     weighted per stage; the format step's export is then the default. Bad values are refused before
     any step."""
     from safetensors.torch import load_file
-    from unilm_nav.checkpoints.default_model import RecipeConfig, run
     from unilm_nav.finetune.data import load_split
+
+    from lab.default_model import RecipeConfig, run
 
     cfg = RecipeConfig(work=str(tmp_path / "top"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
                        tune_steps=1, vision_pretrain_steps=1, workers=1, image_scale=0.25, readout_steps=0,
@@ -268,8 +272,9 @@ def test_recipe_drill_and_format_step_on_the_top_layer_with_last_mile_records_mi
 
 
 def test_install_writes_the_recommended_demo_settings_and_a_reinstall_without_drops_them(tmp_path, tiny_qwen3_vl):
-    from unilm_nav.checkpoints.default_model import RecipeConfig, install, run
-    from unilm_nav.checkpoints.recommended import recommended_settings
+    from unilm_nav.engine.recommended import recommended_settings
+
+    from lab.default_model import RecipeConfig, install, run
 
     target = tmp_path / "installed"
     install(Path(tiny_qwen3_vl), target, "mine", RecipeConfig().recommended())

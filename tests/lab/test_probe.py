@@ -71,9 +71,9 @@ def test_probe_measures_the_attention_on_the_label_region(tiny_qwen3_vl, tmp_pat
 def test_the_named_colour_mask_holds_the_target_and_not_the_distractors(tmp_path):
     from unilm_nav.finetune.data import load_split
     from unilm_nav.finetune.samples import label_of, record_text
-    from unilm_nav.finetune.vision_pretrain import palette_names, token_palette
 
     from lab.probe import named_colour_mask
+    from lab.vision_pretrain import palette_names, token_palette
 
     data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=2, val=10, image_size=(128, 96),
                                                                    distractors=(2, 2), size_range=(0.15, 0.2)))

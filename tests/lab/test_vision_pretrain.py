@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from safetensors.torch import load_file
 from unilm_nav.finetune.synthetic import SHAPES, SyntheticConfig, write_synthetic_records
-from unilm_nav.finetune.vision_pretrain import (
+
+from lab.vision_pretrain import (
     CODE_GRID,
     DIGIT_BINS,
     VisionPretrainConfig,
@@ -21,9 +22,9 @@ from unilm_nav.finetune.vision_pretrain import (
     pretraining_images,
     run,
     token_colours,
+    token_digit_positions,
     token_palette,
     token_targets,
-    token_digit_positions,
 )
 
 
