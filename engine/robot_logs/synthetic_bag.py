@@ -66,6 +66,7 @@ class BagSpec:
     camera_info_size: tuple[int, int] | None = None  # (width, height) written instead of the image's
     depth_shift_s: float = 0.0
     depth_frame: str = CAMERA_FRAME  # DEPTH_FRAME: depth not registered to the colour image
+    receive_offset_s: float = 0.0  # added to every receive time: stamps on a simulator's clock, received in wall time
 
 
 @dataclass(frozen=True)
@@ -237,6 +238,7 @@ def write_robot_bag(episode, path: str | Path, spec: BagSpec = BagSpec()) -> Wri
         return w.msg("sensor_msgs/msg/Image", w.header(stamp, frame), height, width, encoding, 0, step, data)
 
     for log_ns, _, kind, args in sorted(events):
+        log_ns += int(spec.receive_offset_s * NS)
         if kind == "tf_static":
             transforms = [w.transform(spec.start_sec * NS, "base_link", "camera_link", T_base_link),
                           w.transform(spec.start_sec * NS, "camera_link", CAMERA_FRAME, T_link_optical),
@@ -277,7 +279,8 @@ def write_robot_bag(episode, path: str | Path, spec: BagSpec = BagSpec()) -> Wri
                     message = image(stamp, spec.depth_frame, name, pixels, width, height)
                 w.write(DEPTH_TOPICS[name], log_ns, message)
     w.writer.close()
-    return WrittenBag(path, tuple(rgb_stamps[n] for n in view_frames), cycle, min(e[0] for e in events), w.count, n_frames)
+    return WrittenBag(path, tuple(rgb_stamps[n] for n in view_frames), cycle,
+                      min(e[0] for e in events) + int(spec.receive_offset_s * NS), w.count, n_frames)
 
 
 def _camera_info(w: _Writer, stamp: int, intrinsics, size: tuple[int, int] | None = None):

@@ -139,6 +139,13 @@ def choose_frames(pairs: list, views: int, stride: int, before_ns: int, cfg: Bag
                              f"no RGB frame has a depth frame within {cfg.sync_tolerance_s * 1e3:g} ms of its stamp "
                              f"(nearest {_nearest_offset_ms(rgb, depth):.1f} ms; {len(rgb)} RGB, {len(depth)} depth "
                              "frames): are both streams from one camera, stamped by one clock? (--sync-tolerance-ms)")
+    first, day = pairs[0][0].stamp_ns, 86_400 * NANOSECONDS
+    if cfg.before is not None and not cfg.before.startswith("@") and not (
+            contents.start_ns - day < first < contents.end_ns + day):
+        raise StampSyncError(bag, "--before", f"{cfg.before} s counts from the bag's first receive time "
+                                              f"{contents.start_ns / NANOSECONDS:.3f} s, but the images are stamped "
+                                              f"{first / NANOSECONDS:.3f} s, on another clock (simulation time?): "
+                                              "give an image stamp, --before @STAMP")
     before = [p for p in pairs if p[0].stamp_ns <= before_ns]
     chosen = before[::-1][::stride][:views][::-1]
     if len(chosen) < views:

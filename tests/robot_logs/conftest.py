@@ -9,9 +9,9 @@ import pytest
 
 # Each storage carries the other encodings a robot might publish, so every decoder meets a real bag.
 STORAGE_STREAMS = {
-    "sqlite3": dict(rgb_encoding="rgb8", compressed_format="png"),
-    "mcap": dict(rgb_encoding="bgr8", compressed_format="jpeg", compressed_depth=True),
-    "ros1": dict(rgb_encoding="bgra8", compressed_format="png", compressed_depth=True),
+    "sqlite3": {"rgb_encoding": "rgb8", "compressed_format": "png"},
+    "mcap": {"rgb_encoding": "bgr8", "compressed_format": "jpeg", "compressed_depth": True},
+    "ros1": {"rgb_encoding": "bgra8", "compressed_format": "png", "compressed_depth": True},
 }
 
 

@@ -3,6 +3,8 @@ frame, printed by ``unilm-nav bag to-episode`` as one line with exit status 2.""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 from unilm_nav.engine.cli import main
 from unilm_nav.engine.robot_logs.errors import (
@@ -18,13 +20,14 @@ from unilm_nav.engine.robot_logs.synthetic_bag import (
     COMPRESSED_TOPIC,
     DEPTH_FRAME,
     DEPTH_TOPICS,
+    NS,
     RGB_TOPIC,
 )
 from unilm_nav.engine.robot_logs.to_episode import BagEpisodeConfig, read_episode
 
 from unilm_nav.errors import UserError
 
-SHORT = dict(dwell_frames=3, move_frames=2, tail_frames=2)  # 24 frames a topic: quick to write
+SHORT = {"dwell_frames": 3, "move_frames": 2, "tail_frames": 2}  # 24 frames a topic: quick to write
 D16, D32 = DEPTH_TOPICS["16UC1"], DEPTH_TOPICS["32FC1"]
 
 CASES = {
@@ -115,3 +118,14 @@ def test_an_existing_episode_is_kept_unless_overwrite(tmp_path, robot_bags, caps
     assert main(args + ["--overwrite"]) == 0
     assert main(args[:-4] + ["--task", "grab", "--object", "box", "--receptacle", "cabinet"]) == 2
     assert "'grab' is not a task kind" in capsys.readouterr().err
+
+
+def test_relative_before_on_a_simulation_clock_says_to_give_a_stamp(tmp_path, write_bag):
+    bag = write_bag("sqlite3", **SHORT, start_sec=12, receive_offset_s=1.7e9)  # stamps in sim time, received in wall time
+    cfg = BagEpisodeConfig(str(bag.path), RGB_TOPIC, D16, object_name="box", receptacle_name="cabinet", before="0.5")
+    with pytest.raises(StampSyncError, match=r"--before: 0.5 s counts from the bag's first receive time 1700000012.000 "
+                                             r"s, but the images are stamped 12\.\d{3} s, on another clock"):
+        read_episode(cfg)
+    stamp = bag.view_stamps_ns[-1]
+    chosen = read_episode(dataclasses.replace(cfg, before=f"@{stamp // NS}.{stamp % NS:09d}", stride=bag.stride))
+    assert chosen.stamps_ns == bag.view_stamps_ns

@@ -96,8 +96,8 @@ def test_before_counts_from_the_bags_start_or_takes_a_stamp(tmp_path, robot_bags
     from unilm_nav.engine.robot_logs.to_episode import BagEpisodeConfig, read_episode
 
     bag = robot_bags["sqlite3"]
-    base = dict(bag=str(bag.path), rgb_topic=RGB_TOPIC, depth_topic=DEPTH_TOPICS["32FC1"], out=str(tmp_path / "e"),
-                object_name="box", receptacle_name="cabinet", stride=bag.stride)
+    base = {"bag": str(bag.path), "rgb_topic": RGB_TOPIC, "depth_topic": DEPTH_TOPICS["32FC1"], "out": str(tmp_path / "e"),
+                "object_name": "box", "receptacle_name": "cabinet", "stride": bag.stride}
     relative = f"{(bag.view_stamps_ns[-1] + 1_000_000 - bag.start_ns) / NS:.6f}"
     assert read_episode(BagEpisodeConfig(**base, before=relative)).stamps_ns == bag.view_stamps_ns
     assert read_episode(BagEpisodeConfig(**base, before=_before(bag.view_stamps_ns[-1]))).stamps_ns == bag.view_stamps_ns
