@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import argparse
 
+from unilm_nav.engine.cli_types import non_negative_int, output_folder, positive_int
+
+from unilm_nav.errors import UserError
+
 FORMAT_CHOICES = ("qwen3-vl", "robobrain2.5", "pixels", "normalized", "qwen2.5-vl", "robobrain2.0")
 
 
@@ -26,10 +30,22 @@ def _tasks(text: str) -> tuple[str, ...]:
     return tasks
 
 
+MIN_IMAGE_SCALE = 0.1
+"""Below this the robot camera's images are a few dozen pixels across and every target is too small to
+label (at 1e-9 ``gen`` rendered 8-pixel images and wrote 0 records with exit status 0)."""
+
+
+class NothingLabelledError(UserError, RuntimeError):
+    """A ``gen`` job that wrote shards but labelled no episode in them: a dataset of 0 records."""
+
+
 def _scale(text: str) -> float:
-    value = float(text)
-    if not 0 < value <= 1:
-        raise argparse.ArgumentTypeError(f"--image-scale must be in (0, 1], got {text}")
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not MIN_IMAGE_SCALE <= value <= 1:  # also refuses NaN
+        raise argparse.ArgumentTypeError(f"must be in [{MIN_IMAGE_SCALE}, 1], got {text!r}")
     return value
 
 
@@ -67,6 +83,12 @@ def _gen(args: argparse.Namespace) -> int:
         print(f"preview -> {args.out}/preview.png")
         return 0
     summary = report.summary
+    if not report.records and not sum(summary.get("records_per_split", {}).values()):
+        raise NothingLabelledError(
+            f"--out {args.out}: the dataset has no records: no episode of its {args.scenes} scenes labelled "
+            f"(rejected {report.rejected or 'in an earlier run'}); at --image-scale {args.image_scale}, are the "
+            "targets too small?"
+        )
     print(
         f"{report.shards_written} shards written, {report.shards_skipped} already complete; "
         f"{report.records} records from {report.episodes} episodes in {report.wall_seconds:.1f} s; "
@@ -101,12 +123,12 @@ def _episode(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     gen = subparsers.add_parser("gen", help="generate labelled supervision records (Parquet shards)")
     gen.add_argument(
-        "--out", required=True, help="dataset folder (created; rerun the same command to resume)"
+        "--out", type=output_folder, required=True, help="dataset folder (created; rerun the same command to resume)"
     )
-    gen.add_argument("--scenes", type=int, required=True, help="number of scenes (indices 0..N-1)")
-    gen.add_argument("--seed", type=int, default=0, help="base seed of the scene indices")
+    gen.add_argument("--scenes", type=positive_int, required=True, help="number of scenes (indices 0..N-1)")
+    gen.add_argument("--seed", type=non_negative_int, default=0, help="base seed of the scene indices")
     gen.add_argument("--robot", default="stretch", choices=["stretch", "b2z1"])
-    gen.add_argument("--workers", type=int, default=1, help="worker processes on this machine")
+    gen.add_argument("--workers", type=positive_int, default=1, help="worker processes on this machine")
     gen.add_argument(
         "--format",
         default="qwen3-vl",
@@ -118,9 +140,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     gen.add_argument(
         "--shard", type=_shard, default=(0, 1), help="i/n: write only shards numbered i modulo n"
     )
-    gen.add_argument("--shard-size", type=int, default=16, help="scenes per shard")
+    gen.add_argument("--shard-size", type=positive_int, default=16, help="scenes per shard")
     gen.add_argument(
-        "--image-scale", type=_scale, default=1.0, help="render images this much smaller (tests)"
+        "--image-scale", type=_scale, default=1.0, help=f"render images this much smaller, {MIN_IMAGE_SCALE} to 1 (tests)"
     )
     gen.add_argument(
         "--preview", action="store_true", help="write OUT/preview.png of the first scenes and stop"
@@ -133,11 +155,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     gen.set_defaults(handler=_gen)
 
     episode = subparsers.add_parser("episode", help="write one generated episode folder with its labels")
-    episode.add_argument("--out", required=True)
-    episode.add_argument("--seed", type=int, default=0)
+    episode.add_argument("--out", type=output_folder, required=True)
+    episode.add_argument("--seed", type=non_negative_int, default=0)
     episode.add_argument("--robot", default="stretch", choices=["stretch", "b2z1"])
     episode.add_argument("--task", default="pick", choices=["pick", "place"])
-    episode.add_argument("--index", type=int, default=None, help="scene index (default: first that labels)")
+    episode.add_argument("--index", type=non_negative_int, default=None, help="scene index (default: first that labels)")
     episode.add_argument("--family", default=None, help="scene family (default: by index)")
     episode.add_argument("--image-scale", type=_scale, default=1.0)
     episode.add_argument("--format", default="qwen3-vl", choices=FORMAT_CHOICES)

@@ -4,13 +4,17 @@ Why at parse time: a ``--batch-size 0`` that reaches the loop ends in a ``ZeroDi
 ``--max-steps -1`` in an untrained export with exit status 0. argparse turns the
 ``ArgumentTypeError`` raised here into its usage line and ``error: argument --flag: <message>``
 with exit status 2, so the message says only what the value must be (argparse names the flag).
-Every float type refuses NaN and infinities, which no flag of ours means.
+Every float type refuses NaN and infinities, which no flag of ours means. Besides numbers: a device
+name and folder paths, checked the same way (a file given as ``--out`` is then one line, not a
+``FileExistsError`` once the work has started).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import re
+from pathlib import Path
 
 
 def _integer(text: str) -> int:
@@ -68,3 +72,25 @@ def unit_interval_float(text: str) -> float:
     if not 0 <= value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 0 and below 1, got {text!r}")
     return value
+
+
+_DEVICE = re.compile(r"auto|cpu|mps|cuda(?::\d+)?")
+
+
+def device_name(text: str) -> str:
+    """``auto``, ``cpu``, ``mps``, ``cuda`` or ``cuda:N`` (else torch fails later with a RuntimeError)."""
+    if not _DEVICE.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"expected auto, cpu, mps, cuda or cuda:N, got {text!r}")
+    return text
+
+
+def output_folder(text: str) -> str:
+    """A folder to write into: it may not exist yet, but neither it nor a parent may be a file."""
+    path = Path(text)
+    for candidate in (path, *path.parents):
+        if candidate.exists():
+            if not candidate.is_dir():
+                where = "is" if candidate == path else f"is inside {str(candidate)!r}, which is"
+                raise argparse.ArgumentTypeError(f"{text!r} {where} a file, not a folder")
+            break
+    return text

@@ -7,6 +7,15 @@ import json
 import sys
 from dataclasses import dataclass
 
+from unilm_nav.errors import UserError
+
+from .cli_types import device_name, non_negative_float, non_negative_int, positive_int
+
+
+class CommandInputError(UserError, ValueError):
+    """A file or value named on the command line (``--image``, ``--schema``, stdin, a flag) is unusable;
+    the message names it and says what was expected."""
+
 
 @dataclass(frozen=True)
 class GenerateConfig:
@@ -34,21 +43,37 @@ def load_image(path: str):
     try:
         with Image.open(path) as image:
             return np.asarray(image.convert("RGB"), dtype=np.uint8)
-    except (FileNotFoundError, OSError) as error:
-        raise SystemExit(f"unilm-nav: cannot read image {path}: {error}") from None
+    except FileNotFoundError:
+        raise CommandInputError(f"--image {path}: no such file") from None
+    except (OSError, ValueError, Image.DecompressionBombError) as error:  # PIL: UnidentifiedImageError is an OSError
+        raise CommandInputError(f"--image {path}: not a readable image ({error})") from None
+
+
+def load_schema(path: str):
+    """The JSON schema in ``path`` (a JSON object, UTF-8), or a ``CommandInputError`` naming the file."""
+    try:
+        with open(path, encoding="utf-8") as handle:
+            schema = json.load(handle)
+    except FileNotFoundError:
+        raise CommandInputError(f"--schema {path}: no such file") from None
+    except OSError as error:
+        raise CommandInputError(f"--schema {path}: cannot be read ({error.strerror or error})") from None
+    except UnicodeDecodeError as error:
+        raise CommandInputError(f"--schema {path}: not UTF-8 text (byte {error.object[error.start]:#04x} at "
+                                f"offset {error.start})") from None
+    except (json.JSONDecodeError, RecursionError) as error:
+        raise CommandInputError(f"--schema {path}: not valid JSON ({error})") from None
+    if not isinstance(schema, dict):
+        raise CommandInputError(f"--schema {path}: a JSON schema is a JSON object, got a {type(schema).__name__}")
+    return schema
 
 
 def run_generate(cfg: GenerateConfig):
     from .backends import BackendConfig, create_backend
     from .types import Grammar, Request, SamplingParams
 
-    grammar = None
-    if cfg.schema:
-        try:
-            with open(cfg.schema) as handle:
-                grammar = Grammar("json_schema", json.load(handle))
-        except (OSError, json.JSONDecodeError) as error:
-            raise SystemExit(f"unilm-nav: --schema {cfg.schema}: {error}") from None
+    grammar = Grammar("json_schema", load_schema(cfg.schema)) if cfg.schema else None
+    images = tuple(load_image(p) for p in cfg.images)  # before the model loads: a bad path fails at once
     backend = create_backend(
         cfg.backend,
         BackendConfig(model=cfg.model, answers=cfg.answers, device=cfg.device, dtype=cfg.dtype, adapter=cfg.adapter,
@@ -56,7 +81,7 @@ def run_generate(cfg: GenerateConfig):
     )
     request = Request(
         text=cfg.prompt,
-        images=tuple(load_image(p) for p in cfg.images),
+        images=images,
         stage=cfg.stage,
         grammar=grammar,
         sampling=SamplingParams(max_new_tokens=cfg.max_new_tokens, temperature=cfg.temperature),
@@ -64,6 +89,28 @@ def run_generate(cfg: GenerateConfig):
     generation = backend.generate_one(request)
     print(generation.text)
     return generation
+
+
+def read_answer_from_stdin(stream=None) -> str:
+    """stdin as UTF-8 text, at most ``MAX_TEXT_CHARS`` characters' worth of bytes (4 per character).
+
+    Read as bytes and decoded strictly: Python's own stdin decoding would turn bytes that are not
+    UTF-8 into lone surrogates and parse them as if they were text.
+    """
+    from .formats.base import MAX_TEXT_CHARS
+
+    stream = sys.stdin.buffer if stream is None else stream
+    limit = 4 * MAX_TEXT_CHARS
+    data = stream.read(limit + 1)
+    if len(data) > limit:
+        raise CommandInputError(f"stdin: more than {limit} bytes; an answer is at most {MAX_TEXT_CHARS} characters")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise CommandInputError(
+            f"stdin: not UTF-8 text (byte {data[error.start]:#04x} at offset {error.start}); pipe the model's "
+            "answer as UTF-8"
+        ) from None
 
 
 def run_parse_command(args: argparse.Namespace) -> int:
@@ -79,7 +126,7 @@ def run_parse_command(args: argparse.Namespace) -> int:
         num_views=args.num_views,
     )
     try:
-        result = run(cfg, sys.stdin.read())
+        result = run(cfg, read_answer_from_stdin())
     except (FormatParseError, UnknownFormatError, ValueError) as error:
         payload = error.to_dict() if hasattr(error, "to_dict") else {"error": type(error).__name__, "reason": str(error)}
         print(json.dumps(payload), file=sys.stderr)
@@ -91,11 +138,11 @@ def run_parse_command(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     parse = subparsers.add_parser("parse", help="parse model text from stdin into pixel coordinates (JSON)")
     parse.add_argument("--format", required=True, help="qwen3-vl, qwen2.5-vl, robobrain2.0, robobrain2.5, normalized, view-id, base-pose")
-    parse.add_argument("--width", type=int, help="width of the image as stored (pixels)")
-    parse.add_argument("--height", type=int, help="height of the image as stored (pixels)")
-    parse.add_argument("--resized-width", type=int, help="width the vision encoder saw (absolute-pixel formats)")
-    parse.add_argument("--resized-height", type=int, help="height the vision encoder saw (absolute-pixel formats)")
-    parse.add_argument("--num-views", type=int, help="number of views K (view-id)")
+    parse.add_argument("--width", type=positive_int, help="width of the image as stored (pixels)")
+    parse.add_argument("--height", type=positive_int, help="height of the image as stored (pixels)")
+    parse.add_argument("--resized-width", type=positive_int, help="width the vision encoder saw (absolute-pixel formats)")
+    parse.add_argument("--resized-height", type=positive_int, help="height the vision encoder saw (absolute-pixel formats)")
+    parse.add_argument("--num-views", type=positive_int, help="number of views K (view-id)")
     parse.set_defaults(handler=run_parse_command)
 
     generate = subparsers.add_parser("generate", help="run one request and print the answer text")
@@ -103,11 +150,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     generate.add_argument("--image", action="append", default=[], help="image file; repeat for several")
     generate.add_argument("--prompt", required=True)
     generate.add_argument("--schema", help="JSON schema file constraining the answer")
-    generate.add_argument("--backend", default="transformers")
+    generate.add_argument("--backend", type=_backend_name, default="transformers")
     generate.add_argument("--answers", help="recorded answers (replay backend)")
-    generate.add_argument("--max-new-tokens", type=int, default=128)
-    generate.add_argument("--temperature", type=float, default=0.0)
-    generate.add_argument("--device", default="auto")
+    generate.add_argument("--max-new-tokens", type=positive_int, default=128)
+    generate.add_argument("--temperature", type=non_negative_float, default=0.0, help="0: greedy")
+    generate.add_argument("--device", type=device_name, default="auto")
     generate.add_argument("--dtype", default="auto")
     generate.add_argument("--adapter", help="LoRA adapter directory")
     generate.add_argument("--allow-pickle-weights", action="store_true", help="also load .bin/.pt weights")
@@ -123,7 +170,40 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     bench = subparsers.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench_command", required=True)
     engine = bench_sub.add_parser("engine", help="batched engine vs a sequential generate loop")
-    from .bench import add_arguments, config_from_args, run as run_bench
+    from .bench import add_arguments, config_from_args
+    from .bench import run as run_bench
 
     add_arguments(engine)
-    engine.set_defaults(handler=lambda a: run_bench(config_from_args(a)))
+    engine.set_defaults(handler=lambda a: run_bench(config_from_args(_checked_bench_args(a))))
+
+
+def _backend_name(text: str) -> str:
+    """A registered backend name (``engine.backends.BACKENDS``; importing it loads no backend)."""
+    from .backends.base import BACKENDS, resolve_registry_name
+
+    try:
+        return resolve_registry_name(text, BACKENDS, "backend")
+    except KeyError as error:
+        raise argparse.ArgumentTypeError(error.args[0]) from None
+
+
+# ``bench engine``'s flags are declared in ``engine/bench.py`` with ``type=int``; checked here before
+# any model loads (a 0 there ended in ZeroDivisionError, IndexError or an empty max()).
+_BENCH_FLAG_TYPES = {
+    "requests": positive_int,
+    "max_new_tokens": positive_int,
+    "batch_size": positive_int,
+    "image_width": positive_int,
+    "image_height": positive_int,
+    "repeats": positive_int,
+    "seed": non_negative_int,
+}
+
+
+def _checked_bench_args(args: argparse.Namespace) -> argparse.Namespace:
+    for dest, check in _BENCH_FLAG_TYPES.items():
+        try:
+            check(str(getattr(args, dest)))
+        except argparse.ArgumentTypeError as error:
+            raise CommandInputError(f"--{dest.replace('_', '-')}: {error}") from None
+    return args
