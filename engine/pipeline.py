@@ -11,7 +11,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -32,12 +32,12 @@ from .geometry import (
     world_to_base,
 )
 from .geometry.frames import base_pose_to_matrix
-from .geometry.point_snap import SnapConfig, snap_point
+from .geometry.point_snap import snap_point
 from .overlay import draw_red_dot, draw_view_id
 from .pipeline_config import PipelineConfig
 from .pipeline_result import PipelineResult, StageRecord
 from .pose_check import OccupancyGrid, grid_from_depth, pose_problems
-from .pose_repair import RepairConfig, repair_pose
+from .pose_repair import repair_pose
 from .stage_asker import AnswerRecord, Question, ask
 from .types import Generation, ImageSize, Request
 from .zoom import zoomed_crop
@@ -57,7 +57,6 @@ class _State:
     target_world: np.ndarray | None = None
     pose_answer: Any = None
     alive: bool = True
-    extras: dict = field(default_factory=dict)
 
     @property
     def robot(self):
@@ -130,8 +129,6 @@ class Pipeline:
                 raise KeyError(f"stage {stage!r} is assigned backend {key!r}, but only {sorted(self.backends)} were given")
         self.view_format = get_format("view-id")
         self.pose_format = get_format("base-pose")
-        self.snap_config = SnapConfig()  # the affordance_snap tolerances (geometry.point_snap)
-        self.repair_config = RepairConfig()  # the pose_repair search (pose_repair)
 
     # -- plumbing ------------------------------------------------------------------------------
     def backend(self, stage: str) -> Backend:
@@ -236,7 +233,7 @@ class Pipeline:
             view = s.selected
             try:
                 snap = snap_point(s.episode.task.kind, *s.pixel, view.depth, view.intrinsics, view.T_world_cam,
-                                  self.snap_config)
+                                  self.config.snap)
             except ValueError as error:  # a point outside the view: lifting reports it
                 s.result.stages.append(StageRecord("affordance_snap", status="skipped", error=str(error),
                                                    latency_s=time.perf_counter() - tic))
@@ -297,7 +294,7 @@ class Pipeline:
     def _face(self, s: _State, x: float, y: float) -> float:
         return heading_to_face((x, y), s.target_base[:2], s.robot.arm.mount_angle)
 
-    def _base_pose(self, states: list[_State], grids: Sequence[OccupancyGrid | None], feedback: dict[int, str]) -> None:
+    def _base_pose(self, states: list[_State], feedback: dict[int, str]) -> None:
         cfg = self.config
         if not cfg.last_mile:
             for s in states:
@@ -372,7 +369,7 @@ class Pipeline:
         for s, grid in zip(states, grids):
             tic = time.perf_counter()
             before = s.result.world_pose
-            repair = repair_pose(s.robot, grid, before, s.target_world, self.repair_config,
+            repair = repair_pose(s.robot, grid, before, s.target_world, self.config.repair,
                                  start_xy=s.episode.observations[-1].base_pose[:2])
             s.result.stages.append(StageRecord("pose_repair", parsed={"from": list(before), **repair.to_dict()},
                                                latency_s=time.perf_counter() - tic))
@@ -419,7 +416,8 @@ class Pipeline:
         start = time.perf_counter()
         cfg = self.config
         states = [_State(e, PipelineResult(episode_id=e.episode_id, preset=cfg.name, robot=e.robot,
-                                           task=dict(vars(e.task)), prompt_version=prompts.PROMPT_VERSION))
+                                           task=dict(vars(e.task)), prompt_version=prompts.PROMPT_VERSION,
+                                           pipeline_config=cfg.to_dict()))
                   for e in episodes]
         alive = lambda: [s for s in states if s.alive]  # noqa: E731
         if cfg.merged_view_affordance:
@@ -434,14 +432,14 @@ class Pipeline:
         self._lift(alive())
         grids = self._grids(states, occupancy) if cfg.verify_pose or cfg.pose_repair else [None] * len(states)
         grid_of = {id(s): g for s, g in zip(states, grids)}
-        self._base_pose(alive(), grids, {})
+        self._base_pose(alive(), {})
         for s in alive():
             self._finish_pose(s)
         if cfg.verify_pose and cfg.last_mile and cfg.base_pose_reasoning:
             rejected = self._verify(alive(), [grid_of[id(s)] for s in alive()])
             if rejected:
                 feedback = {id(s): prompts.pose_feedback(s.result.pose_problems) for s in rejected}
-                self._base_pose(rejected, [grid_of[id(s)] for s in rejected], feedback)
+                self._base_pose(rejected, feedback)
                 for s in [s for s in rejected if s.alive]:
                     self._finish_pose(s)
                 self._verify([s for s in rejected if s.alive], [grid_of[id(s)] for s in rejected if s.alive])

@@ -9,12 +9,26 @@ a time; a few of our presets combine switches that were measured best together
 from __future__ import annotations
 
 import dataclasses
-import difflib
 from dataclasses import dataclass, field
+from typing import Any
 
+from unilm_nav.errors import UserError
+from unilm_nav.registry import lookup
+
+from .geometry.point_snap import SnapConfig
+from .pose_repair import RepairConfig
 from .types import SamplingParams
 
 STAGES = ("view_selection", "affordance", "affordance_zoom", "base_pose", "floor_point", "merged", "refinement")
+
+
+class PipelineConfigError(UserError, ValueError):
+    """A ``PipelineConfig`` field holds a value the pipeline cannot run with; the message names the field."""
+
+
+def check_stage(name: str) -> str:
+    """``name`` if it is one of ``STAGES``; else ``UnknownNameError`` (a ``KeyError``) with the nearest."""
+    return lookup(name, {stage: stage for stage in STAGES}, "stage")
 
 
 @dataclass(frozen=True)
@@ -54,6 +68,9 @@ class PipelineConfig:
     - ``verify_pose``: check the pose against an obstacle map and the arm's reach; re-ask once with
       the problems named.
     - ``self_consistency``: sample N answers per stage and take the majority (view) or medoid.
+    - ``snap``: the tolerances ``affordance_snap`` uses (``geometry.point_snap.SnapConfig``);
+      ``repair``: the search ``pose_repair`` runs (``pose_repair.RepairConfig``). Both are saved with
+      the rest of the config (``to_dict``) whether or not their switch is on.
     """
 
     name: str = "default"
@@ -77,30 +94,58 @@ class PipelineConfig:
     max_retries: int = 2
     depth_window: int = 5
     sampling: SamplingParams = field(default_factory=lambda: SamplingParams(max_new_tokens=96))
+    snap: SnapConfig = field(default_factory=SnapConfig)
+    repair: RepairConfig = field(default_factory=RepairConfig)
 
     def __post_init__(self) -> None:
+        """Refuse a value the pipeline cannot run with (``PipelineConfigError``, naming the field)."""
         if self.heading not in ("geometric", "mllm"):
-            raise ValueError(f"PipelineConfig.heading must be 'geometric' or 'mllm', got {self.heading!r}")
+            raise PipelineConfigError(f"PipelineConfig.heading must be 'geometric' or 'mllm', got {self.heading!r}")
         if self.self_consistency < 1:
-            raise ValueError(f"PipelineConfig.self_consistency must be >= 1, got {self.self_consistency}")
+            raise PipelineConfigError(f"PipelineConfig.self_consistency must be >= 1, got {self.self_consistency}")
         if not self.affordance_zoom >= 1.0:  # also refuses NaN
-            raise ValueError(f"PipelineConfig.affordance_zoom must be >= 1 (1: off), got {self.affordance_zoom}")
+            raise PipelineConfigError(f"PipelineConfig.affordance_zoom must be >= 1 (1: off), got {self.affordance_zoom}")
         from .episode import TASK_KINDS
 
         unknown = [kind for kind in self.affordance_zoom_tasks if kind not in TASK_KINDS]
         if unknown:
-            raise ValueError(f"PipelineConfig.affordance_zoom_tasks: {unknown} are not task kinds; use {TASK_KINDS}")
+            raise PipelineConfigError(
+                f"PipelineConfig.affordance_zoom_tasks: {unknown} are not task kinds; use {TASK_KINDS}")
         if self.max_retries < 0:
-            raise ValueError(f"PipelineConfig.max_retries must be >= 0, got {self.max_retries}")
+            raise PipelineConfigError(f"PipelineConfig.max_retries must be >= 0, got {self.max_retries}")
         for stage, _ in self.stage_backends:
-            if stage not in STAGES:
-                raise ValueError(f"PipelineConfig.stage_backends: unknown stage {stage!r}; stages: {STAGES}")
+            try:
+                check_stage(stage)
+            except KeyError as error:
+                raise PipelineConfigError(f"PipelineConfig.stage_backends: {error}") from None
+        for name, kind in (("sampling", SamplingParams), ("snap", SnapConfig), ("repair", RepairConfig)):
+            value = getattr(self, name)
+            if not isinstance(value, kind):  # its own __post_init__ has checked its values
+                raise PipelineConfigError(f"PipelineConfig.{name} must be a {kind.__name__}, got {value!r}")
 
     def backend_key(self, stage: str) -> str:
         return dict(self.stage_backends).get(stage, "default")
 
     def to_dict(self) -> dict:
+        """Every field, the sub-configs (``sampling``, ``snap``, ``repair``) as nested dicts."""
         return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PipelineConfig:
+        """The config ``to_dict`` wrote (JSON lists read back as tuples); an unknown field is refused."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise PipelineConfigError(f"PipelineConfig has no field(s) {unknown}; fields: {sorted(names)}")
+        values = dict(data)
+        for name, kind in (("sampling", SamplingParams), ("snap", SnapConfig), ("repair", RepairConfig)):
+            if isinstance(values.get(name), dict):
+                values[name] = kind(**{k: tuple(v) if isinstance(v, list) else v for k, v in values[name].items()})
+        if "affordance_zoom_tasks" in values:
+            values["affordance_zoom_tasks"] = tuple(values["affordance_zoom_tasks"])
+        if "stage_backends" in values:
+            values["stage_backends"] = tuple(tuple(pair) for pair in values["stage_backends"])
+        return cls(**values)
 
 
 _BASE = PipelineConfig()
@@ -133,9 +178,6 @@ PRESETS: dict[str, PipelineConfig] = {
 
 
 def get_preset(name: str) -> PipelineConfig:
-    """The named preset; an unknown name raises ``KeyError`` with the valid names and the nearest."""
-    if name in PRESETS:
-        return PRESETS[name]
-    close = difflib.get_close_matches(name, list(PRESETS), n=1)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise KeyError(f"unknown pipeline preset {name!r}{hint} Presets: {', '.join(PRESETS)}")
+    """The named preset; an unknown name raises ``UnknownNameError`` (a ``KeyError``) with the valid
+    names and the nearest."""
+    return lookup(name, PRESETS, "pipeline preset")

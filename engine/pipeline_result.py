@@ -40,6 +40,9 @@ class PipelineResult:
     ``world_frame`` names the world frame (a navigation stack's ``frame_id``) and ``stamp`` is the
     newest observation's time, when the episode carries them (``engine.api``); :meth:`nav_goal` and
     the JSON's ``nav_goal`` give the goal as ``geometry_msgs/PoseStamped`` (``engine.goal_message``).
+    ``pipeline_config`` is the whole ``PipelineConfig`` that produced it (``PipelineConfig.to_dict``,
+    read back by ``PipelineConfig.from_dict``), snap and repair settings included, so a result
+    file says how it was made; ``preset`` is only that config's name.
     """
 
     episode_id: str
@@ -64,6 +67,7 @@ class PipelineResult:
     total_latency_s: float = 0.0
     world_frame: str = DEFAULT_WORLD_FRAME
     stamp: Stamp | None = None
+    pipeline_config: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:

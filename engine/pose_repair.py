@@ -21,9 +21,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from unilm_nav.errors import UserError
+
 from .geometry import heading_to_face, wrap_angle
 from .geometry.occupancy import clearance_map
 from .pose_check import OccupancyGrid, pose_problems
+
+
+class RepairConfigError(UserError, ValueError):
+    """A ``RepairConfig`` field out of range; the message names the field and the value."""
 
 
 @dataclass(frozen=True)
@@ -39,11 +45,18 @@ class RepairConfig:
     footprint_margin: float = 0.1
 
     def __post_init__(self) -> None:
-        if not self.fractions or not all(0.0 < f <= 1.0 for f in self.fractions):
-            raise ValueError(f"RepairConfig.fractions must be in (0, 1], got {self.fractions}")
-        if not (0.0 < self.step_deg <= 180.0) or not (0.0 <= self.max_turn_deg <= 180.0):
-            raise ValueError(f"RepairConfig.step_deg must be in (0, 180] and max_turn_deg in [0, 180]; got "
-                             f"{self.step_deg}, {self.max_turn_deg}")
+        numbers = (int, float, np.integer, np.floating)
+        if (not isinstance(self.fractions, tuple) or not self.fractions
+                or not all(isinstance(f, numbers) and 0.0 < f <= 1.0 for f in self.fractions)):
+            raise RepairConfigError(f"RepairConfig.fractions must be a non-empty tuple of reach fractions in (0, 1], "
+                                    f"got {self.fractions!r}")
+        if not (isinstance(self.step_deg, numbers) and 0.0 < self.step_deg <= 180.0):
+            raise RepairConfigError(f"RepairConfig.step_deg must be in (0, 180] degrees, got {self.step_deg!r}")
+        if not (isinstance(self.max_turn_deg, numbers) and 0.0 <= self.max_turn_deg <= 180.0):
+            raise RepairConfigError(f"RepairConfig.max_turn_deg must be in [0, 180] degrees, got {self.max_turn_deg!r}")
+        if not (isinstance(self.footprint_margin, numbers) and 0.0 <= self.footprint_margin < math.inf):
+            raise RepairConfigError(f"RepairConfig.footprint_margin must be a finite margin >= 0 (m), got "
+                                    f"{self.footprint_margin!r}")
 
 
 @dataclass(frozen=True)

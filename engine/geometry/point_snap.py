@@ -25,8 +25,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from unilm_nav.errors import UserError
+
 from .camera import CameraIntrinsics
 from .depth import valid_depth_mask
+
+
+class SnapConfigError(UserError, ValueError):
+    """A ``SnapConfig`` field out of range; the message names the field and the value."""
 
 
 @dataclass(frozen=True)
@@ -56,10 +62,21 @@ class SnapConfig:
         for name in ("radius_fraction", "horizontal_cos", "height_bin", "above_surface", "max_object_size",
                      "depth_jump", "place_margin_m"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise ValueError(f"SnapConfig.{name} must be a positive finite number, got {value!r}")
-        if self.min_object_pixels < 1:
-            raise ValueError(f"SnapConfig.min_object_pixels must be >= 1, got {self.min_object_pixels}")
+            if not (_is_number(value) and np.isfinite(value) and value > 0):
+                raise SnapConfigError(f"SnapConfig.{name} must be a positive finite number, got {value!r}")
+        if self.horizontal_cos > 1.0:
+            raise SnapConfigError(f"SnapConfig.horizontal_cos is a cosine: at most 1, got {self.horizontal_cos!r}")
+        if not (_is_number(self.min_support_height) and np.isfinite(self.min_support_height)
+                and self.min_support_height >= 0):
+            raise SnapConfigError(f"SnapConfig.min_support_height must be a finite height >= 0 (m), got "
+                                  f"{self.min_support_height!r}")
+        if not (isinstance(self.min_object_pixels, int) and not isinstance(self.min_object_pixels, bool)
+                and self.min_object_pixels >= 1):
+            raise SnapConfigError(f"SnapConfig.min_object_pixels must be an integer >= 1, got {self.min_object_pixels!r}")
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
