@@ -5,9 +5,10 @@ weights are the base checkpoint's), the optimizer's tensors, every process's RNG
 ``resume_state.json`` with the LR scheduler, ``TrainingProgress`` (the data position and the loss
 history) and every file's hash: safetensors and JSON only, so resuming runs no code from the folder.
 It is written under a temporary name and renamed when complete, then ``OUT/checkpoints/latest`` is
-replaced atomically, so a run killed mid-save resumes from the previous checkpoint. Under FSDP and
-DeepSpeed (sharded weights and optimizer) no checkpoint is written and ``--resume`` is refused: their
-own formats are pickles (``train`` says so).
+replaced atomically, so a run killed mid-save resumes from the previous checkpoint. The same files
+serve replicated runs (one process, DDP) and FSDP2 ones: under FSDP2 every process takes part in
+gathering the shards on save and in scattering them on resume (``resume_state``). FSDP1, DeepSpeed
+and Megatron-LM runs write none, and ``train`` refuses ``--resume`` / ``--stop-after-steps`` there.
 """
 
 from __future__ import annotations
@@ -17,7 +18,15 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .resume_state import check_resume_folder, load_resume_state, write_resume_state, write_rng_state
+from .resume_state import (
+    ResumeStateError,
+    agree_on_refusal,
+    check_resume_folder,
+    gather_resume_tensors,
+    load_resume_state,
+    write_resume_state,
+    write_rng_state,
+)
 
 CHECKPOINT_DIR = "checkpoints"
 LATEST = "latest"
@@ -81,10 +90,12 @@ def save_checkpoint(accelerator, out: str | Path, model, optimizer, scheduler, p
         tmp.mkdir()
     accelerator.wait_for_everyone()
     write_rng_state(tmp, accelerator.process_index, progress.step)
+    # every process: under FSDP2 this gathers the shards onto the main process
+    tensors = gather_resume_tensors(accelerator.unwrap_model(model), _torch_optimizer(optimizer),
+                                    accelerator.is_main_process)
     accelerator.wait_for_everyone()
     if accelerator.is_main_process:
-        write_resume_state(tmp, accelerator.unwrap_model(model), _torch_optimizer(optimizer), scheduler, progress,
-                           accelerator.step, accelerator.num_processes)
+        write_resume_state(tmp, tensors, scheduler, progress, accelerator.step, accelerator.num_processes)
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
         _write_atomic(root / LATEST, final.name + "\n")
@@ -94,14 +105,27 @@ def save_checkpoint(accelerator, out: str | Path, model, optimizer, scheduler, p
     return final
 
 
-def check_resumable(accelerator, out: str | Path) -> Path:
-    """The checkpoint ``--resume`` continues from, checked as far as it can be before the model loads."""
+def check_resumable(accelerator, out: str | Path, sharded: bool = False) -> Path:
+    """The checkpoint ``--resume`` continues from, checked as far as it can be before the model loads.
+    ``sharded`` (FSDP): only the main process hashes the tensor files, the only one that reads them.
+    Under several processes all refuse together, with the first refusal (a process's own RNG file may
+    be the only broken one)."""
     folder = latest_checkpoint(out)
-    check_resume_folder(folder, accelerator.process_index, accelerator.num_processes)
+    error = None
+    try:
+        check_resume_folder(folder, accelerator.process_index, accelerator.num_processes,
+                            hash_tensors=accelerator.is_main_process or not sharded)
+    except ResumeStateError as refused:
+        error = refused
+    if accelerator.num_processes > 1:
+        agree_on_refusal(error)
+    elif error:
+        raise error
     return folder
 
 
 def resume_checkpoint(accelerator, folder: str | Path, model, optimizer, scheduler, progress: TrainingProgress) -> None:
-    """Load ``folder`` (every process); ``resume_state.ResumeStateError`` names what cannot be resumed."""
+    """Load ``folder`` (every process, at the same point: under FSDP2 it scatters the main process's
+    tensors); ``resume_state.ResumeStateError`` names what cannot be resumed, on every process."""
     accelerator.step = load_resume_state(folder, accelerator.unwrap_model(model), _torch_optimizer(optimizer),
                                          scheduler, progress, accelerator.process_index, accelerator.num_processes)

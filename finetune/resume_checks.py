@@ -47,6 +47,12 @@ def optimizer_names(model, optimizer) -> list[list[str]]:
     return [[by_id.get(id(p), "?") for p in group["params"]] for group in optimizer.param_groups]
 
 
+def _named_in_order(model, names: list[list[str]]) -> list:
+    """``(name, parameter)`` for the optimizer's names, flattened over its groups."""
+    parameters = dict(model.named_parameters())
+    return [(name, parameters.get(name)) for group in names for name in group]
+
+
 def refusal(folder: Path, what: str) -> ResumeStateError:
     return ResumeStateError(f"--resume: {folder}: {what}; {_REDO}")
 
@@ -81,7 +87,7 @@ def _field(mapping: Any, key: str, kind: type, where: str, folder: Path) -> Any:
     return value
 
 
-def _check_files(folder: Path, listed: Any, world_size: int) -> None:
+def _check_files(folder: Path, listed: Any, world_size: int, hash_tensors: bool) -> None:
     expected = {MODEL_FILE, OPTIMIZER_FILE} | {rng_file(rank) for rank in range(world_size)}
     if not isinstance(listed, dict) or set(listed) != expected:
         names = sorted(listed) if isinstance(listed, dict) else listed
@@ -95,7 +101,8 @@ def _check_files(folder: Path, listed: Any, world_size: int) -> None:
         if entry.get("bytes") != size:
             raise refusal(folder, f"{name} is {size} bytes, {STATE_FILE} says {entry.get('bytes')!r:.40} "
                                   "(truncated or replaced)")
-        if entry.get("sha256") != sha256_of(path):
+        hashed = hash_tensors or name not in (MODEL_FILE, OPTIMIZER_FILE)
+        if hashed and entry.get("sha256") != sha256_of(path):
             raise refusal(folder, f"{name} does not match its sha256 in {STATE_FILE} (altered after it was saved)")
 
 
@@ -250,11 +257,15 @@ def checked_optimizer_state(folder: Path, saved: Any, model, optimizer) -> dict:
         count += len(group)
     if [group.get("params") for group in groups] != numbering:
         raise refusal(folder, f"{where}: param groups must number the parameters 0..{count - 1} in order")
+    shapes = [getattr(parameter, "shape", None) for _, parameter in _named_in_order(model, names)]
     state: dict[int, dict] = {}
     for key, value in _read_tensors(folder, OPTIMIZER_FILE).items():
         index, _, name = key.partition(".")
         if not index.isdigit() or int(index) >= count or not name:
             raise refusal(folder, f"{OPTIMIZER_FILE}: tensor {key!r:.80} is not <parameter index>.<state name>")
+        if value.dim() > 0 and shapes[int(index)] is not None and value.shape != shapes[int(index)]:  # moments are shaped like their parameter
+            raise refusal(folder, f"{OPTIMIZER_FILE}: {key} is {tuple(value.shape)}, its parameter "
+                                  f"{tuple(shapes[int(index)])}")
         state.setdefault(int(index), {})[name] = value
     for index, values in scalars.items():
         if not index.isdigit() or int(index) >= count or not isinstance(values, dict):
@@ -263,10 +274,13 @@ def checked_optimizer_state(folder: Path, saved: Any, model, optimizer) -> dict:
     return {"state": state, "param_groups": groups}
 
 
-def check_resume_folder(folder: str | Path, rank: int, world_size: int) -> tuple[dict, dict]:
+def check_resume_folder(folder: str | Path, rank: int, world_size: int,
+                        hash_tensors: bool = True) -> tuple[dict, dict]:
     """What can be checked before the model exists (so a broken folder is refused before a large
     model loads): the listing, ``resume_state.json``, every step, every file's size and hash, and this
-    process's RNG file. Returns ``(state, rng)`` for ``load_resume_state``."""
+    process's RNG file. ``hash_tensors=False`` skips hashing the two tensor files (sizes are still
+    checked), for an FSDP process that never reads them (rank 0 reads and broadcasts). Returns
+    ``(state, rng)`` for ``load_resume_state``."""
     folder = Path(folder)
     if not folder.is_dir():
         raise refusal(folder, "is not a folder")
@@ -275,7 +289,7 @@ def check_resume_folder(folder: str | Path, rank: int, world_size: int) -> tuple
     if not isinstance(state, dict):
         raise refusal(folder, f"{STATE_FILE} must hold a JSON object")
     step = _check_steps(folder, state, world_size)
-    _check_files(folder, state.get("files"), world_size)
+    _check_files(folder, state.get("files"), world_size, hash_tensors)
     rng = _read_json(folder / rng_file(rank), folder)
     _check_rng(rng, rng_file(rank), step, folder)
     return state, rng

@@ -213,21 +213,28 @@ def _check_strategy(accelerator) -> None:
             f"({DistributedType.MULTI_CPU.value} on CPU)")
 
 
-def _check_sharded_resume(cfg: TuneConfig, accelerator) -> bool:
-    """Whether the strategy shards weights and optimizer (FSDP, DeepSpeed), which our resume state
-    (``finetune.resume_state``: every process holds the whole model) cannot save; their own formats are
-    pickles, which ``--resume`` never loads. Such a run keeps no checkpoints, so a resume or a planned
-    stop is refused before it starts."""
+def _writes_checkpoints(cfg: TuneConfig, accelerator) -> bool:
+    """Whether the launcher's strategy writes our resume state (``finetune.resume_state``): replicated
+    runs (one process, DDP) and FSDP2 do (gathered and scattered with torch's distributed state-dict
+    API). FSDP1, DeepSpeed and Megatron-LM write none, so a resume or a planned stop is refused before
+    anything loads: FSDP1's flat shards are not reached by the API's broadcast from rank 0, and the
+    API does not know DeepSpeed's engine, which keeps the ZeRO partitions of the optimizer (and of the
+    weights under ZeRO-3) in its own flat buffers that only its own, pickled, checkpoints write."""
     from accelerate.utils import DistributedType
 
-    sharded = accelerator.distributed_type in (DistributedType.FSDP, DistributedType.DEEPSPEED,
-                                               DistributedType.MEGATRON_LM)
-    if sharded and (cfg.resume or cfg.loop.stop_after_steps):
+    kind = accelerator.distributed_type
+    sharded = kind in (DistributedType.FSDP, DistributedType.DEEPSPEED, DistributedType.MEGATRON_LM)
+    if not sharded or (kind == DistributedType.FSDP and accelerator.is_fsdp2):
+        return True
+    if cfg.resume or cfg.loop.stop_after_steps:
         flag = "--resume" if cfg.resume else "--stop-after-steps"
-        raise TuneError(f"{flag} under {accelerator.distributed_type.value}: sharded runs write no resumable "
-                        "checkpoint (their formats are pickles, which resume never loads); train with DDP to "
-                        "stop and resume, or run to the end")
-    return sharded
+        fix = ("set fsdp_version: 2 in the accelerate config" if kind == DistributedType.FSDP
+               else "train with FSDP (fsdp_version: 2) or DDP")
+        strategy = "FSDP1" if kind == DistributedType.FSDP else kind.value
+        raise TuneError(f"{flag} under {strategy}: this strategy writes no resumable checkpoint (only DDP and "
+                        f"FSDP2 do; its own formats are pickles, which resume never loads); {fix} to stop and "
+                        "resume, or run to the end")
+    return False
 
 
 def run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
@@ -274,8 +281,9 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
                               gradient_accumulation_steps=loop.grad_accum, cpu=_on_cpu(loop.device),
                               kwargs_handlers=[unused])
     _check_strategy(accelerator)
-    sharded = _check_sharded_resume(cfg, accelerator)
-    resume_from = check_resumable(accelerator, out) if cfg.resume else None  # before loading anything
+    checkpoints = _writes_checkpoints(cfg, accelerator)
+    # before loading anything; under FSDP2 only the main process reads (and hashes) the tensors
+    resume_from = check_resumable(accelerator, out, sharded=accelerator.is_fsdp2) if cfg.resume else None
     set_seed(loop.seed)
     checkpoint = resolve_checkpoint(cfg.model)
     processor = load_processor(checkpoint)
@@ -387,7 +395,7 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
                 log({"step": progress.step, **metrics})
                 bar.write(f"step {progress.step}: " + ", ".join(f"{k}={v:.4f}" for k, v in metrics.items()
                                                                if isinstance(v, float)))
-            if not sharded and (done or (loop.save_every and progress.step % loop.save_every == 0)):
+            if checkpoints and (done or (loop.save_every and progress.step % loop.save_every == 0)):
                 save_checkpoint(accelerator, out, model, optimizer, scheduler, progress, loop.keep_checkpoints)
     bar.close()
     finished = progress.step >= total_steps
