@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from unilm_nav.errors import UserError
+from unilm_nav.registry import nearest
 
 from .registry import (
     DEFAULT_GRAMMAR_BY_ARCH,
@@ -101,10 +102,8 @@ def locate(spec: str) -> tuple[Path, ModelEntry | None]:
                               "Hugging Face id such as Qwen/Qwen3-VL-4B-Instruct)")
     entry = MODELS.get(spec) or entry_by_hf_id(spec)
     if entry is None and "/" not in spec:
-        import difflib
-
-        close = difflib.get_close_matches(spec, list(MODELS), n=1)
-        hint = f" Did you mean {close[0]!r}?" if close else ""
+        close = nearest(spec, MODELS)
+        hint = f" Did you mean {close!r}?" if close else ""
         raise CheckpointError(
             f"{spec!r} is neither a directory, a registry name nor a Hugging Face id.{hint} "
             f"Registry names: {', '.join(sorted(MODELS))}"
@@ -168,11 +167,9 @@ def recognise_directory(path: Path, config: dict, metadata: dict) -> tuple[Model
     arch = config.get("model_type")
     name = metadata.get("registry_name")
     if name is not None:
-        if name not in MODELS:
-            import difflib
-
-            close = difflib.get_close_matches(str(name), list(MODELS), n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
+        if not isinstance(name, str) or name not in MODELS:
+            close = nearest(name, MODELS)
+            hint = f"; did you mean {close!r}?" if close else ""
             raise CheckpointError(f"{path / METADATA_FILE}: registry_name {name!r} is not in the registry{hint}")
         return MODELS[name], f"{METADATA_FILE} registry_name"
     for candidate in (path.name, _cache_repo_name(path)):

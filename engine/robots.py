@@ -12,13 +12,12 @@ entry is covered by the registry-wide contract test in ``tests/engine/test_robot
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from unilm_nav.errors import UserError
+from unilm_nav.registry import UnknownNameError, lookup
 
 from .geometry.camera import CameraIntrinsics
 from .geometry.frames import optical_rotation, pose_matrix
@@ -31,8 +30,13 @@ def _num(value: float) -> str:
     return "0" if text in ("-0", "") else text
 
 
-class UnknownRobotError(UserError, ValueError):
-    """A robot name that is not in the registry."""
+class UnknownRobotError(UnknownNameError, ValueError):
+    """A robot name that is not in the registry (a ``KeyError`` like every unknown name, and a
+    ``ValueError`` as robot errors were before the shared lookup)."""
+
+    def describe(self) -> str:  # the wording robot errors had, which episode and API messages quote
+        hint = f" Did you mean {self.suggestion!r}?" if self.suggestion else ""
+        return f"unknown robot {self.name!r}; valid names: {', '.join(self.valid)}.{hint}"
 
 
 @dataclass(frozen=True)
@@ -292,12 +296,5 @@ def robot_names() -> tuple[str, ...]:
 
 
 def get_robot(name: str) -> RobotConfig:
-    """The registered robot called ``name``; an unknown name raises listing the valid ones."""
-    try:
-        return _REGISTRY[name]
-    except (KeyError, TypeError):
-        close = difflib.get_close_matches(str(name), robot_names(), n=1)
-        hint = f" Did you mean {close[0]!r}?" if close else ""
-        raise UnknownRobotError(
-            f"unknown robot {name!r}; valid names: {', '.join(robot_names())}.{hint}"
-        ) from None
+    """The registered robot called ``name``; an unknown name raises ``UnknownRobotError`` listing the valid ones."""
+    return lookup(name, _REGISTRY, "robot", error=UnknownRobotError)

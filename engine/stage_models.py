@@ -17,7 +17,7 @@ import dataclasses
 
 from unilm_nav.errors import UserError
 
-from .pipeline_config import STAGES, PipelineConfig
+from .pipeline_config import STAGES, PipelineConfig, check_stage
 
 # stages that ground the target again and follow the model given for ``affordance``
 GROUNDING_FOLLOWERS = {"affordance": ("affordance_zoom", "refinement")}
@@ -39,8 +39,10 @@ def parse_stage_model(text: str) -> tuple[str, str]:
     stage, model = stage.strip(), model.strip()
     if not sep or not model:
         raise StageModelError(f"--stage-model {text!r}: expected STAGE=MODEL, e.g. affordance=runs/grounder/model")
-    if stage not in STAGES:
-        raise StageModelError(f"--stage-model {text!r}: unknown stage {stage!r}; stages: {', '.join(STAGES)}")
+    try:
+        check_stage(stage)
+    except KeyError as error:
+        raise StageModelError(f"--stage-model {text!r}: {error}") from None
     return stage, model
 
 
@@ -63,8 +65,10 @@ def expand_stage_models(pairs) -> tuple[tuple[str, str], ...]:
     named twice raises ``StageModelError``."""
     named: dict[str, str] = {}
     for stage, model in pairs:
-        if stage not in STAGES:
-            raise StageModelError(f"stage model for unknown stage {stage!r}; stages: {', '.join(STAGES)}")
+        try:
+            check_stage(stage)
+        except KeyError as error:
+            raise StageModelError(f"stage model for {error}") from None
         if stage in named:
             raise StageModelError(f"stage {stage!r} is given two models: {named[stage]!r} and {model!r}")
         named[stage] = model

@@ -22,6 +22,8 @@ import zlib
 
 import numpy as np
 
+from unilm_nav.registry import lookup
+
 from .goal import Goal
 
 RANDOM_RADIUS = 1.5  # m
@@ -179,11 +181,6 @@ BASELINES = {"oracle": Oracle, "heuristic": Heuristic, "no_last_mile": NoLastMil
 
 
 def get_baseline(name: str) -> Method:
-    """The baseline registered as ``name``; a typo lists the valid names and the nearest."""
-    import difflib
-
-    if name not in BASELINES:
-        close = difflib.get_close_matches(name, list(BASELINES), n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise KeyError(f"unknown baseline {name!r}{hint} Baselines: {', '.join(BASELINES)}")
-    return BASELINES[name]()
+    """A new instance of the baseline registered as ``name``; a typo raises ``UnknownNameError`` (a
+    ``KeyError``) listing the valid names and the nearest."""
+    return lookup(name, BASELINES, "baseline")()

@@ -14,10 +14,11 @@ gave B2+Z1 place cells only families with surfaces below its camera (``families_
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass
 
 from unilm_nav.data_gen.reserved_seeds import RESERVED_BASE_SEEDS
+
+from unilm_nav.registry import lookup
 
 SPLIT_VERSION = 3  # 3: labels check arm-scene collision (data_gen LABEL_VERSION 2)
 ATTEMPT_STRIDE = 16  # scenes per slot: slot i owns scene indices 16 i .. 16 i + 15
@@ -75,8 +76,5 @@ SPLITS: dict[str, tuple[EpisodeSpec, ...]] = {
 
 
 def get_split(name: str) -> tuple[EpisodeSpec, ...]:
-    if name in SPLITS:
-        return SPLITS[name]
-    close = difflib.get_close_matches(name, list(SPLITS), n=1)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise KeyError(f"unknown benchmark split {name!r}{hint} Splits: {', '.join(SPLITS)}")
+    """The split's episode specs; a typo raises ``UnknownNameError`` (a ``KeyError``) with the nearest."""
+    return lookup(name, SPLITS, "benchmark split")

@@ -13,6 +13,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from unilm_nav.registry import lookup
+
 from .config import AdapterConfig, DataConfig, LoopConfig, OptimConfig, TuneConfig
 from .pointer import PointerConfig
 
@@ -70,10 +72,9 @@ def preset_names() -> tuple[str, ...]:
 
 
 def get_preset(name: str) -> TuneConfig:
-    """The preset called ``name``; ``KeyError`` listing the valid names (and the closest) otherwise."""
-    from unilm_nav.engine.backends.base import resolve_registry_name
-
-    return PRESETS[resolve_registry_name(name, PRESETS, "tuning preset")]
+    """The preset called ``name``; ``UnknownNameError`` (a ``KeyError``) listing the valid names (and
+    the closest) otherwise."""
+    return lookup(name, PRESETS, "tuning preset")
 
 
 def resolve_config(preset: str, overrides: dict[str, Any] | None = None) -> TuneConfig:

@@ -4,9 +4,10 @@ registry does), so ``import unilm_nav.data_gen.scenes`` neither imports MuJoCo n
 
 from __future__ import annotations
 
-import difflib
 import importlib
 from typing import TYPE_CHECKING
+
+from unilm_nav.registry import UnknownNameError, lookup
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from .families import FamilyConfig
@@ -26,17 +27,17 @@ def list_families() -> tuple[str, ...]:
     return tuple(sorted(_FAMILIES))
 
 
-def _unknown(kind: str, name: str, valid) -> KeyError:
-    close = difflib.get_close_matches(name, list(valid), n=3)
-    hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-    return KeyError(f"unknown {kind} {name!r}.{hint} Valid: {', '.join(sorted(valid))}")
+class UnknownFamilyError(UnknownNameError):
+    """A scene family name that is not registered (a ``KeyError``)."""
+
+    def describe(self) -> str:  # the wording scene-family errors had
+        hint = f" Did you mean {self.suggestion!r}?" if self.suggestion else ""
+        return f"unknown scene family {self.name!r}.{hint} Valid: {', '.join(self.valid)}"
 
 
 def get_family(name: str) -> FamilyConfig:
-    """The ``FamilyConfig`` registered as ``name``; a typo raises with the valid names."""
-    if name not in _FAMILIES:
-        raise _unknown("scene family", name, _FAMILIES)
-    module, attribute = _FAMILIES[name].split(":")
+    """The ``FamilyConfig`` registered as ``name``; a typo raises ``UnknownFamilyError`` with the valid names."""
+    module, attribute = lookup(name, _FAMILIES, "scene family", error=UnknownFamilyError).split(":")
     return getattr(importlib.import_module(module), attribute)
 
 

@@ -8,13 +8,13 @@ unilm_nav.engine`` never imports torch, transformers or vLLM.
 
 from __future__ import annotations
 
-import difflib
 import importlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Sequence
 
 from unilm_nav.errors import UserError
+from unilm_nav.registry import lookup
 
 from ..types import Generation, ImageSize, Request
 
@@ -100,12 +100,10 @@ BACKENDS: dict[str, str] = {
 
 
 def resolve_registry_name(name: str, registry: dict[str, Any], kind: str) -> str:
-    """Return ``name`` if registered, else raise ``KeyError`` listing valid names and the nearest."""
-    if name in registry:
-        return name
-    close = difflib.get_close_matches(name, list(registry), n=1)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise KeyError(f"unknown {kind} {name!r}{hint} Valid names: {', '.join(sorted(registry))}")
+    """Return ``name`` if registered, else raise ``UnknownNameError`` (a ``KeyError``) listing valid
+    names and the nearest (``unilm_nav.registry.lookup``)."""
+    lookup(name, registry, kind)
+    return name
 
 
 def load_backend_class(name: str) -> type[Backend]:
