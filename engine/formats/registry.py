@@ -7,9 +7,10 @@ test (``tests/engine/test_formats.py``), so a new format only needs a line below
 
 from __future__ import annotations
 
-import difflib
 import importlib
 from functools import cache
+
+from unilm_nav.registry import nearest
 
 from .base import AnswerFormat
 from .errors import UnknownFormatError
@@ -48,8 +49,7 @@ def get_format(name: str) -> AnswerFormat:
     key = name.strip().lower() if isinstance(name, str) else name
     if key not in _FORMATS:
         valid = format_names()
-        close = difflib.get_close_matches(str(key), valid, n=1, cutoff=0.5)
-        raise UnknownFormatError(str(name), valid, close[0] if close else None)
+        raise UnknownFormatError(str(name), valid, nearest(key, valid, cutoff=0.5))
     return _instance(key)
 
 
