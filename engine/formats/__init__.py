@@ -14,6 +14,7 @@ Map (read ``base.py`` and ``grounding.py`` first):
 - one file per format: ``qwen3_vl``, ``qwen2_5_vl``, ``robobrain2_0``, ``robobrain2_5``,
   ``normalized``, ``view_id``, ``base_pose``
 - ``registry.py``     name -> lazily imported format; ``cli_parse.py`` the ``unilm-nav parse`` stage
+- ``parse_bench.py``  parse time vs input size on adversarial answers (``docs/robustness.md``)
 
 Usage::
 
