@@ -11,7 +11,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -38,6 +38,7 @@ from .pipeline_config import PipelineConfig
 from .pipeline_result import PipelineResult, StageRecord
 from .pose_check import OccupancyGrid, grid_from_depth, pose_problems
 from .pose_repair import repair_pose
+from .robots import RobotConfig
 from .stage_asker import AnswerRecord, Question, ask
 from .types import Generation, ImageSize, Request
 from .zoom import zoomed_crop
@@ -57,10 +58,10 @@ class _State:
     target_world: np.ndarray | None = None
     pose_answer: Any = None
     alive: bool = True
+    robot: RobotConfig = field(init=False)
 
-    @property
-    def robot(self):
-        return self.episode.robot_config
+    def __post_init__(self) -> None:
+        self.robot = self.episode.robot_config  # looked up by name once per episode, not per use
 
     @property
     def selected(self) -> Observation:

@@ -63,6 +63,72 @@ class CameraMount:
         return pose_matrix(optical_rotation(self.yaw, self.tilt), self.position)
 
 
+class ArmKind:
+    """What differs between kinds of arm (``ArmConfig.kind``, ``ARM_KINDS``): how reach is measured
+    and what sets the grasp height. Metres, base frame."""
+
+    def grasp_height_range(self, arm: ArmConfig) -> tuple[float, float]:
+        """Lowest and highest grasp-centre height above the floor the arm can reach."""
+        raise NotImplementedError
+
+    def reach(self, offset: np.ndarray) -> float:
+        """The reach distance of ``offset`` (a point minus the shoulder), as ``min_reach``/``max_reach`` bound it."""
+        raise NotImplementedError
+
+    def reach_point_height(self, arm: ArmConfig, reach: float, height: float | None) -> tuple[float, float]:
+        """``(z, horizontal distance from the shoulder)`` of the point ``reach`` away at ``height``
+        (``None``: the kind's default height)."""
+        raise NotImplementedError
+
+    def height_clause(self, arm: ArmConfig, lo: float, hi: float) -> str:
+        """The end of ``RobotConfig.describe``'s arm sentence: what sets the height."""
+        raise NotImplementedError
+
+
+class TelescopingArmKind(ArmKind):
+    """A lift plus a prismatic arm (Stretch): reach is horizontal from the shoulder, the lift sets the
+    height (the shoulder's z is the grasp height at lift 0)."""
+
+    def grasp_height_range(self, arm: ArmConfig) -> tuple[float, float]:
+        lo, hi = arm.lift_range
+        return arm.shoulder[2] + lo, arm.shoulder[2] + hi
+
+    def reach(self, offset: np.ndarray) -> float:
+        """The reach distance of ``offset`` (metres, from the shoulder): horizontal."""
+        return float(np.hypot(offset[0], offset[1]))
+
+    def reach_point_height(self, arm: ArmConfig, reach: float, height: float | None) -> tuple[float, float]:
+        """``(z, horizontal distance)`` of the point ``reach`` from the shoulder at ``height`` (default mid-lift)."""
+        return (sum(self.grasp_height_range(arm)) / 2 if height is None else height), reach
+
+    def height_clause(self, arm: ArmConfig, lo: float, hi: float) -> str:
+        return f", at a height set by a lift from {_num(lo)} m to {_num(hi)} m above the floor."
+
+
+class SerialArmKind(ArmKind):
+    """Revolute joints (the Z1): reach is the 3D distance from the shoulder, there is no lift."""
+
+    def grasp_height_range(self, arm: ArmConfig) -> tuple[float, float]:
+        """The shoulder height +- max reach, floored at 0 (an outer bound; IK decides)."""
+        z = arm.shoulder[2]
+        return max(0.0, z - arm.max_reach), z + arm.max_reach
+
+    def reach(self, offset: np.ndarray) -> float:
+        return float(np.linalg.norm(offset))
+
+    def reach_point_height(self, arm: ArmConfig, reach: float, height: float | None) -> tuple[float, float]:
+        z = arm.shoulder[2] if height is None else height
+        return z, math.sqrt(max(0.0, reach * reach - (z - arm.shoulder[2]) ** 2))
+
+    def height_clause(self, arm: ArmConfig, lo: float, hi: float) -> str:
+        return f", with the shoulder {_num(arm.shoulder[2])} m above the floor and no lift."
+
+
+# ``ArmConfig.kind`` -> how that kind of arm measures reach and height; the one place the kind is read
+# here (engine/geometry/ik.py still switches on it to pick a solver)
+ARM_KINDS = {"telescoping": TelescopingArmKind(), "serial": SerialArmKind()}
+
+
 @dataclass(frozen=True)
 class ArmConfig:
     """What the arm can reach, in the base frame.
@@ -87,6 +153,14 @@ class ArmConfig:
     extension_range: tuple[float, float] | None = None
     serial: SerialArm | None = None
     home_q: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        lookup(self.kind, ARM_KINDS, "arm kind")  # a typo lists the kinds
+
+    @property
+    def kinematics(self) -> ArmKind:
+        """How this kind of arm measures reach and height (``ARM_KINDS``)."""
+        return ARM_KINDS[self.kind]
 
     @property
     def base_position(self) -> np.ndarray:
@@ -142,16 +216,12 @@ class RobotConfig:
         Telescoping: the lift's travel. Serial: the shoulder height +- max reach, floored at 0 (an
         outer bound; IK decides).
         """
-        z = self.arm.shoulder[2]
-        if self.arm.kind == "telescoping":
-            lo, hi = self.arm.lift_range
-            return z + lo, z + hi
-        return max(0.0, z - self.arm.max_reach), z + self.arm.max_reach
+        return self.arm.kinematics.grasp_height_range(self.arm)
 
     def reach_of(self, p_base: np.ndarray) -> float:
         """The reach distance (metres) of a base-frame point, as ``min_reach``/``max_reach`` measure it."""
         d = np.asarray(p_base, dtype=np.float64).reshape(3) - np.asarray(self.arm.shoulder)
-        return float(np.hypot(d[0], d[1]) if self.arm.kind == "telescoping" else np.linalg.norm(d))
+        return self.arm.kinematics.reach(d)
 
     def reach_point(self, fraction: float, height: float | None = None) -> np.ndarray:
         """Base-frame point straight along the manipulation direction at ``fraction`` of max reach.
@@ -159,14 +229,8 @@ class RobotConfig:
         ``height`` (metres above the floor) defaults to the shoulder's (telescoping: mid-lift).
         The ideal target position labelling aims for (DESIGN: 70-80 % of max reach).
         """
-        r = fraction * self.arm.max_reach
         s = np.asarray(self.arm.shoulder, dtype=np.float64)
-        if self.arm.kind == "telescoping":
-            z = sum(self.grasp_height_range()) / 2 if height is None else height
-            horizontal = r
-        else:
-            z = s[2] if height is None else height
-            horizontal = math.sqrt(max(0.0, r * r - (z - s[2]) ** 2))
+        z, horizontal = self.arm.kinematics.reach_point_height(self.arm, fraction * self.arm.max_reach, height)
         p = s + horizontal * self.arm.direction
         p[2] = z
         return p
@@ -190,10 +254,7 @@ class RobotConfig:
             f"y = {_num(a.shoulder[1])} m; it reaches {_num(a.min_reach)} m to {_num(a.max_reach)} m from "
             "there"
         )
-        if a.kind == "telescoping":
-            text += f", at a height set by a lift from {_num(lo)} m to {_num(hi)} m above the floor."
-        else:
-            text += f", with the shoulder {_num(a.shoulder[2])} m above the floor and no lift."
+        text += a.kinematics.height_clause(a, lo, hi)
         text += (
             f" Best: stand so the target is {_num(0.7 * a.max_reach)} m to {_num(0.8 * a.max_reach)} m "
             "from the shoulder, straight along the arm's direction."
