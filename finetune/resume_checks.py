@@ -263,9 +263,9 @@ def checked_optimizer_state(folder: Path, saved: Any, model, optimizer) -> dict:
         index, _, name = key.partition(".")
         if not index.isdigit() or int(index) >= count or not name:
             raise refusal(folder, f"{OPTIMIZER_FILE}: tensor {key!r:.80} is not <parameter index>.<state name>")
-        if value.dim() > 0 and shapes[int(index)] is not None and value.shape != shapes[int(index)]:  # moments are shaped like their parameter
-            raise refusal(folder, f"{OPTIMIZER_FILE}: {key} is {tuple(value.shape)}, its parameter "
-                                  f"{tuple(shapes[int(index)])}")
+        shape = shapes[int(index)]
+        if value.dim() > 0 and shape is not None and value.shape != shape:  # AdamW's moments: the parameter's
+            raise refusal(folder, f"{OPTIMIZER_FILE}: {key} is {tuple(value.shape)}, its parameter {tuple(shape)}")
         state.setdefault(int(index), {})[name] = value
     for index, values in scalars.items():
         if not index.isdigit() or int(index) >= count or not isinstance(values, dict):

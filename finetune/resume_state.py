@@ -24,7 +24,8 @@ receives the whole trainable tensors and optimizer state and writes them; on res
 checks them, every process learns whether any refused (so none waits in a collective for one that
 raised), and they are scattered into each process's shards with ``broadcast_from_rank0``.
 ``torch.distributed.checkpoint.save`` / ``load`` are not used: their ``.metadata`` file is a pickle.
-FSDP1 (``FullyShardedDataParallel``) and DeepSpeed are refused (``check_shardable``).
+A model holding FSDP1 modules is refused (``check_shardable``); ``train`` refuses checkpoints
+under FSDP1 and DeepSpeed before anything loads.
 """
 
 from __future__ import annotations
@@ -53,8 +54,8 @@ from .resume_checks import (
 )
 
 __all__ = ["FORMAT", "MODEL_FILE", "OPTIMIZER_FILE", "STATE_FILE", "ResumeStateError", "ResumeTensors",
-           "agree_on_refusal", "check_resume_folder", "check_shardable", "gather_resume_tensors", "is_fully_sharded", "load_resume_state",
-           "write_resume_state", "write_rng_state"]
+           "agree_on_refusal", "check_resume_folder", "check_shardable", "gather_resume_tensors", "is_fully_sharded",
+           "load_resume_state", "write_resume_state", "write_rng_state"]
 
 
 @dataclass(frozen=True)

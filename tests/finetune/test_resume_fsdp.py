@@ -5,8 +5,9 @@ FSDP here. This file is also the worker torchrun starts: it builds the tiny LoRA
 does, shards it with torch's ``fully_shard`` per decoder / vision block and at the root (what
 accelerate's FSDP2 ``TRANSFORMER_BASED_WRAP`` does), and trains it on the run's own batches with
 ``tune``'s loop reduced to what one process per device needs (no accumulation, no evaluation), saving
-and resuming through ``checkpointing``'s functions, which ``train.run`` calls. What differs from a
-GPU run is the device and who applies ``fully_shard``.
+and resuming through ``checkpointing``'s functions, which ``train.run`` calls. What differs from
+``tune`` on GPUs is the device, who applies ``fully_shard`` and this reduced loop; the ``gpu`` test
+at the end runs ``unilm-nav tune`` itself under ``accelerate launch`` with an FSDP2 config.
 """
 
 from __future__ import annotations
@@ -138,9 +139,10 @@ def _same_state(a, b) -> list[str]:
         wrong += [f"optimizer {index}.{n}" for n in sorted(set(a_values) | set(b_values))
                   if n not in a_values or n not in b_values
                   or not torch.equal(torch.as_tensor(a_values[n]), torch.as_tensor(b_values[n]))]
-    groups = [{k: list(v) if isinstance(v, tuple) else v for k, v in g.items()} for g in a.optimizer["param_groups"]]
-    others = [{k: list(v) if isinstance(v, tuple) else v for k, v in g.items()} for g in b.optimizer["param_groups"]]
-    return wrong + (["param_groups"] if groups != others else []) + (["names"] if a.param_names != b.param_names else [])
+    groups = [[{k: list(v) if isinstance(v, tuple) else v for k, v in group.items()}
+               for group in state.optimizer["param_groups"]] for state in (a, b)]
+    wrong += ["param_groups"] if groups[0] != groups[1] else []
+    return wrong + (["param_names"] if a.param_names != b.param_names else [])
 
 
 def _tampered_copy(out: Path, name: str, edit) -> Path:
@@ -286,6 +288,56 @@ def test_fsdp_state_round_trips_exactly_and_a_tampered_checkpoint_is_refused_on_
             assert refusal is not None, f"rank {rank} resumed from the {name} copy"
             assert refusal.startswith(f"--resume: {tmp_path / f'run-{name}' / 'checkpoints' / STEP}: ")
             assert re.search(message, refusal), (rank, name, refusal)
+
+
+FSDP2_GPU_CONFIG = """\
+compute_environment: LOCAL_MACHINE
+distributed_type: FSDP
+num_machines: 1
+num_processes: 2
+mixed_precision: 'no'
+fsdp_config:
+  fsdp_version: 2
+  fsdp_auto_wrap_policy: TRANSFORMER_BASED_WRAP
+  fsdp_transformer_layer_cls_to_wrap: Qwen3VLTextDecoderLayer,Qwen3VLVisionBlock
+  fsdp_state_dict_type: SHARDED_STATE_DICT
+"""
+
+
+@pytest.mark.gpu
+def test_tune_under_fsdp2_on_two_gpus_stops_and_resumes_to_the_same_adapter(tiny_qwen3_vl, mixed_records, tmp_path):
+    """``unilm-nav tune`` itself, as a user runs it. GPU kernels (cuBLAS, SDPA) need not repeat bit
+    for bit from run to run, so the adapters are compared to 1e-5; not yet run (no GPU here), so
+    that tolerance is a guess to check on the first GPU run."""
+    import torch
+    from safetensors.torch import load_file
+
+    if not torch.cuda.is_available() or torch.cuda.device_count() < 2:
+        pytest.skip("needs two CUDA devices")
+    accelerate = shutil.which("accelerate", path=os.path.dirname(sys.executable))
+    unilm_nav = shutil.which("unilm-nav", path=os.path.dirname(sys.executable))
+    if accelerate is None or unilm_nav is None:
+        pytest.skip("accelerate / unilm-nav not installed beside this interpreter")
+    config = tmp_path / "fsdp2.yaml"
+    config.write_text(FSDP2_GPU_CONFIG)
+
+    def tune(out, *extra):
+        result = subprocess.run(
+            [accelerate, "launch", "--config_file", str(config), unilm_nav, "tune", "--data", mixed_records,
+             "--model", tiny_qwen3_vl, "--preset", "lora-tiny", "--max-steps", "4", "--batch-size", "1",
+             "--lora-dropout", "0.1", "--eval-records", "0", "--no-progress", "--out", str(out), *extra],
+            capture_output=True, text=True, timeout=900)
+        assert result.returncode == 0, result.stderr[-3000:]
+        return result.stdout + result.stderr
+
+    assert "(FSDP)" in tune(tmp_path / "a", "--stop-after-steps", "2")
+    assert sorted(p.name for p in (tmp_path / "a" / "checkpoints" / STEP).glob("rng-*.json")) == ["rng-0.json",
+                                                                                                  "rng-1.json"]
+    tune(tmp_path / "a", "--resume")
+    tune(tmp_path / "b")
+    a = load_file(str(tmp_path / "a" / "adapter" / "adapter_model.safetensors"))
+    b = load_file(str(tmp_path / "b" / "adapter" / "adapter_model.safetensors"))
+    assert a.keys() == b.keys() and all(torch.allclose(a[k], b[k], rtol=0, atol=1e-5) for k in a)
 
 
 if __name__ == "__main__":

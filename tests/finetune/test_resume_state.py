@@ -184,6 +184,14 @@ def _truncated_and_rehashed(state, folder):
     _truncate_weights(folder)
 
 
+def _moment_of_another_shape(state, folder):
+    from safetensors.torch import load_file, save_file
+
+    tensors = load_file(str(folder / "optimizer.safetensors"))
+    tensors["0.exp_avg"] = tensors["0.exp_avg"][:1].clone()  # torch's load_state_dict would take it
+    save_file(tensors, str(folder / "optimizer.safetensors"))
+
+
 @pytest.mark.parametrize(("edit", "message"), [
     (lambda s, f: s.update(step=3), "resume_state.json is for step 3, the folder name says 2"),
     (lambda s, f: s["progress"].update(step=1), "progress.step 1 disagrees with step 2"),
@@ -200,6 +208,7 @@ def _truncated_and_rehashed(state, folder):
     (lambda s, f: s["progress"].update(losses=[[1, "x", 0.1]]), r"losses must be \[step, loss, lr\] entries"),
     (_weights_of_another_name, r"model.safetensors lacks .*lora_A.* \(1 missing, 1 extra\)"),
     (_truncated_and_rehashed, "model.safetensors cannot be read as safetensors"),
+    (_moment_of_another_shape, r"optimizer.safetensors: 0.exp_avg is \(1, 64\), its parameter \(32, 64\)"),
 ])
 def test_a_state_that_disagrees_with_itself_is_refused_even_with_matching_hashes(broken, tiny_qwen3_vl,
                                                                                   mixed_records, edit, message):
