@@ -40,10 +40,18 @@ class Navigator:
     @classmethod
     def load(cls, model: str | None = None, *, backend: str = "transformers", preset: str | PipelineConfig = "default",
              answers: str | None = None, adapter: str | None = None, device: str = "auto",
-             max_batch_size: int = 8) -> Navigator:
+             max_batch_size: int = 8, base_url: str | None = None, api_key_env: str | None = None,
+             request_timeout_s: float | None = None, max_retries: int | None = None,
+             max_in_flight: int | None = None) -> Navigator:
         """Load ``model`` (a registry name, a local Hugging Face id or a directory; default: the embedded
         model) into ``backend`` (``transformers``, ``vllm``, or ``replay`` with an ``answers`` file;
         ``engine.backends.BACKENDS`` lists them all).
+
+        ``backend="openai"`` runs nothing here: it is a client of the server at ``base_url``
+        (``unilm-nav serve`` or ``vllm serve``), ``model`` the served model's name (default: the
+        server's first), ``api_key_env`` the environment variable holding its bearer token, and
+        ``request_timeout_s`` / ``max_retries`` / ``max_in_flight`` as ``unilm-nav run``'s flags of
+        those names (``docs/serve.md``). They are refused with any other backend.
 
         ``preset`` is a pipeline preset name (``unilm_nav.engine.pipeline_config.PRESETS``) or a
         ``PipelineConfig``; the embedded model's own recommendation (its ``unilm_nav.json``) is
@@ -52,13 +60,16 @@ class Navigator:
         """
         from unilm_nav.checkpoints.registry import DEFAULT_MODEL
 
+        from .backend_flags import OPENAI, ClientSettings
         from .backends import BackendConfig, create_backend
 
+        client = ClientSettings(base_url=base_url, api_key_env=api_key_env, request_timeout_s=request_timeout_s,
+                                max_retries=max_retries, max_in_flight=max_in_flight).check(backend, python=True)
         config = preset if isinstance(preset, PipelineConfig) else get_preset(preset)
         if model is None:
-            model = "" if backend == "replay" else DEFAULT_MODEL
-        served = create_backend(backend, BackendConfig(model=model, answers=answers, adapter=adapter, device=device,
-                                                       max_batch_size=max_batch_size))
+            model = "" if backend in ("replay", OPENAI) else DEFAULT_MODEL
+        served = create_backend(backend, client.apply(BackendConfig(model=model, answers=answers, adapter=adapter,
+                                                                    device=device, max_batch_size=max_batch_size)))
         backends: dict[str, Backend] = {"default": served}
         if any(key == "thinking" for _, key in config.stage_backends):
             backends["thinking"] = served  # as `unilm-nav run` without --thinking-model: one model for every stage

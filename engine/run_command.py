@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+
+from .backend_flags import OPENAI, ClientSettings
 
 
 @dataclass(frozen=True)
@@ -25,6 +28,10 @@ class RunConfig:
     picture: bool = True
     stage_models: tuple[tuple[str, str], ...] = ()  # (stage, model): engine.stage_models
     print_as: str = "summary"  # "summary": one line; "ros": the goal as PoseStamped YAML on stdout (PRINT_CHOICES)
+    client: ClientSettings = field(default_factory=ClientSettings)  # --backend openai: the server (backend_flags)
+
+    def __post_init__(self) -> None:
+        self.client.check(self.backend)
 
 
 PRINT_CHOICES = ("summary", "ros")
@@ -34,10 +41,12 @@ def build_backends(cfg: RunConfig):
     from .backends import BackendConfig, create_backend
     from .stage_models import create_stage_backends
 
-    main = BackendConfig(model=cfg.model, answers=cfg.answers, adapter=cfg.adapter, device=cfg.device)
+    main = cfg.client.apply(BackendConfig(model=cfg.model, answers=cfg.answers, adapter=cfg.adapter, device=cfg.device))
     backends = {"default": create_backend(cfg.backend, main)}
-    if cfg.thinking_model:
-        backends["thinking"] = create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))
+    if cfg.thinking_model:  # on the same server when the model is served, else in this process
+        thinking = OPENAI if cfg.backend == OPENAI else "transformers"
+        backends["thinking"] = create_backend(thinking, cfg.client.apply(BackendConfig(model=cfg.thinking_model,
+                                                                                       device=cfg.device)))
     backends.update(create_stage_backends(cfg.backend, main, cfg.stage_models))
     return backends
 
@@ -64,7 +73,7 @@ def run(cfg: RunConfig):
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     result.write_json(out / "result.json")
-    (out / "config.json").write_text(json.dumps({"run": vars(cfg), "pipeline": preset.to_dict()}, indent=2, default=str))
+    (out / "config.json").write_text(json.dumps({"run": dataclasses.asdict(cfg), "pipeline": preset.to_dict()}, indent=2, default=str))
     if cfg.picture:
         draw_result(episode, result, out / "result.png")
     pose = "" if result.world_pose is None else " goal (x, y, theta) = ({:.3f}, {:.3f}, {:.3f})".format(*result.world_pose)
@@ -85,8 +94,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("episode_dir")
     from unilm_nav.checkpoints.registry import DEFAULT_MODEL
 
-    parser.add_argument("--model", default=DEFAULT_MODEL,
-                        help=f"registry name, Hugging Face id (local cache) or directory (default: the embedded {DEFAULT_MODEL})")
+    parser.add_argument("--model", help=f"registry name, Hugging Face id (local cache) or directory (default: the "
+                                        f"embedded {DEFAULT_MODEL}); with --backend openai the served model's name "
+                                        "(default: the server's first)")
     from .backends.base import BACKENDS
 
     parser.add_argument("--backend", default="transformers", choices=sorted(BACKENDS),
@@ -103,10 +113,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=STAGE_MODEL_HELP)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-picture", action="store_true")
+    from .backend_flags import add_backend_flags, client_settings_from_args
+
+    add_backend_flags(parser)
     parser.add_argument("--print", dest="print_as", default="summary", choices=PRINT_CHOICES,
                         help="summary: one line; ros: the goal as geometry_msgs/PoseStamped YAML for `ros2 topic pub` "
                              "(the summary goes to stderr; nothing on stdout if the run failed)")
     parser.set_defaults(handler=lambda a: 0 if run(RunConfig(
-        episode_dir=a.episode_dir, model=a.model, backend=a.backend, answers=a.answers, preset=a.preset, out=a.out,
-        adapter=a.adapter, thinking_model=a.thinking_model, device=a.device, picture=not a.no_picture,
-        stage_models=tuple(a.stage_model or ()), print_as=a.print_as)).ok else 3)
+        episode_dir=a.episode_dir, model=a.model or ("" if a.backend == OPENAI else DEFAULT_MODEL), backend=a.backend,
+        answers=a.answers, preset=a.preset, out=a.out, adapter=a.adapter, thinking_model=a.thinking_model,
+        device=a.device, picture=not a.no_picture, stage_models=tuple(a.stage_model or ()), print_as=a.print_as,
+        client=client_settings_from_args(a, a.backend))).ok else 3)

@@ -97,15 +97,17 @@ def stage_model_names(pairs) -> tuple[str, ...]:
 
 def create_stage_backends(kind: str, main_config, pairs) -> dict:
     """One backend per distinct model of ``pairs`` (expanded), keyed by ``backend_key``: backend
-    ``kind`` and ``main_config``'s options (device, readout) with that model and no adapter. The
-    replay backend answers every stage from its file, so it is refused."""
+    ``kind`` and ``main_config``'s options (device, readout; for ``openai`` the server's URL, token and
+    limits: the stage model is another model the same server serves) with that model and no adapter.
+    The replay backend answers every stage from its file, so it is refused."""
     import dataclasses
 
     from .backends import create_backend
 
     names = stage_model_names(expand_stage_models(pairs))
     if names and kind == "replay":
-        raise StageModelError("stage models need --backend transformers or vllm: replay answers every stage from its file")
+        raise StageModelError("stage models need --backend transformers, vllm or openai: replay answers every stage "
+                              "from its file")
     return {backend_key(model): create_backend(kind, dataclasses.replace(main_config, model=model, adapter=None,
                                                                         answers=None))
             for model in names}

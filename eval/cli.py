@@ -1,6 +1,6 @@
-"""``unilm-nav eval``, ``unilm-nav eval compare`` and ``unilm-nav eval legs``: argument parsing only;
-the handlers build an ``EvalConfig`` and call ``runner.run``, or call ``compare.compare_runs`` or
-``legs.legs_table``. Cheap to import."""
+"""``unilm-nav eval``, ``unilm-nav eval compare``, ``unilm-nav eval merge`` and ``unilm-nav eval legs``:
+argument parsing only; the handlers build an ``EvalConfig`` and call ``runner.run``, or call
+``compare.compare_runs``, ``merge.merge_runs`` or ``legs.legs_table``. Cheap to import."""
 
 from __future__ import annotations
 
@@ -14,22 +14,39 @@ def _scale(text: str) -> float:
     return value
 
 
+def _shard(text: str) -> tuple[int, int]:
+    """``i/n`` as ``unilm-nav gen --shard`` takes it (``data_gen/cli.py``): 0 <= i < n."""
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--shard must look like i/n (e.g. 3/16), got {text!r}") from None
+    if not (n >= 1 and 0 <= i < n):
+        raise argparse.ArgumentTypeError(f"--shard i/n needs 0 <= i < n, got {text!r}")
+    return i, n
+
+
 def eval_config(args: argparse.Namespace):
+    from unilm_nav.engine.backend_flags import OPENAI, client_settings_from_args
+
     from .episodes import EpisodeSettings
     from .methods import MethodConfig
     from .runner import EvalConfig
 
-    if bool(args.baseline) == bool(args.model or args.answers):
-        raise SystemExit("unilm-nav eval: give either --baseline NAME or --model M (or --backend replay --answers FILE)")
+    # a baseline's server flags are refused by MethodConfig, which says it runs no model
+    client = client_settings_from_args(args, args.backend, check=not args.baseline)
+    served = args.backend == OPENAI and not args.baseline  # the model is the server's: --model is optional
+    if bool(args.baseline) == bool(args.model or args.answers or served):
+        raise SystemExit("unilm-nav eval: give either --baseline NAME or --model M (or --backend replay --answers FILE, "
+                         "or --backend openai --base-url URL)")
     if not args.out:
         raise SystemExit("unilm-nav eval: --out DIR is required")
     method = MethodConfig(baseline=args.baseline, model=args.model or "", backend=args.backend, adapter=args.adapter,
                           answers=args.answers, preset=args.preset, thinking_model=args.thinking_model,
                           device=args.device, dtype=args.dtype, max_batch_size=max(args.batch, 1),
-                          stage_models=tuple(args.stage_model or ()))
+                          stage_models=tuple(args.stage_model or ()), client=client)
     settings = EpisodeSettings(image_scale=args.image_scale, point_format=args.format)
     return EvalConfig(method=method, out=args.out, split=args.split, episodes=args.episodes, workers=args.workers,
-                      batch=args.batch, settings=settings, progress=not args.no_progress)
+                      batch=args.batch, settings=settings, progress=not args.no_progress, shard=args.shard)
 
 
 def _eval(args: argparse.Namespace) -> int:
@@ -62,6 +79,16 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _merge(args: argparse.Namespace) -> int:
+    from .merge import merge_runs
+    from .report import markdown_table
+
+    metrics = merge_runs(args.run_dirs, args.out)  # MergeError: one line, exit status 2
+    print(markdown_table({metrics["method"]: metrics}), end="")
+    print(f"-> {args.out}/report.md, metrics.json, predictions.jsonl ({len(args.run_dirs)} shards)")
+    return 0
+
+
 def _legs(args: argparse.Namespace) -> int:
     from .legs import LegsError, legs_table
 
@@ -75,7 +102,8 @@ def _legs(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("eval", help="run the MuJoCo last-mile benchmark (or compare runs)")
     parser.add_argument("--baseline", help="oracle | heuristic | no_last_mile | random")
-    parser.add_argument("--model", help="checkpoint: registry name, Hugging Face id (local cache) or directory")
+    parser.add_argument("--model", help="checkpoint: registry name, Hugging Face id (local cache) or directory; "
+                                        "with --backend openai the served model's name (default: the server's first)")
     from unilm_nav.engine.backends.base import BACKENDS
 
     parser.add_argument("--backend", default="transformers", choices=sorted(BACKENDS),
@@ -91,7 +119,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=STAGE_MODEL_HELP)
     parser.add_argument("--split", default="smoke", choices=["smoke", "val", "test"])
     parser.add_argument("--episodes", type=int, help="only the first N episodes of the split")
-    parser.add_argument("--workers", type=int, default=1, help="worker processes (each loads its own backend)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="worker processes (each loads its own backend; with --backend openai, each a client of the server)")
+    parser.add_argument("--shard", type=_shard, default=(0, 1), metavar="i/n",
+                        help="i/n: score only episodes k with k %% n == i (of the first --episodes); join the n run "
+                             "folders with `unilm-nav eval merge`")
     parser.add_argument("--batch", type=int, default=4, help="episodes per batched pipeline call")
     parser.add_argument("--out", help="run folder (rerun the same command to resume)")
     parser.add_argument("--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]")
@@ -99,6 +131,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--device", default="auto")
     parser.add_argument("--dtype", default="auto")
     parser.add_argument("--no-progress", action="store_true")
+    from unilm_nav.engine.backend_flags import add_backend_flags
+
+    add_backend_flags(parser)
     parser.set_defaults(handler=_eval)
     commands = parser.add_subparsers(dest="eval_command")
     compare = commands.add_parser("compare", help="put several runs side by side in one table and plot")
@@ -113,6 +148,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                          help="compare runs scored over different episodes (split, version, settings or ids) "
                               "instead of refusing; the report then opens with a warning")
     compare.set_defaults(handler=_compare)
+    merge = commands.add_parser("merge", help="join the --shard i/n run folders of one run into the folder one run writes")
+    merge.add_argument("run_dirs", nargs="+", help="the shard run folders (every shard 0..n-1 once)")
+    merge.add_argument("--out", required=True, help="the merged run folder")
+    merge.set_defaults(handler=_merge)
     legs = commands.add_parser("legs", help="a run's legs counted by robot and leg kind, and its pick-and-place chains")
     legs.add_argument("run_dirs", nargs="+", help="run folders (each with predictions.jsonl)")
     legs.set_defaults(handler=_legs)

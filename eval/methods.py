@@ -9,8 +9,11 @@ the robot's camera rendered at the goal pose in the leg's scene (``observe``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 from pathlib import Path
+
+from unilm_nav.engine.backend_flags import OPENAI, ClientSettings
 
 from .baselines import BASELINES, Method, get_baseline
 from .goal import Goal, goal_from_pipeline
@@ -26,7 +29,12 @@ class MethodConfig:
     ``backend`` (transformers | vllm | replay with ``answers``), optional LoRA ``adapter``, the
     pipeline ``preset`` (an ablation), for ``thinking_base_pose`` a ``thinking_model``, and
     ``stage_models``: ``(stage, model)`` pairs that run those stages on other checkpoints
-    (``engine.stage_models``; the same backend kind and readout options as ``model``)."""
+    (``engine.stage_models``; the same backend kind and readout options as ``model``).
+
+    ``client``: how ``backend="openai"`` reaches its server (``engine.backend_flags``); ``model`` is
+    then the served model's name (empty: the server's first). It is connection detail, not part of
+    what decides an outcome: ``resolved`` leaves it out, so a resume or a shard merge accepts another
+    server URL."""
 
     baseline: str | None = None
     model: str = ""
@@ -39,27 +47,35 @@ class MethodConfig:
     dtype: str = "auto"
     max_batch_size: int = 8
     stage_models: tuple[tuple[str, str], ...] = ()
+    client: ClientSettings = field(default_factory=ClientSettings)
 
     def __post_init__(self) -> None:
         if self.baseline is not None:
             get_baseline(self.baseline)  # raises with the valid names
             if self.stage_models:
                 raise ValueError(f"MethodConfig: baseline {self.baseline!r} takes no stage models")
-        elif not (self.model or self.answers):
+            if self.client.given():
+                from unilm_nav.engine.backend_flags import FLAGS, BackendFlagError
+
+                shown = ", ".join(FLAGS[k] for k in self.client.given())
+                raise BackendFlagError(f"--baseline {self.baseline} runs no model: drop {shown}")
+        elif not (self.model or self.answers or self.backend == OPENAI):
             raise ValueError("MethodConfig needs a baseline, a model, or (replay backend) an answers file")
         else:
             from unilm_nav.engine.pipeline_config import get_preset
             from unilm_nav.engine.stage_models import expand_stage_models
 
             get_preset(self.preset)
+            self.client.check(self.backend)
             expand_stage_models(self.stage_models)  # unknown stage, a stage twice: StageModelError
             if self.stage_models and self.backend == "replay":
                 raise ValueError("MethodConfig.stage_models: the replay backend answers every stage from its file; "
-                                 "stage models need --backend transformers or vllm")
+                                 "stage models need --backend transformers, vllm or openai")
 
     @property
     def name(self) -> str:
-        """The row name in reports: the baseline, or ``preset/model[+adapter]``."""
+        """The row name in reports: the baseline, or ``preset/model[+adapter]`` (``model``: the backend's
+        name when none is given, e.g. ``default/openai`` for a server's first model)."""
         if self.baseline is not None:
             return self.baseline
         model = Path(self.model.rstrip("/")).name if self.model else self.backend
@@ -67,6 +83,12 @@ class MethodConfig:
         readout = BACKEND_TAGS.get(self.backend, "")
         stages = "".join(f"+{stage}={Path(name.rstrip('/')).name}" for stage, name in self.stage_models)
         return f"{self.preset}/{model}{adapter}{readout}{stages}"
+
+    def resolved(self) -> dict:
+        """The fields that decide outcomes, as JSON (``client`` left out: see the class docstring)."""
+        fields = dataclasses.asdict(self)
+        fields.pop("client")
+        return fields
 
 
 def observe(leg, pose_world, settings):
@@ -95,12 +117,14 @@ class PipelineMethod(Method):
 
         self.name, self.settings = cfg.name, settings
         preset = with_stage_models(get_preset(cfg.preset), cfg.stage_models)
-        backend_cfg = BackendConfig(model=cfg.model, adapter=cfg.adapter, answers=cfg.answers, device=cfg.device,
-                                    dtype=cfg.dtype, max_batch_size=cfg.max_batch_size)
+        backend_cfg = cfg.client.apply(BackendConfig(model=cfg.model, adapter=cfg.adapter, answers=cfg.answers,
+                                                     device=cfg.device, dtype=cfg.dtype, max_batch_size=cfg.max_batch_size))
         self.backends = {"default": create_backend(cfg.backend, backend_cfg)}
         self.backends.update(create_stage_backends(cfg.backend, backend_cfg, cfg.stage_models))
         if any(key == "thinking" for _, key in preset.stage_backends):
-            self.backends["thinking"] = (create_backend("transformers", BackendConfig(model=cfg.thinking_model, device=cfg.device))
+            thinking = OPENAI if cfg.backend == OPENAI else "transformers"  # a served Thinking model: the same server
+            self.backends["thinking"] = (create_backend(thinking, cfg.client.apply(BackendConfig(model=cfg.thinking_model,
+                                                                                                 device=cfg.device)))
                                          if cfg.thinking_model else self.backends["default"])
         self.pipeline = Pipeline(self.backends, preset)
 

@@ -12,21 +12,38 @@ cut whatever the worker count, finished episodes dropped from their batch on res
 one ``Method.goals`` call over all its legs, so the pipeline sends one batched request per stage.
 ``workers > 1`` runs batches in spawned processes, each with its own method (backend) and renderer;
 every episode's randomness comes from its spec alone, so outcomes do not depend on the worker count.
+With ``--backend openai`` each worker is one client of the same server (its own connection pool,
+``max_in_flight`` requests open), and the server batches what they send. A worker that cannot build
+its method (no model, no server) fails the run with its error instead of being restarted forever.
+
+Shards. ``shard=(i, n)`` runs episode ``k`` of the split (of its first ``episodes``) when
+``k % n == i``, as ``unilm-nav gen --shard i/n`` writes shard numbers ``i`` modulo ``n``: every cell
+of the split spreads over the shards. Each shard is a normal run folder whose resolved config holds
+``shard``; ``eval merge`` (``merge.py``) joins complete shards into the folder one run would write.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from unilm_nav.errors import UserError
 
 from .episodes import EpisodeSettings
 from .methods import MethodConfig
 from .outcome import EpisodeOutcome
 
 _WORKER: dict = {}
+
+
+class WorkerStartError(UserError, RuntimeError):
+    """An eval worker could not build its method (a missing checkpoint, an unreachable server)."""
+
+
+class RunFolderError(UserError, ValueError):
+    """``--out`` holds a run of another method or settings than this one."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +57,7 @@ class EvalConfig:
     settings: EpisodeSettings = field(default_factory=EpisodeSettings)
     progress: bool = True
     cards: bool = True
+    shard: tuple[int, int] = (0, 1)  # (i, n): episode k of the split runs here when k % n == i
 
     def __post_init__(self) -> None:
         from .splits import get_split
@@ -48,20 +66,31 @@ class EvalConfig:
         if self.workers < 1 or self.batch < 1 or (self.episodes is not None and self.episodes < 1):
             raise ValueError(f"--workers, --batch and --episodes must be >= 1; got {self.workers}, {self.batch}, "
                              f"{self.episodes}")
+        i, n = self.shard
+        if not (n >= 1 and 0 <= i < n):
+            raise ValueError(f"--shard i/n needs 0 <= i < n, got {i}/{n}")
 
     def resolved(self) -> dict:
-        """What decides the outcomes (compared on resume); workers, batch and progress do not."""
+        """What decides the outcomes (compared on resume); workers, batch, progress and how a server is
+        reached (``method.client``) do not. A shard adds ``shard: [i, n]``; an unsharded run has none, so
+        its config reads as before shards existed and as a merge of shards writes it."""
         from .splits import SPLIT_VERSION
 
-        return {"method": dataclasses.asdict(self.method), "method_name": self.method.name, "split": self.split,
-                "split_version": SPLIT_VERSION, "settings": self.settings.to_dict()}
+        resolved = {"method": self.method.resolved(), "method_name": self.method.name, "split": self.split,
+                    "split_version": SPLIT_VERSION, "settings": self.settings.to_dict()}
+        if self.shard != (0, 1):
+            resolved["shard"] = list(self.shard)
+        return resolved
 
 
 def specs_of(cfg: EvalConfig):
+    """The specs this run scores: the split (its first ``episodes``), then this shard's of them."""
     from .splits import get_split
 
     specs = get_split(cfg.split)
-    return specs[: cfg.episodes] if cfg.episodes is not None else specs
+    specs = specs[: cfg.episodes] if cfg.episodes is not None else specs
+    i, n = cfg.shard
+    return [spec for k, spec in enumerate(specs) if k % n == i] if n > 1 else specs
 
 
 def _unavailable(spec, method: str, error) -> EpisodeOutcome:
@@ -108,20 +137,31 @@ def _init_worker(cfg: EvalConfig) -> None:
     from .methods import create_method
 
     worker_init(cfg.workers)
-    _WORKER["cfg"], _WORKER["method"] = cfg, create_method(cfg.method, cfg.settings)
+    _WORKER["cfg"] = cfg
+    try:
+        _WORKER["method"] = create_method(cfg.method, cfg.settings)
+    except Exception as error:  # noqa: BLE001 - a Pool initializer that raises is restarted forever: keep it for the first batch
+        import traceback
+
+        _WORKER["error"] = (WorkerStartError(f"an eval worker could not build {cfg.method.name!r}: {error}")
+                            if isinstance(error, UserError) else
+                            RuntimeError(f"an eval worker could not build {cfg.method.name!r}:\n{traceback.format_exc()}"))
 
 
 def _worker_batch(specs) -> list[dict]:
+    if "error" in _WORKER:
+        raise _WORKER["error"]  # a plain one-message exception: it pickles back to the parent as it is
     return [o.to_dict() for o in evaluate_batch(_WORKER["cfg"], _WORKER["method"], specs)]
 
 
-def _check_config(path: Path, resolved: dict) -> None:
+def check_config(path: Path, resolved: dict) -> None:
+    """Refuse (``RunFolderError``) a folder whose ``config.json`` resolved another run than ``resolved``."""
     if not path.exists():
         return
     saved = json.loads(path.read_text()).get("resolved")
     if saved != json.loads(json.dumps(resolved)):
-        raise ValueError(f"{path}: this folder holds a run of {saved and saved.get('method_name')!r} with other settings "
-                         f"than this one ({resolved['method_name']!r}); use another --out, or the same settings to resume")
+        raise RunFolderError(f"{path}: this folder holds a run of {saved and saved.get('method_name')!r} with other settings "
+                             f"than this one ({resolved['method_name']!r}); use another --out, or the same settings to resume")
 
 
 def _batches(cfg: EvalConfig, done: set[str]) -> list:
@@ -139,9 +179,9 @@ def run(cfg: EvalConfig) -> dict:
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    _check_config(out / "config.json", cfg.resolved())
-    write_json_atomic(out / "config.json", {"resolved": cfg.resolved(), "run": {"workers": cfg.workers, "batch": cfg.batch,
-                                                                                "episodes": cfg.episodes}})
+    check_config(out / "config.json", cfg.resolved())
+    write_json_atomic(out / "config.json", {"resolved": cfg.resolved(), "run": {
+        "workers": cfg.workers, "batch": cfg.batch, "episodes": cfg.episodes, **cfg.method.client.given()}})
     predictions = out / "predictions.jsonl"
     keys = [s.key for s in specs_of(cfg)]
     done = {o.key for o in read_outcomes(predictions)} & set(keys)
