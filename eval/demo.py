@@ -19,10 +19,11 @@ import argparse
 import dataclasses
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from unilm_nav.checkpoints.registry import DEFAULT_MODEL  # the embedded default model (registry name)
+from unilm_nav.engine.backend_flags import OPENAI, ClientSettings
 
 from unilm_nav.errors import UserError
 
@@ -42,7 +43,9 @@ class DemoConfig:
     (``engine.recommended``: the embedded default's measured best), else ``"default"`` and
     none; ``use_recommended=False`` ignores the recommendation.
     ``backend``: ``None`` takes the checkpoint's recommended backend the same way (the embedded
-    models recommend ``transformers-pointer``, which reads their pointer head), else ``transformers``."""
+    models recommend ``transformers-pointer``, which reads their pointer head), else ``transformers``.
+    ``client``: the server of ``backend="openai"`` (``engine.backend_flags``); ``model`` is then the
+    served model's name (empty: the server's first) and nothing is recommended (the checkpoint is there)."""
 
     model: str = DEFAULT_MODEL
     baseline: str | None = None
@@ -56,6 +59,7 @@ class DemoConfig:
     backend: str | None = None
     stage_models: tuple[tuple[str, str], ...] | None = None
     use_recommended: bool = True
+    client: ClientSettings = field(default_factory=ClientSettings)
 
     def __post_init__(self) -> None:
         from .splits import get_split
@@ -90,7 +94,7 @@ class DemoConfig:
         stage_models = recommended.stage_models if self.stage_models is None else self.stage_models
         return MethodConfig(model=self.model, adapter=self.adapter, preset=self.preset or recommended.preset or "default",
                             device=self.device, backend=self.backend or recommended.backend or "transformers",
-                            stage_models=stage_models)
+                            stage_models=stage_models, client=self.client)
 
     def recommendation(self):
         """The checkpoint's ``RecommendedSettings`` (empty for a baseline, with ``use_recommended``
@@ -98,7 +102,7 @@ class DemoConfig:
         from unilm_nav.checkpoints.resolve import CheckpointError, locate
         from unilm_nav.engine.recommended import RecommendedSettings, recommended_settings
 
-        if self.baseline is not None or not self.use_recommended:
+        if self.baseline is not None or not self.use_recommended or self.backend == OPENAI:
             return RecommendedSettings()
         path, _entry = locate(self.model)
         try:
@@ -308,8 +312,13 @@ def _demo(args: argparse.Namespace) -> int:
     # The demo's terminal output is its one summary line: no weight-loading progress bars (read by
     # huggingface_hub when first imported, which transformers follows).
     os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")
+    from unilm_nav.engine.backend_flags import client_settings_from_args
+
+    # a server flag that does not fit the backend: BackendFlagError, one line and exit 2 from the console script
+    client = client_settings_from_args(args, args.backend, check=not args.baseline)
     try:  # the errors a user can cause (a name, an index, a missing checkpoint); anything else is a bug
-        cfg = DemoConfig(model=args.model or DEFAULT_MODEL, baseline=args.baseline, preset=args.preset,
+        cfg = DemoConfig(model=args.model or ("" if args.backend == OPENAI else DEFAULT_MODEL), baseline=args.baseline,
+                         preset=args.preset, client=client,
                          use_recommended=args.recommended,
                          adapter=args.adapter, split=args.split, episode=args.episode, out=args.out,
                          image_scale=args.image_scale, device=args.device, backend=args.backend,
@@ -349,6 +358,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--backend", choices=sorted(BACKENDS),
                         help="how the model runs; default: the checkpoint's recommended backend (the embedded "
                              "model's: transformers-pointer), else transformers")
+    from unilm_nav.engine.backend_flags import add_backend_flags
+
+    add_backend_flags(parser)
     parser.set_defaults(handler=_demo)
 
 

@@ -111,3 +111,14 @@ def test_a_server_that_is_not_there_fails_the_workers_by_name(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1
     assert "an eval worker could not build 'default/openai'" in err and f"{url}/v1/models: no answer" in err
+
+
+def test_demo_as_a_client_of_a_server(label_answers, tmp_path, capsys):
+    """``unilm-nav demo --backend openai``: the server's model answers; nothing is read from a local checkpoint."""
+    with replay_server(label_answers) as server:
+        assert main(["demo", "--backend", "openai", "--base-url", server.url, "--image-scale", SCALE,
+                     "--out", str(tmp_path / "demo")]) == 0
+    record = json.loads((tmp_path / "demo" / "result.json").read_text())
+    assert record["success"] is True and record["model"]["method"] == "default/openai"
+    assert record["config"]["client"]["base_url"] == server.url and record["model"]["recommended_by"] is None
+    assert capsys.readouterr().out.startswith("demo smoke/0 stretch pick: SUCCESS")
