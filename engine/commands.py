@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 from unilm_nav.errors import UserError
 
+from .backend_flags import ClientSettings
 from .cli_types import device_name, non_negative_float, non_negative_int, positive_int
 
 
@@ -34,6 +35,7 @@ class GenerateConfig:
     dtype: str = "auto"
     adapter: str | None = None
     allow_pickle_weights: bool = False
+    client: ClientSettings | None = None  # --backend openai: the server (backend_flags)
 
 
 def load_image(path: str):
@@ -74,11 +76,9 @@ def run_generate(cfg: GenerateConfig):
 
     grammar = Grammar("json_schema", load_schema(cfg.schema)) if cfg.schema else None
     images = tuple(load_image(p) for p in cfg.images)  # before the model loads: a bad path fails at once
-    backend = create_backend(
-        cfg.backend,
-        BackendConfig(model=cfg.model, answers=cfg.answers, device=cfg.device, dtype=cfg.dtype, adapter=cfg.adapter,
-                      allow_pickle_weights=cfg.allow_pickle_weights),
-    )
+    config = BackendConfig(model=cfg.model, answers=cfg.answers, device=cfg.device, dtype=cfg.dtype, adapter=cfg.adapter,
+                           allow_pickle_weights=cfg.allow_pickle_weights)
+    backend = create_backend(cfg.backend, cfg.client.apply(config) if cfg.client else config)
     request = Request(
         text=cfg.prompt,
         images=images,
@@ -158,12 +158,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     generate.add_argument("--dtype", default="auto")
     generate.add_argument("--adapter", help="LoRA adapter directory")
     generate.add_argument("--allow-pickle-weights", action="store_true", help="also load .bin/.pt weights")
+    from .backend_flags import add_backend_flags, client_settings_from_args
+
+    add_backend_flags(generate)
     generate.set_defaults(
         handler=lambda a: run_generate(
             GenerateConfig(model=a.model, prompt=a.prompt, images=tuple(a.image), schema=a.schema, backend=a.backend,
                            answers=a.answers, max_new_tokens=a.max_new_tokens, temperature=a.temperature,
                            device=a.device, dtype=a.dtype, adapter=a.adapter,
-                           allow_pickle_weights=a.allow_pickle_weights)
+                           allow_pickle_weights=a.allow_pickle_weights, client=client_settings_from_args(a, a.backend))
         )
     )
 
