@@ -67,9 +67,9 @@ def vision_sincos_table(num_positions: int, hidden: int, scale: float = 1.0):
     """A Qwen3-VL vision ``pos_embed`` table (``num_positions`` = side x side cells, ``hidden`` wide)
     holding 2-D sine-cosine codes of the cell's column and row, ``scale`` times unit amplitude.
 
-    Why: at the usual init (std 0.02) the table is about 40x weaker than the patch embeddings, and a
-    probe of a from-scratch model found no linear trace of a patch's position in its tokens after
-    600 steps; with this table it was there (``docs/finetune.md``, "Does the model use its image?")."""
+    Why: at the usual init (std 0.02) the table is far weaker than the patch embeddings, and a probe
+    of a from-scratch model found no linear trace of a patch's position in its tokens; with this
+    table it was there (lab/LOG.md, "Does the model use its image?")."""
     import math
 
     import torch

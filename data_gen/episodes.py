@@ -81,8 +81,8 @@ class RenderedEpisode:
 
 @dataclass(frozen=True)
 class RenderConfig:
-    """Renderer quality. ``shadow_size`` is the shadow map's side (px; MuJoCo's default 4096 costs
-    ~0.1 s per RGB image on a CPU renderer and looks the same at these image sizes as 1024);
+    """Renderer quality. ``shadow_size`` is the shadow map's side (px; MuJoCo's default 4096 makes
+    every RGB image slower on a CPU renderer and looks the same at these image sizes as 1024);
     ``msaa_samples`` the multisampling of the offscreen buffer (MuJoCo's ``offsamples``)."""
 
     image_scale: float = 1.0
@@ -94,7 +94,7 @@ def make_renderer(model, intrinsics: CameraIntrinsics, cfg: RenderConfig = Rende
     """A ``SceneRenderer`` for ``model`` at the intrinsics' size, with ``cfg``'s quality.
 
     The offscreen framebuffer is set to exactly that size first: the scene specs ask for 1280 x 1280,
-    and allocating that buffer is most of the ~0.15 s a renderer costs to make.
+    and allocating that buffer is most of what a renderer costs to make.
     """
     from .render import SceneRenderer
 

@@ -85,8 +85,8 @@ class BatchGrammarLogitsProcessor(LogitsProcessor):
         self._rows = [i for i, c in enumerate(compiled) if c is not None]
         self._matchers = {i: xgr.GrammarMatcher(compiled[i]) for i in self._rows}
         self._bitmask = xgr.allocate_token_bitmask(len(compiled), vocab_size)
-        # One thread: a row's mask takes microseconds, so waking threads costs more than it saves
-        # (measured in docs/real_checkpoints.md).
+        # One thread: a row's mask is cheap to fill, so waking threads costs more than it saves
+        # (docs/real_checkpoints.md, "Performance at the real vocabulary", "Where the time goes").
         self._batch = xgr.BatchGrammarMatcher(max_threads=1)
         self._vocab_size = vocab_size
         self._started = False

@@ -1,9 +1,10 @@
 """xgrammar's tokenizer tables and compiled grammars, built once per process and kept on disk.
 
-Why: at a real checkpoint's 151,936-token vocabulary, building xgrammar's ``TokenizerInfo`` takes about
-2 s and compiling the Qwen3-VL point schema about 1 s, in every process that constrains an answer
-(each ``unilm-nav eval`` worker, each ``run``, each test session); reading both back from JSON
-takes a tenth of that (``docs/real_checkpoints.md``, "Where the time goes"). The files are xgrammar's
+Why: at a real checkpoint's vocabulary, building xgrammar's ``TokenizerInfo`` and compiling the
+Qwen3-VL point schema are the slow part of the first constrained answer, in every process that
+constrains one (each ``unilm-nav eval`` worker, each ``run``, each test session); reading both back
+from JSON is much faster (docs/real_checkpoints.md, "Performance at the real vocabulary", its
+"Where the time goes" table). The files are xgrammar's
 own JSON serialisation, so loading one never runs code; a file that does not load (another xgrammar
 version, a torn write) is rebuilt and replaced.
 

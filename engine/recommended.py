@@ -1,15 +1,17 @@
 """The settings a checkpoint recommends for ``unilm-nav demo``: ``unilm_nav.json``'s ``recommended``.
 
-Why: the embedded model was measured best with a pipeline preset (and a grounding model beside it)
-that a real checkpoint does not want; a demo flag per finding would make every user type them, and
-a demo default for all checkpoints would change what a real checkpoint runs. So the measured
-choice travels with the checkpoint, as its pointer head does, and only the demo reads it; the
-benchmark's command lines stay explicit. The block::
+Why: the embedded model does best with a pipeline preset and backend that a real checkpoint does
+not want; a demo flag per finding would make every user type them, and a demo default for all
+checkpoints would change what a real checkpoint runs. So the checkpoint's own best choice (its
+figures: docs/results.md, section "The benchmark table") travels with it, as its pointer head
+does, and only the demo reads it; the benchmark's command lines stay explicit. The shipped
+checkpoint's block (``why`` is free text for the reader)::
 
-    "recommended": {"preset": "affordance_zoom_pick", "backend": "transformers-pointer",
-                    "stage_models": {"affordance": "unilm-nav-tiny-grounder"}, "why": "README: the embedded model's rows"}
+    "recommended": {"preset": "zoom_snap_repair", "backend": "transformers-pointer",
+                    "why": "its best measured preset on the benchmark's test split, ..."}
 
-``preset``, ``backend`` and ``stage_models`` are optional; a checkpoint without the block recommends nothing.
+``preset``, ``backend`` and ``stage_models`` (``{"stage": "model name or folder"}``, e.g. a grounding
+model for ``"affordance"``) are optional; a checkpoint without the block recommends nothing.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Reports: the paper-layout Markdown table and PNG plots, for one run or several side by side.
 
-Each success rate is shown with its count and 95 % Wilson interval, ``9.1 (4/44, 3.6–21.2)``, read
+Each success rate is shown with its count and 95 % Wilson interval, e.g. ``12.5 (5/40, 5.5–26.1)``, read
 from ``metrics.json``'s ``intervals`` (``metrics.rate_intervals``); a metrics file written before
 intervals existed shows the bare rate. ``eval compare``'s checks and paired tests are in ``compare.py``.
 """

@@ -25,7 +25,7 @@ The estimate is a sum of parts, each counted rather than guessed where it can be
   the free-memory figure already excludes).
 
 What it does not see: allocator fragmentation, the optimizer's temporary buffers and, on CUDA, kernel
-workspaces; ``docs/finetune.md`` ("Memory at the real vocabulary") compares it to measured peaks.
+workspaces; docs/results.md ("The estimate against the measured peaks") compares it to measured peaks.
 """
 
 from __future__ import annotations

@@ -9,18 +9,21 @@ selection), that head should put its attention on the image tokens that hold the
 patch containing the labelled pixel, or all tokens of the labelled view. The loss is
 ``-log(sum of that head's attention on those tokens)``, averaged over the supervised positions.
 
-Attending is not reading, though. Measured with ``python -m lab.probe`` on synthetic
-one-square records after 600 steps of ``scratch-tiny`` (``docs/finetune.md``): the head puts all its
-attention on the target's token in held-out images, and that token's hidden state holds the first x
-digit for a linear probe, but the head's value projection drops it, so the coordinate digits stay
-at chance, on training records too. What is still missing is a way to train that value path.
+Attending is not reading, though. In a small model trained from scratch the head learns to attend
+to the target's token while its value path drops the coordinate that token holds, so the digits do
+not follow the attention (``python -m lab.probe``; lab/LOG.md, "Does the model use its image?").
+The recipe's way round it is a vision code written into the tokens and then frozen (lab/LOG.md,
+"What fixed the readout: write the code into the token, then freeze it"); the engine can also read
+the point from the head itself (``engine/backends/pointer_readout.py``; lab/LOG.md, "Reading the
+pointer head: `--backend transformers-pointer`").
 
 What counts as the target of an affordance answer (``PointerConfig.target``): ``"pixel"``, the one
 merged patch under the labelled pixel, or ``"region"``, every patch that the label's region box
 (``region_bbox``: the visible target for a pick, the free part of the receptacle's top for a place)
 overlaps, and the pixel's patch. Why the region: in MuJoCo scenes an object covers several tokens and
 the benchmark counts any point on it as a hit, while the pixel target calls all but one of them
-wrong; the head then spread over the named colour's tokens anyway (``docs/finetune.md``). Records
+wrong; the head then spread over the named colour's tokens anyway (lab/LOG.md, "The pointer on the
+whole target: `--pointer-target region`"). Records
 without a region box (``finetune.synthetic``'s) keep the pixel target.
 
 The head is an ordinary head of the model: at inference nothing changes and nothing extra runs.

@@ -2,10 +2,10 @@
 
 Why: data_gen labels the feasible pose with the most clearance (then the shortest path) at the
 preferred reach fraction, and that choice swings around the target's ring from record to record
-with furniture the prompt only shows in the image. Measured on held-out Stretch records
-(``docs/finetune.md``, "The base pose ignores the point"), our small models answer the same pose
-for every prompt, about 1.2 m straight ahead, whatever 3D point the prompt gives: the label's angle
-is noise to them, so they learn its mean. ``"nearest"`` teaches, from the same record's feasible
+with furniture the prompt only shows in the image. Our small models answer the same pose for every
+prompt, whatever 3D point the prompt gives (``python -m lab.pose_probe``; lab/LOG.md, "The base pose
+ignores the point: `lab.pose_probe`, `--base-pose-label nearest`"): the label's angle is noise to
+them, so they learn its mean. ``"nearest"`` teaches, from the same record's feasible
 set, the reachable pose on the label's own ring (same reach fraction, so the same ``arm_reach`` and
 ``arm_lift``) that lies nearest the robot: for an open approach, the point on the ring on the
 straight line to the target, a function of the prompt's numbers. ``"labelled"`` (the default)

@@ -45,7 +45,8 @@ PRESETS: dict[str, TuneConfig] = {
         loop=LoopConfig(batch_size=8, epochs=10.0, precision="fp32", eval_every=1000, eval_records=16,
                         eval_loss_records=128, save_every=500, log_every=25),
         pointer=PointerConfig(weight=1.0, layer=-2, head=0),
-        data=DataConfig(cache=False),  # cached pixel values of 2000+ multi-view records: ~9 GB
+        # not cached: the pixel values of the recipe's thousands of multi-view records outgrow memory
+        data=DataConfig(cache=False),
     ),
     # LoRA on language and vision blocks of a scratch-tiny base, the merger in full, pointer
     # supervision kept; the default model's adapter step runs it with the vision side frozen.

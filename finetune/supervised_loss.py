@@ -2,10 +2,10 @@
 
 Why: ``model(**batch)`` with ``labels`` makes transformers project *every* position onto the
 vocabulary, upcast those logits to fp32 and keep them, their softmax and their gradient for the
-backward pass. A tuning sample is a prompt of up to ~1,500 tokens (five 480x640 views) followed by an
-answer of a few dozen; only the answer carries labels. At the real 151,936-token vocabulary that is
-~0.9 GB of fp32 logits per sample before the softmax and the gradient (``docs/finetune.md``,
-"Memory at the real vocabulary"), all of it multiplied by zero in the loss.
+backward pass. A tuning sample is a long multi-view prompt followed by an answer of a few dozen
+tokens; only the answer carries labels. At a real checkpoint's vocabulary those prompt logits are
+most of a sample's memory (docs/results.md, "Tuning memory at the real vocabulary"), all of it
+multiplied by zero in the loss.
 
 Here the model runs without labels and with ``logits_to_keep`` set to a boolean ``(batch, T)`` mask of
 the positions whose *next* token has a label (the causal shift transformers applies): its forward
@@ -20,8 +20,9 @@ FSDP unshard and hook the root module's forward as usual, and ``output_attention
 loss, ``finetune.pointer``) still returns the attention weights.
 
 Not chosen: Liger-Kernel's fused linear cross-entropy (chunked head + loss in Triton). It would save
-the ``N x vocab`` logits too, but with ``N`` a few hundred per batch those are a few hundred MB at
-most, and Liger needs Triton on a GPU: it does not run on the CPU this kit trains and tests on.
+the ``N x vocab`` logits too, but with ``N`` only the answers' tokens those are small beside the rest
+of a step, and Liger needs Triton on a GPU: it does not run on the CPU this kit trains and tests on
+(docs/results.md, "Tuning memory at the real vocabulary").
 """
 
 from __future__ import annotations

@@ -217,7 +217,7 @@ def _pair(kind):
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m unilm_nav.finetune.synthetic --out DIR ...``: a synthetic record set, e.g. for a
-    grounding curriculum or the probe experiments in ``docs/finetune.md``."""
+    grounding curriculum or the probe experiments in ``lab/LOG.md``."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m unilm_nav.finetune.synthetic", description=main.__doc__)

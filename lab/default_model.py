@@ -17,7 +17,7 @@ shipped models' recipe; each step names its option:
    ones: the vision tower and merger learn to write into each image token a fixed code of its
    position (in tenths of the image side) and of the named palette colours it holds, the palette
    block at scale 1 (no labels: only the images; ``vision_objective``, ``vision_palette_scale``,
-   ``vision_on_synthetic``; ``docs/finetune.md``, "The palette code" and "Where the readout is
+   ``vision_on_synthetic``; ``lab/LOG.md``, "The palette code" and "Where the readout is
    learned"); the tower and merger stay frozen from here on;
 5. the one-square phase (``readout_steps``; ``--readout-steps 0`` skips it): ``unilm-nav tune
    --preset scratch-tiny --freeze-vision`` on one-square affordance records (``READOUT_SETS``):
@@ -41,14 +41,14 @@ shipped models' recipe; each step names its option:
    view-selection and affordance records mixed in (``format_weights``): the drill alone had made the
    model write base-pose JSON for every prompt left unconstrained; with the layers under the top one
    frozen, the pointer head reads exactly what the drill's did. Off by default: it cost benchmark
-   success (``docs/finetune.md``, "The format step").
+   success (``lab/LOG.md``, "The format step").
 
 Why step 4 and the freezing: trained jointly from random weights, the vision tower never kept a
 token's position strongly enough for the language model to read it out as coordinate digits
 (``lab.probe``: the first x digit stayed at chance on synthetic images). With the code
 written in and then frozen, 600 synthetic steps reached 0.94 on the first x digit and 19 % of
-points within 10 px (``docs/finetune.md``). Why a synthetic base: trained on the MuJoCo data
-directly, the language model did not learn to find the named object among the furniture in 900
+points within 10 px (``lab/LOG.md``, "What fixed the readout"). Why a synthetic base: trained on
+the MuJoCo data directly, the language model did not learn to find the named object among the furniture in 900
 steps (validation loss equal with shuffled images); on squares it learns to point first.
 
 ``python -m lab.default_model --work DIR [--install]``, from a checkout, runs it (every step resumes or is
@@ -80,7 +80,7 @@ SYNTHETIC_SETS = (("portrait", (224, 320), 1, 1000, 32), ("landscape", (320, 224
                   ("portrait2", (224, 320), 3, 1000, 0), ("landscape2", (320, 224), 4, 1000, 0))
 # The one-square phase's data, in the same layout: one square of 1/10 of the shorter side, no
 # distractor, affordance records only (``SyntheticConfig``'s defaults; the set of the probe
-# experiment, ``runs/rep/syn`` in docs/finetune.md, on which the readout was first learned).
+# experiment, ``runs/rep/syn`` in lab/LOG.md, on which the readout was first learned).
 READOUT_SETS = (("landscape", (320, 224), 0, 3000, 64),)
 # The pose drill's synthetic base-pose records: (robot, seed, train records, val records), answers
 # where data_gen's labels stand (``SyntheticConfig.pose_rule`` "arm"), on small plain images: the
@@ -94,7 +94,7 @@ class RecipeConfig:
     """Every choice of the recipe; the defaults are the shipped models' (``build-default`` with no
     option rebuilds them). Scenes per robot of the two last-mile datasets (seed 0, seed 1), steps of
     each run, and the seed of the random initialisation and of every run. The comments name the
-    measurement behind each default and the earlier choice it replaced (``docs/finetune.md``)."""
+    measurement behind each default and the earlier choice it replaced (``lab/LOG.md``)."""
 
     work: str = "runs/default-model"
     base_scenes: int = 400
@@ -110,7 +110,7 @@ class RecipeConfig:
     # "code": the code's colour block is the synthetic colour class, empty on MuJoCo images (the
     # earlier model); "palette": the share of each named scene colour, read from the pixels, so a
     # colour word finds the same dimension on squares and in MuJoCo scenes (lab.vision_pretrain;
-    # docs/finetune.md, "The palette code"); "digits": the palette code with the position in
+    # lab/LOG.md, "The palette code"); "digits": the palette code with the position in
     # tenths of the image side, the answer's first digit, the same for portrait and landscape grids
     vision_objective: str = "digits"
     # repeat factors per stage of the synthetic base's data and of the last-mile step's data
@@ -131,7 +131,7 @@ class RecipeConfig:
     tune_base_pose_label: str = "nearest"
     # steps of the pose drill after the last-mile step (0: none, the model shipped before
     # 2026-12-18's second build): the tuned model trained on DRILL_SETS' arm-rule base-pose records
-    # alone, so the base pose follows the prompt's 3D point (docs/finetune.md, "The drill on the
+    # alone, so the base pose follows the prompt's 3D point (lab/LOG.md, "The drill on the
     # benchmark": pose feasibility 7.3 -> 17.6 %, all-task SR 1.1 -> 6.9 %; mixed into last-mile
     # records instead, the drill taught nothing)
     drill_steps: int = 800
@@ -139,7 +139,7 @@ class RecipeConfig:
     # the only text decoder layers the drill trains (None: all, the shipped model; negative counts
     # from the last): with the lower layers frozen the pointer head (layer -2) reads exactly what
     # step 7's did, but the top layer alone, or the top two with layer 2's attention scores kept,
-    # did not learn the drill (docs/finetune.md, "The drill above the pointer head")
+    # did not learn the drill (lab/LOG.md, "The drill above the pointer head")
     drill_layers: tuple[int, ...] | None = None
     # stage weights of step 7's last-mile records mixed into the drill's (empty: the drill's records
     # alone, the shipped model; mixed in at about 63 % of the samples the drill taught nothing)
@@ -149,7 +149,7 @@ class RecipeConfig:
     # (format_weights), so view selection and affordance answers parse again without the grammar,
     # while the layers under it, the pointer head's among them, stay the drill's bit for bit. Off
     # because it cost the benchmark: all-task SR 6.9 -> 4.2 % with the pointer readout (the view
-    # answers moved), affordance hits 12.9 -> 15.9 % (docs/finetune.md, "The format step")
+    # answers moved), affordance hits 12.9 -> 15.9 % (lab/LOG.md, "The format step")
     format_steps: int = 0
     format_layers: tuple[int, ...] = (-1,)
     format_weights: tuple[tuple[str, float], ...] = (("view_selection", 0.2), ("affordance", 1.0))
@@ -165,19 +165,20 @@ class RecipeConfig:
     synthetic_pose_rule: str = "front"
     # pretrain the vision tower on the synthetic images as well as the seed-0 MuJoCo images (the
     # same number from each), so its code is pretrained on the images the base learns to read it
-    # on (a code tower pretrained on MuJoCo alone was wrong on squares; docs/finetune.md, "Where
+    # on (a code tower pretrained on MuJoCo alone was wrong on squares; lab/LOG.md, "Where
     # the readout is learned"); off (the earlier model): MuJoCo images only
     vision_on_synthetic: bool = True
     # the palette block's scale in the vision code (None: the code's own, 4): at 4 a language
     # model trained on the squares did not learn to read the position in 600 steps, at 1 it did
-    # (docs/finetune.md, "Where the readout is learned")
+    # (lab/LOG.md, "Where the readout is learned")
     vision_palette_scale: float | None = 1.0
     # arm-scene collision in the base-pose labels (data_gen LabelConfig.arm_clearance); the earlier
     # model's data predated that check and was made with it off (--no-arm-check)
     arm_check: bool = True
     # the pipeline preset the installed default recommends to ``unilm-nav demo``
     # (engine.recommended; None: none): the 2x second look on pick legs, the depth snap and the
-    # pose repair was its best measured preset (README: all-task SR 7.9 -> 24.9 %, Overall 0 -> 9.1)
+    # pose repair was its best measured preset (all-task SR 7.9 -> 24.9 %, Overall 0 -> 9.1 under the old
+    # grammar: lab/LOG.md, "Not a training step: the geometry around the model")
     demo_preset: str | None = "zoom_snap_repair"
     workers: int = 2
     seed: int = 0

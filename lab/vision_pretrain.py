@@ -2,7 +2,8 @@
 it), before the language model is trained. ``python -m lab.vision_pretrain``.
 
 Why: ``lab.probe`` found that a small model trained from scratch never carries a token's position
-strongly enough for the language model to read it out as coordinates (``docs/finetune.md``). This
+strongly enough for the language model to read it out as coordinates (``lab/LOG.md``, "Does the
+model use its image?"). This
 step trains only the vision tower and the merger, with three linear heads on the merged tokens (the
 language model's image embeddings): the token's row and column in the merged grid and the
 synthetic-square colour at its centre (``finetune.synthetic.SHAPES``; 0 = none of them, so real
@@ -15,7 +16,8 @@ scale) with its other dimensions kept small. The heads objective let the positio
 ill-conditioned direction (the linear heads scale it up), which the language model's normalisation
 then drowns; the code objective makes position the token's largest component. Train the language
 model on top with the vision tower frozen (``unilm-nav tune --freeze-vision``): tuned jointly, the
-code is lost again (``docs/finetune.md``).
+code is lost again (``lab/LOG.md``, "What fixed the readout: write the code into the token, then
+freeze it").
 
 ``--objective palette`` (``build-default --vision-objective palette``) is the code with its colour
 block replaced: instead of the one-hot synthetic-square colour (which is 0 on every MuJoCo image,
@@ -35,7 +37,7 @@ row and column. Why: a grid column is not a digit. A 320-px-wide image has 10 to
 column j is x digit j, but a Stretch view (240 px wide) has 7 or 8, so with grid one-hots the
 language model must learn a different column-to-digit map per image shape; in tenths, one map
 (the identity) serves every shape. (Its effect has not been measured apart: what stopped the
-readout in ``docs/finetune.md``, "Where the readout is learned", was the palette block's scale,
+readout in ``lab/LOG.md``, "Where the readout is learned", was the palette block's scale,
 ``palette_scale``.) The vision
 tower can produce it: Qwen3-VL interpolates its position table to each image's grid, so the
 normalised position is what its position embedding already says.
@@ -77,7 +79,7 @@ class VisionPretrainConfig:
     # More record folders whose train images it also learns from, the same number from each folder
     # (``records`` split evenly), so the images the language model will read the code on are among
     # them: a code tower pretrained on MuJoCo images alone was found wrong on synthetic squares
-    # (docs/finetune.md, "Where the readout is learned").
+    # (lab/LOG.md, "Where the readout is learned").
     more_data: tuple[str, ...] = ()
     # the palette block's scale (None: ``code_scale``): how loud the colour is beside the position
     palette_scale: float | None = None

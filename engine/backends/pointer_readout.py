@@ -9,7 +9,8 @@ resized image), or the image holding the most attention mass (a view). The backe
 are ``transformers_pointer.py``'s; the head is named by the checkpoint (``unilm_nav.json``'s
 ``pointer_head`` or its ``tune_config.json``). Only single-image grounding answers (affordance, zoom,
 refinement) and multi-image view-selection answers are read: those are what the head was trained on.
-How much the readout helps the embedded models is measured in ``lab/LOG.md``.
+How much the readout helps the embedded models is measured in lab/LOG.md, "Reading the pointer head:
+`--backend transformers-pointer`" (views: "The view from the pointer head").
 """
 
 from __future__ import annotations

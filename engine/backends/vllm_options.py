@@ -8,8 +8,9 @@ before a multi-minute start-up fails on them.
 
 Defaults, and why: ``max_model_len`` 4096 holds five 640x480 views of Qwen3-VL (300 tokens each)
 and the prompt, and keeps the KV cache small; on a CPU ``gpu_memory_utilization`` is the share of
-RAM vLLM reserves (0.2 of 24 GiB here) and ``enforce_eager`` skips a torch.compile warm-up that
-costs over a minute on two cores for no gain on tiny models.
+RAM vLLM reserves, kept small so the rest of the process fits beside it, and ``enforce_eager`` skips
+a torch.compile warm-up that is slow on a few CPU cores and gains nothing on tiny models
+(docs/vllm.md, "Use").
 """
 
 from __future__ import annotations

@@ -66,7 +66,8 @@ def open_bag(path: str | Path) -> Iterator[Any]:
 
 def peek_header(raw: bytes, ros1: bool) -> tuple[int, str]:
     """``(stamp ns, frame_id)`` of a serialised message that starts with a ``std_msgs/Header``, without
-    deserialising the rest: an image's pixels would be copied for nothing (~1 ms a 640 x 480 frame).
+    deserialising the rest: an image's pixels would be copied for nothing (the reading times are in
+docs/own_robot.md, "From a robot's bag").
 
     ROS 1: ``uint32 seq, uint32 secs, uint32 nsecs, uint32 length, frame bytes``. ROS 2 (CDR): a 4-byte
     encapsulation header (its second byte 1: little-endian, 0: big-endian), ``int32 sec, uint32 nanosec,
