@@ -4,7 +4,9 @@ Every stage of the pipeline is "build a request per episode, parse each answer";
 the part they share. All items of a round go to the backend in one ``generate`` call (so a batch of
 episodes is one batch of model calls); an answer that fails to parse is asked again with a format
 reminder, at most ``max_retries`` times, and then becomes a typed failure. With ``samples > 1``
-each item is sampled that many times and ``aggregate`` picks the answer (self-consistency).
+each item is sampled that many times and ``aggregate`` picks the answer (self-consistency). A
+request the backend could not serve (``Generation.error``: too long for the context, out of memory
+alone) fails its item at once, and only its item.
 """
 
 from __future__ import annotations
@@ -98,10 +100,14 @@ def ask(
         )
         values: dict[int, list[Any]] = {index: [] for index in pending}
         errors: dict[int, str] = {}
+        unserved: dict[int, str] = {}  # the backend could not serve it: asking again would not help
         for index, generation in zip(owners, generations):
             record = records[index]
             record.raw_texts.append(generation.text)
             record.generations.append(generation)
+            if generation.error:
+                unserved[index] = f"backend error: {generation.error}"
+                continue
             try:
                 values[index].append(questions[index].parse(generation))
             except (FormatParseError, ValueError) as error:
@@ -119,6 +125,8 @@ def ask(
                 record.ok = True
                 record.error = ""
                 record.value = aggregate(values[index]) if aggregate else values[index][0]
+            elif index in unserved:
+                record.error = unserved[index]
             else:
                 record.error = errors.get(index, "no answer")
                 extra_text[index] = questions[index].reminder(record.error)

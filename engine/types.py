@@ -85,7 +85,10 @@ class Generation:
     """A backend's answer with the facts needed to interpret it.
 
     ``original_sizes``/``resized_sizes`` are per image, in prompt order; ``resized_sizes`` is what the
-    vision encoder saw (absolute-pixel grammars answer in it). Times are seconds.
+    vision encoder saw (absolute-pixel grammars answer in it). Times are seconds. A request that cannot
+    be served (a prompt longer than the model's context, a batch that ran out of memory even alone)
+    comes back with ``finish_reason == "error"``, no text and ``error`` saying why: one bad request
+    never costs the others in its batch their answers.
     """
 
     text: str
@@ -99,6 +102,7 @@ class Generation:
     reasoning: str = ""
     token_ids: tuple[int, ...] = ()
     reading: Reading | None = None  # what the backend read besides ``text`` (``Reading``)
+    error: str = ""  # why this request alone failed (finish_reason "error"); the others in its batch are answered
     sampling: dict = field(default_factory=dict)  # the decoding settings applied (prompting.effective_sampling)
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..images import PixelBudget, prepare_image
-from ..types import ImageSize, Request, SamplingParams
+from ..types import Generation, ImageSize, Request, SamplingParams
 from .base import BackendError
 
 
@@ -38,6 +38,43 @@ def encode_request(processor, arch: str, budget: PixelBudget, request: Request, 
         original_sizes=tuple(p.original for p in prepared),
         resized_sizes=tuple(p.resized for p in prepared),
     )
+
+
+def prompt_token_count(tokenizer, image_processor, encoded: EncodedRequest) -> int:
+    """The prompt's length in tokens once each image placeholder is expanded, without running the
+    image processor: a Qwen-VL image of ``W x H`` (already resized to multiples of patch x merge)
+    becomes ``(W / (patch merge)) (H / (patch merge))`` tokens in place of its one ``<|image_pad|>``.
+    Why: a too-long request must be refused before it is batched, not after it padded the batch."""
+    text_tokens = len(tokenizer(encoded.prompt, add_special_tokens=False)["input_ids"])
+    factor = int(getattr(image_processor, "patch_size", 14)) * int(getattr(image_processor, "merge_size", 2))
+    image_tokens = sum((size.width // factor) * (size.height // factor) for size in encoded.resized_sizes)
+    return text_tokens - len(encoded.resized_sizes) + image_tokens
+
+
+def context_length(model_config) -> int | None:
+    """The model's context (``max_position_embeddings``, on the text config of a vision-language model)."""
+    text = getattr(model_config, "text_config", None) or model_config
+    value = getattr(text, "max_position_embeddings", None) or getattr(model_config, "max_position_embeddings", None)
+    return int(value) if value else None
+
+
+def too_long(prompt_tokens: int, new_tokens: int, context: int | None) -> str:
+    """Why a request cannot fit the context ("" when it can)."""
+    if context is None or prompt_tokens + new_tokens <= context:
+        return ""
+    return (f"the prompt is {prompt_tokens} tokens and up to {new_tokens} new ones may follow, more than the "
+            f"model's context of {context} (max_position_embeddings): shorten the text or use fewer or smaller images")
+
+
+_ERROR_CHARS = 400  # an error's text kept in a failed Generation (an out-of-memory message can be long)
+
+
+def failed_generation(encoded: EncodedRequest | None, prompt_tokens: int, why: str) -> Generation:
+    """The answer of a request that could not be served: no text, ``finish_reason`` "error", and why."""
+    why = why if len(why) <= _ERROR_CHARS else why[: _ERROR_CHARS - 3] + "..."
+    return Generation(text="", prompt_tokens=prompt_tokens, completion_tokens=0,
+                      original_sizes=encoded.original_sizes if encoded else (),
+                      resized_sizes=encoded.resized_sizes if encoded else (), finish_reason="error", error=why)
 
 
 def pixel_budget(checkpoint, config, processor) -> PixelBudget:

@@ -17,7 +17,17 @@ from unilm_nav.checkpoints.registry import MODEL_CLASSES
 from ..images import PixelBudget, resized_size
 from ..types import Generation, ImageSize, Reading, Request, SamplingParams
 from .base import Backend, BackendConfig, BackendError
-from .prompting import EncodedRequest, effective_sampling, encode_request, pixel_budget, stop_token_ids
+from .prompting import (
+    EncodedRequest,
+    context_length,
+    effective_sampling,
+    encode_request,
+    failed_generation,
+    pixel_budget,
+    prompt_token_count,
+    stop_token_ids,
+    too_long,
+)
 
 THINK_CLOSE = "</think>"
 
@@ -203,9 +213,8 @@ class TransformersBackend(Backend):
     def _finish(self, tokens: list[int], limit: int) -> str:
         return "stop" if tokens and tokens[-1] in self.stop_token_ids else ("length" if len(tokens) >= limit else "stop")
 
-    def _run_group(self, requests: Sequence[Request]) -> list[Generation]:
+    def _run_group(self, requests: Sequence[Request], encoded: Sequence[EncodedRequest]) -> list[Generation]:
         start = time.perf_counter()
-        encoded = [self.encode(r) for r in requests]
         sampling = requests[0].sampling
         grammars = [r.grammar for r in requests]
         prompts = [e.prompt for e in encoded]
@@ -260,7 +269,9 @@ class TransformersBackend(Backend):
         return results
 
     def generate(self, requests: Sequence[Request]) -> list[Generation]:
-        """Answer every request; equal sampling settings share batches of ``max_batch_size``."""
+        """Answer every request; equal sampling settings share batches of ``max_batch_size``. A request
+        that cannot be served comes back alone as a failed ``Generation`` (``error``), never costing the
+        others their answers."""
         results: list[Generation | None] = [None] * len(requests)
         groups: dict[SamplingParams, list[int]] = {}
         for index, request in enumerate(requests):
@@ -268,9 +279,57 @@ class TransformersBackend(Backend):
         for indices in groups.values():
             for start in range(0, len(indices), max(1, self.config.max_batch_size)):
                 chunk = indices[start : start + self.config.max_batch_size]
-                for index, generation in zip(chunk, self._run_group([requests[i] for i in chunk])):
+                for index, generation in zip(chunk, self._serve([requests[i] for i in chunk])):
                     results[index] = generation
         return results  # type: ignore[return-value]
+
+    # -- one bad request fails alone -----------------------------------------------------------
+    def _serve(self, requests: Sequence[Request]) -> list[Generation]:
+        """The batch's answers: a request longer than the model's context is failed before batching
+        (it would pad every row to its length), and a batch that raises is split in halves until
+        the request that fails stands alone."""
+        served: list[Generation | None] = [None] * len(requests)
+        fitting, encoded = [], {}
+        context = context_length(self.model.config)
+        for i, request in enumerate(requests):
+            try:
+                encoded[i] = self.encode(request)
+            except (ValueError, BackendError) as error:
+                served[i] = failed_generation(None, 0, f"the request could not be prepared: {error}")
+                continue
+            tokens = prompt_token_count(self.tokenizer, self.processor.image_processor, encoded[i])
+            problem = too_long(tokens, self._new_token_budget(request.sampling), context)
+            if problem:
+                served[i] = failed_generation(encoded[i], tokens, problem)
+            else:
+                fitting.append(i)
+        answers = self._run_isolating([requests[i] for i in fitting], [encoded[i] for i in fitting])
+        for i, generation in zip(fitting, answers):
+            served[i] = generation
+        return served  # type: ignore[return-value]
+
+    def _run_isolating(self, requests: Sequence[Request], encoded: Sequence[EncodedRequest]) -> list[Generation]:
+        if not requests:
+            return []
+        try:
+            return self._run_group(requests, encoded)
+        except (RuntimeError, ValueError, BackendError) as error:  # out of memory is a RuntimeError
+            self._release_cached_memory()
+            if len(requests) == 1:
+                return [failed_generation(encoded[0], 0, f"{type(error).__name__}: {error}")]
+            half = len(requests) // 2
+            return (self._run_isolating(requests[:half], encoded[:half])
+                    + self._run_isolating(requests[half:], encoded[half:]))
+
+    def _new_token_budget(self, sampling: SamplingParams) -> int:
+        """The most tokens a request may add: its answer, and a Thinking model's reasoning before it."""
+        return sampling.max_new_tokens + (sampling.thinking_budget if self.thinking else 0)
+
+    def _release_cached_memory(self) -> None:
+        if str(self.device).startswith("cuda"):
+            import torch
+
+            torch.cuda.empty_cache()
 
     def close(self) -> None:
         self.model = None

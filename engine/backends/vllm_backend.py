@@ -27,7 +27,16 @@ from pathlib import Path
 from ..images import PixelBudget, resized_size
 from ..types import Generation, ImageSize, Request
 from .base import Backend, BackendConfig, BackendError
-from .prompting import EncodedRequest, effective_sampling, encode_request, pixel_budget, stop_token_ids
+from .prompting import (
+    EncodedRequest,
+    effective_sampling,
+    encode_request,
+    failed_generation,
+    pixel_budget,
+    prompt_token_count,
+    stop_token_ids,
+    too_long,
+)
 from .vllm_options import backend_options, check_llm_kwargs, default_llm_kwargs
 
 THINK_CLOSE = "</think>"
@@ -200,18 +209,45 @@ class VLLMBackend(Backend):
         return self.tokenizer.decode(list(token_ids), skip_special_tokens=True)
 
     def generate(self, requests: Sequence[Request]) -> list[Generation]:
-        """Answer every request in one vLLM batch (two for Thinking checkpoints with a grammar)."""
-        if not requests:
-            return []
-        start = time.perf_counter()
-        model_time_before = self.model_time_s
+        """Answer every request in one vLLM batch (two for Thinking checkpoints with a grammar). A
+        request with too many images or too long for ``max_model_len`` fails alone before the batch
+        (vLLM would refuse the whole batch for it), and a batch vLLM refuses is split in halves until
+        the request it refuses stands alone (``Generation.error``)."""
+        served: list[Generation | None] = [None] * len(requests)
+        fitting, encoded = [], {}
+        context = getattr(getattr(getattr(self.llm, "llm_engine", None), "model_config", None), "max_model_len", None)
         for index, request in enumerate(requests):
             if len(request.images) > self.max_images:
-                raise BackendError(
-                    f"request {index} ({request.stage}) has {len(request.images)} images; this "
-                    f"backend was started for at most {self.max_images} (extra max_images)"
-                )
-        encoded = [self.encode(r) for r in requests]
+                served[index] = failed_generation(None, 0, f"{len(request.images)} images; this backend was started for at "
+                                                 f"most {self.max_images} (extra max_images)")
+                continue
+            encoded[index] = self.encode(request)
+            tokens = prompt_token_count(self.tokenizer, self.processor.image_processor, encoded[index])
+            budget = request.sampling.max_new_tokens + (request.sampling.thinking_budget if self.thinking else 0)
+            problem = too_long(tokens, budget, context)
+            if problem:
+                served[index] = failed_generation(encoded[index], tokens, problem)
+            else:
+                fitting.append(index)
+        for index, generation in zip(fitting, self._isolating([requests[i] for i in fitting],
+                                                                [encoded[i] for i in fitting])):
+            served[index] = generation
+        return served  # type: ignore[return-value]
+
+    def _isolating(self, requests: Sequence[Request], encoded: Sequence[EncodedRequest]) -> list[Generation]:
+        if not requests:
+            return []
+        try:
+            return self._generate_batch(requests, encoded)
+        except BackendError as error:
+            if len(requests) == 1:
+                return [failed_generation(encoded[0], 0, str(error))]
+            half = len(requests) // 2
+            return self._isolating(requests[:half], encoded[:half]) + self._isolating(requests[half:], encoded[half:])
+
+    def _generate_batch(self, requests: Sequence[Request], encoded: Sequence[EncodedRequest]) -> list[Generation]:
+        start = time.perf_counter()
+        model_time_before = self.model_time_s
         prompts = [e.prompt for e in encoded]
         two_phase = [self.thinking and r.grammar is not None for r in requests]
         reasoning = [[] for _ in requests]
