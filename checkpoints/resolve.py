@@ -128,11 +128,29 @@ def locate(spec: str) -> tuple[Path, ModelEntry | None]:
 
 def _read_json(path: Path) -> dict:
     try:
-        return json.loads(path.read_text())
+        return json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise CheckpointError(f"{path} is missing: a checkpoint directory needs config.json") from None
+    except UnicodeDecodeError as error:
+        raise CheckpointError(f"{path} is not UTF-8 text (byte offset {error.start})") from None
+    except RecursionError:
+        raise CheckpointError(f"{path} nests too deeply to be a config") from None
     except json.JSONDecodeError as error:
         raise CheckpointError(f"{path} is not valid JSON: {error}") from None
+
+
+def check_tokenizer(path: Path) -> None:
+    """Refuse a checkpoint without tokenizer files.
+
+    Why: transformers 5 then builds an empty tokenizer (a vocabulary of 1) without a word, and the
+    first request with an image fails with "Mismatch in `image` token count between text and
+    `input_ids`", which names neither the file nor the checkpoint."""
+    if (path / "tokenizer.json").is_file() or all((path / name).is_file() for name in ("vocab.json", "merges.txt")):
+        return
+    raise CheckpointError(
+        f"{path / 'tokenizer.json'} is missing (and no vocab.json + merges.txt): the checkpoint has no tokenizer; "
+        "copy the base model's tokenizer files into it"
+    )
 
 
 def weight_files(path: Path, allow_pickle: bool) -> tuple[str, ...]:
@@ -224,6 +242,7 @@ def resolve_checkpoint(spec: str, allow_pickle: bool = False, grammar: str | Non
             f"supported; supported: {', '.join(SUPPORTED_ARCHES)}"
         )
     files = weight_files(path, allow_pickle)
+    check_tokenizer(path)
     metadata = _read_json(path / METADATA_FILE) if (path / METADATA_FILE).exists() else {}
     if not isinstance(metadata, dict):
         raise CheckpointError(f"{path / METADATA_FILE} must hold a JSON object, got {type(metadata).__name__}")
