@@ -28,9 +28,20 @@ COMMAND_MODULES = (
 )
 
 
+def _installed_version() -> str:
+    """The installed distribution's version (pyproject's; CHANGELOG.md says what changed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("unilm-nav")
+    except PackageNotFoundError:  # run from a checkout that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="unilm-nav", description="UniLM-Nav: last-mile navigation with a local MLLM",
                                      epilog="--debug (anywhere) or UNILM_NAV_DEBUG=1: show the traceback of an input error")
+    parser.add_argument("--version", action="version", version=f"unilm-nav {_installed_version()}")
     subparsers = parser.add_subparsers(dest="command", required=True)
     for name in COMMAND_MODULES:
         try:

@@ -18,7 +18,6 @@ import time
 from dataclasses import asdict, dataclass
 
 
-
 @dataclass(frozen=True)
 class VLLMBenchConfig:
     """``model`` empty means: build a tiny Qwen3-VL checkpoint vLLM accepts, in a temporary directory."""

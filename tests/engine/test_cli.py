@@ -83,3 +83,10 @@ def test_a_user_error_from_any_command_is_one_line_and_debug_shows_the_traceback
     debug = _cli("run", str(missing), "--backend", "replay", "--answers", str(tmp_path / "a.jsonl"), "--debug")
     assert debug.returncode == 1 and "Traceback" in debug.stderr
     assert plain.stderr.strip().splitlines()[0].removeprefix("unilm-nav run: ") in debug.stderr
+
+
+def test_version_is_the_installed_distributions():
+    from importlib.metadata import version
+
+    shown = _cli("--version")
+    assert shown.returncode == 0 and shown.stdout.strip() == f"unilm-nav {version('unilm-nav')}"
