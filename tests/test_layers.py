@@ -3,7 +3,7 @@ neighbours or from above, and nothing installed from ``lab/``.
 
 Why a test: an upward import (the registry reaching into the engine, data generation into the
 benchmark) makes every lower layer load the upper one and ties its changes to theirs; the layers
-are ``unilm_nav.errors`` < ``checkpoints`` < ``engine`` < ``data_gen`` < ``finetune`` | ``eval``.
+are ``unilm_nav.errors`` / ``unilm_nav.registry`` < ``checkpoints`` < ``engine`` < ``data_gen`` < ``finetune`` | ``eval``.
 Every import counts, also those inside functions (the lazy ones that keep start-up fast).
 """
 
@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYERS = {"errors": 0, "checkpoints": 1, "engine": 2, "data_gen": 3, "finetune": 4, "eval": 4}
+LAYERS = {"errors": 0, "registry": 0, "checkpoints": 1, "engine": 2, "data_gen": 3, "finetune": 4, "eval": 4}
 PACKAGES = ("checkpoints", "engine", "data_gen", "finetune", "eval", "unilm_nav")
 
 
@@ -46,14 +46,15 @@ def part_of(module: str) -> str | None:
 
 
 def violations(package: str) -> list[str]:
-    own = "errors" if package == "unilm_nav" else package
+    own = "errors" if package == "unilm_nav" else package  # unilm_nav/errors.py and registry.py: the lowest layer
     bad = []
     for path in sorted((ROOT / package).rglob("*.py")):
         for line, module in imported_modules(path):
             target = part_of(module)
             if target is None or target == own:
                 continue
-            if target == "lab" or own == "errors" or LAYERS[target] >= LAYERS[own]:
+            if target == "lab" or (own == "errors" and target not in ("errors", "registry")) or (
+                    own != "errors" and LAYERS[target] >= LAYERS[own]):
                 bad.append(f"{path.relative_to(ROOT)}:{line} imports {module} ({own} -> {target})")
     return bad
 
