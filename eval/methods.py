@@ -10,6 +10,7 @@ the robot's camera rendered at the goal pose in the leg's scene (``observe``).
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,8 +70,10 @@ class MethodConfig:
             self.client.check(self.backend)
             expand_stage_models(self.stage_models)  # unknown stage, a stage twice: StageModelError
             if self.stage_models and self.backend == "replay":
-                raise ValueError("MethodConfig.stage_models: the replay backend answers every stage from its file; "
-                                 "stage models need --backend transformers, vllm or openai")
+                raise ValueError(
+                    "MethodConfig.stage_models: the replay backend answers every stage from its file; "
+                    "stage models need --backend transformers, vllm or openai"
+                )
 
     @property
     def name(self) -> str:
@@ -89,6 +92,17 @@ class MethodConfig:
         fields = dataclasses.asdict(self)
         fields.pop("client")
         return fields
+
+    def pipeline_config(self) -> dict | None:
+        """The whole ``PipelineConfig`` the preset (and stage models) resolve to, snap and repair
+        settings included, as JSON; ``None`` for a baseline. Saved beside the resolved config so a
+        run says every setting it ran with, while resuming still compares only ``resolved``."""
+        if self.baseline is not None:
+            return None
+        from unilm_nav.engine.pipeline_config import get_preset
+        from unilm_nav.engine.stage_models import with_stage_models
+
+        return json.loads(json.dumps(with_stage_models(get_preset(self.preset), self.stage_models).to_dict()))
 
 
 def observe(leg, pose_world, settings):
@@ -117,15 +131,29 @@ class PipelineMethod(Method):
 
         self.name, self.settings = cfg.name, settings
         preset = with_stage_models(get_preset(cfg.preset), cfg.stage_models)
-        backend_cfg = cfg.client.apply(BackendConfig(model=cfg.model, adapter=cfg.adapter, answers=cfg.answers,
-                                                     device=cfg.device, dtype=cfg.dtype, max_batch_size=cfg.max_batch_size))
+        backend_cfg = cfg.client.apply(
+            BackendConfig(
+                model=cfg.model,
+                adapter=cfg.adapter,
+                answers=cfg.answers,
+                device=cfg.device,
+                dtype=cfg.dtype,
+                max_batch_size=cfg.max_batch_size,
+            )
+        )
         self.backends = {"default": create_backend(cfg.backend, backend_cfg)}
         self.backends.update(create_stage_backends(cfg.backend, backend_cfg, cfg.stage_models))
         if any(key == "thinking" for _, key in preset.stage_backends):
-            thinking = OPENAI if cfg.backend == OPENAI else "transformers"  # a served Thinking model: the same server
-            self.backends["thinking"] = (create_backend(thinking, cfg.client.apply(BackendConfig(model=cfg.thinking_model,
-                                                                                                 device=cfg.device)))
-                                         if cfg.thinking_model else self.backends["default"])
+            thinking = (
+                OPENAI if cfg.backend == OPENAI else "transformers"
+            )  # a served Thinking model: the same server
+            self.backends["thinking"] = (
+                create_backend(
+                    thinking, cfg.client.apply(BackendConfig(model=cfg.thinking_model, device=cfg.device))
+                )
+                if cfg.thinking_model
+                else self.backends["default"]
+            )
         self.pipeline = Pipeline(self.backends, preset)
 
     def goals(self, legs) -> list[Goal]:

@@ -64,8 +64,10 @@ class EvalConfig:
 
         get_split(self.split)
         if self.workers < 1 or self.batch < 1 or (self.episodes is not None and self.episodes < 1):
-            raise ValueError(f"--workers, --batch and --episodes must be >= 1; got {self.workers}, {self.batch}, "
-                             f"{self.episodes}")
+            raise ValueError(
+                f"--workers, --batch and --episodes must be >= 1; got {self.workers}, {self.batch}, "
+                f"{self.episodes}"
+            )
         i, n = self.shard
         if not (n >= 1 and 0 <= i < n):
             raise ValueError(f"--shard i/n needs 0 <= i < n, got {i}/{n}")
@@ -76,8 +78,13 @@ class EvalConfig:
         its config reads as before shards existed and as a merge of shards writes it."""
         from .splits import SPLIT_VERSION
 
-        resolved = {"method": self.method.resolved(), "method_name": self.method.name, "split": self.split,
-                    "split_version": SPLIT_VERSION, "settings": self.settings.to_dict()}
+        resolved = {
+            "method": self.method.resolved(),
+            "method_name": self.method.name,
+            "split": self.split,
+            "split_version": SPLIT_VERSION,
+            "settings": self.settings.to_dict(),
+        }
         if self.shard != (0, 1):
             resolved["shard"] = list(self.shard)
         return resolved
@@ -94,8 +101,15 @@ def specs_of(cfg: EvalConfig):
 
 
 def _unavailable(spec, method: str, error) -> EpisodeOutcome:
-    return EpisodeOutcome(key=spec.key, method=method, robot=spec.robot, kind=spec.kind, relational=spec.relational,
-                          failure_reason=str(error), details={"unavailable": True, "rejected_scenes": error.rejected})
+    return EpisodeOutcome(
+        key=spec.key,
+        method=method,
+        robot=spec.robot,
+        kind=spec.kind,
+        relational=spec.relational,
+        failure_reason=str(error),
+        details={"unavailable": True, "rejected_scenes": error.rejected},
+    )
 
 
 def evaluate_batch(cfg: EvalConfig, method, specs) -> list[EpisodeOutcome]:
@@ -121,13 +135,20 @@ def evaluate_batch(cfg: EvalConfig, method, specs) -> list[EpisodeOutcome]:
         outcome = score_episode(episode, goals[start : start + n], cfg.method.name)
         if cfg.cards and not outcome.success:
             failed = next((i for i, leg in enumerate(outcome.legs) if leg["success"] is not True), n - 1)
-            write_card(Path(cfg.out) / "cards" / card_name(episode.spec.key), episode.legs[failed], goals[start + failed])
+            write_card(
+                Path(cfg.out) / "cards" / card_name(episode.spec.key),
+                episode.legs[failed],
+                goals[start + failed],
+            )
         outcomes[episode.spec.key] = outcome
         start += n
     share = 1.0 / max(1, len(specs))
     for outcome in outcomes.values():
-        outcome.details["seconds"] = {"regenerate": (regenerated - tic) * share, "method": (answered - regenerated) * share,
-                                      "execute": (time.perf_counter() - answered) * share}
+        outcome.details["seconds"] = {
+            "regenerate": (regenerated - tic) * share,
+            "method": (answered - regenerated) * share,
+            "execute": (time.perf_counter() - answered) * share,
+        }
     return [outcomes[spec.key] for spec in specs]
 
 
@@ -143,9 +164,13 @@ def _init_worker(cfg: EvalConfig) -> None:
     except Exception as error:  # noqa: BLE001 - a Pool initializer that raises is restarted forever: keep it for the first batch
         import traceback
 
-        _WORKER["error"] = (WorkerStartError(f"an eval worker could not build {cfg.method.name!r}: {error}")
-                            if isinstance(error, UserError) else
-                            RuntimeError(f"an eval worker could not build {cfg.method.name!r}:\n{traceback.format_exc()}"))
+        _WORKER["error"] = (
+            WorkerStartError(f"an eval worker could not build {cfg.method.name!r}: {error}")
+            if isinstance(error, UserError)
+            else RuntimeError(
+                f"an eval worker could not build {cfg.method.name!r}:\n{traceback.format_exc()}"
+            )
+        )
 
 
 def _worker_batch(specs) -> list[dict]:
@@ -160,8 +185,10 @@ def check_config(path: Path, resolved: dict) -> None:
         return
     saved = json.loads(path.read_text()).get("resolved")
     if saved != json.loads(json.dumps(resolved)):
-        raise RunFolderError(f"{path}: this folder holds a run of {saved and saved.get('method_name')!r} with other settings "
-                             f"than this one ({resolved['method_name']!r}); use another --out, or the same settings to resume")
+        raise RunFolderError(
+            f"{path}: this folder holds a run of {saved and saved.get('method_name')!r} with other settings "
+            f"than this one ({resolved['method_name']!r}); use another --out, or the same settings to resume"
+        )
 
 
 def _batches(cfg: EvalConfig, done: set[str]) -> list:
@@ -180,14 +207,31 @@ def run(cfg: EvalConfig) -> dict:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     check_config(out / "config.json", cfg.resolved())
-    write_json_atomic(out / "config.json", {"resolved": cfg.resolved(), "run": {
-        "workers": cfg.workers, "batch": cfg.batch, "episodes": cfg.episodes, **cfg.method.client.given()}})
+    write_json_atomic(
+        out / "config.json",
+        {
+            "resolved": cfg.resolved(),
+            "pipeline": cfg.method.pipeline_config(),
+            "run": {
+                "workers": cfg.workers,
+                "batch": cfg.batch,
+                "episodes": cfg.episodes,
+                **cfg.method.client.given(),
+            },
+        },
+    )
     predictions = out / "predictions.jsonl"
     keys = [s.key for s in specs_of(cfg)]
     done = {o.key for o in read_outcomes(predictions)} & set(keys)
     batches = _batches(cfg, done)
     todo = sum(len(b) for b in batches)
-    bar = tqdm(total=len(keys), initial=len(done), desc=f"eval {cfg.method.name}", unit="ep", disable=not cfg.progress)
+    bar = tqdm(
+        total=len(keys),
+        initial=len(done),
+        desc=f"eval {cfg.method.name}",
+        unit="ep",
+        disable=not cfg.progress,
+    )
     tic = time.perf_counter()
     if batches and cfg.workers == 1:
         from .methods import create_method
@@ -210,8 +254,16 @@ def run(cfg: EvalConfig) -> dict:
     bar.close()
     seconds = time.perf_counter() - tic
     if todo:
-        write_json_atomic(out / "timing.json", {"episodes": todo, "seconds": seconds, "episodes_per_s": todo / seconds,
-                                                "workers": cfg.workers, "batch": cfg.batch})
+        write_json_atomic(
+            out / "timing.json",
+            {
+                "episodes": todo,
+                "seconds": seconds,
+                "episodes_per_s": todo / seconds,
+                "workers": cfg.workers,
+                "batch": cfg.batch,
+            },
+        )
     by_key: dict[str, EpisodeOutcome] = {}
     for outcome in read_outcomes(predictions):
         by_key.setdefault(outcome.key, outcome)

@@ -16,9 +16,15 @@ SCALE = 0.5
 def _cfg(tmp_path, name="run", episodes=2, **method):
     from unilm_nav.eval.episodes import EpisodeSettings
 
-    return EvalConfig(method=MethodConfig(**(method or {"baseline": "oracle"})), out=str(tmp_path / name),
-                      split="smoke", episodes=episodes, batch=2, settings=EpisodeSettings(image_scale=SCALE),
-                      progress=False)
+    return EvalConfig(
+        method=MethodConfig(**(method or {"baseline": "oracle"})),
+        out=str(tmp_path / name),
+        split="smoke",
+        episodes=episodes,
+        batch=2,
+        settings=EpisodeSettings(image_scale=SCALE),
+        progress=False,
+    )
 
 
 def _scored(metrics: dict) -> dict:
@@ -29,8 +35,15 @@ def test_run_writes_every_output_and_resumes_after_a_torn_line(tmp_path):
     cfg = _cfg(tmp_path, episodes=3)
     metrics = run(cfg)
     out = tmp_path / "run"
-    for name in ("config.json", "predictions.jsonl", "metrics.json", "report.md", "stage_rates.png",
-                 "failure_breakdown.png", "timing.json"):
+    for name in (
+        "config.json",
+        "predictions.jsonl",
+        "metrics.json",
+        "report.md",
+        "stage_rates.png",
+        "failure_breakdown.png",
+        "timing.json",
+    ):
         assert (out / name).exists(), name
     assert metrics["episodes"] == 3 and metrics["success_rates"]["all"] == 1.0
     assert "| oracle |" in (out / "report.md").read_text()
@@ -60,6 +73,10 @@ def test_replay_backend_drives_the_pipeline_like_the_oracle(tmp_path):
     rows = [json.loads(line) for line in (tmp_path / "replay" / "predictions.jsonl").read_text().splitlines()]
     assert all(set(r["stage_latency_s"]) >= {"view_selection", "affordance", "base_pose"} for r in rows)
     assert all(leg["raw"].get("view_selection") for r in rows for leg in r["legs"])
+    # every setting the pipeline ran with is saved beside the resolved config: snap and repair too
+    saved = json.loads((tmp_path / "replay" / "config.json").read_text())
+    assert saved["pipeline"]["name"] == "default" and saved["pipeline"]["repair"]["fractions"] == [0.75, 0.65, 0.85]
+    assert json.loads((tmp_path / "oracle" / "config.json").read_text())["pipeline"] is None
 
 
 def test_cli_eval_and_compare(tmp_path, capsys):
@@ -69,11 +86,26 @@ def test_cli_eval_and_compare(tmp_path, capsys):
     assert main(["eval", "--baseline", "random", *common, "--out", str(tmp_path / "random")]) == 0
     assert main(["eval", "--baseline", "no_last_mile", *common, "--out", str(tmp_path / "nlm")]) == 0
     capsys.readouterr()
-    assert main(["eval", "compare", str(tmp_path / "random"), str(tmp_path / "nlm"), "--out", str(tmp_path / "cmp")]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "compare",
+                str(tmp_path / "random"),
+                str(tmp_path / "nlm"),
+                "--out",
+                str(tmp_path / "cmp"),
+            ]
+        )
+        == 0
+    )
     table = capsys.readouterr().out
     assert "| random |" in table and "| no_last_mile |" in table
     assert (tmp_path / "cmp" / "compare_stage_rates.png").exists()
-    assert main(["eval", "compare", str(tmp_path / "random"), str(tmp_path / "nlm"), "--names-from-folders"]) == 0
+    assert (
+        main(["eval", "compare", str(tmp_path / "random"), str(tmp_path / "nlm"), "--names-from-folders"])
+        == 0
+    )
     assert "| nlm |" in capsys.readouterr().out
     failed = json.loads((tmp_path / "random" / "predictions.jsonl").read_text().splitlines()[0])
     assert not failed["success"] and failed["failure_stage"] in ("view_selection", "affordance", "base_pose")
@@ -84,7 +116,9 @@ def test_cli_eval_and_compare(tmp_path, capsys):
     unfinished = tmp_path / "unfinished"
     unfinished.mkdir()
     (unfinished / "predictions.jsonl").write_text((tmp_path / "random" / "predictions.jsonl").read_text())
-    with pytest.raises(SystemExit, match=r"unfinished/metrics.json does not exist.*not a finished evaluation run"):
+    with pytest.raises(
+        SystemExit, match=r"unfinished/metrics.json does not exist.*not a finished evaluation run"
+    ):
         main(["eval", "compare", str(tmp_path / "random"), str(unfinished)])
     (unfinished / "metrics.json").write_text("{")
     with pytest.raises(SystemExit, match=r"unfinished/metrics.json is not valid JSON"):
@@ -96,8 +130,10 @@ def test_two_workers_give_the_same_outcomes_as_one(tmp_path):
     one = run(_cfg(tmp_path, "one", episodes=4, baseline="heuristic"))
     two = run(dataclasses.replace(_cfg(tmp_path, "two", episodes=4, baseline="heuristic"), workers=2))
     assert _scored(one) == _scored(two)
-    strip = lambda path: [{k: v for k, v in json.loads(line).items() if k != "details"}
-                          for line in path.read_text().splitlines()]
+    strip = lambda path: [  # noqa: E731
+        {k: v for k, v in json.loads(line).items() if k != "details"}
+        for line in path.read_text().splitlines()
+    ]
     assert strip(tmp_path / "one" / "predictions.jsonl") == strip(tmp_path / "two" / "predictions.jsonl")
 
 
@@ -107,9 +143,19 @@ def test_tiny_checkpoint_runs_through_the_benchmark(tmp_path, tiny_qwen3_vl):
     assert metrics["episodes"] == 1
     row = json.loads((tmp_path / "tiny" / "predictions.jsonl").read_text())
     assert row["method"] == "default/qwen3_vl" and row["kind"] == "pick"
-    assert row["success"] or row["failure_stage"] in ("view_selection", "affordance", "base_pose", "manipulation")
-    assert row["stage_latency_s"] and row["legs"][0]["goal"]["failed_stage"] in ("", "view_selection", "affordance",
-                                                                                 "lifting", "base_pose")
+    assert row["success"] or row["failure_stage"] in (
+        "view_selection",
+        "affordance",
+        "base_pose",
+        "manipulation",
+    )
+    assert row["stage_latency_s"] and row["legs"][0]["goal"]["failed_stage"] in (
+        "",
+        "view_selection",
+        "affordance",
+        "lifting",
+        "base_pose",
+    )
 
 
 def test_the_pointer_readout_runs_through_the_benchmark_and_is_named_in_the_method(tmp_path):
@@ -118,9 +164,26 @@ def test_the_pointer_readout_runs_through_the_benchmark_and_is_named_in_the_meth
     from unilm_nav.engine.cli import build_parser
     from unilm_nav.eval.cli import eval_config
 
-    args = build_parser().parse_args(["eval", "--model", "unilm-nav-tiny", "--backend", "transformers-pointer", "--split", "smoke",
-                                      "--episodes", "1", "--image-scale", str(SCALE), "--out", str(tmp_path / "p"),
-                                      "--no-progress", "--device", "cpu"])
+    args = build_parser().parse_args(
+        [
+            "eval",
+            "--model",
+            "unilm-nav-tiny",
+            "--backend",
+            "transformers-pointer",
+            "--split",
+            "smoke",
+            "--episodes",
+            "1",
+            "--image-scale",
+            str(SCALE),
+            "--out",
+            str(tmp_path / "p"),
+            "--no-progress",
+            "--device",
+            "cpu",
+        ]
+    )
     cfg = eval_config(args)
     assert cfg.method.name == "default/unilm-nav-tiny+pointer"
     assert run(cfg)["episodes"] == 1
@@ -137,9 +200,26 @@ def test_pointer_views_reach_the_benchmark_and_are_named_in_the_method(tmp_path)
     from unilm_nav.engine.cli import build_parser
     from unilm_nav.eval.cli import eval_config
 
-    args = build_parser().parse_args(["eval", "--model", "unilm-nav-tiny", "--backend", "transformers-pointer-views",
-                                      "--split", "smoke", "--episodes", "1", "--image-scale", str(SCALE),
-                                      "--out", str(tmp_path / "v"), "--no-progress", "--device", "cpu"])
+    args = build_parser().parse_args(
+        [
+            "eval",
+            "--model",
+            "unilm-nav-tiny",
+            "--backend",
+            "transformers-pointer-views",
+            "--split",
+            "smoke",
+            "--episodes",
+            "1",
+            "--image-scale",
+            str(SCALE),
+            "--out",
+            str(tmp_path / "v"),
+            "--no-progress",
+            "--device",
+            "cpu",
+        ]
+    )
     cfg = eval_config(args)
     assert cfg.method.name == "default/unilm-nav-tiny+pointer+views"
     assert run(cfg)["episodes"] == 1
