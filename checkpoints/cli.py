@@ -63,7 +63,9 @@ def run_list(cfg: ListConfig) -> list[dict]:
     for r in rows:
         where = (r["local"] if cfg.show_paths else "yes") if r["local"] else "no"
         think = "yes" if r["thinking"] else "no"
-        print(f"{r['name']:<{width}}  {r['hf_id']:<30}  {r['arch']:<12}  {r['grammar']:<12}  {think:<5}  {where}")
+        print(
+            f"{r['name']:<{width}}  {r['hf_id']:<30}  {r['arch']:<12}  {r['grammar']:<12}  {think:<5}  {where}"
+        )
     return rows
 
 
@@ -87,8 +89,11 @@ def show_checkpoint(cfg: ShowConfig) -> dict:
         "generation_suffix": resolved.generation_suffix,
         "weight_files": list(resolved.weight_files),
         # shown so the user sees what is *not* applied: the engine states every setting itself
-        "ignored_generation_config": {k: v for k, v in own.items() if k not in ("eos_token_id", "pad_token_id",
-                                                                                "bos_token_id", "transformers_version")},
+        "ignored_generation_config": {
+            k: v
+            for k, v in own.items()
+            if k not in ("eos_token_id", "pad_token_id", "bos_token_id", "transformers_version")
+        },
     }
 
 
@@ -129,7 +134,8 @@ def run_make_tiny(cfg: MakeTinyConfig) -> Path | int:
     from .tiny import EMBEDDED_TINY_CONFIG, TinyConfig, make_tiny_checkpoint
 
     refused = _not_a_folder("--out", cfg.out, may_be_missing=True) or (
-        cfg.like and _not_a_folder("--like", cfg.like, may_be_missing=False))
+        cfg.like and _not_a_folder("--like", cfg.like, may_be_missing=False)
+    )
     if refused:
         import sys
 
@@ -139,8 +145,11 @@ def run_make_tiny(cfg: MakeTinyConfig) -> Path | int:
         import sys
 
         if cfg.thinking or cfg.size != "test" or cfg.vision_pos_init:
-            print("unilm-nav checkpoints make-tiny: --thinking, --size and --vision-pos-init go with --arch; "
-                  "with --like the source directory decides them", file=sys.stderr)
+            print(
+                "unilm-nav checkpoints make-tiny: --thinking, --size and --vision-pos-init go with --arch; "
+                "with --like the source directory decides them",
+                file=sys.stderr,
+            )
             return 2
 
         from .tiny_like import TinyLikeConfig, TinyLikeError, make_tiny_like
@@ -154,42 +163,78 @@ def run_make_tiny(cfg: MakeTinyConfig) -> Path | int:
         return out
 
     sizes = asdict(EMBEDDED_TINY_CONFIG) if cfg.size == "default" else {}
-    tiny = TinyConfig(**{**sizes, "arch": cfg.arch, "seed": cfg.seed, "thinking": cfg.thinking,
-                         "vision_pos_init": cfg.vision_pos_init or sizes.get("vision_pos_init", "normal")})
+    tiny = TinyConfig(
+        **{
+            **sizes,
+            "arch": cfg.arch,
+            "seed": cfg.seed,
+            "thinking": cfg.thinking,
+            "vision_pos_init": cfg.vision_pos_init or sizes.get("vision_pos_init", "normal"),
+        }
+    )
     out = make_tiny_checkpoint(cfg.out, tiny)
     print(f"wrote tiny {cfg.arch} checkpoint to {out}")
     return out
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("checkpoints", help="list the model registry; show a checkpoint; build tiny random-weight checkpoints")
+    parser = subparsers.add_parser(
+        "checkpoints", help="list the model registry; show a checkpoint; build tiny random-weight checkpoints"
+    )
     sub = parser.add_subparsers(dest="checkpoints_command", required=True)
     listing = sub.add_parser("list", help="registry entries and which are present locally")
     listing.add_argument("--paths", action="store_true", help="print where each local checkpoint is")
     listing.set_defaults(handler=lambda a: run_list(ListConfig(show_paths=a.paths)))
-    show = sub.add_parser("show", help="what the engine makes of a checkpoint: entry, grammar, budget, suffix, "
-                                       "and how a directory was recognised")
+    show = sub.add_parser(
+        "show",
+        help="what the engine makes of a checkpoint: entry, grammar, budget, suffix, "
+        "and how a directory was recognised",
+    )
     show.add_argument("model", help="a registry name, a Hugging Face id in the local cache, or a directory")
     show.add_argument("--json", action="store_true", help="print JSON")
     show.set_defaults(handler=lambda a: run_show(ShowConfig(model=a.model, as_json=a.json)))
-    tiny = sub.add_parser("make-tiny", help="write a randomly initialised tiny checkpoint (of an architecture, or "
-                                            "shaped like a real checkpoint's directory with --like)")
+    tiny = sub.add_parser(
+        "make-tiny",
+        help="write a randomly initialised tiny checkpoint (of an architecture, or "
+        "shaped like a real checkpoint's directory with --like)",
+    )
     kind = tiny.add_mutually_exclusive_group(required=True)
-    kind.add_argument("--arch", choices=["qwen3_vl", "qwen2_5_vl"], help="our own tiny tokenizer and template")
-    kind.add_argument("--like", metavar="DIR",
-                      help="a real checkpoint's directory (weights not needed: hf download ID --exclude '*.safetensors'); "
-                           "its tokenizer, chat template, preprocessor and generation config are copied verbatim and "
-                           "its config.json shrunk")
+    kind.add_argument(
+        "--arch", choices=["qwen3_vl", "qwen2_5_vl"], help="our own tiny tokenizer and template"
+    )
+    kind.add_argument(
+        "--like",
+        metavar="DIR",
+        help="a real checkpoint's directory (weights not needed: hf download ID --exclude '*.safetensors'); "
+        "its tokenizer, chat template, preprocessor and generation config are copied verbatim and "
+        "its config.json shrunk",
+    )
     tiny.add_argument("--out", required=True)
     tiny.add_argument("--seed", type=int, default=0)
     tiny.add_argument("--thinking", action="store_true", help="chat template opens <think> (Thinking model)")
-    tiny.add_argument("--size", choices=["test", "default"], default="test",
-                      help="test: the tests' tiny sizes; default: the embedded default model's sizes")
-    tiny.add_argument("--vision-pos-init", choices=["normal", "sincos"], default=None,
-                      help="vision position table: the architecture's init or a 2-D sine-cosine code "
-                           "(default: sincos for --size default, as the recipe; normal for --size test)")
+    tiny.add_argument(
+        "--size",
+        choices=["test", "default"],
+        default="test",
+        help="test: the tests' tiny sizes; default: the embedded default model's sizes",
+    )
+    tiny.add_argument(
+        "--vision-pos-init",
+        choices=["normal", "sincos"],
+        default=None,
+        help="vision position table: the architecture's init or a 2-D sine-cosine code "
+        "(default: sincos for --size default, as the recipe; normal for --size test)",
+    )
     tiny.set_defaults(
-        handler=lambda a: run_make_tiny(MakeTinyConfig(arch=a.arch, out=a.out, like=a.like, seed=a.seed,
-                                                       thinking=a.thinking, size=a.size,
-                                                       vision_pos_init=a.vision_pos_init))
+        handler=lambda a: run_make_tiny(
+            MakeTinyConfig(
+                arch=a.arch,
+                out=a.out,
+                like=a.like,
+                seed=a.seed,
+                thinking=a.thinking,
+                size=a.size,
+                vision_pos_init=a.vision_pos_init,
+            )
+        )
     )

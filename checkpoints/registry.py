@@ -102,26 +102,75 @@ MODELS: dict[str, ModelEntry] = {
         # text. 2.0 7B/32B append "<think></think><answer>" with thinking off (3B appends nothing);
         # 2.5 appends nothing. 2.5's 8B ships as two equal variants trained on NVIDIA (-NV) and
         # Moore-Threads (-MT) clusters.
-        *[ModelEntry(f"robobrain2.0-{size.lower()}", f"BAAI/RoboBrain2.0-{size}", "qwen2_5_vl", "robobrain2.0",
-                     params_b=params, sampling=_QWEN25, generation_suffix=suffix,
-                     notes="Qwen2.5-VL backbone; absolute pixels on the resized input.", **_Q25_PIXELS)
-          for size, params, suffix in (("3B", 3.8, ""), ("7B", 8.3, ROBOBRAIN2_0_NO_THINKING),
-                                       ("32B", 33.5, ROBOBRAIN2_0_NO_THINKING))],
-        *[ModelEntry(f"robobrain2.5-{size.lower()}", f"BAAI/RoboBrain2.5-{size}", "qwen3_vl", "robobrain2.5",
-                      params_b=params, sampling=_INSTRUCT, notes="Qwen3-VL backbone; [(x, y)] tuples in 0-1000.",
-                      **_Q3_PIXELS)
-          for size, params in (("4B", 4.4), ("8B-NV", 8.8), ("8B-MT", 8.8))],
-        ModelEntry("qwen2.5-vl-3b-instruct", "Qwen/Qwen2.5-VL-3B-Instruct", "qwen2_5_vl", "qwen2.5-vl",
-                   params_b=3.8, sampling=_QWEN25, **_Q25_PIXELS),
+        *[
+            ModelEntry(
+                f"robobrain2.0-{size.lower()}",
+                f"BAAI/RoboBrain2.0-{size}",
+                "qwen2_5_vl",
+                "robobrain2.0",
+                params_b=params,
+                sampling=_QWEN25,
+                generation_suffix=suffix,
+                notes="Qwen2.5-VL backbone; absolute pixels on the resized input.",
+                **_Q25_PIXELS,
+            )
+            for size, params, suffix in (
+                ("3B", 3.8, ""),
+                ("7B", 8.3, ROBOBRAIN2_0_NO_THINKING),
+                ("32B", 33.5, ROBOBRAIN2_0_NO_THINKING),
+            )
+        ],
+        *[
+            ModelEntry(
+                f"robobrain2.5-{size.lower()}",
+                f"BAAI/RoboBrain2.5-{size}",
+                "qwen3_vl",
+                "robobrain2.5",
+                params_b=params,
+                sampling=_INSTRUCT,
+                notes="Qwen3-VL backbone; [(x, y)] tuples in 0-1000.",
+                **_Q3_PIXELS,
+            )
+            for size, params in (("4B", 4.4), ("8B-NV", 8.8), ("8B-MT", 8.8))
+        ],
+        ModelEntry(
+            "qwen2.5-vl-3b-instruct",
+            "Qwen/Qwen2.5-VL-3B-Instruct",
+            "qwen2_5_vl",
+            "qwen2.5-vl",
+            params_b=3.8,
+            sampling=_QWEN25,
+            **_Q25_PIXELS,
+        ),
         # Our own: a small Qwen3-VL-architecture model trained from scratch with this kit
         # (lab/default_model.py); the base, and the base + LoRA adapter merged (the default).
-        *[ModelEntry(name, f"unilm-nav/{name}", "qwen3_vl", "qwen3-vl", params_b=0.003,
-                     sampling=SamplingParams(max_new_tokens=96), min_pixels=32 * 32 * 4, max_pixels=224 * 320,
-                     notes=note, embedded=name)
-          for name, note in ((DEFAULT_MODEL, "Embedded default (base + LoRA on more scenes, merged); a demo model."),
-                             (f"{DEFAULT_MODEL}-base", "The embedded default before its LoRA step."))],
-        ModelEntry("qwen2.5-vl-7b-instruct", "Qwen/Qwen2.5-VL-7B-Instruct", "qwen2_5_vl", "qwen2.5-vl",
-                   params_b=8.3, sampling=_QWEN25, **_Q25_PIXELS),
+        *[
+            ModelEntry(
+                name,
+                f"unilm-nav/{name}",
+                "qwen3_vl",
+                "qwen3-vl",
+                params_b=0.003,
+                sampling=SamplingParams(max_new_tokens=96),
+                min_pixels=32 * 32 * 4,
+                max_pixels=224 * 320,
+                notes=note,
+                embedded=name,
+            )
+            for name, note in (
+                (DEFAULT_MODEL, "Embedded default (base + LoRA on more scenes, merged); a demo model."),
+                (f"{DEFAULT_MODEL}-base", "The embedded default before its LoRA step."),
+            )
+        ],
+        ModelEntry(
+            "qwen2.5-vl-7b-instruct",
+            "Qwen/Qwen2.5-VL-7B-Instruct",
+            "qwen2_5_vl",
+            "qwen2.5-vl",
+            params_b=8.3,
+            sampling=_QWEN25,
+            **_Q25_PIXELS,
+        ),
     ]
 }
 

@@ -98,8 +98,10 @@ def locate(spec: str) -> tuple[Path, ModelEntry | None]:
     if path.is_dir():
         return path, None
     if spec.startswith(("/", ".", "~")) or spec.count("/") > 1:
-        raise CheckpointError(f"{spec}: no such directory (a checkpoint is a directory, a registry name or a "
-                              "Hugging Face id such as Qwen/Qwen3-VL-4B-Instruct)")
+        raise CheckpointError(
+            f"{spec}: no such directory (a checkpoint is a directory, a registry name or a "
+            "Hugging Face id such as Qwen/Qwen3-VL-4B-Instruct)"
+        )
     entry = MODELS.get(spec) or entry_by_hf_id(spec)
     if entry is None and "/" not in spec:
         close = nearest(spec, MODELS)
@@ -112,8 +114,10 @@ def locate(spec: str) -> tuple[Path, ModelEntry | None]:
         embedded = EMBEDDED_ROOT / entry.embedded
         if (embedded / "config.json").exists():
             return embedded, entry
-        raise CheckpointError(f"{spec!r} is the embedded default model, but {embedded} holds no checkpoint: "
-                              "reinstall the package, or rebuild it with the recipe in its model card")
+        raise CheckpointError(
+            f"{spec!r} is the embedded default model, but {embedded} holds no checkpoint: "
+            "reinstall the package, or rebuild it with the recipe in its model card"
+        )
     hf_id = entry.hf_id if entry else spec
     base = _model_dir_env()
     if base is not None:
@@ -145,7 +149,9 @@ def check_tokenizer(path: Path) -> None:
     Why: transformers 5 then builds an empty tokenizer (a vocabulary of 1) without a word, and the
     first request with an image fails with "Mismatch in `image` token count between text and
     `input_ids`", which names neither the file nor the checkpoint."""
-    if (path / "tokenizer.json").is_file() or all((path / name).is_file() for name in ("vocab.json", "merges.txt")):
+    if (path / "tokenizer.json").is_file() or all(
+        (path / name).is_file() for name in ("vocab.json", "merges.txt")
+    ):
         return
     raise CheckpointError(
         f"{path / 'tokenizer.json'} is missing (and no vocab.json + merges.txt): the checkpoint has no tokenizer; "
@@ -166,7 +172,9 @@ def weight_files(path: Path, allow_pickle: bool) -> tuple[str, ...]:
         )
     if pickled:
         return tuple(pickled)
-    raise CheckpointError(f"{path} has config.json but no weights (*.safetensors); the download is incomplete")
+    raise CheckpointError(
+        f"{path} has config.json but no weights (*.safetensors); the download is incomplete"
+    )
 
 
 def _cache_repo_name(path: Path) -> str | None:
@@ -188,7 +196,9 @@ def recognise_directory(path: Path, config: dict, metadata: dict) -> tuple[Model
         if not isinstance(name, str) or name not in MODELS:
             close = nearest(name, MODELS)
             hint = f"; did you mean {close!r}?" if close else ""
-            raise CheckpointError(f"{path / METADATA_FILE}: registry_name {name!r} is not in the registry{hint}")
+            raise CheckpointError(
+                f"{path / METADATA_FILE}: registry_name {name!r} is not in the registry{hint}"
+            )
         return MODELS[name], f"{METADATA_FILE} registry_name"
     for candidate in (path.name, _cache_repo_name(path)):
         entry = entry_by_repo_name(candidate) if candidate else None
@@ -207,7 +217,9 @@ def _metadata_pixels(metadata: dict, key: str, path: Path) -> int | None:
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise CheckpointError(f"{path / METADATA_FILE}: {key} must be a positive integer number of pixels, got {value!r}")
+        raise CheckpointError(
+            f"{path / METADATA_FILE}: {key} must be a positive integer number of pixels, got {value!r}"
+        )
     return value
 
 
@@ -231,7 +243,9 @@ def check_preprocessor(path: Path) -> None:
         )
 
 
-def resolve_checkpoint(spec: str, allow_pickle: bool = False, grammar: str | None = None) -> ResolvedCheckpoint:
+def resolve_checkpoint(
+    spec: str, allow_pickle: bool = False, grammar: str | None = None
+) -> ResolvedCheckpoint:
     """Locate ``spec`` and read what it is; ``grammar`` overrides the answer grammar."""
     path, entry = locate(spec)
     config = _read_json(path / "config.json")
@@ -245,21 +259,36 @@ def resolve_checkpoint(spec: str, allow_pickle: bool = False, grammar: str | Non
     check_tokenizer(path)
     metadata = _read_json(path / METADATA_FILE) if (path / METADATA_FILE).exists() else {}
     if not isinstance(metadata, dict):
-        raise CheckpointError(f"{path / METADATA_FILE} must hold a JSON object, got {type(metadata).__name__}")
+        raise CheckpointError(
+            f"{path / METADATA_FILE} must hold a JSON object, got {type(metadata).__name__}"
+        )
     recognised_by = "registry name"
     if entry is None:
         entry, recognised_by = recognise_directory(path, config, metadata)
     chosen = grammar or metadata.get("grammar") or (entry.grammar if entry else DEFAULT_GRAMMAR_BY_ARCH[arch])
-    thinking = bool(metadata["thinking"]) if "thinking" in metadata else (entry.thinking if entry else _template_thinks(path))
+    thinking = (
+        bool(metadata["thinking"])
+        if "thinking" in metadata
+        else (entry.thinking if entry else _template_thinks(path))
+    )
     pixels = dict(entry_pixels(entry) if entry else DEFAULT_PIXELS_BY_ARCH[arch])
     for key in ("min_pixels", "max_pixels"):
         pixels[key] = _metadata_pixels(metadata, key, path) or pixels[key]
     suffix = metadata.get("generation_suffix", entry.generation_suffix if entry else "")
     if not isinstance(suffix, str):
         raise CheckpointError(f"{path / METADATA_FILE}: generation_suffix must be a string, got {suffix!r}")
-    return ResolvedCheckpoint(path=path, arch=arch, grammar=chosen, thinking=thinking, entry=entry, weight_files=files,
-                              min_pixels=pixels["min_pixels"], max_pixels=pixels["max_pixels"],
-                              generation_suffix=suffix, recognised_by=recognised_by)
+    return ResolvedCheckpoint(
+        path=path,
+        arch=arch,
+        grammar=chosen,
+        thinking=thinking,
+        entry=entry,
+        weight_files=files,
+        min_pixels=pixels["min_pixels"],
+        max_pixels=pixels["max_pixels"],
+        generation_suffix=suffix,
+        recognised_by=recognised_by,
+    )
 
 
 def entry_pixels(entry: ModelEntry) -> dict[str, int]:
@@ -287,7 +316,8 @@ def _template_thinks(path: Path) -> bool:
     try:
         env = ImmutableSandboxedEnvironment(trim_blocks=True, lstrip_blocks=True)
         prompt = env.from_string(template).render(
-            messages=[{"role": "user", "content": [{"type": "text", "text": "hi"}]}], add_generation_prompt=True
+            messages=[{"role": "user", "content": [{"type": "text", "text": "hi"}]}],
+            add_generation_prompt=True,
         )
     except Exception:  # noqa: BLE001 - a template we cannot render here is treated as non-thinking
         return False

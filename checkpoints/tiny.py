@@ -49,17 +49,30 @@ class TinyConfig:
         if self.arch not in TINY_ARCHES:
             raise ValueError(f"TinyConfig.arch must be one of {TINY_ARCHES}, got {self.arch!r}")
         if self.vision_pos_init not in ("normal", "sincos"):
-            raise ValueError(f"TinyConfig.vision_pos_init must be 'normal' or 'sincos', got {self.vision_pos_init!r}")
+            raise ValueError(
+                f"TinyConfig.vision_pos_init must be 'normal' or 'sincos', got {self.vision_pos_init!r}"
+            )
         if self.vision_pos_init == "sincos" and self.arch != "qwen3_vl":
-            raise ValueError("TinyConfig.vision_pos_init='sincos' needs arch 'qwen3_vl' (a learned position table)")
+            raise ValueError(
+                "TinyConfig.vision_pos_init='sincos' needs arch 'qwen3_vl' (a learned position table)"
+            )
 
 
 # The embedded default models' shape (checkpoints/unilm-nav-tiny*, built by lab/default_model.py):
 # Text 4 x 128 (head size 32), vision 4 x 128, patch 16 / merge 2; about 3 M parameters.
 EMBEDDED_TINY_CONFIG = TinyConfig(
-    text_hidden=128, text_layers=4, text_heads=4, text_kv_heads=2, text_intermediate=512,
-    vision_hidden=128, vision_layers=4, vision_heads=4, vision_intermediate=512,
-    init_range=0.02, max_pixels=224 * 320, vision_pos_init="sincos",
+    text_hidden=128,
+    text_layers=4,
+    text_heads=4,
+    text_kv_heads=2,
+    text_intermediate=512,
+    vision_hidden=128,
+    vision_layers=4,
+    vision_heads=4,
+    vision_intermediate=512,
+    init_range=0.02,
+    max_pixels=224 * 320,
+    vision_pos_init="sincos",
 )
 
 
@@ -77,12 +90,17 @@ def vision_sincos_table(num_positions: int, hidden: int, scale: float = 1.0):
     side = math.isqrt(num_positions)
     if side * side != num_positions or hidden % 4:
         raise ValueError(f"need a square position table and hidden % 4 == 0, got {num_positions} x {hidden}")
-    rows, cols = torch.meshgrid(torch.arange(side, dtype=torch.float32), torch.arange(side, dtype=torch.float32),
-                                indexing="ij")
+    rows, cols = torch.meshgrid(
+        torch.arange(side, dtype=torch.float32), torch.arange(side, dtype=torch.float32), indexing="ij"
+    )
     quarter = hidden // 4
     frequency = math.pi / side ** (torch.arange(quarter, dtype=torch.float32) / quarter)
-    parts = [torch.sin(cols[..., None] * frequency), torch.cos(cols[..., None] * frequency),
-             torch.sin(rows[..., None] * frequency), torch.cos(rows[..., None] * frequency)]
+    parts = [
+        torch.sin(cols[..., None] * frequency),
+        torch.cos(cols[..., None] * frequency),
+        torch.sin(rows[..., None] * frequency),
+        torch.cos(rows[..., None] * frequency),
+    ]
     return torch.cat(parts, -1).reshape(num_positions, hidden) * scale
 
 
@@ -168,7 +186,9 @@ def _processor(cfg: TinyConfig, tokenizer):
             patch_size=16, merge_size=2, temporal_patch_size=2, image_mean=mean, image_std=std, size=size
         )
         video = Qwen3VLVideoProcessor(patch_size=16, merge_size=2, temporal_patch_size=2, size=size)
-        return Qwen3VLProcessor(image_processor=image, tokenizer=tokenizer, video_processor=video, chat_template=template)
+        return Qwen3VLProcessor(
+            image_processor=image, tokenizer=tokenizer, video_processor=video, chat_template=template
+        )
     from transformers import Qwen2_5_VLProcessor, Qwen2VLVideoProcessor
 
     mean, std = CLIP_MEAN_STD
@@ -177,7 +197,9 @@ def _processor(cfg: TinyConfig, tokenizer):
         patch_size=14, merge_size=2, temporal_patch_size=2, image_mean=mean, image_std=std, size=size
     )
     video = Qwen2VLVideoProcessor(patch_size=14, merge_size=2, temporal_patch_size=2, size=size)
-    return Qwen2_5_VLProcessor(image_processor=image, tokenizer=tokenizer, video_processor=video, chat_template=template)
+    return Qwen2_5_VLProcessor(
+        image_processor=image, tokenizer=tokenizer, video_processor=video, chat_template=template
+    )
 
 
 def make_tiny_checkpoint(out_dir: str | Path, cfg: TinyConfig = TinyConfig()) -> Path:
@@ -198,7 +220,9 @@ def make_tiny_checkpoint(out_dir: str | Path, cfg: TinyConfig = TinyConfig()) ->
     vocab_size = ((len(tokenizer) + 63) // 64) * 64
     model_config = _model_config(cfg, token_ids, vocab_size)
     torch.manual_seed(cfg.seed)
-    model_class = Qwen3VLForConditionalGeneration if cfg.arch == "qwen3_vl" else Qwen2_5_VLForConditionalGeneration
+    model_class = (
+        Qwen3VLForConditionalGeneration if cfg.arch == "qwen3_vl" else Qwen2_5_VLForConditionalGeneration
+    )
     model = model_class(model_config).eval()
     if cfg.vision_pos_init == "sincos":
         table = model.model.visual.pos_embed.weight
@@ -213,7 +237,12 @@ def make_tiny_checkpoint(out_dir: str | Path, cfg: TinyConfig = TinyConfig()) ->
     # The budget the processor was built with, stated: without it the engine would give this
     # directory the family's registry budget (65,536-1,310,720 px for Qwen3-VL), far above a tiny model's.
     min_pixels = (32 * 32 if cfg.arch == "qwen3_vl" else 28 * 28) * 4
-    metadata = {"grammar": "qwen3-vl" if cfg.arch == "qwen3_vl" else "qwen2.5-vl", "thinking": cfg.thinking,
-                "min_pixels": min_pixels, "max_pixels": cfg.max_pixels, "tiny_config": asdict(cfg)}
+    metadata = {
+        "grammar": "qwen3-vl" if cfg.arch == "qwen3_vl" else "qwen2.5-vl",
+        "thinking": cfg.thinking,
+        "min_pixels": min_pixels,
+        "max_pixels": cfg.max_pixels,
+        "tiny_config": asdict(cfg),
+    }
     (out / "unilm_nav.json").write_text(json.dumps(metadata, indent=2) + "\n")
     return out

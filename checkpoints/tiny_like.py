@@ -57,15 +57,21 @@ def _read_config(source: Path) -> dict:
     try:
         config = json.loads(path.read_text())
     except FileNotFoundError:
-        raise TinyLikeError(f"{path} is missing: --like needs a checkpoint directory with config.json") from None
+        raise TinyLikeError(
+            f"{path} is missing: --like needs a checkpoint directory with config.json"
+        ) from None
     except json.JSONDecodeError as error:
         raise TinyLikeError(f"{path} is not valid JSON: {error}") from None
     if config.get("model_type") not in LIKE_ARCHES:
-        raise TinyLikeError(f"{path}: model_type {config.get('model_type')!r} cannot be shrunk; "
-                            f"supported: {', '.join(LIKE_ARCHES)}")
+        raise TinyLikeError(
+            f"{path}: model_type {config.get('model_type')!r} cannot be shrunk; "
+            f"supported: {', '.join(LIKE_ARCHES)}"
+        )
     for name in ("tokenizer.json", "tokenizer_config.json", "preprocessor_config.json"):
         if not (source / name).exists():
-            raise TinyLikeError(f"{source / name} is missing: --like copies the real tokenizer and preprocessor")
+            raise TinyLikeError(
+                f"{source / name} is missing: --like copies the real tokenizer and preprocessor"
+            )
     return config
 
 
@@ -85,9 +91,13 @@ def _rescaled_section(section: list[int], half_head_dim: int) -> list[int]:
 
 def _shrink_text(text: dict, cfg: TinyLikeConfig) -> None:
     head_dim = cfg.text_hidden // cfg.text_heads
-    text.update(hidden_size=cfg.text_hidden, intermediate_size=cfg.text_intermediate,
-                num_hidden_layers=cfg.text_layers, num_attention_heads=cfg.text_heads,
-                num_key_value_heads=cfg.text_kv_heads)
+    text.update(
+        hidden_size=cfg.text_hidden,
+        intermediate_size=cfg.text_intermediate,
+        num_hidden_layers=cfg.text_layers,
+        num_attention_heads=cfg.text_heads,
+        num_key_value_heads=cfg.text_kv_heads,
+    )
     if "head_dim" in text:
         text["head_dim"] = head_dim
     if "max_window_layers" in text:
@@ -100,8 +110,13 @@ def _shrink_text(text: dict, cfg: TinyLikeConfig) -> None:
 
 def _shrink_vision(vision: dict, text_hidden: int, cfg: TinyLikeConfig) -> None:
     old_depth = int(vision.get("depth", cfg.vision_layers))
-    vision.update(depth=cfg.vision_layers, hidden_size=cfg.vision_hidden, intermediate_size=cfg.vision_intermediate,
-                  num_heads=cfg.vision_heads, out_hidden_size=text_hidden)
+    vision.update(
+        depth=cfg.vision_layers,
+        hidden_size=cfg.vision_hidden,
+        intermediate_size=cfg.vision_intermediate,
+        num_heads=cfg.vision_heads,
+        out_hidden_size=text_hidden,
+    )
     for key in ("deepstack_visual_indexes", "fullatt_block_indexes"):
         if key in vision:
             vision[key] = _rescaled_indexes(list(vision[key]), old_depth, cfg.vision_layers)
@@ -133,7 +148,9 @@ def _copy_non_weight_files(source: Path, out: Path) -> list[str]:
     return copied
 
 
-def make_tiny_like(source_dir: str | Path, out_dir: str | Path, cfg: TinyLikeConfig = TinyLikeConfig()) -> Path:
+def make_tiny_like(
+    source_dir: str | Path, out_dir: str | Path, cfg: TinyLikeConfig = TinyLikeConfig()
+) -> Path:
     """Write a random-weight checkpoint shaped like ``source_dir`` (a real checkpoint's directory) to ``out_dir``."""
     import torch
     import transformers
@@ -149,7 +166,11 @@ def make_tiny_like(source_dir: str | Path, out_dir: str | Path, cfg: TinyLikeCon
     shrunk = shrunk_config(config, cfg)
     (out / "config.json").write_text(json.dumps(shrunk, indent=2) + "\n")
     model_config = AutoConfig.from_pretrained(out, local_files_only=True)
-    for sub in (model_config, getattr(model_config, "text_config", None), getattr(model_config, "vision_config", None)):
+    for sub in (
+        model_config,
+        getattr(model_config, "text_config", None),
+        getattr(model_config, "vision_config", None),
+    ):
         if sub is not None and hasattr(sub, "initializer_range"):
             sub.initializer_range = cfg.init_range
     torch.manual_seed(cfg.seed)

@@ -48,7 +48,9 @@ class WeightsReport:
         """One line for a warning when ``allow_partial`` let a broken checkpoint through."""
         parts = []
         if self.missing:
-            parts.append(f"{len(self.missing)} missing tensor(s) left at random init (first {self.missing[0]})")
+            parts.append(
+                f"{len(self.missing)} missing tensor(s) left at random init (first {self.missing[0]})"
+            )
         if self.non_finite:
             parts.append(f"{len(self.non_finite)} tensor(s) with NaN/inf (first {self.non_finite[0]})")
         return f"{self.folder}: " + ("; ".join(parts) or "complete")
@@ -62,29 +64,45 @@ def _non_finite_count(tensor) -> int:
     return int((~torch.isfinite(tensor)).sum())
 
 
-def _missing_error(folder: Path, missing: list[str], unexpected: list[str], total: int | None) -> CheckpointError:
+def _missing_error(
+    folder: Path, missing: list[str], unexpected: list[str], total: int | None
+) -> CheckpointError:
     of = f" of {total}" if total else ""
-    hint = (f" (it holds {len(unexpected)} tensor(s) this architecture does not expect, e.g. {unexpected[0]}: "
-            "saved from another model class?)") if unexpected else ""
-    return CheckpointError(f"{folder}: {len(missing)}{of} tensor(s) missing from the checkpoint, first {missing[0]}"
-                           f"{hint}; the download or export is incomplete: re-download or re-export it, or "
-                           f"{_ESCAPE} (random init for those)")
+    hint = (
+        (
+            f" (it holds {len(unexpected)} tensor(s) this architecture does not expect, e.g. {unexpected[0]}: "
+            "saved from another model class?)"
+        )
+        if unexpected
+        else ""
+    )
+    return CheckpointError(
+        f"{folder}: {len(missing)}{of} tensor(s) missing from the checkpoint, first {missing[0]}"
+        f"{hint}; the download or export is incomplete: re-download or re-export it, or "
+        f"{_ESCAPE} (random init for those)"
+    )
 
 
 def _non_finite_error(where: str, name: str, bad: int, numel: int) -> CheckpointError:
-    return CheckpointError(f"{where}: tensor {name} holds {bad} non-finite value(s) (NaN/inf) of {numel}; the "
-                           f"checkpoint is corrupt: re-download or re-export it, or {_ESCAPE}")
+    return CheckpointError(
+        f"{where}: tensor {name} holds {bad} non-finite value(s) (NaN/inf) of {numel}; the "
+        f"checkpoint is corrupt: re-download or re-export it, or {_ESCAPE}"
+    )
 
 
-def check_loaded_weights(model, loading_info: Mapping, folder: str | Path, allow_partial: bool = False) -> WeightsReport:
+def check_loaded_weights(
+    model, loading_info: Mapping, folder: str | Path, allow_partial: bool = False
+) -> WeightsReport:
     """Refuse ``model`` (just loaded from ``folder``) if any tensor was missing or is not finite.
 
     ``loading_info`` is the dict ``from_pretrained(..., output_loading_info=True)`` returns second;
     its ``mismatched_keys`` (only filled with ``ignore_mismatched_sizes=True``) count as missing.
     Raises ``CheckpointError`` naming ``folder`` and the first bad tensor unless ``allow_partial``."""
     folder = Path(folder)
-    mismatched = [entry[0] if isinstance(entry, (tuple, list)) else entry
-                  for entry in loading_info.get("mismatched_keys", ())]
+    mismatched = [
+        entry[0] if isinstance(entry, (tuple, list)) else entry
+        for entry in loading_info.get("mismatched_keys", ())
+    ]
     missing = sorted(set(loading_info.get("missing_keys", ())) | set(mismatched))
     unexpected = sorted(loading_info.get("unexpected_keys", ()))
     parameters = dict(model.named_parameters())
@@ -129,12 +147,18 @@ def check_weight_headers(folder: str | Path, files: Iterable[str] | None = None)
             with safe_open(str(path), framework="pt", device="cpu") as handle:
                 handle.keys()
         except (SafetensorError, OSError, RuntimeError) as error:
-            raise CheckpointError(f"{path} cannot be read as safetensors ({error}); it is truncated or not a "
-                                  "safetensors file: re-download or re-export it") from None
+            raise CheckpointError(
+                f"{path} cannot be read as safetensors ({error}); it is truncated or not a "
+                "safetensors file: re-download or re-export it"
+            ) from None
 
 
-def check_weight_files(folder: str | Path, files: Iterable[str] | None = None, expected: Iterable[str] | None = None,
-                       allow_partial: bool = False) -> WeightsReport:
+def check_weight_files(
+    folder: str | Path,
+    files: Iterable[str] | None = None,
+    expected: Iterable[str] | None = None,
+    allow_partial: bool = False,
+) -> WeightsReport:
     """Read every tensor of ``folder``'s safetensors ``files`` (all ``*.safetensors`` when ``None``).
 
     Refused, naming the file: one that safetensors cannot open (truncated, not safetensors), a
@@ -146,7 +170,9 @@ def check_weight_files(folder: str | Path, files: Iterable[str] | None = None, e
     folder = Path(folder)
     names = sorted(files) if files is not None else sorted(p.name for p in folder.glob("*.safetensors"))
     if not names:
-        raise CheckpointError(f"{folder} holds no *.safetensors weights; the download or export is incomplete")
+        raise CheckpointError(
+            f"{folder} holds no *.safetensors weights; the download or export is incomplete"
+        )
     held: dict[str, str] = {}
     non_finite: list[str] = []
     for name in names:
@@ -166,15 +192,19 @@ def check_weight_files(folder: str | Path, files: Iterable[str] | None = None, e
         except CheckpointError:
             raise
         except (SafetensorError, OSError, RuntimeError) as error:
-            raise CheckpointError(f"{path} cannot be read as safetensors ({error}); it is truncated or not a "
-                                  "safetensors file: re-download or re-export it") from None
+            raise CheckpointError(
+                f"{path} cannot be read as safetensors ({error}); it is truncated or not a "
+                "safetensors file: re-download or re-export it"
+            ) from None
     wanted = dict(_index_weight_map(folder) or {})
     wanted.update({key: "" for key in expected or () if key not in wanted})
     missing = sorted(key for key in wanted if key not in held)
     if missing and not allow_partial:
         where = wanted[missing[0]]
         named = f" (the index places it in {where})" if where else ""
-        raise CheckpointError(f"{folder}: {len(missing)} of {len(wanted)} tensor(s) missing from the checkpoint, "
-                              f"first {missing[0]}{named}; the download or export is incomplete: re-download or "
-                              f"re-export it, or {_ESCAPE}")
+        raise CheckpointError(
+            f"{folder}: {len(missing)} of {len(wanted)} tensor(s) missing from the checkpoint, "
+            f"first {missing[0]}{named}; the download or export is incomplete: re-download or "
+            f"re-export it, or {_ESCAPE}"
+        )
     return WeightsReport(str(folder), tuple(missing), tuple(non_finite))

@@ -56,7 +56,9 @@ class ArmSceneChecker:
         self._scene_ngeom = scene.model.ngeom  # the scene's geom ids are unchanged in the copy
         # Only arm-scene pairs: scene geoms keep contype 1 and lose their affinity, arm geoms the
         # reverse, so MuJoCo skips the many scene-scene contacts (objects resting on furniture).
-        colliding = (self.model.geom_contype[: self._scene_ngeom] != 0) | (self.model.geom_conaffinity[: self._scene_ngeom] != 0)
+        colliding = (self.model.geom_contype[: self._scene_ngeom] != 0) | (
+            self.model.geom_conaffinity[: self._scene_ngeom] != 0
+        )
         self.model.geom_contype[: self._scene_ngeom][colliding] = 1
         self.model.geom_conaffinity[: self._scene_ngeom] = 0
         self.model.geom_contype[self._arm_geoms] = 0

@@ -14,7 +14,8 @@ worker (imports, Pinocchio models, the first context), over the same scenes:
 - ``full x2``: two workers, one rasteriser thread each (the default for ``--workers 2`` on 2 cores).
 
 Printed: episodes/s, records/s, process CPU seconds per episode (all threads; less skewed by other
-jobs on a shared machine than wall time) and the cores the workers actually got (CPU s / wall s), ``full x1 / render-only`` (goal >= 0.7), ``full x2 / full x1``
+jobs on a shared machine than wall time) and the cores the workers actually got (CPU s / wall s), ``full x1
+/ render-only`` (goal >= 0.7), ``full x2 / full x1``
 and ``full x2 / full x1 (1 thread)`` (goal >= 1.8 on two cores), and where the time of ``full x1``
 goes (per-phase seconds summed over scenes, divided by the wall time).
 """
@@ -145,7 +146,8 @@ def run(cfg: BenchConfig) -> dict:
     for name, m in rows:
         print(
             f"{name:<19} {m['episodes_per_s']:6.3f} episodes/s  {m['records_per_s']:6.3f} records/s  "
-            f"{m['cpu_s_per_episode']:5.2f} CPU s/episode  {m['cores_used']:4.2f} cores used  wall {m['wall_s']:6.1f} s  ({m['workers']} worker(s), {m['rasteriser_threads']} rasteriser thread(s))"
+            f"{m['cpu_s_per_episode']:5.2f} CPU s/episode  {m['cores_used']:4.2f} cores used  wall {m['wall_s']:6.1f} s  "
+            f"({m['workers']} worker(s), {m['rasteriser_threads']} rasteriser thread(s))"
         )
     print(f"full x1 / render-only        = {result['full_vs_render_only']:.2f}  (goal >= 0.7)")
     print(

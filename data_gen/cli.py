@@ -123,7 +123,10 @@ def _episode(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     gen = subparsers.add_parser("gen", help="generate labelled supervision records (Parquet shards)")
     gen.add_argument(
-        "--out", type=output_folder, required=True, help="dataset folder (created; rerun the same command to resume)"
+        "--out",
+        type=output_folder,
+        required=True,
+        help="dataset folder (created; rerun the same command to resume)",
     )
     gen.add_argument("--scenes", type=positive_int, required=True, help="number of scenes (indices 0..N-1)")
     gen.add_argument("--seed", type=non_negative_int, default=0, help="base seed of the scene indices")
@@ -142,13 +145,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     gen.add_argument("--shard-size", type=positive_int, default=16, help="scenes per shard")
     gen.add_argument(
-        "--image-scale", type=_scale, default=1.0, help=f"render images this much smaller, {MIN_IMAGE_SCALE} to 1 (tests)"
+        "--image-scale",
+        type=_scale,
+        default=1.0,
+        help=f"render images this much smaller, {MIN_IMAGE_SCALE} to 1 (tests)",
     )
     gen.add_argument(
         "--preview", action="store_true", help="write OUT/preview.png of the first scenes and stop"
     )
     gen.add_argument(
-        "--no-arm-check", action="store_true",
+        "--no-arm-check",
+        action="store_true",
         help="label base poses without the arm-scene collision check (label version 1 behaviour)",
     )
     gen.add_argument("--no-progress", action="store_true")
@@ -159,7 +166,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     episode.add_argument("--seed", type=non_negative_int, default=0)
     episode.add_argument("--robot", default="stretch", choices=["stretch", "b2z1"])
     episode.add_argument("--task", default="pick", choices=["pick", "place"])
-    episode.add_argument("--index", type=non_negative_int, default=None, help="scene index (default: first that labels)")
+    episode.add_argument(
+        "--index", type=non_negative_int, default=None, help="scene index (default: first that labels)"
+    )
     episode.add_argument("--family", default=None, help="scene family (default: by index)")
     episode.add_argument("--image-scale", type=_scale, default=1.0)
     episode.add_argument("--format", default="qwen3-vl", choices=FORMAT_CHOICES)

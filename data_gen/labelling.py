@@ -141,7 +141,9 @@ def arm_clear_check(checker: ArmSceneChecker, robot, target, cfg: LabelConfig):
     return clear
 
 
-def _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear):
+def _base_pose_for(
+    rendered, robot, obs, pixel, target, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear
+):
     """Lift ``pixel`` as the pipeline does and label the base pose for it: ``(target_base,
     target_world, BasePoseLabel)``; ``from_view`` is the path-length field from the view's pose.
     Raises ``LabelError`` when no feasible pose is reachable."""
@@ -149,15 +151,18 @@ def _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg: LabelConfig, f
         *pixel, obs.depth, obs.intrinsics, obs.T_base_cam, window=cfg.depth_window
     )
     target_world = transform_point(obs.T_world_base, target_base)
-    feasible = feasible_base_poses(robot, rendered.grid, rendered.clearance, target_world, rng, cfg.base_pose,
-                                   arm_clear=arm_clear)
+    feasible = feasible_base_poses(
+        robot, rendered.grid, rendered.clearance, target_world, rng, cfg.base_pose, arm_clear=arm_clear
+    )
     pose = choose_base_pose(
         robot, feasible, rendered.grid, from_view, obs.T_world_base, target.object_half_height, cfg.base_pose
     )
     return target_base, target_world, pose
 
 
-def _label_pick(rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear):
+def _label_pick(
+    rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear
+):
     info, target, obs = rendered.info, rendered.approach.target, best.observation
     index = info.entity_index(target.entity)
     failure = LabelError("no_affordance", "no pick pixel survives quantisation")
@@ -180,7 +185,9 @@ def _label_pick(rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, fro
     raise failure
 
 
-def _label_place(rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear):
+def _label_place(
+    rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear
+):
     info, target, obs = rendered.info, rendered.approach.target, best.observation
     receptacle = info.entity(target.receptacle)
     margin = max(cfg.affordance.place_margin, target.held_radius + 0.01)
@@ -244,8 +251,10 @@ def label_episode(
     if cfg.arm_clearance is not None:
         if arm_checker is None:
             if scene is None:
-                raise ValueError("label_episode: the arm-scene check needs scene= (or arm_checker=); "
-                                 "set LabelConfig.arm_clearance=None to label without it")
+                raise ValueError(
+                    "label_episode: the arm-scene check needs scene= (or arm_checker=); "
+                    "set LabelConfig.arm_clearance=None to label without it"
+                )
             arm_checker = ArmSceneChecker(scene, robot, cfg.arm_clearance)
         arm_clear = arm_clear_check(arm_checker, robot, target, cfg)
     standing = standing_poses(robot, rendered.grid, rendered.clearance, target, rng, cfg.base_pose)

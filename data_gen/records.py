@@ -133,12 +133,16 @@ def check_record_file(path: str | Path, rows: int | None = None) -> None:
         metadata = pq.read_metadata(path)
         schema = metadata.schema.to_arrow_schema()
     except (OSError, pa.ArrowException) as exc:
-        raise DataError(f"{path}: file: is not a readable Parquet file (truncated or not Parquet?): {exc}") from None
+        raise DataError(
+            f"{path}: file: is not a readable Parquet file (truncated or not Parquet?): {exc}"
+        ) from None
     want = record_features().arrow_schema
     missing, extra = sorted(set(want.names) - set(schema.names)), sorted(set(schema.names) - set(want.names))
     if missing or extra:
-        raise DataError(f"{path}: schema: columns {schema.names} are not a record table's "
-                        f"(missing {missing}, unexpected {extra}); expected {want.names}")
+        raise DataError(
+            f"{path}: schema: columns {schema.names} are not a record table's "
+            f"(missing {missing}, unexpected {extra}); expected {want.names}"
+        )
     for column in want:
         got = schema.field(column.name).type
         if not got.equals(column.type):
@@ -155,20 +159,27 @@ def check_record_file(path: str | Path, rows: int | None = None) -> None:
     unbacked = pc.fill_null(pc.equal(pc.binary_length(image_bytes), 0), True)
     first_unbacked = pc.index(unbacked, True).as_py()
     checks = (
-        ("stage", pc.invert(pc.is_in(table["stage"], value_set=pa.array(RECORD_STAGES))),
-         lambda row: f"has stage {table['stage'][row].as_py()!r}, not one of {RECORD_STAGES}"),
+        (
+            "stage",
+            pc.invert(pc.is_in(table["stage"], value_set=pa.array(RECORD_STAGES))),
+            lambda row: f"has stage {table['stage'][row].as_py()!r}, not one of {RECORD_STAGES}",
+        ),
         ("answer", pc.equal(pc.utf8_trim_whitespace(table["answer"]), ""), lambda row: "has an empty answer"),
         ("images", pc.less(pc.list_value_length(images), 1), lambda row: "has no image"),
     )
     for field_name, bad, problem in checks:
         row = pc.index(pc.fill_null(bad, True), True).as_py()
         if row >= 0:
-            raise DataError(f"{path}: {field_name}: row {row} (episode_id {table['episode_id'][row].as_py()!r}) "
-                            f"{problem(row)}")
+            raise DataError(
+                f"{path}: {field_name}: row {row} (episode_id {table['episode_id'][row].as_py()!r}) "
+                f"{problem(row)}"
+            )
     if first_unbacked >= 0:
         row = pc.list_parent_indices(images)[first_unbacked].as_py()
-        raise DataError(f"{path}: images: row {row} (episode_id {table['episode_id'][row].as_py()!r}) has an image "
-                        "without bytes (a path only, or empty); records carry their images as PNG bytes")
+        raise DataError(
+            f"{path}: images: row {row} (episode_id {table['episode_id'][row].as_py()!r}) has an image "
+            "without bytes (a path only, or empty); records carry their images as PNG bytes"
+        )
 
 
 def row_images(row: dict[str, Any]) -> tuple[np.ndarray, ...]:

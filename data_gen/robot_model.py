@@ -81,8 +81,15 @@ def _hinge_range(spec: mujoco.MjSpec, lower: float, upper: float) -> list[float]
 
 
 def _arm_geom(body, name: str, names: list[str], **kwargs) -> None:
-    body.add_geom(name=name, group=ROBOT_GROUP, contype=ARM_CONTYPE, conaffinity=ARM_CONAFFINITY,
-                  density=0.0, rgba=_RED, **kwargs)
+    body.add_geom(
+        name=name,
+        group=ROBOT_GROUP,
+        contype=ARM_CONTYPE,
+        conaffinity=ARM_CONAFFINITY,
+        density=0.0,
+        rgba=_RED,
+        **kwargs,
+    )
     names.append(name)
 
 
@@ -94,33 +101,68 @@ def _add_telescoping_arm(spec, base, robot, prefix: str, tip_clearance: float):
     arm = robot.arm
     geoms: list[str] = []
     lift = _body(base, f"{prefix}/lift_link", pos=list(arm.shoulder), quat=_yaw_quat(arm.mount_angle))
-    lift.add_joint(name=f"{prefix}/lift", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1],
-                   range=list(arm.lift_range), limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+    lift.add_joint(
+        name=f"{prefix}/lift",
+        type=mujoco.mjtJoint.mjJNT_SLIDE,
+        axis=[0, 0, 1],
+        range=list(arm.lift_range),
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+    )
     # The retracted arm lies behind the shoulder point, over the base (x is the arm direction here).
     segment_length = 0.25
-    _arm_geom(lift, f"{prefix}/carriage", geoms, type=mujoco.mjtGeom.mjGEOM_BOX,
-              size=[segment_length / 2, 0.035, 0.025], pos=[-segment_length / 2, 0, 0])
+    _arm_geom(
+        lift,
+        f"{prefix}/carriage",
+        geoms,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[segment_length / 2, 0.035, 0.025],
+        pos=[-segment_length / 2, 0, 0],
+    )
     parent = lift
     segment_joints = []
     for k in range(TELESCOPING_SEGMENTS):
         body = _body(parent, f"{prefix}/arm_l{k}")
         joint = f"{prefix}/arm_l{k}"
-        body.add_joint(name=joint, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0],
-                       range=[arm.extension_range[0] / TELESCOPING_SEGMENTS, arm.extension_range[1] / TELESCOPING_SEGMENTS],
-                       limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+        body.add_joint(
+            name=joint,
+            type=mujoco.mjtJoint.mjJNT_SLIDE,
+            axis=[1, 0, 0],
+            range=[
+                arm.extension_range[0] / TELESCOPING_SEGMENTS,
+                arm.extension_range[1] / TELESCOPING_SEGMENTS,
+            ],
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        )
         half_y, half_z = 0.03 - 0.004 * k, 0.02 - 0.002 * k
-        _arm_geom(body, f"{prefix}/arm_l{k}", geoms, type=mujoco.mjtGeom.mjGEOM_BOX,
-                  size=[segment_length / 2, half_y, half_z], pos=[-segment_length / 2, 0, 0])
+        _arm_geom(
+            body,
+            f"{prefix}/arm_l{k}",
+            geoms,
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[segment_length / 2, half_y, half_z],
+            pos=[-segment_length / 2, 0, 0],
+        )
         segment_joints.append(joint)
         parent = body
     gripper = _body(parent, f"{prefix}/gripper_link")
     length = arm.gripper_offset - tip_clearance
-    _arm_geom(gripper, f"{prefix}/gripper", geoms, type=mujoco.mjtGeom.mjGEOM_BOX,
-              size=[length / 2, 0.02, 0.015], pos=[length / 2, 0, 0])
+    _arm_geom(
+        gripper,
+        f"{prefix}/gripper",
+        geoms,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[length / 2, 0.02, 0.015],
+        pos=[length / 2, 0, 0],
+    )
     gripper.add_site(name=f"{prefix}/grasp_center", pos=[arm.gripper_offset, 0, 0], size=[0.01, 0, 0])
-    _visual_geom(base, f"{prefix}/mast", type=mujoco.mjtGeom.mjGEOM_BOX, rgba=_DARK,
-                 size=[0.03, 0.03, robot.camera.position[2] / 2],
-                 pos=[arm.shoulder[0] - 0.06, 0.0, robot.camera.position[2] / 2])
+    _visual_geom(
+        base,
+        f"{prefix}/mast",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        rgba=_DARK,
+        size=[0.03, 0.03, robot.camera.position[2] / 2],
+        pos=[arm.shoulder[0] - 0.06, 0.0, robot.camera.position[2] / 2],
+    )
     return {"lift": (f"{prefix}/lift",), "extension": tuple(segment_joints)}, geoms
 
 
@@ -132,22 +174,37 @@ def _add_serial_arm(spec, base, robot, prefix: str, tip_clearance: float):
     links = list(serial.joints)
     for i, joint in enumerate(links):
         body = _body(parent, f"{prefix}/{joint.name}_link", pos=list(joint.origin_xyz))
-        body.add_joint(name=f"{prefix}/{joint.name}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(joint.axis),
-                       range=_hinge_range(spec, joint.lower, joint.upper), limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+        body.add_joint(
+            name=f"{prefix}/{joint.name}",
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=list(joint.axis),
+            range=_hinge_range(spec, joint.lower, joint.upper),
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        )
         joints[joint.name] = (f"{prefix}/{joint.name}",)
-        end = np.asarray(links[i + 1].origin_xyz if i + 1 < len(links) else serial.tool_offset, dtype=np.float64)
+        end = np.asarray(
+            links[i + 1].origin_xyz if i + 1 < len(links) else serial.tool_offset, dtype=np.float64
+        )
         if i + 1 == len(links):  # the gripper stops short of the grasp centre, where the object is
             end = end * max(0.0, 1.0 - tip_clearance / max(float(np.linalg.norm(end)), 1e-9))
         if float(np.linalg.norm(end)) > 1e-6:
             radius = 0.025 if i + 1 == len(links) else 0.035
-            _arm_geom(body, f"{prefix}/{joint.name}_geom", geoms, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                      size=[radius, 0, 0], fromto=[0, 0, 0, *end.tolist()])
+            _arm_geom(
+                body,
+                f"{prefix}/{joint.name}_geom",
+                geoms,
+                type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                size=[radius, 0, 0],
+                fromto=[0, 0, 0, *end.tolist()],
+            )
         parent = body
     parent.add_site(name=f"{prefix}/grasp_center", pos=list(serial.tool_offset), size=[0.01, 0, 0])
     return joints, geoms
 
 
-def add_robot(spec: mujoco.MjSpec, robot, prefix: str = "robot", tip_clearance: float = 0.04) -> RobotBodyNames:
+def add_robot(
+    spec: mujoco.MjSpec, robot, prefix: str = "robot", tip_clearance: float = 0.04
+) -> RobotBodyNames:
     """Add ``robot`` (an ``engine.robots.RobotConfig``) to ``spec``'s world body (module docstring).
 
     ``tip_clearance`` (m): the gripper geom ends that far before the grasp centre, where the grasped
@@ -157,20 +214,30 @@ def add_robot(spec: mujoco.MjSpec, robot, prefix: str = "robot", tip_clearance: 
     base.add_joint(name=base_joints[0], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
     base.add_joint(name=base_joints[1], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0])
     base.add_joint(name=base_joints[2], type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
-    _visual_geom(base, f"{prefix}/footprint", type=mujoco.mjtGeom.mjGEOM_BOX, rgba=_GREY,
-                 size=[robot.footprint_length / 2, robot.footprint_width / 2, robot.body_height / 2],
-                 pos=[0, 0, robot.body_height / 2])
+    _visual_geom(
+        base,
+        f"{prefix}/footprint",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        rgba=_GREY,
+        size=[robot.footprint_length / 2, robot.footprint_width / 2, robot.body_height / 2],
+        pos=[0, 0, robot.body_height / 2],
+    )
     R_base_mjcam = opencv_camera_rotation_to_mujoco(robot.T_base_cam()[:3, :3])
-    base.add_camera(name=f"{prefix}/nav_camera", pos=list(robot.camera.position), quat=_quat_of_matrix(R_base_mjcam),
-                    fovy=math.degrees(robot.camera.fovy))
+    base.add_camera(
+        name=f"{prefix}/nav_camera",
+        pos=list(robot.camera.position),
+        quat=_quat_of_matrix(R_base_mjcam),
+        fovy=math.degrees(robot.camera.fovy),
+    )
     if robot.arm.kind == "telescoping":
         arm_joints, geoms = _add_telescoping_arm(spec, base, robot, prefix, tip_clearance)
     elif robot.arm.kind == "serial":
         arm_joints, geoms = _add_serial_arm(spec, base, robot, prefix, tip_clearance)
     else:
         raise ValueError(f"robot {robot.name!r}: unknown arm kind {robot.arm.kind!r} (telescoping | serial)")
-    return RobotBodyNames(prefix, base_joints, arm_joints, tuple(geoms), f"{prefix}/nav_camera",
-                          f"{prefix}/grasp_center")
+    return RobotBodyNames(
+        prefix, base_joints, arm_joints, tuple(geoms), f"{prefix}/nav_camera", f"{prefix}/grasp_center"
+    )
 
 
 def robot_spec(robot, prefix: str = "robot") -> tuple[mujoco.MjSpec, RobotBodyNames]:
@@ -181,8 +248,14 @@ def robot_spec(robot, prefix: str = "robot") -> tuple[mujoco.MjSpec, RobotBodyNa
     return spec, add_robot(spec, robot, prefix)
 
 
-def set_configuration(model: mujoco.MjModel, data: mujoco.MjData, names: RobotBodyNames, pose_world,
-                      joint_names: tuple[str, ...], q: tuple[float, ...]) -> None:
+def set_configuration(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    names: RobotBodyNames,
+    pose_world,
+    joint_names: tuple[str, ...],
+    q: tuple[float, ...],
+) -> None:
     """Write a base pose ``(x, y, theta)`` (m, rad) and an IK solution (``IKResult.joint_names``/``q``;
     ``base_yaw`` adds to theta, a telescoping ``extension`` is shared equally by the segments) into
     ``data.qpos``; the caller runs ``mj_kinematics`` (or ``mj_forward``)."""

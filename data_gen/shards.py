@@ -215,8 +215,10 @@ def _manifest_entry(out: Path, manifest: Path, split: str) -> ShardFile | None:
         raise DataError(f"{manifest}: file: {exc}") from None
     version = doc.get("manifest_version", 1) if isinstance(doc, dict) else None
     if version not in (1, MANIFEST_VERSION):
-        raise DataError(f"{manifest}: manifest_version: {version!r} is not readable here (1 or {MANIFEST_VERSION}); "
-                        "a newer unilm-nav wrote it")
+        raise DataError(
+            f"{manifest}: manifest_version: {version!r} is not readable here (1 or {MANIFEST_VERSION}); "
+            "a newer unilm-nav wrote it"
+        )
     files = doc.get("files")
     if not isinstance(files, dict):
         raise DataError(f"{manifest}: files: must be an object of split -> file entry, got {str(files)[:80]}")
@@ -225,15 +227,19 @@ def _manifest_entry(out: Path, manifest: Path, split: str) -> ShardFile | None:
         return None
     where = f"{manifest}: files.{split}"
     if not isinstance(entry, dict) or not isinstance(entry.get("path"), str):
-        raise DataError(f"{where}.path: must be a file path relative to the dataset folder, got {str(entry)[:80]}")
+        raise DataError(
+            f"{where}.path: must be a file path relative to the dataset folder, got {str(entry)[:80]}"
+        )
     folder, path = out.resolve(), out / entry["path"]
     try:
         target = path.resolve()
     except (ValueError, OSError, RuntimeError) as exc:  # a NUL byte, a link loop
         raise DataError(f"{where}.path: {entry['path']!r} is not a usable file path: {exc}") from None
     if not target.is_relative_to(folder):
-        raise DataError(f"{where}.path: {entry['path']!r} resolves to {target}, outside the dataset "
-                        f"folder {folder}; a manifest may only list files inside it")
+        raise DataError(
+            f"{where}.path: {entry['path']!r} resolves to {target}, outside the dataset "
+            f"folder {folder}; a manifest may only list files inside it"
+        )
     if not path.is_file():
         raise DataError(f"{out}: a shard manifest lists {path}, which does not exist (manifest {manifest})")
     rows, sha256 = entry.get("rows"), entry.get("sha256")
@@ -243,7 +249,9 @@ def _manifest_entry(out: Path, manifest: Path, split: str) -> ShardFile | None:
         raise DataError(f"{where}.sha256: must be the file's 64-digit hex sha256, got {str(sha256)[:80]!r}")
     schema = doc.get("record_schema") if version == MANIFEST_VERSION else None
     if version == MANIFEST_VERSION and not isinstance(schema, dict):
-        raise DataError(f"{manifest}: record_schema: must be an object of column -> type, got {str(schema)[:80]}")
+        raise DataError(
+            f"{manifest}: record_schema: must be an object of column -> type, got {str(schema)[:80]}"
+        )
     return ShardFile(path, manifest, rows, sha256, schema)
 
 
@@ -276,13 +284,20 @@ def verify_shard_file(shard: ShardFile) -> None:
     """Refuse a shard file that does not match its manifest: sha256, schema, rows (module docstring)."""
     digest = _sha256(shard.path)
     if digest != shard.sha256:
-        raise DataError(f"{shard.path}: sha256: is {digest}, but its manifest {shard.manifest.name} records "
-                        f"{shard.sha256}: the file was changed or replaced after the shard was written")
+        raise DataError(
+            f"{shard.path}: sha256: is {digest}, but its manifest {shard.manifest.name} records "
+            f"{shard.sha256}: the file was changed or replaced after the shard was written"
+        )
     if shard.schema is not None and shard.schema != record_schema():
-        changed = sorted(k for k in set(shard.schema) | set(record_schema())
-                         if shard.schema.get(k) != record_schema().get(k))
-        raise DataError(f"{shard.manifest}: record_schema: differs from this version's in {changed}; "
-                        "regenerate the dataset with this version of unilm-nav gen")
+        changed = sorted(
+            k
+            for k in set(shard.schema) | set(record_schema())
+            if shard.schema.get(k) != record_schema().get(k)
+        )
+        raise DataError(
+            f"{shard.manifest}: record_schema: differs from this version's in {changed}; "
+            "regenerate the dataset with this version of unilm-nav gen"
+        )
     check_record_file(shard.path, rows=shard.rows)
 
 

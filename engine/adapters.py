@@ -21,7 +21,9 @@ from unilm_nav.errors import UserError
 ADAPTER_CONFIG = "adapter_config.json"
 ADAPTER_WEIGHTS = "adapter_model.safetensors"
 PEFT_PREFIX = "base_model.model."
-_LORA_KEY = re.compile(r"^(?P<module>.+)\.(?P<part>lora_A|lora_B|lora_embedding_A|lora_embedding_B)(?:\.[^.]+)?\.weight$")
+_LORA_KEY = re.compile(
+    r"^(?P<module>.+)\.(?P<part>lora_A|lora_B|lora_embedding_A|lora_embedding_B)(?:\.[^.]+)?\.weight$"
+)
 _LORA_KEY_NO_WEIGHT = re.compile(r"^(?P<module>.+)\.(?P<part>lora_embedding_A|lora_embedding_B)(?:\.[^.]+)?$")
 LANGUAGE_MARK = "language_model"
 VISION_MARK = "visual"
@@ -48,25 +50,35 @@ class AdapterReport:
     notes: tuple[str, ...] = field(default=())
 
     def summary(self) -> str:
-        text = (f"LoRA r={self.rank} alpha={self.alpha:g}: {len(self.language_modules)} language-model modules, "
-                f"{len(self.vision_modules)} vision-tower modules, {len(self.full_tensors)} fully tuned tensors")
+        text = (
+            f"LoRA r={self.rank} alpha={self.alpha:g}: {len(self.language_modules)} language-model modules, "
+            f"{len(self.vision_modules)} vision-tower modules, {len(self.full_tensors)} fully tuned tensors"
+        )
         return text + "".join(f"; {note}" for note in self.notes)
 
 
 def _read_config(path: Path) -> dict:
     config_file = path / ADAPTER_CONFIG
     if not path.is_dir():
-        raise AdapterError(path, "directory", "does not exist (expected a folder written by peft's save_pretrained)")
+        raise AdapterError(
+            path, "directory", "does not exist (expected a folder written by peft's save_pretrained)"
+        )
     if not config_file.exists():
-        raise AdapterError(path, ADAPTER_CONFIG, "is missing; a peft adapter folder holds adapter_config.json "
-                           "and adapter_model.safetensors")
+        raise AdapterError(
+            path,
+            ADAPTER_CONFIG,
+            "is missing; a peft adapter folder holds adapter_config.json and adapter_model.safetensors",
+        )
     try:
         config = json.loads(config_file.read_text())
     except json.JSONDecodeError as error:
         raise AdapterError(path, ADAPTER_CONFIG, f"is not valid JSON: {error}") from None
     if str(config.get("peft_type", "")).upper() != "LORA":
-        raise AdapterError(path, f"{ADAPTER_CONFIG}: peft_type", f"{config.get('peft_type')!r} is not supported; "
-                           "the engine serves LoRA adapters")
+        raise AdapterError(
+            path,
+            f"{ADAPTER_CONFIG}: peft_type",
+            f"{config.get('peft_type')!r} is not supported; the engine serves LoRA adapters",
+        )
     rank = config.get("r")
     if isinstance(rank, bool) or not isinstance(rank, int) or rank <= 0:
         raise AdapterError(path, f"{ADAPTER_CONFIG}: r", f"must be a positive integer rank, got {rank!r}")
@@ -77,7 +89,7 @@ def _read_tensors(path: Path) -> dict:
     weights = path / ADAPTER_WEIGHTS
     if not weights.exists():
         pickled = [p.name for p in path.glob("adapter_model*.bin")]
-        hint = (f"; found {pickled[0]} (pickle): re-save it with safe_serialization=True" if pickled else "")
+        hint = f"; found {pickled[0]} (pickle): re-save it with safe_serialization=True" if pickled else ""
         raise AdapterError(path, ADAPTER_WEIGHTS, f"is missing{hint}")
     from safetensors import safe_open
 
@@ -108,14 +120,20 @@ def _is_vision_language_model(model) -> bool:
     return inner is not None and hasattr(inner, LANGUAGE_MARK) and hasattr(inner, VISION_MARK)
 
 
-def _check_lora_tensor(path: Path, key: str, shape: list[int], module_name: str, part: str, config: dict, model):
+def _check_lora_tensor(
+    path: Path, key: str, shape: list[int], module_name: str, part: str, config: dict, model
+):
     if len(shape) != 2:
         raise AdapterError(path, key, f"has shape {tuple(shape)}; LoRA tensors are 2-D ({part} of rank r)")
     rank = _rank_for(module_name, config)
     rank_axis = 0 if part in ("lora_A", "lora_embedding_B") else 1
     if shape[rank_axis] != rank:
-        raise AdapterError(path, key, f"has shape {tuple(shape)}: its rank axis is {shape[rank_axis]}, but "
-                           f"{ADAPTER_CONFIG} says r={rank} for {module_name}")
+        raise AdapterError(
+            path,
+            key,
+            f"has shape {tuple(shape)}: its rank axis is {shape[rank_axis]}, but "
+            f"{ADAPTER_CONFIG} says r={rank} for {module_name}",
+        )
     if model is None:
         return
     module = _module(model, module_name)
@@ -142,10 +160,19 @@ def validate_adapter(adapter_dir: str | Path, model=None) -> AdapterReport:
         name = key.removeprefix(PEFT_PREFIX)
         match = _LORA_KEY.match(name) or _LORA_KEY_NO_WEIGHT.match(name)
         module_name = match.group("module") if match else name.rsplit(".", 1)[0]
-        if vlm and LANGUAGE_MARK not in module_name and VISION_MARK not in module_name and not name.startswith("lm_head"):
-            raise AdapterError(path, key, f"carries neither '{LANGUAGE_MARK}' nor '{VISION_MARK}': the adapter was "
-                               f"trained on a text-only class, so on {type(model).__name__} it would silently do "
-                               f"nothing (vLLM drops such keys too). Retrain on {type(model).__name__}.")
+        if (
+            vlm
+            and LANGUAGE_MARK not in module_name
+            and VISION_MARK not in module_name
+            and not name.startswith("lm_head")
+        ):
+            raise AdapterError(
+                path,
+                key,
+                f"carries neither '{LANGUAGE_MARK}' nor '{VISION_MARK}': the adapter was "
+                f"trained on a text-only class, so on {type(model).__name__} it would silently do "
+                f"nothing (vLLM drops such keys too). Retrain on {type(model).__name__}.",
+            )
         if match:
             _check_lora_tensor(path, key, shape, module_name, match.group("part"), config, model)
             pairs.setdefault(module_name, set()).add(match.group("part").replace("embedding_", ""))
@@ -164,9 +191,15 @@ def validate_adapter(adapter_dir: str | Path, model=None) -> AdapterReport:
             raise AdapterError(path, f"{module_name}.{missing}", f"is missing (only {sorted(parts)} present)")
     if vision:
         notes.append(f"tunes the vision tower ({len(vision)} modules, e.g. {min(vision)})")
-    return AdapterReport(path=str(path), rank=int(config["r"]), alpha=float(config.get("lora_alpha", config["r"])),
-                         language_modules=tuple(sorted(language)), vision_modules=tuple(sorted(vision)),
-                         full_tensors=tuple(sorted(full)), notes=tuple(notes))
+    return AdapterReport(
+        path=str(path),
+        rank=int(config["r"]),
+        alpha=float(config.get("lora_alpha", config["r"])),
+        language_modules=tuple(sorted(language)),
+        vision_modules=tuple(sorted(vision)),
+        full_tensors=tuple(sorted(full)),
+        notes=tuple(notes),
+    )
 
 
 def attach_adapter(model, adapter_dir: str | Path, merge: bool = False, report: bool = True):
@@ -182,8 +215,9 @@ def attach_adapter(model, adapter_dir: str | Path, merge: bool = False, report: 
     if report and checked.notes:
         print(f"unilm-nav: adapter {checked.path}: {checked.summary()}")
     try:
-        peft_model = PeftModel.from_pretrained(model, str(checked.path), is_trainable=False,
-                                               strict_adapter_check="error")
+        peft_model = PeftModel.from_pretrained(
+            model, str(checked.path), is_trainable=False, strict_adapter_check="error"
+        )
     except (RuntimeError, ValueError) as error:
         raise AdapterError(checked.path, ADAPTER_WEIGHTS, f"peft could not load it: {error}") from error
     return peft_model.merge_and_unload() if merge else peft_model

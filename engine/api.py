@@ -34,15 +34,28 @@ class Navigator:
 
     def __init__(self, pipeline: Pipeline):
         if not isinstance(pipeline, Pipeline):
-            raise TypeError(f"Navigator needs a Pipeline (or use Navigator.load), got {type(pipeline).__name__}")
+            raise TypeError(
+                f"Navigator needs a Pipeline (or use Navigator.load), got {type(pipeline).__name__}"
+            )
         self.pipeline = pipeline
 
     @classmethod
-    def load(cls, model: str | None = None, *, backend: str = "transformers", preset: str | PipelineConfig = "default",
-             answers: str | None = None, adapter: str | None = None, device: str = "auto",
-             max_batch_size: int = 8, base_url: str | None = None, api_key_env: str | None = None,
-             request_timeout_s: float | None = None, max_retries: int | None = None,
-             max_in_flight: int | None = None) -> Navigator:
+    def load(
+        cls,
+        model: str | None = None,
+        *,
+        backend: str = "transformers",
+        preset: str | PipelineConfig = "default",
+        answers: str | None = None,
+        adapter: str | None = None,
+        device: str = "auto",
+        max_batch_size: int = 8,
+        base_url: str | None = None,
+        api_key_env: str | None = None,
+        request_timeout_s: float | None = None,
+        max_retries: int | None = None,
+        max_in_flight: int | None = None,
+    ) -> Navigator:
         """Load ``model`` (a registry name, a local Hugging Face id or a directory; default: the embedded
         model) into ``backend`` (``transformers``, ``vllm``, or ``replay`` with an ``answers`` file;
         ``engine.backends.BACKENDS`` lists them all).
@@ -63,16 +76,33 @@ class Navigator:
         from .backend_flags import OPENAI, ClientSettings
         from .backends import BackendConfig, create_backend
 
-        client = ClientSettings(base_url=base_url, api_key_env=api_key_env, request_timeout_s=request_timeout_s,
-                                max_retries=max_retries, max_in_flight=max_in_flight).check(backend, python=True)
+        client = ClientSettings(
+            base_url=base_url,
+            api_key_env=api_key_env,
+            request_timeout_s=request_timeout_s,
+            max_retries=max_retries,
+            max_in_flight=max_in_flight,
+        ).check(backend, python=True)
         config = preset if isinstance(preset, PipelineConfig) else get_preset(preset)
         if model is None:
             model = "" if backend in ("replay", OPENAI) else DEFAULT_MODEL
-        served = create_backend(backend, client.apply(BackendConfig(model=model, answers=answers, adapter=adapter,
-                                                                    device=device, max_batch_size=max_batch_size)))
+        served = create_backend(
+            backend,
+            client.apply(
+                BackendConfig(
+                    model=model,
+                    answers=answers,
+                    adapter=adapter,
+                    device=device,
+                    max_batch_size=max_batch_size,
+                )
+            ),
+        )
         backends: dict[str, Backend] = {"default": served}
         if any(key == "thinking" for _, key in config.stage_backends):
-            backends["thinking"] = served  # as `unilm-nav run` without --thinking-model: one model for every stage
+            backends["thinking"] = (
+                served  # as `unilm-nav run` without --thinking-model: one model for every stage
+            )
         return cls(Pipeline(backends, config))
 
     @property
@@ -91,8 +121,11 @@ class Navigator:
         episodes = list(episodes)
         for k, episode in enumerate(episodes):
             if not isinstance(episode, Episode):
-                raise EpisodeError("Navigator.run_batch", f"episodes[{k}]",
-                                   f"must be an Episode (make_episode or load_episode), got {type(episode).__name__}")
+                raise EpisodeError(
+                    "Navigator.run_batch",
+                    f"episodes[{k}]",
+                    f"must be an Episode (make_episode or load_episode), got {type(episode).__name__}",
+                )
         headers = [goal_header(episode) for episode in episodes]
         results = self.pipeline.run_batch(episodes)
         for result, header in zip(results, headers):

@@ -20,8 +20,11 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-_ANSWERS = {"view_selection": '{"ID": 3}', "affordance": '[{"point_2d": [250, 750]}]',
-            "base_pose": '{"x": 0.5, "y": 0.8, "arm_reach": 0.4, "arm_lift": 0.9}'}
+_ANSWERS = {
+    "view_selection": '{"ID": 3}',
+    "affordance": '[{"point_2d": [250, 750]}]',
+    "base_pose": '{"x": 0.5, "y": 0.8, "arm_reach": 0.4, "arm_lift": 0.9}',
+}
 
 
 @dataclass(frozen=True)
@@ -38,7 +41,11 @@ def _navigator(cfg: ApiBenchConfig, tmp: Path):
 
     if cfg.backend == "replay":
         lines = [json.dumps({"_meta": {"grammar": "qwen3-vl"}})]
-        lines += [json.dumps({"stage": s, "text": t}) for _ in range(2 * cfg.episodes + 2) for s, t in _ANSWERS.items()]
+        lines += [
+            json.dumps({"stage": s, "text": t})
+            for _ in range(2 * cfg.episodes + 2)
+            for s, t in _ANSWERS.items()
+        ]
         (tmp / "answers.jsonl").write_text("\n".join(lines) + "\n")
         return Navigator.load(backend="replay", answers=str(tmp / "answers.jsonl"))
     model = cfg.model
@@ -54,8 +61,17 @@ def run(cfg: ApiBenchConfig) -> dict:
     from .synthetic_episode import make_episode as synthetic_episode
 
     episode = synthetic_episode(cfg.robot, "pick")
-    raw = [dict(rgb=o.rgb, depth=o.depth, intrinsics=o.intrinsics.matrix, T_world_cam=o.T_world_cam.tolist(),
-                base_pose=list(o.base_pose), stamp=(100, 200_000_000 * k)) for k, o in enumerate(episode.observations)]
+    raw = [
+        dict(
+            rgb=o.rgb,
+            depth=o.depth,
+            intrinsics=o.intrinsics.matrix,
+            T_world_cam=o.T_world_cam.tolist(),
+            base_pose=list(o.base_pose),
+            stamp=(100, 200_000_000 * k),
+        )
+        for k, o in enumerate(episode.observations)
+    ]
     with tempfile.TemporaryDirectory() as tmp:
         navigator = _navigator(cfg, Path(tmp))
         navigator.run(episode)  # warm-up: imports, grammar compilation, first allocation
@@ -65,13 +81,17 @@ def run(cfg: ApiBenchConfig) -> dict:
             direct = navigator.pipeline.run(episode)
             pipeline_s += time.perf_counter() - start
             start = time.perf_counter()
-            built = make_episode(episode.task, cfg.robot, [View(**view) for view in raw], episode_id=f"api-{index}")
+            built = make_episode(
+                episode.task, cfg.robot, [View(**view) for view in raw], episode_id=f"api-{index}"
+            )
             build_s += time.perf_counter() - start
             result = navigator.run(built)
             message = result.nav_goal().pose_stamped() if result.ok else None
             api_s += time.perf_counter() - start
             if (direct.world_pose, direct.ok) != (result.world_pose, message is not None):
-                raise RuntimeError(f"episode {index}: the API and the pipeline disagree: {result.world_pose} vs {direct.world_pose}")
+                raise RuntimeError(
+                    f"episode {index}: the API and the pipeline disagree: {result.world_pose} vs {direct.world_pose}"
+                )
     n = cfg.episodes
     report = {
         "config": asdict(cfg),
@@ -83,9 +103,11 @@ def run(cfg: ApiBenchConfig) -> dict:
         "make_episode_ms": 1000 * build_s / n,
         "overhead_fraction": api_s / pipeline_s - 1.0,
     }
-    print(f"{cfg.backend}, {n} episodes of {report['views']} x {report['image']}: pipeline {report['pipeline_episodes_per_s']:.2f} "
-          f"episodes/s, API {report['api_episodes_per_s']:.2f} episodes/s; overhead {report['overhead_ms_per_episode']:.1f} ms "
-          f"per episode ({100 * report['overhead_fraction']:+.1f} %), of which make_episode {report['make_episode_ms']:.1f} ms")
+    print(
+        f"{cfg.backend}, {n} episodes of {report['views']} x {report['image']}: pipeline {report['pipeline_episodes_per_s']:.2f} "
+        f"episodes/s, API {report['api_episodes_per_s']:.2f} episodes/s; overhead {report['overhead_ms_per_episode']:.1f} ms "
+        f"per episode ({100 * report['overhead_fraction']:+.1f} %), of which make_episode {report['make_episode_ms']:.1f} ms"
+    )
     if cfg.out:
         Path(cfg.out).write_text(json.dumps(report, indent=2) + "\n")
     return report

@@ -84,17 +84,26 @@ def _intrinsics(value: Any, width: int, height: int, where: str) -> CameraIntrin
     if isinstance(value, CameraIntrinsics):
         return value
     if isinstance(value, dict):
-        return intrinsics_from_doc({"width": width, "height": height, **value}, WHERE, where,
-                                   "fx, fy, cx, cy in pixels (width, height optional)")
+        return intrinsics_from_doc(
+            {"width": width, "height": height, **value},
+            WHERE,
+            where,
+            "fx, fy, cx, cy in pixels (width, height optional)",
+        )
     if not isinstance(value, (list, tuple, np.ndarray)):
-        raise EpisodeError(WHERE, where, f"must be CameraIntrinsics, a 3x3 K or a dict of fx, fy, cx, cy; "
-                                         f"got {short_repr(value)}")
+        raise EpisodeError(
+            WHERE,
+            where,
+            f"must be CameraIntrinsics, a 3x3 K or a dict of fx, fy, cx, cy; got {short_repr(value)}",
+        )
     problem = numeric_array_problem(value, (3, 3), MAX_FOCAL_PX)
     if problem:
         raise EpisodeError(WHERE, where, f"K must be a 3x3 matrix of pixel numbers: {problem}")
     K = np.asarray(value, dtype=np.float64)
     if not np.allclose(K[2], [0.0, 0.0, 1.0]) or abs(K[1, 0]) > 1e-9 or abs(K[0, 1]) > 1e-6 * abs(K[0, 0]):
-        raise EpisodeError(WHERE, where, f"K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew); got {K.tolist()}")
+        raise EpisodeError(
+            WHERE, where, f"K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew); got {K.tolist()}"
+        )
     try:
         return CameraIntrinsics(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), width, height)
     except ValueError as exc:
@@ -105,21 +114,29 @@ def _check_principal_point(K: CameraIntrinsics, tolerance: float, where: str) ->
     du, dv = abs(K.cx - K.width / 2) / K.width, abs(K.cy - K.height / 2) / K.height
     if max(du, dv) > tolerance:
         raise EpisodeError(
-            WHERE, where,
+            WHERE,
+            where,
             f"principal point ({K.cx:.1f}, {K.cy:.1f}) px is {du:.0%} / {dv:.0%} of the image size from the centre of "
             f"the {K.width}x{K.height} image (tolerance {tolerance:.0%}): are these the intrinsics of another "
-            "resolution? Scale fx, fy, cx, cy by the resize factor")
+            "resolution? Scale fx, fy, cx, cy by the resize factor",
+        )
 
 
 def _depth_metres(depth: Any, where: str) -> np.ndarray:
     if not isinstance(depth, np.ndarray) or depth.ndim != 2:
-        raise EpisodeError(WHERE, where, f"must be an H x W array, got shape {getattr(depth, 'shape', type(depth))}")
+        raise EpisodeError(
+            WHERE, where, f"must be an H x W array, got shape {getattr(depth, 'shape', type(depth))}"
+        )
     check_image_size(depth.shape, WHERE, where)
     if depth.dtype == np.uint16:
         valid = depth[depth > 0]
         if valid.size and float(np.median(valid)) < _MIN_PLAUSIBLE_MEDIAN_MM:
-            raise EpisodeError(WHERE, where, f"uint16 median {float(np.median(valid)):.0f}: uint16 depth is millimetres, "
-                                             "this looks like metres; pass float metres instead")
+            raise EpisodeError(
+                WHERE,
+                where,
+                f"uint16 median {float(np.median(valid)):.0f}: uint16 depth is millimetres, "
+                "this looks like metres; pass float metres instead",
+            )
         return depth.astype(np.float32) / np.float32(1000.0)
     if depth.dtype in (np.float32, np.float64, np.float16):
         return depth.astype(np.float32, copy=False)
@@ -136,12 +153,14 @@ def _check_mount(obs: Observation, robot, tolerances: Tolerances, where: str) ->
     if distance > tolerances.camera_position_m or angle > tolerances.camera_rotation_rad:
         x, y, z = (float(v) for v in offset_base)
         raise EpisodeError(
-            WHERE, where,
+            WHERE,
+            where,
             f"T_world_cam is {distance:.3f} m (base frame x {x:+.3f}, y {y:+.3f}, z {z:+.3f}) and {angle:.3f} rad from "
             f"where base_pose ({', '.join(f'{v:.3f}' for v in obs.base_pose)}) and {robot.name}'s camera mount put the "
             f"camera (tolerance {tolerances.camera_position_m} m, {tolerances.camera_rotation_rad} rad): are base_pose "
             "and T_world_cam in the same world frame, the camera pose OpenCV optical, the robot the right one? "
-            "(Tolerances(...) to widen)")
+            "(Tolerances(...) to widen)",
+        )
 
 
 def _view(view: Any, robot, tolerances: Tolerances, where: str) -> Observation:
@@ -149,8 +168,14 @@ def _view(view: Any, robot, tolerances: Tolerances, where: str) -> Observation:
         raise EpisodeError(WHERE, where, f"must be a View, got {type(view).__name__}")
     rgb = view.rgb
     if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3:
-        extra = " (RGBA: drop the alpha channel)" if isinstance(rgb, np.ndarray) and rgb.ndim == 3 and rgb.shape[2] == 4 else ""
-        raise EpisodeError(WHERE, f"{where}.rgb", f"must be H x W x 3, got shape {getattr(rgb, 'shape', type(rgb))}{extra}")
+        extra = (
+            " (RGBA: drop the alpha channel)"
+            if isinstance(rgb, np.ndarray) and rgb.ndim == 3 and rgb.shape[2] == 4
+            else ""
+        )
+        raise EpisodeError(
+            WHERE, f"{where}.rgb", f"must be H x W x 3, got shape {getattr(rgb, 'shape', type(rgb))}{extra}"
+        )
     if rgb.dtype != np.uint8:
         raise EpisodeError(WHERE, f"{where}.rgb", f"must be uint8 (0-255), got dtype {rgb.dtype}")
     check_image_size(rgb.shape, WHERE, f"{where}.rgb")
@@ -160,7 +185,9 @@ def _view(view: Any, robot, tolerances: Tolerances, where: str) -> Observation:
     _check_principal_point(intrinsics, tolerances.principal_point_offset, f"{where}.intrinsics")
     check_pose(view.T_world_cam, WHERE, f"{where}.T_world_cam")
     try:
-        obs = Observation(rgb, depth, intrinsics, np.asarray(view.T_world_cam, dtype=np.float64), view.base_pose)
+        obs = Observation(
+            rgb, depth, intrinsics, np.asarray(view.T_world_cam, dtype=np.float64), view.base_pose
+        )
     except EpisodeError as exc:  # Observation names only its own field: put the view in front
         raise EpisodeError(WHERE, f"{where}.{exc.field}", exc.problem) from None
     _check_mount(obs, robot, tolerances, f"{where}.T_world_cam")
@@ -172,7 +199,9 @@ def _stamps(views: Sequence[View]) -> list[Stamp] | None:
     if not any(given):
         return None
     if not all(given):
-        raise EpisodeError(WHERE, "views[].stamp", f"give every view a stamp or none; view {given.index(False)} has none")
+        raise EpisodeError(
+            WHERE, "views[].stamp", f"give every view a stamp or none; view {given.index(False)} has none"
+        )
     stamps = []
     for k, view in enumerate(views):
         try:
@@ -180,13 +209,23 @@ def _stamps(views: Sequence[View]) -> list[Stamp] | None:
         except ValueError as exc:
             raise EpisodeError(WHERE, f"views[{k}].stamp", str(exc)) from None
         if k and (stamps[k].sec, stamps[k].nanosec) < (stamps[k - 1].sec, stamps[k - 1].nanosec):
-            raise EpisodeError(WHERE, f"views[{k}].stamp", f"{stamps[k]} s is before view {k - 1}'s {stamps[k - 1]} s; "
-                                                           "views go oldest first")
+            raise EpisodeError(
+                WHERE,
+                f"views[{k}].stamp",
+                f"{stamps[k]} s is before view {k - 1}'s {stamps[k - 1]} s; views go oldest first",
+            )
     return stamps
 
 
-def make_episode(task: Task, robot: str, views: Sequence[View], *, world_frame: str = DEFAULT_WORLD_FRAME,
-                 episode_id: str = "", tolerances: Tolerances = Tolerances()) -> Episode:
+def make_episode(
+    task: Task,
+    robot: str,
+    views: Sequence[View],
+    *,
+    world_frame: str = DEFAULT_WORLD_FRAME,
+    episode_id: str = "",
+    tolerances: Tolerances = Tolerances(),
+) -> Episode:
     """An ``Episode`` from K views, oldest first, every array checked; ``EpisodeError`` names what is wrong.
 
     ``world_frame`` is the frame name the goal is sent in (nav2's global frame, usually ``map``);
@@ -199,10 +238,16 @@ def make_episode(task: Task, robot: str, views: Sequence[View], *, world_frame: 
     except UnknownRobotError as exc:
         raise EpisodeError(WHERE, "robot", str(exc)) from None
     if not isinstance(world_frame, str) or not world_frame.strip() or world_frame.startswith("/"):
-        raise EpisodeError(WHERE, "world_frame", f"must be a tf frame name such as 'map' (no leading '/'), got {world_frame!r}")
+        raise EpisodeError(
+            WHERE,
+            "world_frame",
+            f"must be a tf frame name such as 'map' (no leading '/'), got {world_frame!r}",
+        )
     views = list(views) if isinstance(views, (list, tuple)) else views
     if not isinstance(views, list) or not views:
-        raise EpisodeError(WHERE, "views", f"must be a non-empty list of View, oldest first; got {views!r:.80}")
+        raise EpisodeError(
+            WHERE, "views", f"must be a non-empty list of View, oldest first; got {views!r:.80}"
+        )
     if len(views) > MAX_VIEWS:
         raise EpisodeError(WHERE, "views", f"{len(views)} views, over the limit of {MAX_VIEWS}")
     observations = tuple(_view(view, robot_config, tolerances, f"views[{k}]") for k, view in enumerate(views))
@@ -232,7 +277,11 @@ def goal_header(episode: Episode) -> GoalHeader:
     if stamps is None:
         return GoalHeader(frame, None)
     if not isinstance(stamps, list) or len(stamps) != episode.num_views:
-        raise EpisodeError(where, EXTRAS_STAMPS, f"must list one [sec, nanosec] per view ({episode.num_views}), got {stamps!r}")
+        raise EpisodeError(
+            where,
+            EXTRAS_STAMPS,
+            f"must list one [sec, nanosec] per view ({episode.num_views}), got {stamps!r}",
+        )
     try:
         return GoalHeader(frame, Stamp.coerce(stamps[-1]))
     except (TypeError, ValueError) as exc:

@@ -27,8 +27,13 @@ from .cli_types import non_negative_int, positive_float, positive_int
 
 OPENAI = "openai"
 # field -> the flag that sets it (the names errors use)
-FLAGS = {"base_url": "--base-url", "api_key_env": "--api-key-env", "request_timeout_s": "--request-timeout-s",
-         "max_retries": "--max-retries", "max_in_flight": "--max-in-flight"}
+FLAGS = {
+    "base_url": "--base-url",
+    "api_key_env": "--api-key-env",
+    "request_timeout_s": "--request-timeout-s",
+    "max_retries": "--max-retries",
+    "max_in_flight": "--max-in-flight",
+}
 
 
 class BackendFlagError(UserError, ValueError):
@@ -64,15 +69,21 @@ class ClientSettings:
         given = self.given()
         if backend == OPENAI:
             if not self.base_url:
-                raise BackendFlagError(f"{backend_is(OPENAI)} needs {name('base_url')} http://HOST:PORT (the server's URL)")
+                raise BackendFlagError(
+                    f"{backend_is(OPENAI)} needs {name('base_url')} http://HOST:PORT (the server's URL)"
+                )
             if not self.base_url.startswith(("http://", "https://")):
-                raise BackendFlagError(f"{name('base_url')} {self.base_url!r}: expected an http:// or https:// URL, "
-                                       "e.g. http://127.0.0.1:8000")
+                raise BackendFlagError(
+                    f"{name('base_url')} {self.base_url!r}: expected an http:// or https:// URL, "
+                    "e.g. http://127.0.0.1:8000"
+                )
         elif given:
             shown = ", ".join(name(k) for k in FLAGS if k in given)
             other = f", not {backend_is(backend)}" if backend else ""
-            raise BackendFlagError(f"{shown}: only for {backend_is(OPENAI)} (a server's client){other}; "
-                                   f"drop it or pass {backend_is(OPENAI)}")
+            raise BackendFlagError(
+                f"{shown}: only for {backend_is(OPENAI)} (a server's client){other}; "
+                f"drop it or pass {backend_is(OPENAI)}"
+            )
         return self
 
     def apply(self, config):
@@ -82,15 +93,27 @@ class ClientSettings:
 
 def add_backend_flags(parser: argparse.ArgumentParser) -> None:
     """Add the ``openai`` backend's flags to ``parser`` (defaults: ``BackendConfig``'s)."""
-    group = parser.add_argument_group("server (--backend openai: unilm-nav serve or vllm serve; docs/serve.md)")
-    group.add_argument("--base-url", help="the server's URL, http://HOST:PORT (required with --backend openai)")
-    group.add_argument("--api-key-env", metavar="VAR", help="environment variable holding the server's bearer token")
+    group = parser.add_argument_group(
+        "server (--backend openai: unilm-nav serve or vllm serve; docs/serve.md)"
+    )
+    group.add_argument(
+        "--base-url", help="the server's URL, http://HOST:PORT (required with --backend openai)"
+    )
+    group.add_argument(
+        "--api-key-env", metavar="VAR", help="environment variable holding the server's bearer token"
+    )
     group.add_argument("--request-timeout-s", type=positive_float, help="seconds per request (default 300)")
-    group.add_argument("--max-retries", type=non_negative_int, help="retries on 429, 5xx and lost connections (default 3)")
-    group.add_argument("--max-in-flight", type=positive_int, help="requests open at once per backend (default 16)")
+    group.add_argument(
+        "--max-retries", type=non_negative_int, help="retries on 429, 5xx and lost connections (default 3)"
+    )
+    group.add_argument(
+        "--max-in-flight", type=positive_int, help="requests open at once per backend (default 16)"
+    )
 
 
-def client_settings_from_args(args: argparse.Namespace, backend: str | None, check: bool = True) -> ClientSettings:
+def client_settings_from_args(
+    args: argparse.Namespace, backend: str | None, check: bool = True
+) -> ClientSettings:
     """The flags of ``add_backend_flags`` in ``args``, checked against ``backend`` (``BackendFlagError``)
     unless ``check`` is false (the caller refuses them itself, e.g. for a baseline)."""
     settings = ClientSettings(**{field: getattr(args, field, None) for field in FLAGS})
@@ -102,5 +125,12 @@ def backend_config_from_args(args: argparse.Namespace, backend: str | None, conf
     return client_settings_from_args(args, backend).apply(config)
 
 
-__all__ = ["FLAGS", "OPENAI", "BackendFlagError", "ClientSettings", "add_backend_flags", "backend_config_from_args",
-           "client_settings_from_args"]
+__all__ = [
+    "FLAGS",
+    "OPENAI",
+    "BackendFlagError",
+    "ClientSettings",
+    "add_backend_flags",
+    "backend_config_from_args",
+    "client_settings_from_args",
+]

@@ -51,8 +51,13 @@ def workload(cfg):
     for i in range(cfg.requests):
         kind = i % 3
         n_images = (0, 1, 5)[kind]
-        images = tuple(rng.integers(0, 256, (cfg.image_height, cfg.image_width, 3), dtype=np.uint8) for _ in range(n_images))
-        requests.append(Request(text=f"Request {i}: point to the cup on the table.", images=images, sampling=sampling))
+        images = tuple(
+            rng.integers(0, 256, (cfg.image_height, cfg.image_width, 3), dtype=np.uint8)
+            for _ in range(n_images)
+        )
+        requests.append(
+            Request(text=f"Request {i}: point to the cup on the table.", images=images, sampling=sampling)
+        )
     # Qwen3-VL's single-point answer with bounded integers, so a random model's answer terminates.
     coordinate = {"type": "integer", "minimum": 0, "maximum": 1000}
     point = {"type": "array", "items": coordinate, "minItems": 2, "maxItems": 2}
@@ -60,10 +65,16 @@ def workload(cfg):
         "type": "array",
         "minItems": 1,
         "maxItems": 1,
-        "items": {"type": "object", "properties": {"point_2d": point}, "required": ["point_2d"], "additionalProperties": False},
+        "items": {
+            "type": "object",
+            "properties": {"point_2d": point},
+            "required": ["point_2d"],
+            "additionalProperties": False,
+        },
     }
     constrained = [
-        Request(text=r.text, images=r.images, sampling=r.sampling, grammar=Grammar("json_schema", schema)) for r in requests
+        Request(text=r.text, images=r.images, sampling=r.sampling, grammar=Grammar("json_schema", schema))
+        for r in requests
     ]
     return requests, constrained
 
@@ -90,10 +101,14 @@ def _sequential_generate(backend, requests):
     for request in requests:
         encoded = backend.encode(request)
         inputs = backend.model_inputs([encoded.prompt], [encoded.images])
-        config = GenerationConfig(max_new_tokens=request.sampling.max_new_tokens, do_sample=False,
-                                  eos_token_id=backend.stop_token_ids, pad_token_id=backend.pad_token_id)
+        config = GenerationConfig(
+            max_new_tokens=request.sampling.max_new_tokens,
+            do_sample=False,
+            eos_token_id=backend.stop_token_ids,
+            pad_token_id=backend.pad_token_id,
+        )
         generated = backend.model.generate(**inputs, generation_config=config)
-        tokens = generated[0, inputs["input_ids"].shape[1]:].tolist()
+        tokens = generated[0, inputs["input_ids"].shape[1] :].tolist()
         end = next((k + 1 for k, t in enumerate(tokens) if t in backend.stop_token_ids), len(tokens))
         outputs.append(tuple(tokens[:end]))
     return outputs
@@ -115,9 +130,14 @@ def peak_memory_per_request(backend, batches, seed: int = 0) -> dict[int, float]
     rng = np.random.default_rng(seed)
     result = {}
     for batch in batches:
-        requests = [Request(text="Which view shows the cup best?", sampling=SamplingParams(max_new_tokens=8),
-                            images=tuple(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8) for _ in range(5)))
-                    for _ in range(batch)]
+        requests = [
+            Request(
+                text="Which view shows the cup best?",
+                sampling=SamplingParams(max_new_tokens=8),
+                images=tuple(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8) for _ in range(5)),
+            )
+            for _ in range(batch)
+        ]
         backend.generate(requests[:1])  # allocator warm-up
         with open("/proc/self/clear_refs", "w") as handle:
             handle.write("5")  # reset VmHWM to the current resident set
@@ -145,7 +165,10 @@ def run(cfg: EngineBenchConfig) -> dict:
         backend.generate(constrained[:3])  # compile the grammar outside the timed region
         # A constrained answer ends when its JSON closes; time the free run over as many steps.
         steps = max(g.completion_tokens for g in backend.generate(constrained))
-        matched = [dataclasses.replace(r, sampling=dataclasses.replace(r.sampling, max_new_tokens=steps)) for r in requests]
+        matched = [
+            dataclasses.replace(r, sampling=dataclasses.replace(r.sampling, max_new_tokens=steps))
+            for r in requests
+        ]
         naive_s = batched_s = constrained_s = matched_s = float("inf")
         for _ in range(cfg.repeats):  # interleaved, best of N: robust to load from other processes
             naive, elapsed = _timed(_sequential_generate, backend, requests)
@@ -177,12 +200,15 @@ def run(cfg: EngineBenchConfig) -> dict:
     print(
         f"sequential {result['sequential_requests_per_s']:.2f} req/s | batched {result['batched_requests_per_s']:.2f} req/s"
         f" | speedup {result['speedup']:.2f}x | identical outputs {result['identical_count']}/{cfg.requests}"
-        f" | constrained {result['constrained_requests_per_s']:.2f} req/s (overhead {100 * result['constraint_overhead']:+.1f} % vs free decoding of {steps} tokens, "
+        f" | constrained {result['constrained_requests_per_s']:.2f} req/s "
+        f"(overhead {100 * result['constraint_overhead']:+.1f} % vs free decoding of {steps} tokens, "
         f"valid JSON {result['constrained_outputs_valid_json']}/{cfg.requests})"
     )
     if memory:
-        print("peak memory per K=5 request (MiB above the loaded model), by batch: "
-              + ", ".join(f"{b}: {v:.0f}" for b, v in memory.items()))
+        print(
+            "peak memory per K=5 request (MiB above the loaded model), by batch: "
+            + ", ".join(f"{b}: {v:.0f}" for b, v in memory.items())
+        )
     if cfg.out:
         with open(cfg.out, "w") as handle:
             json.dump(result, handle, indent=2)
@@ -209,17 +235,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image-height", type=int, default=defaults.image_height)
     parser.add_argument("--seed", type=int, default=defaults.seed)
     parser.add_argument("--repeats", type=int, default=defaults.repeats, help="best of N timings")
-    parser.add_argument("--memory-batches", type=_batch_sizes, default=(),
-                        help="batch sizes for the peak-memory figure, e.g. 1,4,8")
+    parser.add_argument(
+        "--memory-batches",
+        type=_batch_sizes,
+        default=(),
+        help="batch sizes for the peak-memory figure, e.g. 1,4,8",
+    )
     parser.add_argument("--out", help="write the figures as JSON here")
 
 
 def config_from_args(args: argparse.Namespace) -> EngineBenchConfig:
-    return EngineBenchConfig(model=args.model, requests=args.requests, max_new_tokens=args.max_new_tokens,
-                             batch_size=args.batch_size, image_width=args.image_width,
-                             image_height=args.image_height, seed=args.seed, repeats=args.repeats,
-                             memory_batches=args.memory_batches,
-                             out=args.out)
+    return EngineBenchConfig(
+        model=args.model,
+        requests=args.requests,
+        max_new_tokens=args.max_new_tokens,
+        batch_size=args.batch_size,
+        image_width=args.image_width,
+        image_height=args.image_height,
+        seed=args.seed,
+        repeats=args.repeats,
+        memory_batches=args.memory_batches,
+        out=args.out,
+    )
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -39,8 +39,11 @@ def _installed_version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="unilm-nav", description="UniLM-Nav: last-mile navigation with a local MLLM",
-                                     epilog="--debug (anywhere) or UNILM_NAV_DEBUG=1: show the traceback of an input error")
+    parser = argparse.ArgumentParser(
+        prog="unilm-nav",
+        description="UniLM-Nav: last-mile navigation with a local MLLM",
+        epilog="--debug (anywhere) or UNILM_NAV_DEBUG=1: show the traceback of an input error",
+    )
     parser.add_argument("--version", action="version", version=f"unilm-nav {_installed_version()}")
     subparsers = parser.add_subparsers(dest="command", required=True)
     for name in COMMAND_MODULES:

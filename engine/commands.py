@@ -47,7 +47,11 @@ def load_image(path: str):
             return np.asarray(image.convert("RGB"), dtype=np.uint8)
     except FileNotFoundError:
         raise CommandInputError(f"--image {path}: no such file") from None
-    except (OSError, ValueError, Image.DecompressionBombError) as error:  # PIL: UnidentifiedImageError is an OSError
+    except (
+        OSError,
+        ValueError,
+        Image.DecompressionBombError,
+    ) as error:  # PIL: UnidentifiedImageError is an OSError
         raise CommandInputError(f"--image {path}: not a readable image ({error})") from None
 
 
@@ -61,12 +65,15 @@ def load_schema(path: str):
     except OSError as error:
         raise CommandInputError(f"--schema {path}: cannot be read ({error.strerror or error})") from None
     except UnicodeDecodeError as error:
-        raise CommandInputError(f"--schema {path}: not UTF-8 text (byte {error.object[error.start]:#04x} at "
-                                f"offset {error.start})") from None
+        raise CommandInputError(
+            f"--schema {path}: not UTF-8 text (byte {error.object[error.start]:#04x} at offset {error.start})"
+        ) from None
     except (json.JSONDecodeError, RecursionError) as error:
         raise CommandInputError(f"--schema {path}: not valid JSON ({error})") from None
     if not isinstance(schema, dict):
-        raise CommandInputError(f"--schema {path}: a JSON schema is a JSON object, got a {type(schema).__name__}")
+        raise CommandInputError(
+            f"--schema {path}: a JSON schema is a JSON object, got a {type(schema).__name__}"
+        )
     return schema
 
 
@@ -76,8 +83,14 @@ def run_generate(cfg: GenerateConfig):
 
     grammar = Grammar("json_schema", load_schema(cfg.schema)) if cfg.schema else None
     images = tuple(load_image(p) for p in cfg.images)  # before the model loads: a bad path fails at once
-    config = BackendConfig(model=cfg.model, answers=cfg.answers, device=cfg.device, dtype=cfg.dtype, adapter=cfg.adapter,
-                           allow_pickle_weights=cfg.allow_pickle_weights)
+    config = BackendConfig(
+        model=cfg.model,
+        answers=cfg.answers,
+        device=cfg.device,
+        dtype=cfg.dtype,
+        adapter=cfg.adapter,
+        allow_pickle_weights=cfg.allow_pickle_weights,
+    )
     backend = create_backend(cfg.backend, cfg.client.apply(config) if cfg.client else config)
     request = Request(
         text=cfg.prompt,
@@ -103,7 +116,9 @@ def read_answer_from_stdin(stream=None) -> str:
     limit = 4 * MAX_TEXT_CHARS
     data = stream.read(limit + 1)
     if len(data) > limit:
-        raise CommandInputError(f"stdin: more than {limit} bytes; an answer is at most {MAX_TEXT_CHARS} characters")
+        raise CommandInputError(
+            f"stdin: more than {limit} bytes; an answer is at most {MAX_TEXT_CHARS} characters"
+        )
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as error:
@@ -128,7 +143,11 @@ def run_parse_command(args: argparse.Namespace) -> int:
     try:
         result = run(cfg, read_answer_from_stdin())
     except (FormatParseError, UnknownFormatError, ValueError) as error:
-        payload = error.to_dict() if hasattr(error, "to_dict") else {"error": type(error).__name__, "reason": str(error)}
+        payload = (
+            error.to_dict()
+            if hasattr(error, "to_dict")
+            else {"error": type(error).__name__, "reason": str(error)}
+        )
         print(json.dumps(payload), file=sys.stderr)
         return 2
     print(json.dumps(result))
@@ -137,16 +156,26 @@ def run_parse_command(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parse = subparsers.add_parser("parse", help="parse model text from stdin into pixel coordinates (JSON)")
-    parse.add_argument("--format", required=True, help="qwen3-vl, qwen2.5-vl, robobrain2.0, robobrain2.5, normalized, view-id, base-pose")
+    parse.add_argument(
+        "--format",
+        required=True,
+        help="qwen3-vl, qwen2.5-vl, robobrain2.0, robobrain2.5, normalized, view-id, base-pose",
+    )
     parse.add_argument("--width", type=positive_int, help="width of the image as stored (pixels)")
     parse.add_argument("--height", type=positive_int, help="height of the image as stored (pixels)")
-    parse.add_argument("--resized-width", type=positive_int, help="width the vision encoder saw (absolute-pixel formats)")
-    parse.add_argument("--resized-height", type=positive_int, help="height the vision encoder saw (absolute-pixel formats)")
+    parse.add_argument(
+        "--resized-width", type=positive_int, help="width the vision encoder saw (absolute-pixel formats)"
+    )
+    parse.add_argument(
+        "--resized-height", type=positive_int, help="height the vision encoder saw (absolute-pixel formats)"
+    )
     parse.add_argument("--num-views", type=positive_int, help="number of views K (view-id)")
     parse.set_defaults(handler=run_parse_command)
 
     generate = subparsers.add_parser("generate", help="run one request and print the answer text")
-    generate.add_argument("--model", required=True, help="registry name, Hugging Face id (local cache) or directory")
+    generate.add_argument(
+        "--model", required=True, help="registry name, Hugging Face id (local cache) or directory"
+    )
     generate.add_argument("--image", action="append", default=[], help="image file; repeat for several")
     generate.add_argument("--prompt", required=True)
     generate.add_argument("--schema", help="JSON schema file constraining the answer")
@@ -163,10 +192,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_backend_flags(generate)
     generate.set_defaults(
         handler=lambda a: run_generate(
-            GenerateConfig(model=a.model, prompt=a.prompt, images=tuple(a.image), schema=a.schema, backend=a.backend,
-                           answers=a.answers, max_new_tokens=a.max_new_tokens, temperature=a.temperature,
-                           device=a.device, dtype=a.dtype, adapter=a.adapter,
-                           allow_pickle_weights=a.allow_pickle_weights, client=client_settings_from_args(a, a.backend))
+            GenerateConfig(
+                model=a.model,
+                prompt=a.prompt,
+                images=tuple(a.image),
+                schema=a.schema,
+                backend=a.backend,
+                answers=a.answers,
+                max_new_tokens=a.max_new_tokens,
+                temperature=a.temperature,
+                device=a.device,
+                dtype=a.dtype,
+                adapter=a.adapter,
+                allow_pickle_weights=a.allow_pickle_weights,
+                client=client_settings_from_args(a, a.backend),
+            )
         )
     )
 

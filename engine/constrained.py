@@ -40,11 +40,14 @@ SPARSE_WORDS = 64
 masked by keeping its allowed logits and filling the rest, not by testing 151,936 bits."""
 
 
-def apply_bitmask_cpu(scores: torch.Tensor, bitmask: torch.Tensor, rows: Sequence[int], vocab_size: int) -> None:
+def apply_bitmask_cpu(
+    scores: torch.Tensor, bitmask: torch.Tensor, rows: Sequence[int], vocab_size: int
+) -> None:
     """``xgrammar.apply_token_bitmask_inplace`` on float32 CPU logits, for ``rows``; the same result.
 
     Why: xgrammar's CPU kernel tests every bit of a row, 151,936 of them at a real vocabulary, while a
-    JSON or number grammar allows a handful of tokens at most steps (a digit, a key, a bracket). Such rows keep their few allowed logits and fill the rest with ``-inf``; rows
+    JSON or number grammar allows a handful of tokens at most steps (a digit, a key, a bracket). Such rows
+    keep their few allowed logits and fill the rest with ``-inf``; rows
     that allow many tokens (inside a label string) go to xgrammar's kernel."""
     import numpy as np
     import xgrammar as xgr
@@ -56,7 +59,9 @@ def apply_bitmask_cpu(scores: torch.Tensor, bitmask: torch.Tensor, rows: Sequenc
         if len(nonzero) > SPARSE_WORDS:
             dense.append(row)
             continue
-        bits = np.unpackbits(words[row, nonzero].view(np.uint8).reshape(len(nonzero), 4), axis=1, bitorder="little")
+        bits = np.unpackbits(
+            words[row, nonzero].view(np.uint8).reshape(len(nonzero), 4), axis=1, bitorder="little"
+        )
         allowed = (nonzero[:, None] * 32 + np.arange(32))[bits.astype(bool)]
         allowed = allowed[allowed < vocab_size]
         sparse.append(row)
@@ -101,15 +106,18 @@ class BatchGrammarLogitsProcessor(LogitsProcessor):
         rows = [i for i in self._rows if not self._matchers[i].is_terminated()]
         if not rows:
             return scores
-        self._batch.batch_fill_next_token_bitmask([self._matchers[i] for i in rows], self._bitmask, indices=rows)
+        self._batch.batch_fill_next_token_bitmask(
+            [self._matchers[i] for i in rows], self._bitmask, indices=rows
+        )
         if scores.dtype == torch.float32 and scores.device.type == "cpu":
             # generate's logits are a fresh float32 copy per step: mask them where they are
             apply_bitmask_cpu(scores, self._bitmask, rows, self._vocab_size)
             return scores
         index = torch.tensor(rows, dtype=torch.long, device=scores.device)
         masked = scores[index].to(torch.float32)
-        self._xgr.apply_token_bitmask_inplace(masked, self._bitmask[index.cpu()].to(masked.device),
-                                              vocab_size=self._vocab_size)
+        self._xgr.apply_token_bitmask_inplace(
+            masked, self._bitmask[index.cpu()].to(masked.device), vocab_size=self._vocab_size
+        )
         scores = scores.clone()
         scores[index] = masked.to(scores.dtype)
         return scores

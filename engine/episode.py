@@ -159,7 +159,9 @@ def _check_intrinsics(intrinsics: Any, rgb_shape: tuple, path: str | Path, name:
         value = getattr(intrinsics, axis)
         if not -size <= value <= 2 * size:
             raise EpisodeError(
-                path, f"{name}.{axis}", f"{value:g} px is far outside the {intrinsics.width}x{intrinsics.height} image"
+                path,
+                f"{name}.{axis}",
+                f"{value:g} px is far outside the {intrinsics.width}x{intrinsics.height} image",
             )
 
 
@@ -197,7 +199,9 @@ def _check_base_pose(pose: Any, path: str | Path, name: str) -> None:
     problem = numeric_array_problem(pose, (3,), MAX_ABS_POSE_VALUE)
     if problem:
         raise EpisodeError(
-            path, name, f"must be 3 finite numbers [x m, y m, theta rad], got {short_repr(pose, 120)}: {problem}"
+            path,
+            name,
+            f"must be 3 finite numbers [x m, y m, theta rad], got {short_repr(pose, 120)}: {problem}",
         )
 
 
@@ -256,7 +260,9 @@ class Episode:
         if not self.observations or not all(isinstance(o, Observation) for o in self.observations):
             raise EpisodeError("Episode", "observations", "must be one or more Observation objects")
         if len(self.observations) > MAX_VIEWS:
-            raise EpisodeError("Episode", "observations", f"{len(self.observations)} views, over the limit of {MAX_VIEWS}")
+            raise EpisodeError(
+                "Episode", "observations", f"{len(self.observations)} views, over the limit of {MAX_VIEWS}"
+            )
         problem = text_problem(self.episode_id, MAX_NAME_CHARS)
         if problem:
             raise EpisodeError("Episode", "episode_id", problem)
@@ -291,7 +297,11 @@ def save_episode(
     except (TypeError, ValueError, RecursionError) as exc:
         raise EpisodeError(out / MANIFEST, "extras", f"must be JSON-serialisable: {exc}") from None
     views = [
-        {"intrinsics": obs.intrinsics.to_dict(), "T_world_cam": obs.T_world_cam.tolist(), "base_pose": list(obs.base_pose)}
+        {
+            "intrinsics": obs.intrinsics.to_dict(),
+            "T_world_cam": obs.T_world_cam.tolist(),
+            "base_pose": list(obs.base_pose),
+        }
         for obs in episode.observations
     ]
     manifest = {
@@ -312,7 +322,9 @@ def save_episode(
     # Refused here, before any file is touched, what load_episode would refuse to read back.
     if json_depth(manifest) > MAX_JSON_DEPTH or len(text.encode()) > MAX_EPISODE_JSON_BYTES:
         raise EpisodeError(
-            out / MANIFEST, "extras", f"makes {MANIFEST} {len(text.encode()):,} bytes nested {json_depth(manifest)} "
+            out / MANIFEST,
+            "extras",
+            f"makes {MANIFEST} {len(text.encode()):,} bytes nested {json_depth(manifest)} "
             f"deep; the limits are {MAX_EPISODE_JSON_BYTES:,} bytes and {MAX_JSON_DEPTH} levels",
         )
     for path in old:
@@ -458,7 +470,9 @@ def _check_inside(root: Path, path: Path) -> None:
         raise EpisodeError(path, "file", f"cannot be resolved: {exc}") from None
     if not target.is_relative_to(folder):
         raise EpisodeError(
-            path, "file", f"resolves to {target}, outside the episode folder {folder}; copy the file in instead"
+            path,
+            "file",
+            f"resolves to {target}, outside the episode folder {folder}; copy the file in instead",
         )
 
 

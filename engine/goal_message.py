@@ -71,7 +71,11 @@ class Stamp:
 
     def __str__(self) -> str:
         """Exact seconds, ``sec.nnnnnnnnn`` (a float would print an epoch stamp's nanoseconds wrong)."""
-        return f"-{-self.sec - 1}.{_NANO - self.nanosec:09d}" if self.sec < 0 and self.nanosec else f"{self.sec}.{self.nanosec:09d}"
+        return (
+            f"-{-self.sec - 1}.{_NANO - self.nanosec:09d}"
+            if self.sec < 0 and self.nanosec
+            else f"{self.sec}.{self.nanosec:09d}"
+        )
 
 
 def yaw_to_quaternion(theta: float) -> tuple[float, float, float, float]:
@@ -98,7 +102,9 @@ class NavGoal:
 
     def __post_init__(self) -> None:
         if not isinstance(self.frame_id, str) or not self.frame_id.strip():
-            raise ValueError(f"NavGoal.frame_id must be a non-empty frame name such as 'map', got {self.frame_id!r}")
+            raise ValueError(
+                f"NavGoal.frame_id must be a non-empty frame name such as 'map', got {self.frame_id!r}"
+            )
         for name in ("x", "y", "yaw"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
@@ -126,27 +132,50 @@ class NavGoal:
     def to_ros_yaml(self) -> str:
         """The message as YAML ``ros2 topic pub`` takes, the arm's settings as comments (ignored by it)."""
         message = self.pose_stamped()
-        stamp, position, orientation = message["header"]["stamp"], message["pose"]["position"], message["pose"]["orientation"]
-        arm = ", ".join(f"{name}: {'null' if value is None else repr(float(value))}"
-                        for name, value in (("arm_reach", self.arm_reach), ("arm_lift", self.arm_lift)))
-        return "\n".join([
-            "# geometry_msgs/msg/PoseStamped (UniLM-Nav goal); arm, in metres: " + arm,
-            "header:",
-            "  stamp:",
-            f"    sec: {stamp['sec']}",
-            f"    nanosec: {stamp['nanosec']}",
-            f"  frame_id: {json.dumps(self.frame_id)}",  # a JSON string is a YAML double-quoted scalar
-            "pose:",
-            "  position:",
-            *(f"    {k}: {float(v)!r}" for k, v in position.items()),
-            "  orientation:",
-            *(f"    {k}: {float(v)!r}" for k, v in orientation.items()),
-        ]) + "\n"
+        stamp, position, orientation = (
+            message["header"]["stamp"],
+            message["pose"]["position"],
+            message["pose"]["orientation"],
+        )
+        arm = ", ".join(
+            f"{name}: {'null' if value is None else repr(float(value))}"
+            for name, value in (("arm_reach", self.arm_reach), ("arm_lift", self.arm_lift))
+        )
+        return (
+            "\n".join(
+                [
+                    "# geometry_msgs/msg/PoseStamped (UniLM-Nav goal); arm, in metres: " + arm,
+                    "header:",
+                    "  stamp:",
+                    f"    sec: {stamp['sec']}",
+                    f"    nanosec: {stamp['nanosec']}",
+                    f"  frame_id: {json.dumps(self.frame_id)}",  # a JSON string is a YAML double-quoted scalar
+                    "pose:",
+                    "  position:",
+                    *(f"    {k}: {float(v)!r}" for k, v in position.items()),
+                    "  orientation:",
+                    *(f"    {k}: {float(v)!r}" for k, v in orientation.items()),
+                ]
+            )
+            + "\n"
+        )
 
 
-def goal_from_pose(world_pose, frame_id: str = DEFAULT_WORLD_FRAME, stamp: Stamp | None = None,
-                   arm_reach: float | None = None, arm_lift: float | None = None) -> NavGoal:
+def goal_from_pose(
+    world_pose,
+    frame_id: str = DEFAULT_WORLD_FRAME,
+    stamp: Stamp | None = None,
+    arm_reach: float | None = None,
+    arm_lift: float | None = None,
+) -> NavGoal:
     """A ``NavGoal`` from a world ``(x, y, theta)``; ``stamp=None`` gives ``0, 0`` (tf2: latest)."""
     x, y, theta = (float(v) for v in world_pose)
-    return NavGoal(frame_id, stamp or Stamp(), x, y, theta,
-                   None if arm_reach is None else float(arm_reach), None if arm_lift is None else float(arm_lift))
+    return NavGoal(
+        frame_id,
+        stamp or Stamp(),
+        x,
+        y,
+        theta,
+        None if arm_reach is None else float(arm_reach),
+        None if arm_lift is None else float(arm_lift),
+    )

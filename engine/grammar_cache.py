@@ -37,7 +37,9 @@ def cache_dir() -> Path | None:
 def _tokenizer_files_digest(tokenizer) -> str | None:
     """A digest of the tokenizer's own files, or ``None`` when it has none on disk to name it by."""
     folder = Path(str(getattr(tokenizer, "name_or_path", "") or ""))
-    files = [folder / name for name in ("tokenizer.json", "tokenizer_config.json") if (folder / name).is_file()]
+    files = [
+        folder / name for name in ("tokenizer.json", "tokenizer_config.json") if (folder / name).is_file()
+    ]
     if not files:
         return None
     digest = hashlib.sha256()
@@ -94,7 +96,9 @@ def tokenizer_info(tokenizer, vocab_size: int, stop_token_ids: Sequence[int]):
         except Exception:  # noqa: BLE001 - any unreadable file is rebuilt
             info = None
     if info is None:
-        info = xgr.TokenizerInfo.from_huggingface(tokenizer, vocab_size=vocab_size, stop_token_ids=list(stop_token_ids))
+        info = xgr.TokenizerInfo.from_huggingface(
+            tokenizer, vocab_size=vocab_size, stop_token_ids=list(stop_token_ids)
+        )
         _write(path, info.serialize_json())
     with _LOCK:
         _INFOS.setdefault(key, info)

@@ -30,7 +30,9 @@ class PixelBudget:
 
     def __post_init__(self) -> None:
         if not 0 < self.min_pixels <= self.max_pixels:
-            raise ValueError(f"PixelBudget needs 0 < min_pixels <= max_pixels, got {self.min_pixels}, {self.max_pixels}")
+            raise ValueError(
+                f"PixelBudget needs 0 < min_pixels <= max_pixels, got {self.min_pixels}, {self.max_pixels}"
+            )
 
 
 @dataclass(frozen=True)
@@ -52,8 +54,9 @@ def resized_size(width: int, height: int, arch: str, budget: PixelBudget) -> Ima
     """The size the vision tower sees for a ``width`` x ``height`` image (qwen-vl-utils' rule)."""
     from qwen_vl_utils import smart_resize
 
-    h, w = smart_resize(height, width, factor=resize_factor(arch), min_pixels=budget.min_pixels,
-                        max_pixels=budget.max_pixels)
+    h, w = smart_resize(
+        height, width, factor=resize_factor(arch), min_pixels=budget.min_pixels, max_pixels=budget.max_pixels
+    )
     return ImageSize(width=int(w), height=int(h))
 
 

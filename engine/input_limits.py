@@ -39,8 +39,15 @@ MAX_FOCAL_PX = 1e6
 MAX_ABS_POSE_VALUE = 1e5
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_KNOWN_MAGIC = {b"\xff\xd8\xff": "JPEG", b"GIF8": "GIF", b"BM": "BMP", b"RIFF": "RIFF/WebP", b"II*\x00": "TIFF",
-                b"MM\x00*": "TIFF", b"\x93NUMPY": ".npy"}
+_KNOWN_MAGIC = {
+    b"\xff\xd8\xff": "JPEG",
+    b"GIF8": "GIF",
+    b"BM": "BMP",
+    b"RIFF": "RIFF/WebP",
+    b"II*\x00": "TIFF",
+    b"MM\x00*": "TIFF",
+    b"\x93NUMPY": ".npy",
+}
 # Control characters (Cc), lone surrogates (Cs) and the line/paragraph separators: none belongs in a name.
 _BAD_CATEGORIES = {"Cc", "Cs", "Zl", "Zp"}
 
@@ -54,8 +61,10 @@ def image_size_problem(width: int, height: int) -> str | None:
     if width < 1 or height < 1:
         return f"is {width}x{height} (W x H): an image needs at least one pixel"
     if max(width, height) > MAX_IMAGE_SIDE_PX or width * height > MAX_IMAGE_PIXELS:
-        return (f"is {width}x{height} (W x H), over the limit of {MAX_IMAGE_SIDE_PX} px a side and "
-                f"{MAX_IMAGE_PIXELS / 1e6:.1f} Mpx; resize it (the model sees about 1 Mpx anyway)")
+        return (
+            f"is {width}x{height} (W x H), over the limit of {MAX_IMAGE_SIDE_PX} px a side and "
+            f"{MAX_IMAGE_PIXELS / 1e6:.1f} Mpx; resize it (the model sees about 1 Mpx anyway)"
+        )
     return None
 
 

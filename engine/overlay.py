@@ -21,8 +21,16 @@ def draw_view_id(rgb: np.ndarray, view_id: int) -> np.ndarray:
     pad = max(2, int(round(4 * scale)))
     x1, y1 = width - text_w - 2 * pad, height - text_h - baseline - 2 * pad
     cv2.rectangle(image, (x1, y1), (width - 1, height - 1), (0, 0, 0), thickness=-1)
-    cv2.putText(image, text, (x1 + pad, height - baseline - pad), cv2.FONT_HERSHEY_SIMPLEX, scale,
-                (255, 255, 255), thickness, cv2.LINE_AA)
+    cv2.putText(
+        image,
+        text,
+        (x1 + pad, height - baseline - pad),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        scale,
+        (255, 255, 255),
+        thickness,
+        cv2.LINE_AA,
+    )
     return image
 
 
@@ -31,6 +39,8 @@ def draw_red_dot(rgb: np.ndarray, u: float, v: float) -> np.ndarray:
     image = np.ascontiguousarray(rgb.copy())
     radius = max(3, int(round(min(image.shape[:2]) / 60)))
     centre = (int(round(u - 0.5)), int(round(v - 0.5)))
-    cv2.circle(image, centre, radius + max(1, radius // 3), (255, 255, 255), thickness=-1, lineType=cv2.LINE_AA)
+    cv2.circle(
+        image, centre, radius + max(1, radius // 3), (255, 255, 255), thickness=-1, lineType=cv2.LINE_AA
+    )
     cv2.circle(image, centre, radius, (255, 0, 0), thickness=-1, lineType=cv2.LINE_AA)
     return image

@@ -68,7 +68,12 @@ class _State:
         return self.episode.observations[self.view]
 
     def fail(self, stage: str, reason: str) -> None:
-        self.alive, self.result.status, self.result.failed_stage, self.result.failure = False, "failed", stage, reason
+        self.alive, self.result.status, self.result.failed_stage, self.result.failure = (
+            False,
+            "failed",
+            stage,
+            reason,
+        )
 
 
 def _geometry(image: np.ndarray, generation: Generation, index: int = 0) -> ImageGeometry:
@@ -127,7 +132,9 @@ class Pipeline:
             raise KeyError(f"Pipeline needs a 'default' backend; got {sorted(self.backends)}")
         for stage, key in config.stage_backends:
             if key not in self.backends:
-                raise KeyError(f"stage {stage!r} is assigned backend {key!r}, but only {sorted(self.backends)} were given")
+                raise KeyError(
+                    f"stage {stage!r} is assigned backend {key!r}, but only {sorted(self.backends)} were given"
+                )
         self.view_format = get_format("view-id")
         self.pose_format = get_format("base-pose")
 
@@ -138,21 +145,45 @@ class Pipeline:
     def point_format(self, stage: str):
         return get_format(self.config.point_format or self.backend(stage).coordinate_format or "normalized")
 
-    def _request(self, state: _State, stage: str, text: str, images: tuple, answer_format, num_views=None) -> Request:
+    def _request(
+        self, state: _State, stage: str, text: str, images: tuple, answer_format, num_views=None
+    ) -> Request:
         constrained = self.config.constrained and not self.config.cot
         geometry = None
-        if constrained and answer_format is not None and answer_format.kind == "grounding" and len(images) == 1:
+        if (
+            constrained
+            and answer_format is not None
+            and answer_format.kind == "grounding"
+            and len(images) == 1
+        ):
             height, width = images[0].shape[:2]
             resized = self.backend(stage).resized_size(width, height)
             geometry = ImageGeometry.from_sizes(ImageSize(width, height), resized) if resized else None
-        grammar = (answer_format.grammar(num_views=num_views, geometry=geometry)
-                   if constrained and answer_format is not None else None)
-        return Request(text=text, images=images, stage=stage, sampling=self.config.sampling, grammar=grammar,
-                       request_id=f"{state.episode.episode_id}/{stage}")
+        grammar = (
+            answer_format.grammar(num_views=num_views, geometry=geometry)
+            if constrained and answer_format is not None
+            else None
+        )
+        return Request(
+            text=text,
+            images=images,
+            stage=stage,
+            sampling=self.config.sampling,
+            grammar=grammar,
+            request_id=f"{state.episode.episode_id}/{stage}",
+        )
 
-    def _ask(self, stage: str, states: list[_State], questions: list[Question], aggregate) -> list[AnswerRecord]:
-        records = ask(self.backend(stage), questions, self.config.max_retries, samples=self.config.self_consistency,
-                      aggregate=aggregate, temperature=self.config.self_consistency_temperature)
+    def _ask(
+        self, stage: str, states: list[_State], questions: list[Question], aggregate
+    ) -> list[AnswerRecord]:
+        records = ask(
+            self.backend(stage),
+            questions,
+            self.config.max_retries,
+            samples=self.config.self_consistency,
+            aggregate=aggregate,
+            temperature=self.config.self_consistency_temperature,
+        )
         for state, record in zip(states, records):
             state.result.stages.append(self._stage_record(stage, record, record.value if record.ok else None))
             if not record.ok:
@@ -160,17 +191,28 @@ class Pipeline:
         return records
 
     def _stage_record(self, stage: str, record: AnswerRecord, parsed) -> StageRecord:
-        return StageRecord(name=stage, status="ok" if record.ok else "failed", raw_texts=record.raw_texts,
-                           parsed=parsed, error=record.error, retries=record.retries, latency_s=record.latency_s,
-                           model_time_s=record.model_time_s, backend=self.config.backend_key(stage),
-                           sampling=record.sampling, notes=list(record.notes))
+        return StageRecord(
+            name=stage,
+            status="ok" if record.ok else "failed",
+            raw_texts=record.raw_texts,
+            parsed=parsed,
+            error=record.error,
+            retries=record.retries,
+            latency_s=record.latency_s,
+            model_time_s=record.model_time_s,
+            backend=self.config.backend_key(stage),
+            sampling=record.sampling,
+            notes=list(record.notes),
+        )
 
     def _point_question(self, s: _State, stage: str, text: str, image: np.ndarray, fmt) -> Question:
         """Ask for one point on ``image``; the record notes any coordinate clipped to its edge."""
-        return Question(self._request(s, stage, text, (image,), fmt),
-                        parse=lambda g: self._pixel(fmt, g, image, 0),
-                        reminder=lambda e: prompts.format_reminder(fmt, e),
-                        notes=lambda g: list(fmt.parse(g.text, _geometry(image, g, 0)).clipped) + _reading_notes(g))
+        return Question(
+            self._request(s, stage, text, (image,), fmt),
+            parse=lambda g: self._pixel(fmt, g, image, 0),
+            reminder=lambda e: prompts.format_reminder(fmt, e),
+            notes=lambda g: list(fmt.parse(g.text, _geometry(image, g, 0)).clipped) + _reading_notes(g),
+        )
 
     # -- stages --------------------------------------------------------------------------------
     def _select_views(self, states: list[_State]) -> None:
@@ -184,11 +226,16 @@ class Pipeline:
             k = s.episode.num_views
             images = tuple(draw_view_id(o.rgb, i) for i, o in enumerate(s.episode.observations))
             text = prompts.view_selection_prompt(s.episode.task, k, self.view_format, cot=self.config.cot)
-            questions.append(Question(
-                self._request(s, "view_selection", text, images, self.view_format, num_views=k),
-                parse=lambda g, k=k: _read_view(self.view_format.parse(g.text, num_views=k).view_id, g, k),
-                reminder=lambda e, k=k: prompts.format_reminder(self.view_format, e, k),
-                notes=_reading_notes))
+            questions.append(
+                Question(
+                    self._request(s, "view_selection", text, images, self.view_format, num_views=k),
+                    parse=lambda g, k=k: _read_view(
+                        self.view_format.parse(g.text, num_views=k).view_id, g, k
+                    ),
+                    reminder=lambda e, k=k: prompts.format_reminder(self.view_format, e, k),
+                    notes=_reading_notes,
+                )
+            )
         for s, record in zip(states, self._ask("view_selection", states, questions, _majority)):
             if record.ok:
                 s.view = int(record.value)
@@ -217,12 +264,19 @@ class Pipeline:
             text = prompts.affordance_prompt(s.episode.task, fmt, cot=self.config.cot)
             questions.append(self._point_question(s, "affordance_zoom", text, crop, fmt))
             windows.append(window)
-        records = ask(self.backend("affordance_zoom"), questions, self.config.max_retries,
-                      samples=self.config.self_consistency, aggregate=_medoid,
-                      temperature=self.config.self_consistency_temperature)
+        records = ask(
+            self.backend("affordance_zoom"),
+            questions,
+            self.config.max_retries,
+            samples=self.config.self_consistency,
+            aggregate=_medoid,
+            temperature=self.config.self_consistency_temperature,
+        )
         for s, window, record in zip(states, windows, records):
             point = window.to_original(*record.value[:2]) if record.ok else None
-            s.result.stages.append(self._stage_record("affordance_zoom", record, list(point) if point else None))
+            s.result.stages.append(
+                self._stage_record("affordance_zoom", record, list(point) if point else None)
+            )
             if point is not None:
                 s.pixel = (float(point[0]), float(point[1]))
 
@@ -233,15 +287,31 @@ class Pipeline:
             tic = time.perf_counter()
             view = s.selected
             try:
-                snap = snap_point(s.episode.task.kind, *s.pixel, view.depth, view.intrinsics, view.T_world_cam,
-                                  self.config.snap)
+                snap = snap_point(
+                    s.episode.task.kind,
+                    *s.pixel,
+                    view.depth,
+                    view.intrinsics,
+                    view.T_world_cam,
+                    self.config.snap,
+                )
             except ValueError as error:  # a point outside the view: lifting reports it
-                s.result.stages.append(StageRecord("affordance_snap", status="skipped", error=str(error),
-                                                   latency_s=time.perf_counter() - tic))
+                s.result.stages.append(
+                    StageRecord(
+                        "affordance_snap",
+                        status="skipped",
+                        error=str(error),
+                        latency_s=time.perf_counter() - tic,
+                    )
+                )
                 continue
-            s.result.stages.append(StageRecord(
-                "affordance_snap", parsed={"from": list(s.pixel), **snap.to_dict()},
-                latency_s=time.perf_counter() - tic))
+            s.result.stages.append(
+                StageRecord(
+                    "affordance_snap",
+                    parsed={"from": list(s.pixel), **snap.to_dict()},
+                    latency_s=time.perf_counter() - tic,
+                )
+            )
             s.pixel = snap.pixel
 
     def _merged(self, states: list[_State]) -> None:
@@ -250,15 +320,25 @@ class Pipeline:
         for s in states:
             k = s.episode.num_views
             images = tuple(draw_view_id(o.rgb, i) for i, o in enumerate(s.episode.observations))
-            text = prompts.merged_view_affordance_prompt(s.episode.task, k, self.view_format, fmt, cot=self.config.cot)
+            text = prompts.merged_view_affordance_prompt(
+                s.episode.task, k, self.view_format, fmt, cot=self.config.cot
+            )
 
             def parse(g, s=s, k=k):
                 view = self.view_format.parse(g.text, num_views=k).view_id
                 return (view, *self._pixel(fmt, g, s.episode.observations[view].rgb, view))
 
-            request = Request(text=text, images=images, stage="merged", sampling=self.config.sampling,
-                              grammar=self._merged_grammar(fmt, k), request_id=f"{s.episode.episode_id}/merged")
-            questions.append(Question(request, parse=parse, reminder=lambda e: prompts.format_reminder(fmt, e)))
+            request = Request(
+                text=text,
+                images=images,
+                stage="merged",
+                sampling=self.config.sampling,
+                grammar=self._merged_grammar(fmt, k),
+                request_id=f"{s.episode.episode_id}/merged",
+            )
+            questions.append(
+                Question(request, parse=parse, reminder=lambda e: prompts.format_reminder(fmt, e))
+            )
         aggregate = lambda values: _medoid([(u, v, view) for view, u, v in values])  # noqa: E731
         for s, record in zip(states, self._ask("merged", states, questions, aggregate)):
             if record.ok:
@@ -276,15 +356,18 @@ class Pipeline:
     @staticmethod
     def _pixel(fmt, generation: Generation, image: np.ndarray, index: int) -> tuple[float, float]:
         geometry = _geometry(image, generation, index)
-        point: PixelPoint = _read_point(fmt.parse(generation.text, geometry), generation, geometry).target_point()
+        point: PixelPoint = _read_point(
+            fmt.parse(generation.text, geometry), generation, geometry
+        ).target_point()
         return float(point.u), float(point.v)
 
     def _lift(self, states: list[_State]) -> None:
         for s in states:
             obs = s.selected
             try:
-                s.target_base = lift_pixel_to_base_frame(*s.pixel, obs.depth, obs.intrinsics, obs.T_base_cam,
-                                                         window=self.config.depth_window)
+                s.target_base = lift_pixel_to_base_frame(
+                    *s.pixel, obs.depth, obs.intrinsics, obs.T_base_cam, window=self.config.depth_window
+                )
             except (DepthUnavailableError, ValueError) as error:
                 s.result.stages.append(StageRecord("lifting", status="failed", error=str(error)))
                 s.fail("lifting", str(error))
@@ -300,7 +383,9 @@ class Pipeline:
         if not cfg.last_mile:
             for s in states:
                 s.result.local_pose = (0.0, 0.0, self._face(s, 0.0, 0.0))
-                s.result.stages.append(StageRecord("base_pose", status="skipped", parsed=list(s.result.local_pose)))
+                s.result.stages.append(
+                    StageRecord("base_pose", status="skipped", parsed=list(s.result.local_pose))
+                )
             return
         if not cfg.base_pose_reasoning:
             self._floor_point(states)
@@ -308,18 +393,32 @@ class Pipeline:
         questions = []
         for s in states:
             image = draw_red_dot(s.selected.rgb, *s.pixel)
-            text = prompts.base_pose_prompt(s.episode.task, s.robot, s.target_base, self.pose_format, cot=cfg.cot,
-                                            feedback=feedback.get(id(s), ""))
-            questions.append(Question(self._request(s, "base_pose", text, (image,), self.pose_format),
-                                      parse=lambda g: self.pose_format.parse(g.text),
-                                      reminder=lambda e: prompts.format_reminder(self.pose_format, e)))
+            text = prompts.base_pose_prompt(
+                s.episode.task,
+                s.robot,
+                s.target_base,
+                self.pose_format,
+                cot=cfg.cot,
+                feedback=feedback.get(id(s), ""),
+            )
+            questions.append(
+                Question(
+                    self._request(s, "base_pose", text, (image,), self.pose_format),
+                    parse=lambda g: self.pose_format.parse(g.text),
+                    reminder=lambda e: prompts.format_reminder(self.pose_format, e),
+                )
+            )
         aggregate = lambda answers: _medoid([(a.x, a.y, a) for a in answers])[2]  # noqa: E731
         for s, record in zip(states, self._ask("base_pose", states, questions, aggregate)):
             if not record.ok:
                 continue
             answer = s.pose_answer = record.value
             try:
-                theta = answer.theta if cfg.heading == "mllm" and answer.theta is not None else self._face(s, answer.x, answer.y)
+                theta = (
+                    answer.theta
+                    if cfg.heading == "mllm" and answer.theta is not None
+                    else self._face(s, answer.x, answer.y)
+                )
             except ValueError as error:
                 s.fail("base_pose", str(error))
                 continue
@@ -337,8 +436,9 @@ class Pipeline:
                 continue
             obs = s.selected
             try:
-                floor = lift_pixel_to_base_frame(*record.value, obs.depth, obs.intrinsics, obs.T_base_cam,
-                                                 window=self.config.depth_window)
+                floor = lift_pixel_to_base_frame(
+                    *record.value, obs.depth, obs.intrinsics, obs.T_base_cam, window=self.config.depth_window
+                )
                 s.result.local_pose = (float(floor[0]), float(floor[1]), self._face(s, floor[0], floor[1]))
             except (DepthUnavailableError, ValueError) as error:
                 s.fail("floor_point", str(error))
@@ -352,7 +452,9 @@ class Pipeline:
         reach = getattr(answer, "arm_reach", None)
         lift = getattr(answer, "arm_lift", None)
         s.result.arm_reach = float(reach) if reach is not None else s.robot.reach_of(goal_target)
-        s.result.arm_lift = float(lift) if lift is not None else float(s.target_world[2] + s.robot.arm.gripper_offset)
+        s.result.arm_lift = (
+            float(lift) if lift is not None else float(s.target_world[2] + s.robot.arm.gripper_offset)
+        )
 
     def _verify(self, states: list[_State], grids) -> list[_State]:
         """States whose pose fails the checks (their problems recorded); only these are re-asked."""
@@ -370,10 +472,21 @@ class Pipeline:
         for s, grid in zip(states, grids):
             tic = time.perf_counter()
             before = s.result.world_pose
-            repair = repair_pose(s.robot, grid, before, s.target_world, self.config.repair,
-                                 start_xy=s.episode.observations[-1].base_pose[:2])
-            s.result.stages.append(StageRecord("pose_repair", parsed={"from": list(before), **repair.to_dict()},
-                                               latency_s=time.perf_counter() - tic))
+            repair = repair_pose(
+                s.robot,
+                grid,
+                before,
+                s.target_world,
+                self.config.repair,
+                start_xy=s.episode.observations[-1].base_pose[:2],
+            )
+            s.result.stages.append(
+                StageRecord(
+                    "pose_repair",
+                    parsed={"from": list(before), **repair.to_dict()},
+                    latency_s=time.perf_counter() - tic,
+                )
+            )
             s.result.pose_problems = [] if repair.repaired else list(repair.problems)
             if not repair.repaired:
                 continue
@@ -385,20 +498,29 @@ class Pipeline:
     def _refine(self, states: list[_State], reobserve: Reobserve | None) -> None:
         if reobserve is None:
             for s in states:
-                s.result.stages.append(StageRecord("refinement", status="skipped",
-                                                   error="no re-observation source (offline episode)"))
+                s.result.stages.append(
+                    StageRecord(
+                        "refinement", status="skipped", error="no re-observation source (offline episode)"
+                    )
+                )
             return
         fmt = self.point_format("refinement")
         views = [reobserve(s.episode, s.result.world_pose) for s in states]
-        questions = [self._point_question(s, "refinement", prompts.affordance_prompt(s.episode.task, fmt), v.rgb, fmt)
-                     for s, v in zip(states, views)]
-        for s, view, record in zip(states, views, ask(self.backend("refinement"), questions, self.config.max_retries)):
+        questions = [
+            self._point_question(s, "refinement", prompts.affordance_prompt(s.episode.task, fmt), v.rgb, fmt)
+            for s, v in zip(states, views)
+        ]
+        for s, view, record in zip(
+            states, views, ask(self.backend("refinement"), questions, self.config.max_retries)
+        ):
             stage = self._stage_record("refinement", record, record.value)
             s.result.stages.append(stage)
             if not record.ok:
                 continue  # refinement is best effort: keep the first target
             try:
-                s.target_world = lift_pixel_to_world(*record.value, view.depth, view.intrinsics, view.T_world_cam)
+                s.target_world = lift_pixel_to_world(
+                    *record.value, view.depth, view.intrinsics, view.T_world_cam
+                )
             except (DepthUnavailableError, ValueError) as error:
                 stage.status, stage.error = "failed", str(error)
                 continue
@@ -411,15 +533,29 @@ class Pipeline:
     def run(self, episode: Episode, **kwargs) -> PipelineResult:
         return self.run_batch([episode], **kwargs)[0]
 
-    def run_batch(self, episodes: Sequence[Episode], reobserve: Reobserve | None = None,
-                  occupancy: Sequence[OccupancyGrid | None] | None = None) -> list[PipelineResult]:
+    def run_batch(
+        self,
+        episodes: Sequence[Episode],
+        reobserve: Reobserve | None = None,
+        occupancy: Sequence[OccupancyGrid | None] | None = None,
+    ) -> list[PipelineResult]:
         """Run every episode; ``occupancy`` (per episode) replaces the depth-built map for verify_pose."""
         start = time.perf_counter()
         cfg = self.config
-        states = [_State(e, PipelineResult(episode_id=e.episode_id, preset=cfg.name, robot=e.robot,
-                                           task=dict(vars(e.task)), prompt_version=prompts.PROMPT_VERSION,
-                                           pipeline_config=cfg.to_dict()))
-                  for e in episodes]
+        states = [
+            _State(
+                e,
+                PipelineResult(
+                    episode_id=e.episode_id,
+                    preset=cfg.name,
+                    robot=e.robot,
+                    task=dict(vars(e.task)),
+                    prompt_version=prompts.PROMPT_VERSION,
+                    pipeline_config=cfg.to_dict(),
+                ),
+            )
+            for e in episodes
+        ]
         alive = lambda: [s for s in states if s.alive]  # noqa: E731
         if cfg.merged_view_affordance:
             self._merged(alive())
@@ -464,4 +600,7 @@ class Pipeline:
     def _grids(states, occupancy):
         if occupancy is not None:
             return list(occupancy)
-        return [grid_from_depth([(o.depth, o.intrinsics, o.T_world_cam) for o in s.episode.observations]) for s in states]
+        return [
+            grid_from_depth([(o.depth, o.intrinsics, o.T_world_cam) for o in s.episode.observations])
+            for s in states
+        ]

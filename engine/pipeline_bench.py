@@ -44,7 +44,9 @@ def run(cfg: PipelineBenchConfig) -> dict:
         stage_model = collections.defaultdict(float)
         total_wall = total_model = 0.0
         for index in range(cfg.episodes):
-            episode = make_episode(cfg.robot, "pick" if index % 2 == 0 else "place", episode_id=f"bench-{index}")
+            episode = make_episode(
+                cfg.robot, "pick" if index % 2 == 0 else "place", episode_id=f"bench-{index}"
+            )
             before = backend.model_time_s
             start = time.perf_counter()
             result = pipeline.run(episode)
@@ -59,11 +61,15 @@ def run(cfg: PipelineBenchConfig) -> dict:
         "wall_s_per_episode": total_wall / cfg.episodes,
         "model_s_per_episode": total_model / cfg.episodes,
         "wall_over_model": total_wall / total_model,
-        "stages": {name: {"wall_s": stage_wall[name] / cfg.episodes, "model_s": stage_model[name] / cfg.episodes}
-                   for name in stage_wall},
+        "stages": {
+            name: {"wall_s": stage_wall[name] / cfg.episodes, "model_s": stage_model[name] / cfg.episodes}
+            for name in stage_wall
+        },
     }
-    print(f"per episode: wall {report['wall_s_per_episode']:.3f} s, model {report['model_s_per_episode']:.3f} s, "
-          f"wall/model {report['wall_over_model']:.2f}x")
+    print(
+        f"per episode: wall {report['wall_s_per_episode']:.3f} s, model {report['model_s_per_episode']:.3f} s, "
+        f"wall/model {report['wall_over_model']:.2f}x"
+    )
     for name, figures in report["stages"].items():
         print(f"  {name:<15} wall {figures['wall_s']:.3f} s  model {figures['model_s']:.3f} s")
     if cfg.out:
@@ -81,8 +87,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--robot", default=defaults.robot)
     parser.add_argument("--out")
     args = parser.parse_args(argv)
-    return run(PipelineBenchConfig(model=args.model, episodes=args.episodes, preset=args.preset, robot=args.robot,
-                                   out=args.out))
+    return run(
+        PipelineBenchConfig(
+            model=args.model, episodes=args.episodes, preset=args.preset, robot=args.robot, out=args.out
+        )
+    )
 
 
 if __name__ == "__main__":

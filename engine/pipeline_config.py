@@ -19,7 +19,15 @@ from .geometry.point_snap import SnapConfig
 from .pose_repair import RepairConfig
 from .types import SamplingParams
 
-STAGES = ("view_selection", "affordance", "affordance_zoom", "base_pose", "floor_point", "merged", "refinement")
+STAGES = (
+    "view_selection",
+    "affordance",
+    "affordance_zoom",
+    "base_pose",
+    "floor_point",
+    "merged",
+    "refinement",
+)
 
 
 class PipelineConfigError(UserError, ValueError):
@@ -100,17 +108,24 @@ class PipelineConfig:
     def __post_init__(self) -> None:
         """Refuse a value the pipeline cannot run with (``PipelineConfigError``, naming the field)."""
         if self.heading not in ("geometric", "mllm"):
-            raise PipelineConfigError(f"PipelineConfig.heading must be 'geometric' or 'mllm', got {self.heading!r}")
+            raise PipelineConfigError(
+                f"PipelineConfig.heading must be 'geometric' or 'mllm', got {self.heading!r}"
+            )
         if self.self_consistency < 1:
-            raise PipelineConfigError(f"PipelineConfig.self_consistency must be >= 1, got {self.self_consistency}")
+            raise PipelineConfigError(
+                f"PipelineConfig.self_consistency must be >= 1, got {self.self_consistency}"
+            )
         if not self.affordance_zoom >= 1.0:  # also refuses NaN
-            raise PipelineConfigError(f"PipelineConfig.affordance_zoom must be >= 1 (1: off), got {self.affordance_zoom}")
+            raise PipelineConfigError(
+                f"PipelineConfig.affordance_zoom must be >= 1 (1: off), got {self.affordance_zoom}"
+            )
         from .episode import TASK_KINDS
 
         unknown = [kind for kind in self.affordance_zoom_tasks if kind not in TASK_KINDS]
         if unknown:
             raise PipelineConfigError(
-                f"PipelineConfig.affordance_zoom_tasks: {unknown} are not task kinds; use {TASK_KINDS}")
+                f"PipelineConfig.affordance_zoom_tasks: {unknown} are not task kinds; use {TASK_KINDS}"
+            )
         if self.max_retries < 0:
             raise PipelineConfigError(f"PipelineConfig.max_retries must be >= 0, got {self.max_retries}")
         for stage, _ in self.stage_backends:
@@ -140,7 +155,9 @@ class PipelineConfig:
         values = dict(data)
         for name, kind in (("sampling", SamplingParams), ("snap", SnapConfig), ("repair", RepairConfig)):
             if isinstance(values.get(name), dict):
-                values[name] = kind(**{k: tuple(v) if isinstance(v, list) else v for k, v in values[name].items()})
+                values[name] = kind(
+                    **{k: tuple(v) if isinstance(v, list) else v for k, v in values[name].items()}
+                )
         if "affordance_zoom_tasks" in values:
             values["affordance_zoom_tasks"] = tuple(values["affordance_zoom_tasks"])
         if "stage_backends" in values:
@@ -152,26 +169,44 @@ _BASE = PipelineConfig()
 PRESETS: dict[str, PipelineConfig] = {
     "default": _BASE,
     "no_view_selection": dataclasses.replace(_BASE, name="no_view_selection", view_selection=False),
-    "no_base_pose_reasoning": dataclasses.replace(_BASE, name="no_base_pose_reasoning", base_pose_reasoning=False),
+    "no_base_pose_reasoning": dataclasses.replace(
+        _BASE, name="no_base_pose_reasoning", base_pose_reasoning=False
+    ),
     "no_last_mile": dataclasses.replace(_BASE, name="no_last_mile", last_mile=False),
     "mllm_heading": dataclasses.replace(_BASE, name="mllm_heading", heading="mllm"),
-    "merged_view_affordance": dataclasses.replace(_BASE, name="merged_view_affordance", merged_view_affordance=True),
+    "merged_view_affordance": dataclasses.replace(
+        _BASE, name="merged_view_affordance", merged_view_affordance=True
+    ),
     "cot": dataclasses.replace(_BASE, name="cot", cot=True, sampling=SamplingParams(max_new_tokens=384)),
     "thinking_base_pose": dataclasses.replace(
         _BASE, name="thinking_base_pose", stage_backends=(("base_pose", "thinking"),)
     ),
-    "affordance_refinement": dataclasses.replace(_BASE, name="affordance_refinement", affordance_refinement=True),
+    "affordance_refinement": dataclasses.replace(
+        _BASE, name="affordance_refinement", affordance_refinement=True
+    ),
     "affordance_zoom": dataclasses.replace(_BASE, name="affordance_zoom", affordance_zoom=2.0),
-    "affordance_zoom_pick": dataclasses.replace(_BASE, name="affordance_zoom_pick", affordance_zoom=2.0,
-                                                affordance_zoom_tasks=("pick",)),
+    "affordance_zoom_pick": dataclasses.replace(
+        _BASE, name="affordance_zoom_pick", affordance_zoom=2.0, affordance_zoom_tasks=("pick",)
+    ),
     "affordance_snap": dataclasses.replace(_BASE, name="affordance_snap", affordance_snap=True),
     # Two switches: the pick-only zoom (the demo's earlier preset) and then the snap.
-    "affordance_zoom_pick_snap": dataclasses.replace(_BASE, name="affordance_zoom_pick_snap", affordance_zoom=2.0,
-                                                     affordance_zoom_tasks=("pick",), affordance_snap=True),
+    "affordance_zoom_pick_snap": dataclasses.replace(
+        _BASE,
+        name="affordance_zoom_pick_snap",
+        affordance_zoom=2.0,
+        affordance_zoom_tasks=("pick",),
+        affordance_snap=True,
+    ),
     "pose_repair": dataclasses.replace(_BASE, name="pose_repair", pose_repair=True),
     # The geometry around the model: the pick-only zoom, the snap and the pose repair together.
-    "zoom_snap_repair": dataclasses.replace(_BASE, name="zoom_snap_repair", affordance_zoom=2.0,
-                                            affordance_zoom_tasks=("pick",), affordance_snap=True, pose_repair=True),
+    "zoom_snap_repair": dataclasses.replace(
+        _BASE,
+        name="zoom_snap_repair",
+        affordance_zoom=2.0,
+        affordance_zoom_tasks=("pick",),
+        affordance_snap=True,
+        pose_repair=True,
+    ),
     "verify_pose": dataclasses.replace(_BASE, name="verify_pose", verify_pose=True),
     "self_consistency": dataclasses.replace(_BASE, name="self_consistency", self_consistency=5),
 }

@@ -38,7 +38,9 @@ def grid_from_depth(
         z = sub[vs, us].astype(np.float64)
         u = us * stride + 0.5
         v = vs * stride + 0.5
-        cam = np.stack([(u - intrinsics.cx) / intrinsics.fx * z, (v - intrinsics.cy) / intrinsics.fy * z, z], axis=1)
+        cam = np.stack(
+            [(u - intrinsics.cx) / intrinsics.fx * z, (v - intrinsics.cy) / intrinsics.fy * z, z], axis=1
+        )
         points.append(transform_point(T_world_cam, cam))
     if not points:
         return OccupancyGrid(np.zeros((1, 1), dtype=bool), (0.0, 0.0), resolution)
@@ -56,27 +58,38 @@ def grid_from_depth(
     return OccupancyGrid(grid, (float(lo[0]), float(lo[1])), resolution)
 
 
-def footprint_collides(grid: OccupancyGrid, pose: tuple[float, float, float], length: float, width: float,
-                       margin: float = 0.02) -> bool:
+def footprint_collides(
+    grid: OccupancyGrid, pose: tuple[float, float, float], length: float, width: float, margin: float = 0.02
+) -> bool:
     """Whether the ``length`` x ``width`` rectangle at world ``pose`` covers an occupied cell (cells
     off the grid were never seen and count as free)."""
     return bool(footprints_collide(grid, np.asarray(pose, dtype=np.float64)[None], length, width, margin)[0])
 
 
-def pose_problems(robot, grid: OccupancyGrid | None, pose_world: tuple[float, float, float],
-                  target_world: np.ndarray, margin: float = 0.02) -> list[str]:
+def pose_problems(
+    robot,
+    grid: OccupancyGrid | None,
+    pose_world: tuple[float, float, float],
+    target_world: np.ndarray,
+    margin: float = 0.02,
+) -> list[str]:
     """Plain-English problems with a pose (empty when it passes): collisions (the footprint grown by
     ``margin`` m) and reach."""
     problems = []
-    if grid is not None and footprint_collides(grid, pose_world, robot.footprint_length, robot.footprint_width,
-                                               margin):
+    if grid is not None and footprint_collides(
+        grid, pose_world, robot.footprint_length, robot.footprint_width, margin
+    ):
         problems.append("the robot's footprint there overlaps an obstacle seen in the depth images")
     target_base = world_to_base(base_pose_to_matrix(*pose_world), np.asarray(target_world, dtype=np.float64))
     reach = robot.reach_of(target_base)
     if reach > robot.arm.max_reach:
-        problems.append(f"the target would be {reach:.2f} m from the arm's shoulder, beyond its maximum reach of "
-                        f"{robot.arm.max_reach:.2f} m: stand closer")
+        problems.append(
+            f"the target would be {reach:.2f} m from the arm's shoulder, beyond its maximum reach of "
+            f"{robot.arm.max_reach:.2f} m: stand closer"
+        )
     elif reach < robot.arm.min_reach:
-        problems.append(f"the target would be only {reach:.2f} m from the arm's shoulder, closer than its minimum "
-                        f"reach of {robot.arm.min_reach:.2f} m: stand further away")
+        problems.append(
+            f"the target would be only {reach:.2f} m from the arm's shoulder, closer than its minimum "
+            f"reach of {robot.arm.min_reach:.2f} m: stand further away"
+        )
     return problems

@@ -46,17 +46,28 @@ class RepairConfig:
 
     def __post_init__(self) -> None:
         numbers = (int, float, np.integer, np.floating)
-        if (not isinstance(self.fractions, tuple) or not self.fractions
-                or not all(isinstance(f, numbers) and 0.0 < f <= 1.0 for f in self.fractions)):
-            raise RepairConfigError(f"RepairConfig.fractions must be a non-empty tuple of reach fractions in (0, 1], "
-                                    f"got {self.fractions!r}")
+        if (
+            not isinstance(self.fractions, tuple)
+            or not self.fractions
+            or not all(isinstance(f, numbers) and 0.0 < f <= 1.0 for f in self.fractions)
+        ):
+            raise RepairConfigError(
+                f"RepairConfig.fractions must be a non-empty tuple of reach fractions in (0, 1], "
+                f"got {self.fractions!r}"
+            )
         if not (isinstance(self.step_deg, numbers) and 0.0 < self.step_deg <= 180.0):
-            raise RepairConfigError(f"RepairConfig.step_deg must be in (0, 180] degrees, got {self.step_deg!r}")
+            raise RepairConfigError(
+                f"RepairConfig.step_deg must be in (0, 180] degrees, got {self.step_deg!r}"
+            )
         if not (isinstance(self.max_turn_deg, numbers) and 0.0 <= self.max_turn_deg <= 180.0):
-            raise RepairConfigError(f"RepairConfig.max_turn_deg must be in [0, 180] degrees, got {self.max_turn_deg!r}")
+            raise RepairConfigError(
+                f"RepairConfig.max_turn_deg must be in [0, 180] degrees, got {self.max_turn_deg!r}"
+            )
         if not (isinstance(self.footprint_margin, numbers) and 0.0 <= self.footprint_margin < math.inf):
-            raise RepairConfigError(f"RepairConfig.footprint_margin must be a finite margin >= 0 (m), got "
-                                    f"{self.footprint_margin!r}")
+            raise RepairConfigError(
+                f"RepairConfig.footprint_margin must be a finite margin >= 0 (m), got "
+                f"{self.footprint_margin!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -72,11 +83,18 @@ class RepairResult:
     fraction: float | None = None
 
     def to_dict(self) -> dict:
-        return {"pose_world": list(self.pose_world), "repaired": self.repaired, "problems": list(self.problems),
-                "turn_deg": self.turn_deg, "fraction": self.fraction}
+        return {
+            "pose_world": list(self.pose_world),
+            "repaired": self.repaired,
+            "problems": list(self.problems),
+            "turn_deg": self.turn_deg,
+            "fraction": self.fraction,
+        }
 
 
-def pose_facing(robot, target_world: np.ndarray, heading: float, fraction: float) -> tuple[float, float, float]:
+def pose_facing(
+    robot, target_world: np.ndarray, heading: float, fraction: float
+) -> tuple[float, float, float]:
     """The world pose with yaw ``heading`` whose ideal reach point (``robot.reach_point``) is the target."""
     p = robot.reach_point(fraction, height=float(target_world[2]))
     c, s = math.cos(heading), math.sin(heading)
@@ -123,23 +141,35 @@ class _DiscMap:
         if cell is None:
             return []
         if not self.fits[cell]:
-            return [f"the base there is closer than the robot's {self.radius:.2f} m clearance radius to an obstacle "
-                    f"seen in the depth images"]
+            return [
+                f"the base there is closer than the robot's {self.radius:.2f} m clearance radius to an obstacle "
+                f"seen in the depth images"
+            ]
         if self.start_component is not None and self.component[cell] != self.start_component:
             return ["no path the depth images show leads there from where the robot stands"]
         return []
 
 
-def repair_pose(robot, grid: OccupancyGrid | None, pose_world: tuple[float, float, float], target_world,
-                cfg: RepairConfig = RepairConfig(), start_xy=None) -> RepairResult:
+def repair_pose(
+    robot,
+    grid: OccupancyGrid | None,
+    pose_world: tuple[float, float, float],
+    target_world,
+    cfg: RepairConfig = RepairConfig(),
+    start_xy=None,
+) -> RepairResult:
     """The model's ``pose_world`` if it passes the checks, else the nearest passing pose (module
     docstring). The checks: ``pose_check.pose_problems`` (footprint, reach) and, on the depth map,
     room for the planner's disc and a path from ``start_xy`` (where the robot stands; None: no path check)."""
     target = np.asarray(target_world, dtype=np.float64).reshape(3)
     if not (np.all(np.isfinite(target)) and all(math.isfinite(v) for v in pose_world)):
-        raise ValueError(f"repair_pose needs a finite pose and target; got {pose_world} and {target.tolist()}")
+        raise ValueError(
+            f"repair_pose needs a finite pose and target; got {pose_world} and {target.tolist()}"
+        )
     room = _DiscMap(grid, robot.agent_radius, start_xy)
-    problems = tuple(pose_problems(robot, grid, pose_world, target, cfg.footprint_margin) + room.problems(pose_world))
+    problems = tuple(
+        pose_problems(robot, grid, pose_world, target, cfg.footprint_margin) + room.problems(pose_world)
+    )
     if not problems:
         return RepairResult(tuple(float(v) for v in pose_world), False, ())
     # The model's bearing: the direction the robot's manipulation axis points from its pose to the target.
@@ -150,6 +180,8 @@ def repair_pose(robot, grid: OccupancyGrid | None, pose_world: tuple[float, floa
     for fraction in cfg.fractions:
         for turn in _turns(cfg):
             candidate = pose_facing(robot, target, heading + math.radians(turn), fraction)
-            if not room.problems(candidate) and not pose_problems(robot, grid, candidate, target, cfg.footprint_margin):
+            if not room.problems(candidate) and not pose_problems(
+                robot, grid, candidate, target, cfg.footprint_margin
+            ):
                 return RepairResult(candidate, True, problems, turn, fraction)
     return RepairResult(tuple(float(v) for v in pose_world), False, problems)

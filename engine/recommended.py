@@ -56,17 +56,23 @@ def recommended_settings(checkpoint_dir) -> RecommendedSettings:
         from .pipeline_config import PRESETS
 
         if not isinstance(preset, str) or preset not in PRESETS:
-            raise CheckpointError(f"{file}: recommended.preset {preset!r} is not a preset; presets: {', '.join(PRESETS)}")
+            raise CheckpointError(
+                f"{file}: recommended.preset {preset!r} is not a preset; presets: {', '.join(PRESETS)}"
+            )
     backend = block.get("backend")
     if backend is not None:
         from .backends.base import BACKENDS
 
         if not isinstance(backend, str) or backend not in BACKENDS:
-            raise CheckpointError(f"{file}: recommended.backend {backend!r} is not a backend; "
-                                  f"backends: {', '.join(sorted(BACKENDS))}")
+            raise CheckpointError(
+                f"{file}: recommended.backend {backend!r} is not a backend; "
+                f"backends: {', '.join(sorted(BACKENDS))}"
+            )
     stages = block.get("stage_models") or {}
     if not isinstance(stages, dict) or not all(isinstance(m, str) and m for m in stages.values()):
-        raise CheckpointError(f"{file}: recommended.stage_models must map stage names to model names, got {stages!r}")
+        raise CheckpointError(
+            f"{file}: recommended.stage_models must map stage names to model names, got {stages!r}"
+        )
     from .stage_models import StageModelError, expand_stage_models
 
     pairs = tuple((str(stage), model) for stage, model in stages.items())

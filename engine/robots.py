@@ -230,7 +230,9 @@ class RobotConfig:
         The ideal target position labelling aims for (DESIGN: 70-80 % of max reach).
         """
         s = np.asarray(self.arm.shoulder, dtype=np.float64)
-        z, horizontal = self.arm.kinematics.reach_point_height(self.arm, fraction * self.arm.max_reach, height)
+        z, horizontal = self.arm.kinematics.reach_point_height(
+            self.arm, fraction * self.arm.max_reach, height
+        )
         p = s + horizontal * self.arm.direction
         p[2] = z
         return p

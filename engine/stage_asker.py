@@ -54,7 +54,9 @@ class AnswerRecord:
 def _sampled(request: Request, index: int, samples: int, temperature: float) -> Request:
     if samples == 1:
         return request
-    sampling = dataclasses.replace(request.sampling, temperature=temperature, seed=request.sampling.seed + index)
+    sampling = dataclasses.replace(
+        request.sampling, temperature=temperature, seed=request.sampling.seed + index
+    )
     return dataclasses.replace(request, sampling=sampling, request_id=f"{request.request_id}#s{index}")
 
 
@@ -95,8 +97,10 @@ def ask(
             return records
         elapsed = time.perf_counter() - start
         after = _model_time(backend)
-        model_time = (after - before) if before is not None and after is not None else sum(
-            g.model_time_s for g in {id(g): g for g in generations}.values()
+        model_time = (
+            (after - before)
+            if before is not None and after is not None
+            else sum(g.model_time_s for g in {id(g): g for g in generations}.values())
         )
         values: dict[int, list[Any]] = {index: [] for index in pending}
         errors: dict[int, str] = {}

@@ -38,7 +38,9 @@ def parse_stage_model(text: str) -> tuple[str, str]:
     stage, sep, model = text.partition("=")
     stage, model = stage.strip(), model.strip()
     if not sep or not model:
-        raise StageModelError(f"--stage-model {text!r}: expected STAGE=MODEL, e.g. affordance=runs/grounder/model")
+        raise StageModelError(
+            f"--stage-model {text!r}: expected STAGE=MODEL, e.g. affordance=runs/grounder/model"
+        )
     try:
         check_stage(stage)
     except KeyError as error:
@@ -56,8 +58,10 @@ def stage_model_argument(text: str) -> tuple[str, str]:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-STAGE_MODEL_HELP = ("STAGE=MODEL: run that pipeline stage on another checkpoint (repeatable; stages: "
-                    f"{', '.join(STAGES)}; affordance also covers its zoom and refinement calls)")
+STAGE_MODEL_HELP = (
+    "STAGE=MODEL: run that pipeline stage on another checkpoint (repeatable; stages: "
+    f"{', '.join(STAGES)}; affordance also covers its zoom and refinement calls)"
+)
 
 
 def expand_stage_models(pairs) -> tuple[tuple[str, str], ...]:
@@ -106,13 +110,27 @@ def create_stage_backends(kind: str, main_config, pairs) -> dict:
 
     names = stage_model_names(expand_stage_models(pairs))
     if names and kind == "replay":
-        raise StageModelError("stage models need --backend transformers, vllm or openai: replay answers every stage "
-                              "from its file")
-    return {backend_key(model): create_backend(kind, dataclasses.replace(main_config, model=model, adapter=None,
-                                                                        answers=None))
-            for model in names}
+        raise StageModelError(
+            "stage models need --backend transformers, vllm or openai: replay answers every stage "
+            "from its file"
+        )
+    return {
+        backend_key(model): create_backend(
+            kind, dataclasses.replace(main_config, model=model, adapter=None, answers=None)
+        )
+        for model in names
+    }
 
 
-__all__ = ["GROUNDING_FOLLOWERS", "STAGE_MODEL_HELP", "StageModelError", "stage_model_argument", "backend_key",
-           "create_stage_backends", "expand_stage_models", "parse_stage_model",
-           "stage_model_names", "with_stage_models"]
+__all__ = [
+    "GROUNDING_FOLLOWERS",
+    "STAGE_MODEL_HELP",
+    "StageModelError",
+    "stage_model_argument",
+    "backend_key",
+    "create_stage_backends",
+    "expand_stage_models",
+    "parse_stage_model",
+    "stage_model_names",
+    "with_stage_models",
+]

@@ -19,8 +19,13 @@ def view_base_pose(k: int) -> tuple[float, float, float]:
     return (1.0 + 0.2 * k, 0.5, VIEW_YAW)
 
 
-def make_episode(robot_name: str = "stretch", task_kind: str = "pick", num_views: int = 5, plane_depth: float = 2.0,
-                 episode_id: str = "synthetic") -> Episode:
+def make_episode(
+    robot_name: str = "stretch",
+    task_kind: str = "pick",
+    num_views: int = 5,
+    plane_depth: float = 2.0,
+    episode_id: str = "synthetic",
+) -> Episode:
     robot = get_robot(robot_name)
     intrinsics = robot.intrinsics()
     rng = np.random.default_rng(0)
@@ -29,9 +34,21 @@ def make_episode(robot_name: str = "stretch", task_kind: str = "pick", num_views
         T_world_base = base_pose_to_matrix(*view_base_pose(k))
         rgb = rng.integers(0, 256, (intrinsics.height, intrinsics.width, 3), dtype=np.uint8)
         depth = np.full((intrinsics.height, intrinsics.width), plane_depth, dtype=np.float32)
-        observations.append(Observation(rgb=rgb, depth=depth, intrinsics=intrinsics,
-                                        T_world_cam=T_world_base @ robot.T_base_cam(), base_pose=view_base_pose(k)))
-    task = Task(task_kind, "cup", "table", "place the cup on the table, in front of the monitor" if task_kind == "place" else "")
+        observations.append(
+            Observation(
+                rgb=rgb,
+                depth=depth,
+                intrinsics=intrinsics,
+                T_world_cam=T_world_base @ robot.T_base_cam(),
+                base_pose=view_base_pose(k),
+            )
+        )
+    task = Task(
+        task_kind,
+        "cup",
+        "table",
+        "place the cup on the table, in front of the monitor" if task_kind == "place" else "",
+    )
     return Episode(task=task, robot=robot_name, observations=tuple(observations), episode_id=episode_id)
 
 

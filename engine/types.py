@@ -102,8 +102,12 @@ class Generation:
     reasoning: str = ""
     token_ids: tuple[int, ...] = ()
     reading: Reading | None = None  # what the backend read besides ``text`` (``Reading``)
-    error: str = ""  # why this request alone failed (finish_reason "error"); the others in its batch are answered
-    sampling: dict = field(default_factory=dict)  # the decoding settings applied (prompting.effective_sampling)
+    error: str = (
+        ""  # why this request alone failed (finish_reason "error"); the others in its batch are answered
+    )
+    sampling: dict = field(
+        default_factory=dict
+    )  # the decoding settings applied (prompting.effective_sampling)
 
 
 __all__ = ["Generation", "Grammar", "ImageSize", "Reading", "Request", "SamplingParams"]

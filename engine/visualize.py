@@ -13,8 +13,16 @@ from .pipeline_result import PipelineResult
 
 
 def _arrow(ax, x, y, theta, colour, label, length=0.35):
-    ax.arrow(x, y, length * math.cos(theta), length * math.sin(theta), head_width=0.08, color=colour,
-             length_includes_head=True, label=label)
+    ax.arrow(
+        x,
+        y,
+        length * math.cos(theta),
+        length * math.sin(theta),
+        head_width=0.08,
+        color=colour,
+        length_includes_head=True,
+        label=label,
+    )
 
 
 def draw_view_panel(ax, rgb: np.ndarray, index: int, chosen: bool, pixel, title: str) -> None:
@@ -47,7 +55,9 @@ def draw_result(episode: Episode, result: PipelineResult, path: str | Path, note
     ax = fig.add_subplot(grid[:, k:])
     for i, obs in enumerate(episode.observations):
         x, y, theta = obs.base_pose
-        _arrow(ax, x, y, theta, "red" if i == result.selected_view else "grey", "views" if i == 0 else None, 0.25)
+        _arrow(
+            ax, x, y, theta, "red" if i == result.selected_view else "grey", "views" if i == 0 else None, 0.25
+        )
         ax.annotate(str(i), (x, y), fontsize=8, textcoords="offset points", xytext=(-8, -10))
     if result.target_world is not None:
         ax.plot(result.target_world[0], result.target_world[1], "r*", markersize=14, label="target")
@@ -56,7 +66,9 @@ def draw_result(episode: Episode, result: PipelineResult, path: str | Path, note
         robot = episode.robot_config
         c, s = math.cos(theta), math.sin(theta)
         half_l, half_w = robot.footprint_length / 2, robot.footprint_width / 2
-        corners = np.array([[half_l, half_w], [-half_l, half_w], [-half_l, -half_w], [half_l, -half_w], [half_l, half_w]])
+        corners = np.array(
+            [[half_l, half_w], [-half_l, half_w], [-half_l, -half_w], [half_l, -half_w], [half_l, half_w]]
+        )
         world = corners @ np.array([[c, s], [-s, c]]) + [x, y]
         ax.plot(world[:, 0], world[:, 1], "b-", label="goal footprint")
         _arrow(ax, x, y, theta, "blue", "goal heading (base forward)")

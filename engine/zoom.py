@@ -31,8 +31,10 @@ class ZoomWindow:
 
     def to_original(self, u: float, v: float) -> tuple[float, float]:
         """A point of the enlarged crop, in the original view's pixels."""
-        return (self.left + u * self.width / self.enlarged_width,
-                self.top + v * self.height / self.enlarged_height)
+        return (
+            self.left + u * self.width / self.enlarged_width,
+            self.top + v * self.height / self.enlarged_height,
+        )
 
 
 def zoom_window(width: int, height: int, u: float, v: float, zoom: float) -> ZoomWindow:
@@ -46,8 +48,14 @@ def zoom_window(width: int, height: int, u: float, v: float, zoom: float) -> Zoo
     crop_w, crop_h = max(1, round(width / zoom)), max(1, round(height / zoom))
     left = int(min(max(round(u - crop_w / 2), 0), width - crop_w))
     top = int(min(max(round(v - crop_h / 2), 0), height - crop_h))
-    return ZoomWindow(left, top, crop_w, crop_h, enlarged_width=width,
-                      enlarged_height=max(1, round(crop_h * width / crop_w)))
+    return ZoomWindow(
+        left,
+        top,
+        crop_w,
+        crop_h,
+        enlarged_width=width,
+        enlarged_height=max(1, round(crop_h * width / crop_w)),
+    )
 
 
 def zoomed_crop(rgb: np.ndarray, u: float, v: float, zoom: float) -> tuple[np.ndarray, ZoomWindow]:
@@ -55,7 +63,7 @@ def zoomed_crop(rgb: np.ndarray, u: float, v: float, zoom: float) -> tuple[np.nd
     height in the window's proportion."""
     height, width = rgb.shape[:2]
     window = zoom_window(width, height, u, v, zoom)
-    crop = rgb[window.top:window.top + window.height, window.left:window.left + window.width]
+    crop = rgb[window.top : window.top + window.height, window.left : window.left + window.width]
     size = (window.enlarged_width, window.enlarged_height)
     return np.ascontiguousarray(cv2.resize(crop, size, interpolation=cv2.INTER_LINEAR)), window
 

@@ -26,10 +26,14 @@ def label_answers(legs) -> list[dict]:
     for leg in legs:
         labels = leg.labels
         x, y, theta = labels.base_pose.pose_local
-        pose = BasePoseAnswer(x=x, y=y, theta=theta, arm_reach=labels.base_pose.arm_reach,
-                              arm_lift=labels.base_pose.arm_lift)
-        for stage, text in (("view_selection", view_format.format_answer(ViewChoice(labels.view.best_view))),
-                            ("affordance", labels.answer_text), ("base_pose", pose_format.format_answer(pose))):
+        pose = BasePoseAnswer(
+            x=x, y=y, theta=theta, arm_reach=labels.base_pose.arm_reach, arm_lift=labels.base_pose.arm_lift
+        )
+        for stage, text in (
+            ("view_selection", view_format.format_answer(ViewChoice(labels.view.best_view))),
+            ("affordance", labels.answer_text),
+            ("base_pose", pose_format.format_answer(pose)),
+        ):
             rows.append({"request_id": f"{leg.leg_id}/{stage}", "stage": stage, "text": text})
     return rows
 
@@ -57,7 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     from .episodes import EpisodeSettings
     from .splits import get_split
 
-    parser = argparse.ArgumentParser(prog="python -m unilm_nav.eval.answers", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m unilm_nav.eval.answers", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--split", default="smoke")
     parser.add_argument("--episodes", type=int)
     parser.add_argument("--image-scale", type=float, default=1.0)
@@ -66,7 +72,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     prepare_offscreen_rendering()
     specs = get_split(args.split)[: args.episodes]
-    path = write_answers(args.out, specs, EpisodeSettings(image_scale=args.image_scale, point_format=args.format))
+    path = write_answers(
+        args.out, specs, EpisodeSettings(image_scale=args.image_scale, point_format=args.format)
+    )
     print(f"label answers for {len(specs)} episodes -> {path}")
     return 0
 

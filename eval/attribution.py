@@ -61,12 +61,19 @@ def place_point_valid(leg, point) -> bool:
     target = leg.rendered.approach.target
     surface = info.entity(leg.receptacle_name).surface
     cfg_tolerance = 0.015
-    margin = labels.affordance.margin if labels.affordance.margin is not None else max(0.05, target.held_radius + 0.01)
+    margin = (
+        labels.affordance.margin
+        if labels.affordance.margin is not None
+        else max(0.05, target.held_radius + 0.01)
+    )
     p = np.asarray(point, dtype=np.float64)
     if abs(p[2] - surface.height) > cfg_tolerance or not surface.rect.contains(p[None, :2], margin)[0]:
         return False
     for thing in info.on(leg.receptacle_name):
-        if np.hypot(*(p[:2] - np.asarray(thing.position[:2]))) < np.hypot(*thing.half_extents[:2]) + target.held_radius + 0.02:
+        if (
+            np.hypot(*(p[:2] - np.asarray(thing.position[:2])))
+            < np.hypot(*thing.half_extents[:2]) + target.held_radius + 0.02
+        ):
             return False
     return labels.relation is None or bool(labels.relation.holds(p[None, :2])[0])
 
@@ -99,15 +106,23 @@ def pose_check(leg, goal, drive=None) -> tuple[bool | None, str]:
         drive = drive_to_goal(leg.rendered.grid, robot, leg.start_pose, goal.pose_world, leg.scene.info.room)
     if not drive.success:
         return False, drive.reason
-    ik = solve_position_ik(robot, world_to_base(base_pose_to_matrix(*goal.pose_world), np.asarray(goal.target_world)))
-    return (True, "") if ik.success else (False, f"IK cannot reach the target point from the pose ({ik.message})")
+    ik = solve_position_ik(
+        robot, world_to_base(base_pose_to_matrix(*goal.pose_world), np.asarray(goal.target_world))
+    )
+    return (
+        (True, "")
+        if ik.success
+        else (False, f"IK cannot reach the target point from the pose ({ik.message})")
+    )
 
 
 def pose_distance(leg, goal) -> float | None:
     if goal.pose_world is None:
         return None
     label = leg.labels.base_pose
-    poses = np.asarray(label.feasible.get("poses_world") or [label.pose_world], dtype=np.float64).reshape(-1, 3)
+    poses = np.asarray(label.feasible.get("poses_world") or [label.pose_world], dtype=np.float64).reshape(
+        -1, 3
+    )
     return float(np.hypot(*(poses[:, :2] - np.asarray(goal.pose_world[:2])).T).min())
 
 
@@ -118,8 +133,11 @@ def diagnose(leg, goal, drive=None) -> LegDiagnostics:
     feasible, problem = pose_check(leg, goal, drive)
     return LegDiagnostics(
         view_correct=None if goal.view is None else view_acceptable(leg.labels.view, goal.view),
-        affordance_hit=affordance_hit(leg, goal), affordance_pixel_error=error, pose_feasible=feasible,
-        pose_distance_to_feasible=pose_distance(leg, goal), pose_problem=problem,
+        affordance_hit=affordance_hit(leg, goal),
+        affordance_pixel_error=error,
+        pose_feasible=feasible,
+        pose_distance_to_feasible=pose_distance(leg, goal),
+        pose_problem=problem,
     )
 
 
@@ -133,9 +151,10 @@ def first_wrong_stage(leg, goal, diagnostics: LegDiagnostics, execution) -> tupl
         return failed, f"no usable view answer ({goal.failure})"
     if diagnostics.view_correct is False:
         k, best = goal.view, labels.view.best_view
-        return "view_selection", (f"view {k} (score {labels.view.scores[k]:.2f}) is not acceptable; the best is view "
-                                  f"{best} (score {labels.view.scores[best]:.2f})") if 0 <= k < len(labels.view.scores) \
-            else f"view {k} does not exist"
+        return "view_selection", (
+            f"view {k} (score {labels.view.scores[k]:.2f}) is not acceptable; the best is view "
+            f"{best} (score {labels.view.scores[best]:.2f})"
+        ) if 0 <= k < len(labels.view.scores) else f"view {k} does not exist"
     if failed == "affordance":
         return failed, f"no usable affordance point ({goal.failure})"
     if diagnostics.affordance_hit is False:

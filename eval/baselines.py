@@ -66,8 +66,16 @@ class Oracle(Method):
         for leg in legs:
             labels = leg.labels
             pose = labels.base_pose
-            out.append(Goal(view=labels.view.best_view, pixel=tuple(labels.pixel), target_world=tuple(labels.target_world),
-                            pose_world=tuple(pose.pose_world), arm_reach=pose.arm_reach, arm_lift=pose.arm_lift))
+            out.append(
+                Goal(
+                    view=labels.view.best_view,
+                    pixel=tuple(labels.pixel),
+                    target_world=tuple(labels.target_world),
+                    pose_world=tuple(pose.pose_world),
+                    arm_reach=pose.arm_reach,
+                    arm_lift=pose.arm_lift,
+                )
+            )
         return out
 
 
@@ -80,7 +88,14 @@ class NoLastMile(Method):
             labels, robot = leg.labels, leg.episode.robot_config
             target = tuple(labels.target_world)
             pose = facing_pose(robot, leg.start_pose[:2], target)
-            out.append(Goal(view=labels.view.best_view, pixel=tuple(labels.pixel), target_world=target, pose_world=pose))
+            out.append(
+                Goal(
+                    view=labels.view.best_view,
+                    pixel=tuple(labels.pixel),
+                    target_world=target,
+                    pose_world=pose,
+                )
+            )
         return out
 
 
@@ -127,7 +142,9 @@ def largest_flat_patch(leg, view: int, entity_index: int, bin_m: float = 0.01) -
     from unilm_nav.data_gen.labels.affordance import lift_pixels_to_world
 
     obs, image = leg.episode.observations[view], leg.rendered.views[view].entity_image
-    rows, cols, points = lift_pixels_to_world(image == entity_index, obs.depth, obs.intrinsics, obs.T_world_cam)
+    rows, cols, points = lift_pixels_to_world(
+        image == entity_index, obs.depth, obs.intrinsics, obs.T_world_cam
+    )
     patch = np.zeros(image.shape, dtype=np.uint8)
     if len(rows) == 0:
         return patch.astype(bool)
@@ -160,7 +177,9 @@ class Heuristic(Method):
                 mask = largest_flat_patch(leg, view, info.entity_index(leg.receptacle_name))
             pixel = deepest_pixel(mask)
             if pixel is None:
-                out.append(Goal(view=view, failed_stage="affordance", failure="the target is not in the last view"))
+                out.append(
+                    Goal(view=view, failed_stage="affordance", failure="the target is not in the last view")
+                )
                 continue
             try:
                 target = lift(leg, view, pixel)

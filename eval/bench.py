@@ -41,8 +41,15 @@ def run(cfg: BenchConfig) -> list[dict]:
             metrics = _comparable(run_eval(run_cfg))
             seconds = time.perf_counter() - tic
         reference = metrics if reference is None else reference
-        rows.append({"workers": workers, "episodes": episodes, "seconds": round(seconds, 2),
-                     "episodes_per_s": round(episodes / seconds, 3), "same_metrics": metrics == reference})
+        rows.append(
+            {
+                "workers": workers,
+                "episodes": episodes,
+                "seconds": round(seconds, 2),
+                "episodes_per_s": round(episodes / seconds, 3),
+                "same_metrics": metrics == reference,
+            }
+        )
     return rows
 
 
@@ -53,7 +60,9 @@ def main(argv: list[str] | None = None) -> int:
     from .methods import MethodConfig
     from .runner import EvalConfig
 
-    parser = argparse.ArgumentParser(prog="python -m unilm_nav.eval.bench", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m unilm_nav.eval.bench", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--baseline", default="oracle")
     parser.add_argument("--model", default="")
     parser.add_argument("--backend", default="transformers")
@@ -68,14 +77,23 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     prepare_offscreen_rendering()
     baseline = None if (args.model or args.answers) else args.baseline
-    method = MethodConfig(baseline=baseline, model=args.model, backend=args.backend, answers=args.answers,
-                          preset=args.preset)
-    cfg = EvalConfig(method=method, out="-", split=args.split, episodes=args.episodes, batch=args.batch,
-                     settings=EpisodeSettings(image_scale=args.image_scale))
+    method = MethodConfig(
+        baseline=baseline, model=args.model, backend=args.backend, answers=args.answers, preset=args.preset
+    )
+    cfg = EvalConfig(
+        method=method,
+        out="-",
+        split=args.split,
+        episodes=args.episodes,
+        batch=args.batch,
+        settings=EpisodeSettings(image_scale=args.image_scale),
+    )
     rows = run(BenchConfig(cfg, tuple(int(w) for w in args.workers.split(","))))
     print("| workers | episodes | seconds | episodes/s | same metrics |\n|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['workers']} | {r['episodes']} | {r['seconds']} | {r['episodes_per_s']} | {r['same_metrics']} |")
+        print(
+            f"| {r['workers']} | {r['episodes']} | {r['seconds']} | {r['episodes_per_s']} | {r['same_metrics']} |"
+        )
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(rows, handle, indent=2)

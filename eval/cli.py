@@ -36,17 +36,38 @@ def eval_config(args: argparse.Namespace):
     client = client_settings_from_args(args, args.backend, check=not args.baseline)
     served = args.backend == OPENAI and not args.baseline  # the model is the server's: --model is optional
     if bool(args.baseline) == bool(args.model or args.answers or served):
-        raise SystemExit("unilm-nav eval: give either --baseline NAME or --model M (or --backend replay --answers FILE, "
-                         "or --backend openai --base-url URL)")
+        raise SystemExit(
+            "unilm-nav eval: give either --baseline NAME or --model M (or --backend replay --answers FILE, "
+            "or --backend openai --base-url URL)"
+        )
     if not args.out:
         raise SystemExit("unilm-nav eval: --out DIR is required")
-    method = MethodConfig(baseline=args.baseline, model=args.model or "", backend=args.backend, adapter=args.adapter,
-                          answers=args.answers, preset=args.preset, thinking_model=args.thinking_model,
-                          device=args.device, dtype=args.dtype, max_batch_size=max(args.batch, 1),
-                          stage_models=tuple(args.stage_model or ()), client=client)
+    method = MethodConfig(
+        baseline=args.baseline,
+        model=args.model or "",
+        backend=args.backend,
+        adapter=args.adapter,
+        answers=args.answers,
+        preset=args.preset,
+        thinking_model=args.thinking_model,
+        device=args.device,
+        dtype=args.dtype,
+        max_batch_size=max(args.batch, 1),
+        stage_models=tuple(args.stage_model or ()),
+        client=client,
+    )
     settings = EpisodeSettings(image_scale=args.image_scale, point_format=args.format)
-    return EvalConfig(method=method, out=args.out, split=args.split, episodes=args.episodes, workers=args.workers,
-                      batch=args.batch, settings=settings, progress=not args.no_progress, shard=args.shard)
+    return EvalConfig(
+        method=method,
+        out=args.out,
+        split=args.split,
+        episodes=args.episodes,
+        workers=args.workers,
+        batch=args.batch,
+        settings=settings,
+        progress=not args.no_progress,
+        shard=args.shard,
+    )
 
 
 def _eval(args: argparse.Namespace) -> int:
@@ -66,8 +87,13 @@ def _compare(args: argparse.Namespace) -> int:
     from .compare import CompareError, EpisodeSetError, compare_runs
 
     try:
-        table = compare_runs(args.run_dirs, args.out, folder_names=args.names_from_folders,
-                             baseline=args.baseline_run, allow_different_episodes=args.allow_different_episodes)
+        table = compare_runs(
+            args.run_dirs,
+            args.out,
+            folder_names=args.names_from_folders,
+            baseline=args.baseline_run,
+            allow_different_episodes=args.allow_different_episodes,
+        )
     except EpisodeSetError as error:  # refused: exit status 2, one line, no traceback
         print(f"unilm-nav eval compare: {error}", file=sys.stderr)
         return 2
@@ -102,32 +128,61 @@ def _legs(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("eval", help="run the MuJoCo last-mile benchmark (or compare runs)")
     parser.add_argument("--baseline", help="oracle | heuristic | no_last_mile | random")
-    parser.add_argument("--model", help="checkpoint: registry name, Hugging Face id (local cache) or directory; "
-                                        "with --backend openai the served model's name (default: the server's first)")
+    parser.add_argument(
+        "--model",
+        help="checkpoint: registry name, Hugging Face id (local cache) or directory; "
+        "with --backend openai the served model's name (default: the server's first)",
+    )
     from unilm_nav.engine.backends.base import BACKENDS
 
-    parser.add_argument("--backend", default="transformers", choices=sorted(BACKENDS),
-                        help="how the model runs (default transformers; transformers-pointer reads the embedded "
-                             "model's pointer head, see docs/backends.md)")
+    parser.add_argument(
+        "--backend",
+        default="transformers",
+        choices=sorted(BACKENDS),
+        help="how the model runs (default transformers; transformers-pointer reads the embedded "
+        "model's pointer head, see docs/backends.md)",
+    )
     parser.add_argument("--answers", help="recorded answers (replay backend)")
     parser.add_argument("--adapter", help="LoRA adapter directory")
-    parser.add_argument("--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection")
-    parser.add_argument("--thinking-model", help="checkpoint for stages assigned to 'thinking' (thinking_base_pose)")
+    parser.add_argument(
+        "--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection"
+    )
+    parser.add_argument(
+        "--thinking-model", help="checkpoint for stages assigned to 'thinking' (thinking_base_pose)"
+    )
     from unilm_nav.engine.stage_models import STAGE_MODEL_HELP, stage_model_argument
 
-    parser.add_argument("--stage-model", action="append", type=stage_model_argument, metavar="STAGE=MODEL",
-                        help=STAGE_MODEL_HELP)
+    parser.add_argument(
+        "--stage-model",
+        action="append",
+        type=stage_model_argument,
+        metavar="STAGE=MODEL",
+        help=STAGE_MODEL_HELP,
+    )
     parser.add_argument("--split", default="smoke", choices=["smoke", "val", "test"])
     parser.add_argument("--episodes", type=int, help="only the first N episodes of the split")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="worker processes (each loads its own backend; with --backend openai, each a client of the server)")
-    parser.add_argument("--shard", type=_shard, default=(0, 1), metavar="i/n",
-                        help="i/n: score only episodes k with k %% n == i (of the first --episodes); join the n run "
-                             "folders with `unilm-nav eval merge`")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="worker processes (each loads its own backend; with --backend openai, each a client of the server)",
+    )
+    parser.add_argument(
+        "--shard",
+        type=_shard,
+        default=(0, 1),
+        metavar="i/n",
+        help="i/n: score only episodes k with k %% n == i (of the first --episodes); join the n run "
+        "folders with `unilm-nav eval merge`",
+    )
     parser.add_argument("--batch", type=int, default=4, help="episodes per batched pipeline call")
     parser.add_argument("--out", help="run folder (rerun the same command to resume)")
-    parser.add_argument("--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]")
-    parser.add_argument("--format", default="qwen3-vl", help="answer format the label pixel is quantised through")
+    parser.add_argument(
+        "--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]"
+    )
+    parser.add_argument(
+        "--format", default="qwen3-vl", help="answer format the label pixel is quantised through"
+    )
     parser.add_argument("--device", default="auto")
     parser.add_argument("--dtype", default="auto")
     parser.add_argument("--no-progress", action="store_true")
@@ -139,19 +194,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     compare = commands.add_parser("compare", help="put several runs side by side in one table and plot")
     compare.add_argument("run_dirs", nargs="+", help="run folders (each with metrics.json)")
     compare.add_argument("--out", help="write compare.md and the plots here")
-    compare.add_argument("--names-from-folders", action="store_true",
-                         help="name each row by its run folder instead of its method")
-    compare.add_argument("--baseline", dest="baseline_run", metavar="RUN",
-                         help="run folder every other run is paired against (McNemar; added to the table if not listed); "
-                              "default: the first")
-    compare.add_argument("--allow-different-episodes", action="store_true",
-                         help="compare runs scored over different episodes (split, version, settings or ids) "
-                              "instead of refusing; the report then opens with a warning")
+    compare.add_argument(
+        "--names-from-folders",
+        action="store_true",
+        help="name each row by its run folder instead of its method",
+    )
+    compare.add_argument(
+        "--baseline",
+        dest="baseline_run",
+        metavar="RUN",
+        help="run folder every other run is paired against (McNemar; added to the table if not listed); "
+        "default: the first",
+    )
+    compare.add_argument(
+        "--allow-different-episodes",
+        action="store_true",
+        help="compare runs scored over different episodes (split, version, settings or ids) "
+        "instead of refusing; the report then opens with a warning",
+    )
     compare.set_defaults(handler=_compare)
-    merge = commands.add_parser("merge", help="join the --shard i/n run folders of one run into the folder one run writes")
+    merge = commands.add_parser(
+        "merge", help="join the --shard i/n run folders of one run into the folder one run writes"
+    )
     merge.add_argument("run_dirs", nargs="+", help="the shard run folders (every shard 0..n-1 once)")
     merge.add_argument("--out", required=True, help="the merged run folder")
     merge.set_defaults(handler=_merge)
-    legs = commands.add_parser("legs", help="a run's legs counted by robot and leg kind, and its pick-and-place chains")
+    legs = commands.add_parser(
+        "legs", help="a run's legs counted by robot and leg kind, and its pick-and-place chains"
+    )
     legs.add_argument("run_dirs", nargs="+", help="run folders (each with predictions.jsonl)")
     legs.set_defaults(handler=_legs)

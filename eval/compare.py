@@ -50,9 +50,12 @@ def _read_json(path: Path, what: str):
     import json
 
     if not path.is_file():
-        raise CompareError(f"{path} does not exist: {path.parent} is not a finished evaluation run "
-                           f"(still running, stopped, or not an --out folder of unilm-nav eval)" if what == "metrics"
-                           else f"{path} does not exist")
+        raise CompareError(
+            f"{path} does not exist: {path.parent} is not a finished evaluation run "
+            f"(still running, stopped, or not an --out folder of unilm-nav eval)"
+            if what == "metrics"
+            else f"{path} does not exist"
+        )
     try:
         value = json.loads(path.read_text())
     except json.JSONDecodeError as error:
@@ -85,11 +88,18 @@ def load_run(run_dir: str | Path) -> ScoredRun:
     keys = [k for k in by_key if k not in unavailable] if keys is None else keys
     missing = [k for k in keys if k not in by_key]
     if missing:
-        raise CompareError(f"{predictions} lacks {len(missing)} episode(s) that {folder / 'metrics.json'} scored, "
-                           f"e.g. {missing[0]!r}: the folder was changed after the run")
-    return ScoredRun(folder, metrics, metrics.get("split", resolved.get("split")),
-                     metrics.get("split_version", resolved.get("split_version")), resolved.get("settings"),
-                     {k: by_key[k] for k in keys})
+        raise CompareError(
+            f"{predictions} lacks {len(missing)} episode(s) that {folder / 'metrics.json'} scored, "
+            f"e.g. {missing[0]!r}: the folder was changed after the run"
+        )
+    return ScoredRun(
+        folder,
+        metrics,
+        metrics.get("split", resolved.get("split")),
+        metrics.get("split_version", resolved.get("split_version")),
+        resolved.get("settings"),
+        {k: by_key[k] for k in keys},
+    )
 
 
 def _flat(value, prefix: str) -> dict:
@@ -124,16 +134,29 @@ def episode_set_difference(a: ScoredRun, b: ScoredRun) -> EpisodeSetDifference |
         reasons.append(f"split {a.split} v{a.split_version} vs {b.split} v{b.split_version}")
     if a.settings is not None and b.settings is not None and a.settings != b.settings:
         fa, fb = _flat(a.settings, "settings"), _flat(b.settings, "settings")
-        changed = [f"{k} {fa.get(k)!r} vs {fb.get(k)!r}" for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)]
-        reasons.append("episode " + ", ".join(changed[:3]) + (f" and {len(changed) - 3} more" if len(changed) > 3 else ""))
+        changed = [
+            f"{k} {fa.get(k)!r} vs {fb.get(k)!r}" for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)
+        ]
+        reasons.append(
+            "episode "
+            + ", ".join(changed[:3])
+            + (f" and {len(changed) - 3} more" if len(changed) > 3 else "")
+        )
     if reasons:
-        return EpisodeSetDifference(a.folder, b.folder, union, union, "; ".join(reasons) + ": the same ids are other episodes",
-                                    False)
+        return EpisodeSetDifference(
+            a.folder, b.folder, union, union, "; ".join(reasons) + ": the same ids are other episodes", False
+        )
     if keys_a == keys_b:
         return None
     only_a, only_b = len(keys_a - keys_b), len(keys_b - keys_a)
-    return EpisodeSetDifference(a.folder, b.folder, only_a + only_b, union,
-                                f"{only_a} only in {a.folder}, {only_b} only in {b.folder}", True)
+    return EpisodeSetDifference(
+        a.folder,
+        b.folder,
+        only_a + only_b,
+        union,
+        f"{only_a} only in {a.folder}, {only_b} only in {b.folder}",
+        True,
+    )
 
 
 PAIRED_OUTCOMES = ("Overall (pick-and-place episodes)", "Success (all episodes)", "Pick legs", "Place legs")
@@ -172,18 +195,26 @@ def _p(value: float) -> str:
 
 def paired_table(pairs: list[tuple[str, str, dict[str, McNemarResult] | str]]) -> str:
     """Markdown: one row per (baseline, run, outcome); a pair that cannot be paired gets one row saying why."""
-    lines = ["## Paired comparison on the same episodes (McNemar's exact test)", "",
-             ("b: the baseline succeeded and the run failed; c: the run succeeded and the baseline failed. "
-              "p: two-sided exact binomial test of b against c (with no real difference each discordant "
-              "trial is a coin flip); p >= 0.05: not distinguishable on these episodes."), "",
-             "| Baseline | Run | Outcome | Pairs | Both succeed | b: baseline only | c: run only | Neither | p (two-sided) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "## Paired comparison on the same episodes (McNemar's exact test)",
+        "",
+        (
+            "b: the baseline succeeded and the run failed; c: the run succeeded and the baseline failed. "
+            "p: two-sided exact binomial test of b against c (with no real difference each discordant "
+            "trial is a coin flip); p >= 0.05: not distinguishable on these episodes."
+        ),
+        "",
+        "| Baseline | Run | Outcome | Pairs | Both succeed | b: baseline only | c: run only | Neither | p (two-sided) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for base, name, results in pairs:
         if isinstance(results, str):
             lines.append(f"| {base} | {name} | not paired: {results} | – | – | – | – | – | – |")
             continue
-        lines += [f"| {base} | {name} | {outcome} | {r.pairs} | {r.both} | {r.b} | {r.c} | {r.neither} | {_p(r.p_value)} |"
-                  for outcome, r in results.items()]
+        lines += [
+            f"| {base} | {name} | {outcome} | {r.pairs} | {r.both} | {r.b} | {r.c} | {r.neither} | {_p(r.p_value)} |"
+            for outcome, r in results.items()
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -191,8 +222,13 @@ def _same_folder(a: str | Path, b: str | Path) -> bool:
     return Path(a).resolve() == Path(b).resolve()
 
 
-def compare_runs(run_dirs: list[str | Path], out: str | Path | None = None, folder_names: bool = False,
-                 baseline: str | Path | None = None, allow_different_episodes: bool = False) -> str:
+def compare_runs(
+    run_dirs: list[str | Path],
+    out: str | Path | None = None,
+    folder_names: bool = False,
+    baseline: str | Path | None = None,
+    allow_different_episodes: bool = False,
+) -> str:
     """One report (and, with ``out``, ``compare.md`` and the plots) for several runs: the rate table,
     the failure table and the paired tests of every run against ``baseline`` (default: the first).
 
@@ -218,8 +254,10 @@ def compare_runs(run_dirs: list[str | Path], out: str | Path | None = None, fold
             continue
         difference = episode_set_difference(base, run)
         if difference is not None and not allow_different_episodes:
-            raise EpisodeSetError(difference.describe() + "; compare runs over the same split and episodes, "
-                                  "or pass --allow-different-episodes")
+            raise EpisodeSetError(
+                difference.describe() + "; compare runs over the same split and episodes, "
+                "or pass --allow-different-episodes"
+            )
         if difference is not None:
             differences.append(difference)
         if difference is not None and not difference.same_ids_same_episodes:
@@ -229,15 +267,18 @@ def compare_runs(run_dirs: list[str | Path], out: str | Path | None = None, fold
     runs = dict(zip(names, (r.metrics for r in loaded)))
     warning = ""
     if differences:
-        warning = ("> **WARNING: these runs were scored over DIFFERENT EPISODES; their rates are not comparable.** "
-                   + " ".join(d.describe() + "." for d in differences)
-                   + " The paired tests use only the episodes both runs scored.\n\n")
+        warning = (
+            "> **WARNING: these runs were scored over DIFFERENT EPISODES; their rates are not comparable.** "
+            + " ".join(d.describe() + "." for d in differences)
+            + " The paired tests use only the episodes both runs scored.\n\n"
+        )
     report = warning + markdown_table(runs) + "\n" + failure_table(runs) + "\n" + paired_table(pairs)
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "compare.md").write_text("# Benchmark comparison\n\n" + report
-                                        + "\n![stage success rates](compare_stage_rates.png)\n")
+        (out / "compare.md").write_text(
+            "# Benchmark comparison\n\n" + report + "\n![stage success rates](compare_stage_rates.png)\n"
+        )
         plot_stage_rates(runs, out / "compare_stage_rates.png")
         plot_failure_breakdown(runs, out / "compare_failure_breakdown.png")
     return report

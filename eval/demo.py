@@ -69,8 +69,10 @@ class DemoConfig:
         except KeyError as error:
             raise DemoError(error.args[0]) from None
         if not 0 <= self.episode < len(specs):
-            raise DemoError(f"--episode {self.episode} is out of range: split {self.split!r} has {len(specs)} "
-                            f"episodes (indices 0..{len(specs) - 1})")
+            raise DemoError(
+                f"--episode {self.episode} is out of range: split {self.split!r} has {len(specs)} "
+                f"episodes (indices 0..{len(specs) - 1})"
+            )
         self.method_config()  # an unknown baseline or preset raises here, listing the valid names
 
     @property
@@ -92,9 +94,15 @@ class DemoConfig:
             return MethodConfig(baseline=self.baseline)
         recommended = self.recommendation()
         stage_models = recommended.stage_models if self.stage_models is None else self.stage_models
-        return MethodConfig(model=self.model, adapter=self.adapter, preset=self.preset or recommended.preset or "default",
-                            device=self.device, backend=self.backend or recommended.backend or "transformers",
-                            stage_models=stage_models, client=self.client)
+        return MethodConfig(
+            model=self.model,
+            adapter=self.adapter,
+            preset=self.preset or recommended.preset or "default",
+            device=self.device,
+            backend=self.backend or recommended.backend or "transformers",
+            stage_models=stage_models,
+            client=self.client,
+        )
 
     def recommendation(self):
         """The checkpoint's ``RecommendedSettings`` (empty for a baseline, with ``use_recommended``
@@ -141,21 +149,46 @@ def _leg_records(episode, goals, outcome) -> list[dict]:
             stage, reason = outcome.failure_stage, outcome.failure_reason or scored["reason"] or "failed"
         elif not success:
             reason = f"not run: the {episode.legs[failed].kind} leg failed"
-        records.append({
-            "kind": leg.kind, "leg_id": leg.leg_id, "object": leg.object_name, "receptacle": leg.receptacle_name,
-            "instruction": leg.episode.task.instruction, "num_views": leg.episode.num_views,
-            "selected_view": goal.view, "pixel": _floats(goal.pixel, 2), "target_world": _floats(goal.target_world),
-            "pose_world": _floats(goal.pose_world), "arm_reach": goal.arm_reach, "arm_lift": goal.arm_lift,
-            "method_failed_stage": goal.failed_stage or None, "method_failure": goal.failure or None,
-            "executed": scored["executed"], "reached": scored["reached"], "success": success,
-            "failed_stage": stage, "failure_reason": reason,
-            "diagnostics": {name: scored[name] for name in ("view_correct", "affordance_hit", "affordance_pixel_error",
-                                                            "pose_feasible", "pose_distance_to_feasible",
-                                                            "pose_problem")},
-            "execution": scored["execution"], "label": scored["label"],
-            "stage_latency_s": scored["stage_latency_s"], "retries": goal.retries,
-            "parse_failures": goal.parse_failures, "raw": scored["raw"],
-        })
+        records.append(
+            {
+                "kind": leg.kind,
+                "leg_id": leg.leg_id,
+                "object": leg.object_name,
+                "receptacle": leg.receptacle_name,
+                "instruction": leg.episode.task.instruction,
+                "num_views": leg.episode.num_views,
+                "selected_view": goal.view,
+                "pixel": _floats(goal.pixel, 2),
+                "target_world": _floats(goal.target_world),
+                "pose_world": _floats(goal.pose_world),
+                "arm_reach": goal.arm_reach,
+                "arm_lift": goal.arm_lift,
+                "method_failed_stage": goal.failed_stage or None,
+                "method_failure": goal.failure or None,
+                "executed": scored["executed"],
+                "reached": scored["reached"],
+                "success": success,
+                "failed_stage": stage,
+                "failure_reason": reason,
+                "diagnostics": {
+                    name: scored[name]
+                    for name in (
+                        "view_correct",
+                        "affordance_hit",
+                        "affordance_pixel_error",
+                        "pose_feasible",
+                        "pose_distance_to_feasible",
+                        "pose_problem",
+                    )
+                },
+                "execution": scored["execution"],
+                "label": scored["label"],
+                "stage_latency_s": scored["stage_latency_s"],
+                "retries": goal.retries,
+                "parse_failures": goal.parse_failures,
+                "raw": scored["raw"],
+            }
+        )
     return records
 
 
@@ -164,20 +197,43 @@ def _record(cfg: DemoConfig, method_cfg, model_path, episode, goals, outcome, se
 
     spec, first, last = episode.spec, episode.legs[0], episode.legs[-1]
     return {
-        "episode": cfg.label, "key": spec.key, "split": cfg.split, "split_version": SPLIT_VERSION, "index": cfg.episode,
-        "robot": spec.robot, "kind": spec.kind, "relational": spec.relational, "family": spec.family,
+        "episode": cfg.label,
+        "key": spec.key,
+        "split": cfg.split,
+        "split_version": SPLIT_VERSION,
+        "index": cfg.episode,
+        "robot": spec.robot,
+        "kind": spec.kind,
+        "relational": spec.relational,
+        "family": spec.family,
         "scene_index": episode.scene_index,
-        "task": {"kind": spec.kind, "object": first.object_name, "receptacle": last.receptacle_name,
-                 "instruction": last.episode.task.instruction},
-        "model": {"method": method_cfg.name, "baseline": method_cfg.baseline,
-                  "model": None if method_cfg.baseline else method_cfg.model, "path": model_path,
-                  "preset": None if method_cfg.baseline else method_cfg.preset, "adapter": method_cfg.adapter,
-                  "stage_models": dict(method_cfg.stage_models), "recommended_by": _recommended_by(cfg, method_cfg)},
-        "success": bool(outcome.success), "failed_stage": None if outcome.success else outcome.failure_stage,
+        "task": {
+            "kind": spec.kind,
+            "object": first.object_name,
+            "receptacle": last.receptacle_name,
+            "instruction": last.episode.task.instruction,
+        },
+        "model": {
+            "method": method_cfg.name,
+            "baseline": method_cfg.baseline,
+            "model": None if method_cfg.baseline else method_cfg.model,
+            "path": model_path,
+            "preset": None if method_cfg.baseline else method_cfg.preset,
+            "adapter": method_cfg.adapter,
+            "stage_models": dict(method_cfg.stage_models),
+            "recommended_by": _recommended_by(cfg, method_cfg),
+        },
+        "success": bool(outcome.success),
+        "failed_stage": None if outcome.success else outcome.failure_stage,
         "failure_reason": None if outcome.success else (outcome.failure_reason or "failed"),
-        "ovmm": {"find_obj": outcome.find_obj, "pick": outcome.pick, "find_rec": outcome.find_rec,
-                 "place": outcome.place},
-        "legs": _leg_records(episode, goals, outcome), "seconds": seconds,
+        "ovmm": {
+            "find_obj": outcome.find_obj,
+            "pick": outcome.pick,
+            "find_rec": outcome.find_rec,
+            "place": outcome.place,
+        },
+        "legs": _leg_records(episode, goals, outcome),
+        "seconds": seconds,
         "config": {**dataclasses.asdict(cfg), **({"model": None} if cfg.baseline else {})},
     }
 
@@ -185,8 +241,9 @@ def _record(cfg: DemoConfig, method_cfg, model_path, episode, goals, outcome, se
 def _recommended_by(cfg: DemoConfig, method_cfg) -> str | None:
     """The checkpoint file whose recommendation this run took (a preset or stage models), if any."""
     recommended = cfg.recommendation()
-    took = ((cfg.preset is None and recommended.preset is not None)
-            or (cfg.stage_models is None and bool(recommended.stage_models)))
+    took = (cfg.preset is None and recommended.preset is not None) or (
+        cfg.stage_models is None and bool(recommended.stage_models)
+    )
     return recommended.source if took and method_cfg.baseline is None else None
 
 
@@ -195,15 +252,23 @@ def _point(pixel) -> str:
 
 
 def _leg_summary(leg: dict) -> str:
-    pose = "no pose" if leg["pose_world"] is None else "pose ({:.2f}, {:.2f}, {:.2f})".format(*leg["pose_world"])
+    pose = (
+        "no pose" if leg["pose_world"] is None else "pose ({:.2f}, {:.2f}, {:.2f})".format(*leg["pose_world"])
+    )
     return f"view {leg['selected_view']}, {_point(leg['pixel'])}, {pose}"
 
 
 def summary_line(record: dict, out: Path) -> str:
     """The one terminal line: outcome, what the method chose per leg, and where the files are."""
     legs = record["legs"]
-    chosen = _leg_summary(legs[0]) if len(legs) == 1 else "; ".join(f"{leg['kind']}: {_leg_summary(leg)}" for leg in legs)
-    status = "SUCCESS" if record["success"] else f"FAILED at {record['failed_stage']}: {record['failure_reason']}"
+    chosen = (
+        _leg_summary(legs[0])
+        if len(legs) == 1
+        else "; ".join(f"{leg['kind']}: {_leg_summary(leg)}" for leg in legs)
+    )
+    status = (
+        "SUCCESS" if record["success"] else f"FAILED at {record['failed_stage']}: {record['failure_reason']}"
+    )
     status = " ".join(status.split())  # one line, whatever the reason text holds
     return f"demo {record['episode']} {record['robot']} {record['kind']}: {status} ({chosen}) -> {out}/result.json, result.png"
 
@@ -231,14 +296,19 @@ def draw_demo(path: Path, episode, goals, record: dict) -> Path:
     from .gallery import write_card
 
     with tempfile.TemporaryDirectory() as tmp:
-        cards = [np.asarray(Image.open(write_card(Path(tmp) / f"leg{i}.png", leg, goal)).convert("RGB"))
-                 for i, (leg, goal) in enumerate(zip(episode.legs, goals))]
+        cards = [
+            np.asarray(Image.open(write_card(Path(tmp) / f"leg{i}.png", leg, goal)).convert("RGB"))
+            for i, (leg, goal) in enumerate(zip(episode.legs, goals))
+        ]
     k = max(leg.episode.num_views for leg in episode.legs)
     width = 2.3 * k
     heights = []
     for leg, card in zip(episode.legs, cards):
         rgb = leg.episode.observations[0].rgb
-        heights += [width / k * rgb.shape[0] / rgb.shape[1] + 0.4, width * card.shape[0] / card.shape[1] + 0.5]
+        heights += [
+            width / k * rgb.shape[0] / rgb.shape[1] + 0.4,
+            width * card.shape[0] / card.shape[1] + 0.5,
+        ]
     total = sum(heights) + 0.7  # inches; the last 0.7 hold the title
     fig = plt.figure(figsize=(width, total))
     grid = fig.add_gridspec(len(heights), k, height_ratios=heights)
@@ -248,10 +318,15 @@ def draw_demo(path: Path, episode, goals, record: dict) -> Path:
         ax.imshow(card)
         ax.axis("off")
         status = "success" if leg_record["success"] else f"failed: {leg_record['failure_reason']}"
-        ax.set_title(textwrap.fill(f"{leg.kind} '{leg.object_name}' / '{leg.receptacle_name}': {status}", 110)
-                     + "\nleft: chosen view (red: method's point, green: label's) | map (grey: views, red arrow: "
-                       "goal pose, green: label pose, blue: target)", fontsize=8)
-    outcome = "SUCCESS" if record["success"] else f"FAILED at {record['failed_stage']}: {record['failure_reason']}"
+        ax.set_title(
+            textwrap.fill(f"{leg.kind} '{leg.object_name}' / '{leg.receptacle_name}': {status}", 110)
+            + "\nleft: chosen view (red: method's point, green: label's) | map (grey: views, red arrow: "
+            "goal pose, green: label pose, blue: target)",
+            fontsize=8,
+        )
+    outcome = (
+        "SUCCESS" if record["success"] else f"FAILED at {record['failed_stage']}: {record['failure_reason']}"
+    )
     title = f"{record['key']} - {record['model']['method']}: {outcome}"
     fig.suptitle(textwrap.fill(title, 100), fontsize=10, color="green" if record["success"] else "red")
     fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / total))  # keep the suptitle clear of the first row
@@ -287,10 +362,21 @@ def run(cfg: DemoConfig) -> DemoResult:
     finally:
         method.close()
     checkpoint = getattr(getattr(method, "backends", {}).get("default"), "checkpoint", None)
-    seconds = {"load_method": loaded - tic, "regenerate": regenerated - loaded, "method": answered - regenerated,
-               "execute_and_score": scored - answered}
-    record = _record(cfg, method_cfg, None if checkpoint is None else str(checkpoint.path), episode, goals, outcome,
-                     {name: round(value, 3) for name, value in seconds.items()})
+    seconds = {
+        "load_method": loaded - tic,
+        "regenerate": regenerated - loaded,
+        "method": answered - regenerated,
+        "execute_and_score": scored - answered,
+    }
+    record = _record(
+        cfg,
+        method_cfg,
+        None if checkpoint is None else str(checkpoint.path),
+        episode,
+        goals,
+        outcome,
+        {name: round(value, 3) for name, value in seconds.items()},
+    )
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     draw_demo(out / "result.png", episode, goals, record)
@@ -317,15 +403,31 @@ def _demo(args: argparse.Namespace) -> int:
     # a server flag that does not fit the backend: BackendFlagError, one line and exit 2 from the console script
     client = client_settings_from_args(args, args.backend, check=not args.baseline)
     try:  # the errors a user can cause (a name, an index, a missing checkpoint); anything else is a bug
-        cfg = DemoConfig(model=args.model or ("" if args.backend == OPENAI else DEFAULT_MODEL), baseline=args.baseline,
-                         preset=args.preset, client=client,
-                         use_recommended=args.recommended,
-                         adapter=args.adapter, split=args.split, episode=args.episode, out=args.out,
-                         image_scale=args.image_scale, device=args.device, backend=args.backend,
-                         stage_models=None if args.stage_model is None else tuple(args.stage_model))
+        cfg = DemoConfig(
+            model=args.model or ("" if args.backend == OPENAI else DEFAULT_MODEL),
+            baseline=args.baseline,
+            preset=args.preset,
+            client=client,
+            use_recommended=args.recommended,
+            adapter=args.adapter,
+            split=args.split,
+            episode=args.episode,
+            out=args.out,
+            image_scale=args.image_scale,
+            device=args.device,
+            backend=args.backend,
+            stage_models=None if args.stage_model is None else tuple(args.stage_model),
+        )
         result = run(cfg)
-    except (DemoError, KeyError, CheckpointError, AdapterError, BackendError, EpisodeUnavailable,
-            StageModelError) as error:
+    except (
+        DemoError,
+        KeyError,
+        CheckpointError,
+        AdapterError,
+        BackendError,
+        EpisodeUnavailable,
+        StageModelError,
+    ) as error:
         raise SystemExit(f"unilm-nav demo: {error.args[0] if error.args else error}") from None
     print(result.summary)
     return 0
@@ -334,30 +436,52 @@ def _demo(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     from .cli import _scale
 
-    parser = subparsers.add_parser("demo", help="one benchmark episode end to end, offline: result.json and result.png")
-    parser.add_argument("--model", help=f"registry name, Hugging Face id (local cache) or directory "
-                                        f"(default: the embedded {DEFAULT_MODEL})")
+    parser = subparsers.add_parser(
+        "demo", help="one benchmark episode end to end, offline: result.json and result.png"
+    )
+    parser.add_argument(
+        "--model",
+        help=f"registry name, Hugging Face id (local cache) or directory "
+        f"(default: the embedded {DEFAULT_MODEL})",
+    )
     parser.add_argument("--baseline", help="oracle | heuristic | no_last_mile | random, instead of a model")
-    parser.add_argument("--preset", help="pipeline preset (an ablation), e.g. no_view_selection; default: the "
-                                         "checkpoint's recommended one (the embedded model's), else default")
-    parser.add_argument("--recommended", action=argparse.BooleanOptionalAction, default=True,
-                        help="take the preset, backend and stage models the checkpoint recommends (unilm_nav.json) "
-                             "where --preset / --backend / --stage-model are not given; --no-recommended: the plain method")
+    parser.add_argument(
+        "--preset",
+        help="pipeline preset (an ablation), e.g. no_view_selection; default: the "
+        "checkpoint's recommended one (the embedded model's), else default",
+    )
+    parser.add_argument(
+        "--recommended",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="take the preset, backend and stage models the checkpoint recommends (unilm_nav.json) "
+        "where --preset / --backend / --stage-model are not given; --no-recommended: the plain method",
+    )
     parser.add_argument("--adapter", help="LoRA adapter directory")
     from unilm_nav.engine.stage_models import STAGE_MODEL_HELP, stage_model_argument
 
-    parser.add_argument("--stage-model", action="append", type=stage_model_argument, metavar="STAGE=MODEL",
-                        help=STAGE_MODEL_HELP)
+    parser.add_argument(
+        "--stage-model",
+        action="append",
+        type=stage_model_argument,
+        metavar="STAGE=MODEL",
+        help=STAGE_MODEL_HELP,
+    )
     parser.add_argument("--split", default="smoke", help="benchmark split: smoke | val | test")
     parser.add_argument("--episode", type=int, default=0, help="episode index in the split")
     parser.add_argument("--out", default="runs/demo")
-    parser.add_argument("--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]")
+    parser.add_argument(
+        "--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]"
+    )
     parser.add_argument("--device", default="auto")
     from unilm_nav.engine.backends.base import BACKENDS
 
-    parser.add_argument("--backend", choices=sorted(BACKENDS),
-                        help="how the model runs; default: the checkpoint's recommended backend (the embedded "
-                             "model's: transformers-pointer), else transformers")
+    parser.add_argument(
+        "--backend",
+        choices=sorted(BACKENDS),
+        help="how the model runs; default: the checkpoint's recommended backend (the embedded "
+        "model's: transformers-pointer), else transformers",
+    )
     from unilm_nav.engine.backend_flags import add_backend_flags
 
     add_backend_flags(parser)

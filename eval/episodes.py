@@ -59,7 +59,9 @@ class EpisodeSettings:
 
     def __post_init__(self) -> None:
         if not 1 <= self.max_attempts <= ATTEMPT_STRIDE:
-            raise ValueError(f"EpisodeSettings.max_attempts must be in 1..{ATTEMPT_STRIDE}, got {self.max_attempts}")
+            raise ValueError(
+                f"EpisodeSettings.max_attempts must be in 1..{ATTEMPT_STRIDE}, got {self.max_attempts}"
+            )
         if not 0 < self.image_scale <= 1:
             raise ValueError(f"EpisodeSettings.image_scale must be in (0, 1], got {self.image_scale}")
 
@@ -125,7 +127,9 @@ def _with_id(labelled, leg_id: str):
 
 
 def _labels_for(settings: EpisodeSettings, relational: bool):
-    return dataclasses.replace(settings.labels, relation_weights=RELATIONAL_RELATIONS if relational else PLAIN_RELATIONS)
+    return dataclasses.replace(
+        settings.labels, relation_weights=RELATIONAL_RELATIONS if relational else PLAIN_RELATIONS
+    )
 
 
 def _place_target(info, receptacle, words: str, radius: float, half_height: float, spacing: float = 0.1):
@@ -141,8 +145,17 @@ def _place_target(info, receptacle, words: str, radius: float, half_height: floa
     xy = local @ np.array([[c, s], [-s, c]]) + np.asarray(surface.rect.centre)
     point = (float(surface.rect.centre[0]), float(surface.rect.centre[1]), float(surface.height))
     references = tuple((float(x), float(y), float(surface.height)) for x, y in xy)
-    return Target("place", receptacle.name, receptacle.name, words, receptacle_words(info, receptacle), point,
-                  float(radius), float(half_height), references)
+    return Target(
+        "place",
+        receptacle.name,
+        receptacle.name,
+        words,
+        receptacle_words(info, receptacle),
+        point,
+        float(radius),
+        float(half_height),
+        references,
+    )
 
 
 def receptacle_approach(info, robot, grid, clearance, start_xy, held, exclude: str, rng, cfg):
@@ -154,8 +167,11 @@ def receptacle_approach(info, robot, grid, clearance, start_xy, held, exclude: s
     from unilm_nav.data_gen.labels.errors import LabelError
 
     camera_z = float(robot.T_base_cam()[2, 3])
-    receptacles = [r for r in info.receptacles
-                   if r.name != exclude and r.surface.height <= camera_z - cfg.surface_below_camera]
+    receptacles = [
+        r
+        for r in info.receptacles
+        if r.name != exclude and r.surface.height <= camera_z - cfg.surface_below_camera
+    ]
     start = np.asarray(start_xy, dtype=np.float64)
     reach_field = navigation.path_length_field(grid, start[None], robot.agent_radius)
     xs, ys = grid.cell_centres()
@@ -176,7 +192,9 @@ def receptacle_approach(info, robot, grid, clearance, start_xy, held, exclude: s
         path = navigation.plan_path(grid, start, end, robot.agent_radius)
         views = view_poses_along(path, np.asarray(target.point[:2]), rng, cfg)
         return Approach(target, (float(start[0]), float(start[1])), path, views)
-    raise LabelError("no_place_receptacle", f"no receptacle besides {exclude} is reachable from the pick pose")
+    raise LabelError(
+        "no_place_receptacle", f"no receptacle besides {exclude} is reachable from the pick pose"
+    )
 
 
 def _legs(spec: EpisodeSpec, scene, index: int, robot, renderer, intrinsics, settings: EpisodeSettings):
@@ -201,21 +219,52 @@ def _legs(spec: EpisodeSpec, scene, index: int, robot, renderer, intrinsics, set
         if spec.relational and (relation is None or relation.kind == "on"):
             raise LabelError("not_relational", "no relational instruction has a valid place region")
         exec_scene, held = with_held_object(scene, target, seed, index)
-        return (Leg("place", _with_id(labelled, f"{spec.key}/place"), exec_scene, held, target.receptacle,
-                    f"{spec.key}/place"),)
-    pick = Leg("pick", _with_id(labelled, f"{spec.key}/pick"), scene, target.entity, target.receptacle,
-               f"{spec.key}/pick")
+        return (
+            Leg(
+                "place",
+                _with_id(labelled, f"{spec.key}/place"),
+                exec_scene,
+                held,
+                target.receptacle,
+                f"{spec.key}/place",
+            ),
+        )
+    pick = Leg(
+        "pick",
+        _with_id(labelled, f"{spec.key}/pick"),
+        scene,
+        target.entity,
+        target.receptacle,
+        f"{spec.key}/pick",
+    )
     if spec.kind == "pick":
         return (pick,)
     carried = park_entity(scene, target.entity)
     chain_rng = np.random.default_rng([int(seed), int(index), CHAINED_PLACE_CODE])
     start = labelled.labels.base_pose.pose_world[:2]
-    leg_approach = receptacle_approach(carried.info, robot, grid, clearance, start, carried.info.entity(target.entity),
-                                       target.receptacle, chain_rng, settings.approach)
+    leg_approach = receptacle_approach(
+        carried.info,
+        robot,
+        grid,
+        clearance,
+        start,
+        carried.info.entity(target.entity),
+        target.receptacle,
+        chain_rng,
+        settings.approach,
+    )
     leg_rendered = render_episode(carried, robot, leg_approach, grid, clearance, renderer, intrinsics)
-    leg_labelled = label_episode(leg_rendered, robot, fmt, chain_rng, _labels_for(settings, False), scene=carried)
-    place = Leg("place", _with_id(leg_labelled, f"{spec.key}/place"), carried, target.entity,
-                leg_approach.target.receptacle, f"{spec.key}/place")
+    leg_labelled = label_episode(
+        leg_rendered, robot, fmt, chain_rng, _labels_for(settings, False), scene=carried
+    )
+    place = Leg(
+        "place",
+        _with_id(leg_labelled, f"{spec.key}/place"),
+        carried,
+        target.entity,
+        leg_approach.target.receptacle,
+        f"{spec.key}/place",
+    )
     return (pick, place)
 
 
@@ -249,7 +298,9 @@ def regenerate(spec: EpisodeSpec, settings: EpisodeSettings = EpisodeSettings())
     for attempt in range(settings.max_attempts):
         index = spec.index * ATTEMPT_STRIDE + attempt
         scene = build_scene(spec.family, spec.base_seed, index)
-        renderer = _LazyRenderer(lambda model=scene.model: make_renderer(model, intrinsics, settings.render_config()))
+        renderer = _LazyRenderer(
+            lambda model=scene.model: make_renderer(model, intrinsics, settings.render_config())
+        )
         try:
             legs = _legs(spec, scene, index, robot, renderer, intrinsics, settings)
         except LabelError as error:

@@ -43,7 +43,9 @@ def execute_leg(leg, goal, start_pose=None) -> LegExecution:
 
     if not goal.ok:
         stage = PIPELINE_STAGE_TO_FAILURE.get(goal.failed_stage, "base_pose")
-        return LegExecution(False, False, f"the method gave no goal ({goal.failed_stage}: {goal.failure})", stage)
+        return LegExecution(
+            False, False, f"the method gave no goal ({goal.failed_stage}: {goal.failure})", stage
+        )
     robot = get_robot(leg.episode.robot)
     rendered = leg.rendered
     start = leg.start_pose if start_pose is None else start_pose
@@ -76,6 +78,7 @@ def scripted_navigation(leg, from_pose) -> LegExecution:
     try:
         to_route = plan_path(leg.rendered.grid, from_pose[:2], route.start, robot.agent_radius)
     except NoPathError as error:
-        return LegExecution(False, False, f"scripted navigation to the receptacle failed: {error.reason}",
-                            "navigation")
+        return LegExecution(
+            False, False, f"scripted navigation to the receptacle failed: {error.reason}", "navigation"
+        )
     return LegExecution(True, True, "", "", {"path_length_m": to_route.length + route.path.length})

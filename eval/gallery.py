@@ -33,7 +33,11 @@ def _resize(image: np.ndarray, height: int) -> np.ndarray:
 def _view_panel(leg, goal) -> np.ndarray:
     import cv2
 
-    view = goal.view if goal.view is not None and 0 <= goal.view < leg.episode.num_views else leg.episode.num_views - 1
+    view = (
+        goal.view
+        if goal.view is not None and 0 <= goal.view < leg.episode.num_views
+        else leg.episode.num_views - 1
+    )
     image = np.ascontiguousarray(leg.episode.observations[view].rgb.copy())
     radius = max(3, image.shape[0] // 80)
     if view == leg.labels.view.best_view:
@@ -50,8 +54,9 @@ def _map_panel(leg, goal) -> np.ndarray:
     grid = leg.rendered.grid
     scale = 4  # pixels per cell
     image = np.where(grid.occupied[::-1, :, None], 60, 235).astype(np.uint8).repeat(3, axis=2)
-    image = np.ascontiguousarray(cv2.resize(image, (image.shape[1] * scale, image.shape[0] * scale),
-                                            interpolation=cv2.INTER_NEAREST))
+    image = np.ascontiguousarray(
+        cv2.resize(image, (image.shape[1] * scale, image.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
+    )
     h = image.shape[0]
 
     def px(x, y):
@@ -78,8 +83,9 @@ def write_card(path: str | Path, leg, goal) -> Path:
     """The card of ``leg`` (an ``episodes.Leg``) and the method's ``goal`` as a PNG."""
     from PIL import Image
 
-    card = np.concatenate([_view_panel(leg, goal), np.full((CARD_HEIGHT, 6, 3), 255, np.uint8), _map_panel(leg, goal)],
-                          axis=1)
+    card = np.concatenate(
+        [_view_panel(leg, goal), np.full((CARD_HEIGHT, 6, 3), 255, np.uint8), _map_panel(leg, goal)], axis=1
+    )
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(card).save(path)

@@ -46,9 +46,14 @@ class Goal:
 
     def to_dict(self) -> dict:
         return {
-            "view": self.view, "pixel": _floats(self.pixel), "target_world": _floats(self.target_world),
-            "pose_world": _floats(self.pose_world), "arm_reach": self.arm_reach, "arm_lift": self.arm_lift,
-            "failed_stage": self.failed_stage, "failure": self.failure,
+            "view": self.view,
+            "pixel": _floats(self.pixel),
+            "target_world": _floats(self.target_world),
+            "pose_world": _floats(self.pose_world),
+            "arm_reach": self.arm_reach,
+            "arm_lift": self.arm_lift,
+            "failed_stage": self.failed_stage,
+            "failure": self.failure,
         }
 
 
@@ -71,9 +76,13 @@ def goal_from_pipeline(result) -> Goal:
         pixel=None if result.affordance_pixel is None else tuple(float(v) for v in result.affordance_pixel),
         target_world=None if result.target_world is None else tuple(float(v) for v in result.target_world),
         pose_world=None if result.world_pose is None else tuple(float(v) for v in result.world_pose),
-        arm_reach=result.arm_reach, arm_lift=result.arm_lift,
-        failed_stage="" if result.ok else (result.failed_stage or "pipeline"), failure=result.failure,
-        stage_latency_s=latency, retries=retries, parse_failures=unparsed,
+        arm_reach=result.arm_reach,
+        arm_lift=result.arm_lift,
+        failed_stage="" if result.ok else (result.failed_stage or "pipeline"),
+        failure=result.failure,
+        stage_latency_s=latency,
+        retries=retries,
+        parse_failures=unparsed,
         raw={s.name: s.raw_texts[-1] for s in result.stages if s.raw_texts},
         notes={s.name: list(s.notes) for s in result.stages if s.notes},
     )

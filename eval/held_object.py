@@ -45,7 +45,9 @@ def replay_held_object(info, rng: np.random.Generator, receptacle: str):
         drawn = draw_held_object(info, rng)
         if entity.name == receptacle:
             return drawn
-    raise KeyError(f"replay_held_object: {receptacle!r} is not a receptacle of scene {info.family}/{info.index}")
+    raise KeyError(
+        f"replay_held_object: {receptacle!r} is not a receptacle of scene {info.family}/{info.index}"
+    )
 
 
 def check_replay(target, kind, colour, shape) -> None:
@@ -53,8 +55,11 @@ def check_replay(target, kind, colour, shape) -> None:
     from unilm_nav.data_gen.approach import object_words
 
     words = object_words(colour, kind.category)
-    if (words != target.object_words or not math.isclose(shape.radius_xy, target.held_radius, abs_tol=1e-9)
-            or not math.isclose(shape.half_extents[2], target.object_half_height, abs_tol=1e-9)):
+    if (
+        words != target.object_words
+        or not math.isclose(shape.radius_xy, target.held_radius, abs_tol=1e-9)
+        or not math.isclose(shape.half_extents[2], target.object_half_height, abs_tol=1e-9)
+    ):
         raise RuntimeError(
             f"eval.held_object: replaying the held object gave {words!r} (radius {shape.radius_xy:.4f} m, half height "
             f"{shape.half_extents[2]:.4f} m) but the episode holds {target.object_words!r} (radius "
@@ -79,7 +84,9 @@ def add_free_object(scene, name: str, kind, colour: str, shape, position=None):
     data = mujoco.MjData(model)
     old = scene.model
     if model.nq != old.nq + 7 or model.nv != old.nv + 6:
-        raise RuntimeError(f"eval.held_object: adding {name} changed qpos {old.nq} -> {model.nq}; expected +7")
+        raise RuntimeError(
+            f"eval.held_object: adding {name} changed qpos {old.nq} -> {model.nq}; expected +7"
+        )
     data.qpos[: old.nq] = scene.data.qpos
     body_id = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name))
     qadr = int(model.jnt_qposadr[model.body_jntadr[body_id]])
@@ -89,12 +96,22 @@ def add_free_object(scene, name: str, kind, colour: str, shape, position=None):
     geom_ids = tuple(int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g)) for g in geom_names)
     main = next(i for i, p in zip(geom_ids, shape.parts) if p.collide)
     entity = Entity(
-        name=name, role="object", category=kind.category, colour=colour, rgba=tuple(float(v) for v in model.geom_rgba[main]),
-        body_name=name, body_id=body_id, geom_names=tuple(geom_names), geom_ids=geom_ids,
-        position=tuple(float(v) for v in position), quat=(1.0, 0.0, 0.0, 0.0), yaw=0.0,
+        name=name,
+        role="object",
+        category=kind.category,
+        colour=colour,
+        rgba=tuple(float(v) for v in model.geom_rgba[main]),
+        body_name=name,
+        body_id=body_id,
+        geom_names=tuple(geom_names),
+        geom_ids=geom_ids,
+        position=tuple(float(v) for v in position),
+        quat=(1.0, 0.0, 0.0, 0.0),
+        yaw=0.0,
         half_extents=tuple(float(v) for v in shape.half_extents),
         footprint=Rect2D((float(position[0]), float(position[1])), tuple(shape.half_extents[:2]), 0.0),
-        support=None, mass=float(model.body_subtreemass[body_id]),
+        support=None,
+        mass=float(model.body_subtreemass[body_id]),
     )
     geom_entity = list(info.geom_entity) + [-1] * (model.ngeom - len(info.geom_entity))
     for g in geom_ids:
@@ -107,7 +124,9 @@ def with_held_object(scene, target, seed: int, scene_index: int):
     """``(scene with the held object parked, its entity name)`` for a place episode's ``target``."""
     from unilm_nav.data_gen.scene_job import episode_rng
 
-    kind, colour, shape = replay_held_object(scene.info, episode_rng(seed, scene_index, "place"), target.receptacle)
+    kind, colour, shape = replay_held_object(
+        scene.info, episode_rng(seed, scene_index, "place"), target.receptacle
+    )
     check_replay(target, kind, colour, shape)
     name = f"{HELD_PREFIX}{colour}_{kind.category}"
     return add_free_object(scene, name, kind, colour, shape), name
@@ -128,6 +147,8 @@ def park_entity(scene, name: str):
     data.qpos[qadr : qadr + 3] = position
     data.qpos[qadr + 3 : qadr + 7] = [math.cos(entity.yaw / 2), 0.0, 0.0, math.sin(entity.yaw / 2)]
     mujoco.mj_forward(model, data)
-    moved = dataclasses.replace(entity, position=tuple(float(v) for v in position), support=None, footprint=None)
+    moved = dataclasses.replace(
+        entity, position=tuple(float(v) for v in position), support=None, footprint=None
+    )
     entities = tuple(moved if e.name == name else e for e in info.entities)
     return Scene(spec=scene.spec, model=model, data=data, info=dataclasses.replace(info, entities=entities))

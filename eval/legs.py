@@ -54,7 +54,9 @@ def _rows(run_dir) -> list[dict]:
         try:
             rows.append(json.loads(line))
         except json.JSONDecodeError:
-            raise LegsError(f"{path}, line {number}: not JSON (a torn last line is dropped by a resumed run)") from None
+            raise LegsError(
+                f"{path}, line {number}: not JSON (a torn last line is dropped by a resumed run)"
+            ) from None
     return rows
 
 
@@ -65,30 +67,54 @@ def count_legs(run_dir) -> tuple[list[LegCounts], list[ChainCounts]]:
     for row in rows:
         for leg in row.get("legs") or []:
             legs.setdefault((row["robot"], leg["kind"]), []).append(leg)
-    per_leg = [LegCounts(robot, kind, len(items), *(sum(1 for leg in items if leg.get(key))
-                                                      for key in ("view_correct", "affordance_hit", "pose_feasible",
-                                                                  "success")))
-               for (robot, kind), items in sorted(legs.items())]
+    per_leg = [
+        LegCounts(
+            robot,
+            kind,
+            len(items),
+            *(
+                sum(1 for leg in items if leg.get(key))
+                for key in ("view_correct", "affordance_hit", "pose_feasible", "success")
+            ),
+        )
+        for (robot, kind), items in sorted(legs.items())
+    ]
     chains: dict[str, list[dict]] = {}
     for row in rows:
         if row.get("kind") == "pick_and_place" and row.get("legs"):
             chains.setdefault(row["robot"], []).append(row)
-    per_chain = [ChainCounts(robot, len(items), sum(1 for r in items if r["legs"][0].get("success")),
-                             sum(1 for r in items if r.get("success")))
-                 for robot, items in sorted(chains.items())]
+    per_chain = [
+        ChainCounts(
+            robot,
+            len(items),
+            sum(1 for r in items if r["legs"][0].get("success")),
+            sum(1 for r in items if r.get("success")),
+        )
+        for robot, items in sorted(chains.items())
+    ]
     return per_leg, per_chain
 
 
 def legs_table(run_dirs) -> str:
     """Markdown: one block of rows per run."""
-    lines = ["| run | robot | leg | legs | view ok | hit | pose ok | success |", "|---|---|---|---|---|---|---|---|"]
-    chain_lines = ["| run | robot | pick-and-place episodes | pick leg done | both legs |", "|---|---|---|---|---|"]
+    lines = [
+        "| run | robot | leg | legs | view ok | hit | pose ok | success |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    chain_lines = [
+        "| run | robot | pick-and-place episodes | pick leg done | both legs |",
+        "|---|---|---|---|---|",
+    ]
     for run_dir in run_dirs:
         name = Path(run_dir).name
         per_leg, per_chain = count_legs(run_dir)
-        lines += [f"| {name} | {c.robot} | {c.kind} | {c.legs} | {c.view_ok} | {c.hit} | {c.pose_ok} | {c.success} |"
-                  for c in per_leg]
-        chain_lines += [f"| {name} | {c.robot} | {c.episodes} | {c.pick_done} | {c.both} |" for c in per_chain]
+        lines += [
+            f"| {name} | {c.robot} | {c.kind} | {c.legs} | {c.view_ok} | {c.hit} | {c.pose_ok} | {c.success} |"
+            for c in per_leg
+        ]
+        chain_lines += [
+            f"| {name} | {c.robot} | {c.episodes} | {c.pick_done} | {c.both} |" for c in per_chain
+        ]
     return "\n".join(lines) + "\n\n" + "\n".join(chain_lines) + "\n"
 
 

@@ -4,7 +4,8 @@ Pick (HomeRobot OVMM's baseline uses a snap grasp): the grasp point must be on t
 the arm must reach it by IK within its joint limits from the goal pose, and the straight sweep from
 the arm's shoulder to the point must not pass through anything but the target (a ray cast: our
 stand-in for arm–scene collision checking). Place first checks the same reach, and a sweep that may
-lift the held object over the clutter before lowering it onto the point (``check_place_reach``). Place: the held object is released just above the
+lift the held object over the clutter before lowering it onto the point (``check_place_reach``). Place: the
+held object is released just above the
 predicted point and simulated; success when it rests in contact with the goal receptacle's surface
 (contact above 0.05 m, penetration under 1 cm) with linear speed < 0.005 m/s and angular speed
 < 0.05 rad/s held for 50 control steps at 30 Hz, as OVMM's stability check does.
@@ -70,7 +71,11 @@ def distance_to_entity(scene, entity_name: str, point_world) -> float:
     their poses in ``scene.data``."""
     model, data = scene.model, scene.data
     point = np.asarray(point_world, dtype=np.float64)
-    geoms = [g for g in scene.info.entity(entity_name).geom_ids if model.geom_contype[g] or model.geom_conaffinity[g]]
+    geoms = [
+        g
+        for g in scene.info.entity(entity_name).geom_ids
+        if model.geom_contype[g] or model.geom_conaffinity[g]
+    ]
     return min(_point_to_geom(model, data, g, point) for g in geoms)
 
 
@@ -81,7 +86,9 @@ def _ray_hit(scene, start: np.ndarray, end: np.ndarray, exclude_body: int = -1):
     offset = end - start
     distance = float(np.linalg.norm(offset))
     geom = np.array([-1], dtype=np.int32)
-    hit = mujoco.mj_ray(scene.model, scene.data, start, offset / max(distance, 1e-9), None, 1, exclude_body, geom)
+    hit = mujoco.mj_ray(
+        scene.model, scene.data, start, offset / max(distance, 1e-9), None, 1, exclude_body, geom
+    )
     return float(hit), (scene.info.entity_of_geom(int(geom[0])) if geom[0] >= 0 else None), distance
 
 
@@ -92,8 +99,11 @@ def _reach(robot, pose_world, point: np.ndarray, what: str):
     in_base = world_to_base(base_pose_to_matrix(*pose_world), point)
     ik = solve_position_ik(robot, in_base)
     if not ik.success:
-        return ManipulationResult(False, f"IK cannot reach the {what} from the goal pose ({ik.message})",
-                                  {"ik_error_m": ik.error_m, "target_base": in_base.tolist(), "stage": "base_pose"})
+        return ManipulationResult(
+            False,
+            f"IK cannot reach the {what} from the goal pose ({ik.message})",
+            {"ik_error_m": ik.error_m, "target_base": in_base.tolist(), "stage": "base_pose"},
+        )
     return ik
 
 
@@ -108,8 +118,11 @@ def check_pick(scene, robot, pose_world, grasp_world, target_name: str) -> Manip
     grasp = np.asarray(grasp_world, dtype=np.float64)
     off = distance_to_entity(scene, target_name, grasp)
     if off > ON_TARGET_TOLERANCE:
-        return ManipulationResult(False, f"the grasp point is not on the target ({100 * off:.0f} cm from {target.name})",
-                                  {"off_target_m": off, "stage": "affordance"})
+        return ManipulationResult(
+            False,
+            f"the grasp point is not on the target ({100 * off:.0f} cm from {target.name})",
+            {"off_target_m": off, "stage": "affordance"},
+        )
     ik = _reach(robot, pose_world, grasp, "grasp point")
     if isinstance(ik, ManipulationResult):
         return ik
@@ -117,13 +130,24 @@ def check_pick(scene, robot, pose_world, grasp_world, target_name: str) -> Manip
     hit, hit_entity, distance = _ray_hit(scene, start, grasp)
     if 0 <= hit < distance - ON_TARGET_TOLERANCE and (hit_entity is None or hit_entity.name != target.name):
         name = hit_entity.name if hit_entity is not None else "the scene"
-        return ManipulationResult(False, f"the arm's path to the grasp point is blocked by {name}",
-                                  {"ray_hit_m": hit, "distance_m": distance, "stage": "manipulation"})
+        return ManipulationResult(
+            False,
+            f"the arm's path to the grasp point is blocked by {name}",
+            {"ray_hit_m": hit, "distance_m": distance, "stage": "manipulation"},
+        )
     return ManipulationResult(True, "", {"ik_q": [float(q) for q in ik.q]})
 
 
-def check_place_reach(scene, robot, pose_world, point_world, held_name: str, clearance: float = 0.02,
-                      max_carry: float = 0.4, step: float = 0.02):
+def check_place_reach(
+    scene,
+    robot,
+    pose_world,
+    point_world,
+    held_name: str,
+    clearance: float = 0.02,
+    max_carry: float = 0.4,
+    step: float = 0.02,
+):
     """Whether the arm at ``pose_world`` can bring the held object over ``point_world`` (m) and lower
     it there: IK reaches the point, and for some carry height ``H`` from ``clearance`` to
     ``max_carry`` m above it, the sweep from the shoulder to ``H`` above the point and the descent
@@ -148,8 +172,9 @@ def check_place_reach(scene, robot, pose_world, point_world, held_name: str, cle
             continue
         return ManipulationResult(True, "", {"ik_q": [float(q) for q in ik.q], "carry_height_m": float(lift)})
     name = blocker.name if blocker is not None else "the scene"
-    return ManipulationResult(False, f"the arm's path to the placement point is blocked by {name}",
-                              {"stage": "manipulation"})
+    return ManipulationResult(
+        False, f"the arm's path to the placement point is blocked by {name}", {"stage": "manipulation"}
+    )
 
 
 def _free_joint_address(model, body_id: int) -> tuple[int, int]:
@@ -166,14 +191,24 @@ def _supported_by(model, data, body_id: int, receptacle_geoms: set[int]) -> bool
         contact = data.contact[i]
         g1, g2 = int(contact.geom1), int(contact.geom2)
         bodies = {int(model.geom_bodyid[g1]), int(model.geom_bodyid[g2])}
-        if (body_id in bodies and ({g1, g2} & receptacle_geoms) and contact.pos[2] > MIN_CONTACT_HEIGHT
-                and contact.dist > -MAX_PENETRATION):
+        if (
+            body_id in bodies
+            and ({g1, g2} & receptacle_geoms)
+            and contact.pos[2] > MIN_CONTACT_HEIGHT
+            and contact.dist > -MAX_PENETRATION
+        ):
             return True
     return False
 
 
-def simulate_place(scene, object_name: str, point_world, receptacle_name: str, drop_height: float = 0.02,
-                   max_seconds: float = 6.0) -> ManipulationResult:
+def simulate_place(
+    scene,
+    object_name: str,
+    point_world,
+    receptacle_name: str,
+    drop_height: float = 0.02,
+    max_seconds: float = 6.0,
+) -> ManipulationResult:
     """Release ``object_name`` upright just above ``point_world`` and check it comes to rest on the receptacle."""
     import mujoco
 

@@ -61,7 +61,9 @@ def read_shard(folder: str | Path) -> ShardRun:
         raise MergeError(f"{config_path} is not valid JSON: {error}") from None
     resolved = config.get("resolved") if isinstance(config, dict) else None
     if not isinstance(resolved, dict):
-        raise MergeError(f"{config_path} has no 'resolved' config: {folder} is not a run folder of unilm-nav eval")
+        raise MergeError(
+            f"{config_path} has no 'resolved' config: {folder} is not a run folder of unilm-nav eval"
+        )
     resolved = dict(resolved)
     shard = tuple(resolved.pop("shard", (0, 1)))
     if not predictions.is_file():
@@ -72,8 +74,9 @@ def read_shard(folder: str | Path) -> ShardRun:
             outcomes.setdefault(outcome.key, outcome)
     except (ValueError, TypeError, KeyError) as error:
         raise MergeError(f"{predictions}: {error}") from None
-    return ShardRun(folder, resolved, (int(shard[0]), int(shard[1])), (config.get("run") or {}).get("episodes"),
-                    outcomes)
+    return ShardRun(
+        folder, resolved, (int(shard[0]), int(shard[1])), (config.get("run") or {}).get("episodes"), outcomes
+    )
 
 
 def first_difference(a, b, prefix: str = "") -> tuple[str, object, object] | None:
@@ -99,28 +102,40 @@ def check_shards(shards: list[ShardRun]) -> list[str]:
         found = first_difference(first.resolved, other.resolved)
         if found:
             where, mine, theirs = found
-            raise MergeError(f"{other.folder} is not a shard of the same run as {first.folder}: {where} is {theirs!r} "
-                             f"there and {mine!r} here; merge the shards of one command that differ only in --shard")
+            raise MergeError(
+                f"{other.folder} is not a shard of the same run as {first.folder}: {where} is {theirs!r} "
+                f"there and {mine!r} here; merge the shards of one command that differ only in --shard"
+            )
         if other.shard[1] != first.shard[1]:
-            raise MergeError(f"{other.folder} is shard {other.shard[0]}/{other.shard[1]} but {first.folder} is "
-                             f"{first.shard[0]}/{first.shard[1]}: the run was cut into {first.shard[1]} shards there")
+            raise MergeError(
+                f"{other.folder} is shard {other.shard[0]}/{other.shard[1]} but {first.folder} is "
+                f"{first.shard[0]}/{first.shard[1]}: the run was cut into {first.shard[1]} shards there"
+            )
         if other.episodes != first.episodes:
-            raise MergeError(f"{other.folder} ran --episodes {other.episodes} but {first.folder} ran --episodes "
-                             f"{first.episodes}; shards of one run take the same --episodes")
+            raise MergeError(
+                f"{other.folder} ran --episodes {other.episodes} but {first.folder} ran --episodes "
+                f"{first.episodes}; shards of one run take the same --episodes"
+            )
     n = first.shard[1]
     seen: dict[int, ShardRun] = {}
     for shard in shards:
         if shard.shard[0] in seen:
-            raise MergeError(f"shard {shard.shard[0]}/{n} is given twice: {seen[shard.shard[0]].folder} and {shard.folder}")
+            raise MergeError(
+                f"shard {shard.shard[0]}/{n} is given twice: {seen[shard.shard[0]].folder} and {shard.folder}"
+            )
         seen[shard.shard[0]] = shard
     missing = [f"{i}/{n}" for i in range(n) if i not in seen]
     if missing:
-        raise MergeError(f"shard {', '.join(missing)} {'is' if len(missing) == 1 else 'are'} missing (given: "
-                         f"{', '.join(f'{i}/{n}' for i in sorted(seen))}); every shard of the run must be merged")
+        raise MergeError(
+            f"shard {', '.join(missing)} {'is' if len(missing) == 1 else 'are'} missing (given: "
+            f"{', '.join(f'{i}/{n}' for i in sorted(seen))}); every shard of the run must be merged"
+        )
     split, version = first.resolved.get("split"), first.resolved.get("split_version")
     if version != SPLIT_VERSION:
-        raise MergeError(f"{first.folder} was scored on split {split!r} version {version}, this code's is version "
-                         f"{SPLIT_VERSION}: rerun the shards with this version")
+        raise MergeError(
+            f"{first.folder} was scored on split {split!r} version {version}, this code's is version "
+            f"{SPLIT_VERSION}: rerun the shards with this version"
+        )
     try:
         specs = get_split(split)
     except KeyError as error:
@@ -130,12 +145,16 @@ def check_shards(shards: list[ShardRun]) -> list[str]:
         own = [key for k, key in enumerate(keys) if k % n == i]
         unscored = [key for key in own if key not in shard.outcomes]
         if unscored:
-            raise MergeError(f"{shard.folder} (shard {i}/{n}) is not finished: {len(unscored)} of its {len(own)} episodes "
-                             f"have no prediction (first: {unscored[0]}); rerun its command to resume it")
+            raise MergeError(
+                f"{shard.folder} (shard {i}/{n}) is not finished: {len(unscored)} of its {len(own)} episodes "
+                f"have no prediction (first: {unscored[0]}); rerun its command to resume it"
+            )
         foreign = sorted(set(shard.outcomes) - set(own))
         if foreign:
-            raise MergeError(f"{shard.folder} (shard {i}/{n}) holds {len(foreign)} episodes outside its shard "
-                             f"(first: {foreign[0]}); it is not a shard of this run")
+            raise MergeError(
+                f"{shard.folder} (shard {i}/{n}) holds {len(foreign)} episodes outside its shard "
+                f"(first: {foreign[0]}); it is not a shard of this run"
+            )
     return keys
 
 
@@ -157,9 +176,17 @@ def merge_runs(run_dirs: list[str | Path], out: str | Path) -> dict:
     outcomes = [by_key[key] for key in keys]
     out.mkdir(parents=True, exist_ok=True)
     check_config(out / "config.json", resolved)  # RunFolderError: out holds another run
-    write_json_atomic(out / "config.json", {"resolved": resolved, "run": {
-        "episodes": shards[0].episodes, "shards": shards[0].shard[1],
-        "merged_from": [str(shard.folder) for shard in sorted(shards, key=lambda s: s.shard)]}})
+    write_json_atomic(
+        out / "config.json",
+        {
+            "resolved": resolved,
+            "run": {
+                "episodes": shards[0].episodes,
+                "shards": shards[0].shard[1],
+                "merged_from": [str(shard.folder) for shard in sorted(shards, key=lambda s: s.shard)],
+            },
+        },
+    )
     tmp = out / "predictions.jsonl.tmp"
     tmp.unlink(missing_ok=True)
     append_outcomes(tmp, outcomes)

@@ -46,7 +46,10 @@ def chained_success_rates(outcomes: list[EpisodeOutcome]) -> dict[str, float | N
 def _chained_counts(chained: list[EpisodeOutcome]) -> dict[str, RateCount]:
     """Per OVMM stage, the pick-and-place episodes that passed it and every stage before it."""
     names = ("find_obj", "pick", "find_rec", "overall")
-    return {name: count_rate(_cumulative(o, CHAINED_ORDER[: i + 1]) for o in chained) for i, name in enumerate(names)}
+    return {
+        name: count_rate(_cumulative(o, CHAINED_ORDER[: i + 1]) for o in chained)
+        for i, name in enumerate(names)
+    }
 
 
 def _task_counts(outcomes: list[EpisodeOutcome]) -> dict[str, RateCount]:
@@ -63,8 +66,13 @@ def task_success_rates(outcomes: list[EpisodeOutcome]) -> dict[str, float | None
     return {name: count.rate for name, count in _task_counts(outcomes).items()}
 
 
-_DIAGNOSTIC_FIELDS = ("view_correct", "affordance_hit", "affordance_pixel_error", "pose_feasible",
-                      "pose_distance_to_feasible")
+_DIAGNOSTIC_FIELDS = (
+    "view_correct",
+    "affordance_hit",
+    "affordance_pixel_error",
+    "pose_feasible",
+    "pose_distance_to_feasible",
+)
 
 
 def _diagnostic_rows(outcomes: list[EpisodeOutcome]) -> list[dict]:
@@ -90,16 +98,20 @@ def diagnostics(outcomes: list[EpisodeOutcome]) -> dict[str, float | None]:
         "affordance_pixel_error_median": statistics.median(errors) if errors else None,
         "pose_feasibility": _rate(r["pose_feasible"] for r in rows),
         "pose_distance_to_feasible_median_m": statistics.median(distances) if distances else None,
-        "parse_failures_per_episode": (sum(o.parse_failures for o in outcomes) / len(outcomes)) if outcomes else None,
+        "parse_failures_per_episode": (sum(o.parse_failures for o in outcomes) / len(outcomes))
+        if outcomes
+        else None,
         "retries_per_episode": (sum(o.retries for o in outcomes) / len(outcomes)) if outcomes else None,
     }
 
 
 def _diagnostic_counts(outcomes: list[EpisodeOutcome]) -> dict[str, RateCount]:
     rows = _diagnostic_rows(outcomes)
-    return {"view_accuracy": count_rate(r["view_correct"] for r in rows),
-            "affordance_hit_rate": count_rate(r["affordance_hit"] for r in rows),
-            "pose_feasibility": count_rate(r["pose_feasible"] for r in rows)}
+    return {
+        "view_accuracy": count_rate(r["view_correct"] for r in rows),
+        "affordance_hit_rate": count_rate(r["affordance_hit"] for r in rows),
+        "pose_feasibility": count_rate(r["pose_feasible"] for r in rows),
+    }
 
 
 def rate_intervals(outcomes: list[EpisodeOutcome]) -> dict[str, dict[str, dict]]:
@@ -107,9 +119,14 @@ def rate_intervals(outcomes: list[EpisodeOutcome]) -> dict[str, dict[str, dict]]
     rate itself, ``{"successes", "n", "low", "high"}`` (the 95 % Wilson bounds as fractions; ``None``
     when ``n`` is 0). Chained rates count pick-and-place episodes, diagnostics count legs."""
     chained = [o for o in outcomes if o.kind == "pick_and_place"]
-    groups = {"chained": _chained_counts(chained), "success_rates": _task_counts(outcomes),
-              "diagnostics": _diagnostic_counts(outcomes)}
-    return {group: {key: count.to_dict() for key, count in counts.items()} for group, counts in groups.items()}
+    groups = {
+        "chained": _chained_counts(chained),
+        "success_rates": _task_counts(outcomes),
+        "diagnostics": _diagnostic_counts(outcomes),
+    }
+    return {
+        group: {key: count.to_dict() for key, count in counts.items()} for group, counts in groups.items()
+    }
 
 
 def failure_breakdown(outcomes: list[EpisodeOutcome]) -> dict[str, int]:
@@ -121,7 +138,9 @@ def failure_breakdown(outcomes: list[EpisodeOutcome]) -> dict[str, int]:
 def latency(outcomes: list[EpisodeOutcome]) -> dict[str, float]:
     """Mean seconds per stage over the episodes where the stage ran."""
     stages = sorted({s for o in outcomes for s in o.stage_latency_s})
-    return {s: statistics.fmean(o.stage_latency_s[s] for o in outcomes if s in o.stage_latency_s) for s in stages}
+    return {
+        s: statistics.fmean(o.stage_latency_s[s] for o in outcomes if s in o.stage_latency_s) for s in stages
+    }
 
 
 def compute_metrics(outcomes: list[EpisodeOutcome]) -> dict:

@@ -51,7 +51,9 @@ class EpisodeOutcome:
         if self.kind not in ("pick", "place", "pick_and_place"):
             raise ValueError(f"EpisodeOutcome.kind must be pick, place or pick_and_place, got {self.kind!r}")
         if self.failure_stage is not None and self.failure_stage not in FAILURE_STAGES:
-            raise ValueError(f"EpisodeOutcome.failure_stage must be one of {FAILURE_STAGES}, got {self.failure_stage!r}")
+            raise ValueError(
+                f"EpisodeOutcome.failure_stage must be one of {FAILURE_STAGES}, got {self.failure_stage!r}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -30,7 +30,9 @@ def read_outcomes(path: str | Path, repair: bool = True) -> list[EpisodeOutcome]
         except json.JSONDecodeError:
             if number == len(lines):
                 break  # a torn last line from a killed run
-            raise ValueError(f"{path}:{number}: not a JSON line; this file is corrupt beyond a torn last line") from None
+            raise ValueError(
+                f"{path}:{number}: not a JSON line; this file is corrupt beyond a torn last line"
+            ) from None
         outcomes.append(EpisodeOutcome.from_dict(record))
         good.append(line)
     if repair and len(good) != len(lines):

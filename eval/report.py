@@ -55,8 +55,10 @@ def failure_table(runs: Mapping[str, dict]) -> str:
     stages = ("navigation", "view_selection", "affordance", "base_pose", "manipulation")
     header = "| Method | " + " | ".join(stages) + " |"
     rule = "|" + "---|" * (len(stages) + 1)
-    rows = [f"| {m} | " + " | ".join(str(r.get("failure_breakdown", {}).get(s, 0)) for s in stages) + " |"
-            for m, r in runs.items()]
+    rows = [
+        f"| {m} | " + " | ".join(str(r.get("failure_breakdown", {}).get(s, 0)) for s in stages) + " |"
+        for m, r in runs.items()
+    ]
     return "\n".join([header, rule, *rows]) + "\n"
 
 
@@ -69,7 +71,17 @@ def plot_stage_rates(runs: Mapping[str, dict], path: str | Path) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    names = ["Pick SR", "Place SR", "FindObj", "Pick", "FindRec", "Overall", "View acc.", "Aff. hit", "Pose feas."]
+    names = [
+        "Pick SR",
+        "Place SR",
+        "FindObj",
+        "Pick",
+        "FindRec",
+        "Overall",
+        "View acc.",
+        "Aff. hit",
+        "Pose feas.",
+    ]
     lookup = dict(COLUMNS)
     methods = list(runs)
     width = 0.8 / max(1, len(methods))
@@ -85,8 +97,15 @@ def plot_stage_rates(runs: Mapping[str, dict], path: str | Path) -> Path:
             known = value is not None and low is not None and high is not None
             errors[0].append(100 * (value - low) if known else 0.0)
             errors[1].append(100 * (high - value) if known else 0.0)
-        ax.bar(np.arange(len(names)) + i * width, values, width, label=method, yerr=errors, capsize=2,
-               error_kw={"elinewidth": 0.8, "alpha": 0.7})
+        ax.bar(
+            np.arange(len(names)) + i * width,
+            values,
+            width,
+            label=method,
+            yerr=errors,
+            capsize=2,
+            error_kw={"elinewidth": 0.8, "alpha": 0.7},
+        )
     ax.set_xticks(np.arange(len(names)) + width * (len(methods) - 1) / 2, names, rotation=20)
     ax.set_ylabel("% (whiskers: 95 % Wilson interval)")
     ax.set_ylim(0, 100)
@@ -146,22 +165,45 @@ def write_run_report(out: str | Path, method: str, outcomes: list, resolved: dic
     out = Path(out)
     scored = [o for o in outcomes if not o.details.get("unavailable")]
     metrics = compute_metrics(scored)
-    metrics.update(method=method, split=resolved.get("split"), split_version=resolved.get("split_version"),
-                   unavailable=[o.key for o in outcomes if o.details.get("unavailable")],
-                   episode_keys=[o.key for o in scored])
+    metrics.update(
+        method=method,
+        split=resolved.get("split"),
+        split_version=resolved.get("split_version"),
+        unavailable=[o.key for o in outcomes if o.details.get("unavailable")],
+        episode_keys=[o.key for o in scored],
+    )
     write_json_atomic(out / "metrics.json", metrics)
     runs = {method: metrics}
     plot_stage_rates(runs, out / "stage_rates.png")
     plot_failure_breakdown(runs, out / "failure_breakdown.png")
     failed = [o for o in scored if not o.success and (out / "cards" / card_name(o.key)).exists()]
-    gallery = plot_gallery([(out / "cards" / card_name(o.key), f"{o.key}: {o.failure_stage}: {o.failure_reason[:90]}")
-                            for o in failed[:8]], out / "failure_gallery.png")
-    text = [f"# Benchmark: {method} on {resolved.get('split')} (split v{resolved.get('split_version')})", "",
-            f"{metrics['episodes']} episodes scored" + (f", {len(metrics['unavailable'])} unavailable" if metrics["unavailable"] else "")
-            + ". Success rates in %; FindObj/Pick/FindRec/Overall/Average are chained over pick-and-place episodes "
-            "(OVMM convention). Each rate: % (successes/n, 95 % Wilson interval).", "", markdown_table(runs), "## Failures by first wrong stage", "", failure_table(runs),
-            "## Diagnostics", "", _details_markdown(metrics),
-            "![stage success rates](stage_rates.png)", "", "![failure breakdown](failure_breakdown.png)", ""]
+    gallery = plot_gallery(
+        [
+            (out / "cards" / card_name(o.key), f"{o.key}: {o.failure_stage}: {o.failure_reason[:90]}")
+            for o in failed[:8]
+        ],
+        out / "failure_gallery.png",
+    )
+    text = [
+        f"# Benchmark: {method} on {resolved.get('split')} (split v{resolved.get('split_version')})",
+        "",
+        f"{metrics['episodes']} episodes scored"
+        + (f", {len(metrics['unavailable'])} unavailable" if metrics["unavailable"] else "")
+        + ". Success rates in %; FindObj/Pick/FindRec/Overall/Average are chained over pick-and-place episodes "
+        "(OVMM convention). Each rate: % (successes/n, 95 % Wilson interval).",
+        "",
+        markdown_table(runs),
+        "## Failures by first wrong stage",
+        "",
+        failure_table(runs),
+        "## Diagnostics",
+        "",
+        _details_markdown(metrics),
+        "![stage success rates](stage_rates.png)",
+        "",
+        "![failure breakdown](failure_breakdown.png)",
+        "",
+    ]
     if gallery is not None:
         text += ["![failure gallery](failure_gallery.png)", ""]
     text += ["## Resolved config", "", "```json", json.dumps(resolved, indent=2, sort_keys=True), "```", ""]

@@ -20,15 +20,23 @@ from .outcome import EpisodeOutcome
 
 def _leg_record(leg, goal, diagnostics, execution) -> dict:
     return {
-        "kind": leg.kind, "leg_id": leg.leg_id, **diagnostics.to_dict(), "goal": goal.to_dict(),
-        "executed": execution is not None, "reached": None if execution is None else execution.reached,
+        "kind": leg.kind,
+        "leg_id": leg.leg_id,
+        **diagnostics.to_dict(),
+        "goal": goal.to_dict(),
+        "executed": execution is not None,
+        "reached": None if execution is None else execution.reached,
         "success": None if execution is None else execution.success,
         "reason": "" if execution is None else execution.reason,
         "execution": {} if execution is None else execution.details,
-        "label": {"view": leg.labels.view.best_view, "pixel": [float(v) for v in leg.labels.pixel],
-                  "pose_world": [round(float(v), 4) for v in leg.labels.base_pose.pose_world],
-                  "target_world": [round(float(v), 4) for v in leg.labels.target_world]},
-        "stage_latency_s": dict(goal.stage_latency_s), "raw": dict(goal.raw),
+        "label": {
+            "view": leg.labels.view.best_view,
+            "pixel": [float(v) for v in leg.labels.pixel],
+            "pose_world": [round(float(v), 4) for v in leg.labels.base_pose.pose_world],
+            "target_world": [round(float(v), 4) for v in leg.labels.target_world],
+        },
+        "stage_latency_s": dict(goal.stage_latency_s),
+        "raw": dict(goal.raw),
         "notes": dict(goal.notes),
     }
 
@@ -41,11 +49,21 @@ def _mean_latency(goals) -> dict[str, float]:
 def score_episode(episode, goals, method: str) -> EpisodeOutcome:
     """Execute ``goals`` (one per leg of ``episode``, a ``BenchmarkEpisode``) and score the episode."""
     spec = episode.spec
-    outcome = EpisodeOutcome(key=spec.key, method=method, robot=spec.robot, kind=spec.kind, relational=spec.relational,
-                             parse_failures=sum(g.parse_failures for g in goals), retries=sum(g.retries for g in goals),
-                             stage_latency_s=_mean_latency(goals))
-    outcome.details = {"scene_index": episode.scene_index, "rejected_scenes": list(episode.rejected),
-                       "family": spec.family}
+    outcome = EpisodeOutcome(
+        key=spec.key,
+        method=method,
+        robot=spec.robot,
+        kind=spec.kind,
+        relational=spec.relational,
+        parse_failures=sum(g.parse_failures for g in goals),
+        retries=sum(g.retries for g in goals),
+        stage_latency_s=_mean_latency(goals),
+    )
+    outcome.details = {
+        "scene_index": episode.scene_index,
+        "rejected_scenes": list(episode.rejected),
+        "family": spec.family,
+    }
     records, failure = [], None
     executions = [None] * len(episode.legs)
     first, ex = episode.legs[0], execute_leg(episode.legs[0], goals[0])

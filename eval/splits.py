@@ -63,7 +63,9 @@ def _grid(split: str, per_cell: int) -> tuple[EpisodeSpec, ...]:
         for robot in ("stretch", "b2z1"):
             for kind, relational in cells:
                 families = families_for(robot, kind)
-                specs.append(EpisodeSpec(split, robot, kind, relational, families[index % len(families)], seed, index))
+                specs.append(
+                    EpisodeSpec(split, robot, kind, relational, families[index % len(families)], seed, index)
+                )
                 index += 1
     return tuple(specs)
 

@@ -21,7 +21,12 @@ from fractions import Fraction
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     """The Wilson score interval ``(lower, upper)`` of ``successes`` out of ``n`` trials, as fractions
     in [0, 1]; ``z = 1.96`` is the two-sided 95 % interval. ``n = 0`` has no interval and raises."""
-    if isinstance(successes, bool) or isinstance(n, bool) or not isinstance(successes, int) or not isinstance(n, int):
+    if (
+        isinstance(successes, bool)
+        or isinstance(n, bool)
+        or not isinstance(successes, int)
+        or not isinstance(n, int)
+    ):
         raise TypeError(f"wilson_interval takes integer counts, got successes={successes!r}, n={n!r}")
     if n <= 0:
         raise ValueError(f"wilson_interval: n must be >= 1 (no trials, no interval), got n={n}")
@@ -108,7 +113,9 @@ def mcnemar_paired(baseline: Iterable[bool], other: Iterable[bool]) -> McNemarRe
     """The McNemar table of two equally long sequences of per-trial successes (same trials, same order)."""
     a, o = [bool(x) for x in baseline], [bool(x) for x in other]
     if len(a) != len(o):
-        raise ValueError(f"mcnemar_paired: {len(a)} baseline outcomes vs {len(o)} others; pair the same trials")
+        raise ValueError(
+            f"mcnemar_paired: {len(a)} baseline outcomes vs {len(o)} others; pair the same trials"
+        )
     both = sum(x and y for x, y in zip(a, o))
     b = sum(x and not y for x, y in zip(a, o))
     c = sum(y and not x for x, y in zip(a, o))

@@ -85,16 +85,27 @@ def _collate_pointer(samples: Sequence[dict], length: int, padding_side: str) ->
 class BatchPlan:
     """Deterministic, resumable epochs of batches (lists of record indices)."""
 
-    def __init__(self, stages: Sequence[str], lengths: Sequence[int], batch_size: int, stage_weights: dict,
-                 seed: int = 0, group_size: int = 16, world_size: int = 1, rank: int = 0):
+    def __init__(
+        self,
+        stages: Sequence[str],
+        lengths: Sequence[int],
+        batch_size: int,
+        stage_weights: dict,
+        seed: int = 0,
+        group_size: int = 16,
+        world_size: int = 1,
+        rank: int = 0,
+    ):
         if len(stages) != len(lengths):
             raise ValueError(f"BatchPlan: {len(stages)} stages but {len(lengths)} lengths")
         self.stages, self.lengths = list(stages), np.asarray(lengths)
         self.batch_size, self.seed, self.group_size = batch_size, seed, max(1, group_size)
         self.weights, self.world_size, self.rank = dict(stage_weights), world_size, rank
         if self.batches_per_epoch() < world_size:
-            raise ValueError(f"BatchPlan: {self.batches_per_epoch()} batches per epoch cannot feed {world_size} "
-                             f"processes; use more records or a smaller batch size")
+            raise ValueError(
+                f"BatchPlan: {self.batches_per_epoch()} batches per epoch cannot feed {world_size} "
+                f"processes; use more records or a smaller batch size"
+            )
 
     def _epoch_records(self, rng: np.random.Generator) -> np.ndarray:
         chosen = []
@@ -123,7 +134,9 @@ class BatchPlan:
         for start in range(0, len(records), group):
             chunk = records[start : start + group]
             chunk = chunk[np.argsort(-self.lengths[chunk], kind="stable")]
-            batches += [chunk[i : i + self.batch_size].tolist() for i in range(0, len(chunk), self.batch_size)]
+            batches += [
+                chunk[i : i + self.batch_size].tolist() for i in range(0, len(chunk), self.batch_size)
+            ]
         order = rng.permutation(len(batches))
         return [batches[i] for i in order][: self.batches_per_epoch()]
 

@@ -57,14 +57,29 @@ def _run_ours(cfg: BenchConfig, data: str, out: str, cache: bool) -> dict:
     from .train import run
 
     preset = "lora-tiny" if cfg.method == "lora" else "full-tiny"
-    tune = resolve_config(preset, {"model": cfg.model, "data_dir": data, "out": out, "loop.max_steps": cfg.steps,
-                                   "loop.batch_size": cfg.batch_size, "loop.log_every": 1,
-                                   "loop.eval_records": 0, "loop.progress": False, "data.cache": cache})
+    tune = resolve_config(
+        preset,
+        {
+            "model": cfg.model,
+            "data_dir": data,
+            "out": out,
+            "loop.max_steps": cfg.steps,
+            "loop.batch_size": cfg.batch_size,
+            "loop.log_every": 1,
+            "loop.eval_records": 0,
+            "loop.progress": False,
+            "data.cache": cache,
+        },
+    )
     run(tune)
     logged = [json.loads(x) for x in (Path(out) / "metrics.jsonl").read_text().splitlines() if '"loss"' in x]
     last = logged[-1]
-    return {"samples_per_s": last["samples_per_s"], "samples_per_cpu_s": cfg.steps * cfg.batch_size / last["cpu_s"],
-            "mean_loss": statistics.mean(e["loss"] for e in logged), "pad_fraction": last["pad_fraction"]}
+    return {
+        "samples_per_s": last["samples_per_s"],
+        "samples_per_cpu_s": cfg.steps * cfg.batch_size / last["cpu_s"],
+        "mean_loss": statistics.mean(e["loss"] for e in logged),
+        "pad_fraction": last["pad_fraction"],
+    }
 
 
 class _NaiveRecords:
@@ -94,8 +109,9 @@ def _naive_collator(processor):
         texts, images = [], []
         for row in rows:
             content = [{"type": "image"} for _ in row["images"]] + [{"type": "text", "text": row["prompt"]}]
-            prompt = processor.apply_chat_template([{"role": "user", "content": content}], tokenize=False,
-                                                   add_generation_prompt=True)
+            prompt = processor.apply_chat_template(
+                [{"role": "user", "content": content}], tokenize=False, add_generation_prompt=True
+            )
             texts.append(prompt + row["answer"] + "<|im_end|>")
             images += row["images"]
         batch = processor(text=texts, images=images, padding=True, return_tensors="pt")
@@ -132,11 +148,21 @@ def _run_trainer(cfg: BenchConfig, data: str, out: str) -> dict:
     model = prepare_for_tuning(load_base_model(checkpoint), AdapterConfig(**asdict(preset.adapter)))
     train = load_split(data, "train").cast_column("images", datasets.Sequence(datasets.Image(decode=False)))
     args = TrainingArguments(
-        output_dir=out, per_device_train_batch_size=cfg.batch_size, max_steps=cfg.steps,
-        learning_rate=preset.optim.lr, lr_scheduler_type=preset.optim.schedule,
-        warmup_steps=preset.optim.warmup_steps or 0, logging_steps=cfg.steps, save_strategy="no", report_to=[],
-        remove_unused_columns=False, dataloader_num_workers=0, use_cpu=not torch.cuda.is_available(),
-        seed=0, disable_tqdm=True, max_grad_norm=preset.optim.max_grad_norm,
+        output_dir=out,
+        per_device_train_batch_size=cfg.batch_size,
+        max_steps=cfg.steps,
+        learning_rate=preset.optim.lr,
+        lr_scheduler_type=preset.optim.schedule,
+        warmup_steps=preset.optim.warmup_steps or 0,
+        logging_steps=cfg.steps,
+        save_strategy="no",
+        report_to=[],
+        remove_unused_columns=False,
+        dataloader_num_workers=0,
+        use_cpu=not torch.cuda.is_available(),
+        seed=0,
+        disable_tqdm=True,
+        max_grad_norm=preset.optim.max_grad_norm,
     )
     collator = _naive_collator(processor)
     trainer = Trainer(model=model, args=args, train_dataset=_NaiveRecords(train), data_collator=collator)
@@ -144,9 +170,12 @@ def _run_trainer(cfg: BenchConfig, data: str, out: str) -> dict:
     metrics = trainer.train().metrics
     cpu_s = time.process_time() - cpu_started
     real, padded = collator.tokens
-    return {"samples_per_s": metrics["train_samples_per_second"], "samples_per_cpu_s": cfg.steps * cfg.batch_size / cpu_s,
-            "mean_loss": metrics["train_loss"],
-            "pad_fraction": 1.0 - real / max(1, padded)}
+    return {
+        "samples_per_s": metrics["train_samples_per_second"],
+        "samples_per_cpu_s": cfg.steps * cfg.batch_size / cpu_s,
+        "mean_loss": metrics["train_loss"],
+        "pad_fraction": 1.0 - real / max(1, padded),
+    }
 
 
 def child(side: str, cfg: BenchConfig, data: str, out: str) -> dict:
@@ -170,9 +199,18 @@ def _prepare(cfg: BenchConfig, work: Path) -> tuple[BenchConfig, str]:
     if not cfg.model:
         from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 
-        cfg = dataclasses.replace(cfg, model=str(make_tiny_checkpoint(work / "tiny", TinyConfig(arch="qwen3_vl"))))
-    data = write_synthetic_records(work / "records", SyntheticConfig(
-        train=cfg.records, val=2, stages=("affordance", "view_selection", "base_pose"), image_size=cfg.image_size))
+        cfg = dataclasses.replace(
+            cfg, model=str(make_tiny_checkpoint(work / "tiny", TinyConfig(arch="qwen3_vl")))
+        )
+    data = write_synthetic_records(
+        work / "records",
+        SyntheticConfig(
+            train=cfg.records,
+            val=2,
+            stages=("affordance", "view_selection", "base_pose"),
+            image_size=cfg.image_size,
+        ),
+    )
     return cfg, str(data)
 
 
@@ -184,21 +222,39 @@ def run(cfg: BenchConfig) -> dict:
     for repeat in range(cfg.repeats):
         for side in cfg.sides:
             out = work / f"{side}-{repeat}"
-            command = [sys.executable, "-m", "unilm_nav.finetune.bench", "--child", side, "--data", data,
-                       "--out", str(out), "--config", json.dumps(asdict(cfg))]
+            command = [
+                sys.executable,
+                "-m",
+                "unilm_nav.finetune.bench",
+                "--child",
+                side,
+                "--data",
+                data,
+                "--out",
+                str(out),
+                "--config",
+                json.dumps(asdict(cfg)),
+            ]
             done = subprocess.run(command, capture_output=True, text=True, check=False)
             if done.returncode != 0:
                 raise RuntimeError(f"bench side {side} failed:\n{done.stderr[-3000:]}")
             line = next(x for x in reversed(done.stdout.splitlines()) if x.startswith("BENCH "))
-            results[side].append(json.loads(line[len("BENCH "):]))
-            print(f"  {side:13s} run {repeat}: {results[side][-1]['samples_per_s']:.2f} samples/s, "
-                  f"{results[side][-1]['samples_per_cpu_s']:.2f} samples/CPU-s, "
-                  f"peak RSS {results[side][-1]['peak_rss_mb']:.0f} MB")
-    summary = {side: {"samples_per_s": statistics.median(r["samples_per_s"] for r in rs),
-                      "samples_per_cpu_s": statistics.median(r["samples_per_cpu_s"] for r in rs),
-                      "peak_rss_mb": statistics.median(r["peak_rss_mb"] for r in rs),
-                      "mean_loss": statistics.median(r["mean_loss"] for r in rs),
-                      "pad_fraction": statistics.median(r["pad_fraction"] for r in rs)} for side, rs in results.items()}
+            results[side].append(json.loads(line[len("BENCH ") :]))
+            print(
+                f"  {side:13s} run {repeat}: {results[side][-1]['samples_per_s']:.2f} samples/s, "
+                f"{results[side][-1]['samples_per_cpu_s']:.2f} samples/CPU-s, "
+                f"peak RSS {results[side][-1]['peak_rss_mb']:.0f} MB"
+            )
+    summary = {
+        side: {
+            "samples_per_s": statistics.median(r["samples_per_s"] for r in rs),
+            "samples_per_cpu_s": statistics.median(r["samples_per_cpu_s"] for r in rs),
+            "peak_rss_mb": statistics.median(r["peak_rss_mb"] for r in rs),
+            "mean_loss": statistics.median(r["mean_loss"] for r in rs),
+            "pad_fraction": statistics.median(r["pad_fraction"] for r in rs),
+        }
+        for side, rs in results.items()
+    }
     if "trainer" in summary:
         base = summary["trainer"]
         for row in summary.values():
@@ -214,7 +270,9 @@ def main(argv: list[str] | None = None) -> int:
         from .memory_bench import main as memory_main
 
         return memory_main([a for a in argv if a != "--memory"])
-    parser = argparse.ArgumentParser(prog="python -m unilm_nav.finetune.bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m unilm_nav.finetune.bench", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--model", default="", help="checkpoint directory (default: a fresh tiny Qwen3-VL)")
     parser.add_argument("--records", type=int, default=BenchConfig.records)
     parser.add_argument("--steps", type=int, default=BenchConfig.steps)
@@ -236,16 +294,33 @@ def main(argv: list[str] | None = None) -> int:
         values.update(image_size=tuple(values["image_size"]), sides=tuple(values["sides"]))
         print("BENCH " + json.dumps(child(args.child, BenchConfig(**values), args.data, args.out)))
         return 0
-    cfg = BenchConfig(model=args.model, records=args.records, steps=args.steps, batch_size=args.batch_size,
-                      image_size=tuple(args.image_size), method=args.method, repeats=args.repeats, threads=args.threads,
-                      sides=tuple(args.sides), work_dir=args.work_dir)
+    cfg = BenchConfig(
+        model=args.model,
+        records=args.records,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        image_size=tuple(args.image_size),
+        method=args.method,
+        repeats=args.repeats,
+        threads=args.threads,
+        sides=tuple(args.sides),
+        work_dir=args.work_dir,
+    )
     result = run(cfg)
     for side, row in result["summary"].items():
-        ratio = (f", vs Trainer: {row['speedup_vs_trainer']:.2f}x samples/s, {row['cpu_speedup_vs_trainer']:.2f}x "
-                 f"samples/CPU-s, {row['memory_vs_trainer']:.2f}x peak RSS") if "speedup_vs_trainer" in row else ""
-        print(f"{side:13s} {row['samples_per_s']:7.2f} samples/s {row['samples_per_cpu_s']:7.2f} samples/CPU-s  "
-              f"peak RSS {row['peak_rss_mb']:6.0f} MB  "
-              f"padding {100 * row['pad_fraction']:4.1f} %  mean train loss {row['mean_loss']:.3f}{ratio}")
+        ratio = (
+            (
+                f", vs Trainer: {row['speedup_vs_trainer']:.2f}x samples/s, {row['cpu_speedup_vs_trainer']:.2f}x "
+                f"samples/CPU-s, {row['memory_vs_trainer']:.2f}x peak RSS"
+            )
+            if "speedup_vs_trainer" in row
+            else ""
+        )
+        print(
+            f"{side:13s} {row['samples_per_s']:7.2f} samples/s {row['samples_per_cpu_s']:7.2f} samples/CPU-s  "
+            f"peak RSS {row['peak_rss_mb']:6.0f} MB  "
+            f"padding {100 * row['pad_fraction']:4.1f} %  mean train loss {row['mean_loss']:.3f}{ratio}"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
     return 0

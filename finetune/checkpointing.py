@@ -44,8 +44,14 @@ class TrainingProgress:
     evals: list = field(default_factory=list)  # (step, metrics dict)
 
     def state_dict(self) -> dict:
-        return {"step": self.step, "epoch": self.epoch, "batches_done": self.batches_done,
-                "samples_seen": self.samples_seen, "losses": list(self.losses), "evals": list(self.evals)}
+        return {
+            "step": self.step,
+            "epoch": self.epoch,
+            "batches_done": self.batches_done,
+            "samples_seen": self.samples_seen,
+            "losses": list(self.losses),
+            "evals": list(self.evals),
+        }
 
     def load_state_dict(self, state: dict) -> None:
         for key, value in state.items():
@@ -78,8 +84,9 @@ def _torch_optimizer(optimizer):
     return getattr(optimizer, "optimizer", optimizer)  # accelerate's AcceleratedOptimizer wraps it
 
 
-def save_checkpoint(accelerator, out: str | Path, model, optimizer, scheduler, progress: TrainingProgress,
-                    keep: int = 2) -> Path:
+def save_checkpoint(
+    accelerator, out: str | Path, model, optimizer, scheduler, progress: TrainingProgress, keep: int = 2
+) -> Path:
     """Write a complete checkpoint for ``progress.step`` (all processes call this), keep the newest ``keep``."""
     root = checkpoint_root(out)
     final = root / f"step-{progress.step:07d}"
@@ -91,8 +98,9 @@ def save_checkpoint(accelerator, out: str | Path, model, optimizer, scheduler, p
     accelerator.wait_for_everyone()
     write_rng_state(tmp, accelerator.process_index, progress.step)
     # every process: under FSDP2 this gathers the shards onto the main process
-    tensors = gather_resume_tensors(accelerator.unwrap_model(model), _torch_optimizer(optimizer),
-                                    accelerator.is_main_process)
+    tensors = gather_resume_tensors(
+        accelerator.unwrap_model(model), _torch_optimizer(optimizer), accelerator.is_main_process
+    )
     accelerator.wait_for_everyone()
     if accelerator.is_main_process:
         write_resume_state(tmp, tensors, scheduler, progress, accelerator.step, accelerator.num_processes)
@@ -113,8 +121,12 @@ def check_resumable(accelerator, out: str | Path, sharded: bool = False) -> Path
     folder = latest_checkpoint(out)
     error = None
     try:
-        check_resume_folder(folder, accelerator.process_index, accelerator.num_processes,
-                            hash_tensors=accelerator.is_main_process or not sharded)
+        check_resume_folder(
+            folder,
+            accelerator.process_index,
+            accelerator.num_processes,
+            hash_tensors=accelerator.is_main_process or not sharded,
+        )
     except ResumeStateError as refused:
         error = refused
     if accelerator.num_processes > 1:
@@ -124,8 +136,17 @@ def check_resumable(accelerator, out: str | Path, sharded: bool = False) -> Path
     return folder
 
 
-def resume_checkpoint(accelerator, folder: str | Path, model, optimizer, scheduler, progress: TrainingProgress) -> None:
+def resume_checkpoint(
+    accelerator, folder: str | Path, model, optimizer, scheduler, progress: TrainingProgress
+) -> None:
     """Load ``folder`` (every process, at the same point: under FSDP2 it scatters the main process's
     tensors); ``resume_state.ResumeStateError`` names what cannot be resumed, on every process."""
-    accelerator.step = load_resume_state(folder, accelerator.unwrap_model(model), _torch_optimizer(optimizer),
-                                         scheduler, progress, accelerator.process_index, accelerator.num_processes)
+    accelerator.step = load_resume_state(
+        folder,
+        accelerator.unwrap_model(model),
+        _torch_optimizer(optimizer),
+        scheduler,
+        progress,
+        accelerator.process_index,
+        accelerator.num_processes,
+    )

@@ -27,7 +27,9 @@ DEFAULT_PRESET = "lora-qwen3vl-4b"
 def parse_stage_weight(text: str) -> tuple[str, float]:
     stage, sep, weight = text.partition("=")
     if not sep:
-        raise argparse.ArgumentTypeError(f"--stage-weight expects STAGE=WEIGHT (e.g. affordance=2), got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"--stage-weight expects STAGE=WEIGHT (e.g. affordance=2), got {text!r}"
+        )
     try:
         return stage.strip(), float(weight)
     except ValueError:
@@ -39,8 +41,9 @@ def parse_layers(text: str) -> tuple[int, ...]:
     try:
         layers = tuple(int(part) for part in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--language-layers expects comma-separated layer indices (e.g. -1 or 2,3), "
-                                         f"got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"--language-layers expects comma-separated layer indices (e.g. -1 or 2,3), got {text!r}"
+        ) from None
     return layers
 
 
@@ -50,24 +53,45 @@ def overrides_from_args(args: argparse.Namespace) -> dict:
         raise SystemExit("unilm-nav tune: --freeze-vision contradicts --tune-vision / --tune-merger")
     frozen = False if args.freeze_vision else None
     return {
-        "model": args.model, "data_dir": args.data, "out": args.out, "resume": args.resume or None,
+        "model": args.model,
+        "data_dir": args.data,
+        "out": args.out,
+        "resume": args.resume or None,
         "allow_partial": args.allow_partial or None,
-        "adapter.method": args.method, "adapter.r": args.lora_r, "adapter.alpha": args.lora_alpha,
-        "adapter.dropout": args.lora_dropout, "adapter.tune_vision": args.tune_vision or frozen,
-        "adapter.tune_merger": args.tune_merger or frozen, "adapter.language_layers": args.language_layers,
+        "adapter.method": args.method,
+        "adapter.r": args.lora_r,
+        "adapter.alpha": args.lora_alpha,
+        "adapter.dropout": args.lora_dropout,
+        "adapter.tune_vision": args.tune_vision or frozen,
+        "adapter.tune_merger": args.tune_merger or frozen,
+        "adapter.language_layers": args.language_layers,
         "adapter.freeze": args.freeze,
-        "optim.lr": args.lr, "optim.schedule": args.schedule, "optim.warmup_steps": args.warmup_steps,
-        "loop.epochs": args.epochs, "loop.max_steps": args.max_steps, "loop.stop_after_steps": args.stop_after_steps,
-        "loop.batch_size": args.batch_size, "loop.grad_accum": args.grad_accum, "loop.precision": args.precision,
-        "loop.gradient_checkpointing": args.gradient_checkpointing, "loop.seed": args.seed, "loop.device": args.device,
-        "loop.eval_every": args.eval_every, "loop.save_every": args.save_every, "loop.eval_records": args.eval_records,
+        "optim.lr": args.lr,
+        "optim.schedule": args.schedule,
+        "optim.warmup_steps": args.warmup_steps,
+        "loop.epochs": args.epochs,
+        "loop.max_steps": args.max_steps,
+        "loop.stop_after_steps": args.stop_after_steps,
+        "loop.batch_size": args.batch_size,
+        "loop.grad_accum": args.grad_accum,
+        "loop.precision": args.precision,
+        "loop.gradient_checkpointing": args.gradient_checkpointing,
+        "loop.seed": args.seed,
+        "loop.device": args.device,
+        "loop.eval_every": args.eval_every,
+        "loop.save_every": args.save_every,
+        "loop.eval_records": args.eval_records,
         "loop.progress": False if args.no_progress else None,
         "data.stage_weights": tuple(args.stage_weight) if args.stage_weight else None,
-        "data.max_records": args.max_records, "data.num_workers": args.num_workers,
-        "data.train_split": args.train_split, "data.val_split": args.val_split,
+        "data.max_records": args.max_records,
+        "data.num_workers": args.num_workers,
+        "data.train_split": args.train_split,
+        "data.val_split": args.val_split,
         "data.base_pose_label": args.base_pose_label,
-        "pointer.weight": args.pointer_weight, "pointer.target": args.pointer_target,
-        "loop.loss_logits": args.loss_logits, "loop.memory_budget_gb": args.memory_budget_gb,
+        "pointer.weight": args.pointer_weight,
+        "pointer.target": args.pointer_target,
+        "loop.loss_logits": args.loss_logits,
+        "loop.memory_budget_gb": args.memory_budget_gb,
     }
 
 
@@ -77,8 +101,10 @@ def _run_tune(args: argparse.Namespace) -> int:
     if args.list_presets:
         for name in preset_names():
             preset = PRESETS[name]
-            print(f"{name:22s} {preset.adapter.method:4s} model={preset.model or '(give --model)'} "
-                  f"r={preset.adapter.r} lr={preset.optim.lr:g} {preset.loop.precision}")
+            print(
+                f"{name:22s} {preset.adapter.method:4s} model={preset.model or '(give --model)'} "
+                f"r={preset.adapter.r} lr={preset.optim.lr:g} {preset.loop.precision}"
+            )
         return 0
     from .train import TuneError, run
 
@@ -97,7 +123,9 @@ def _run_tune(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(f"tune --dry-run: {result.total_steps} steps planned; nothing loaded or written")
         return 0
-    where = result.export_dir or f"{result.out}/checkpoints (stopped at step {result.step}; --resume to continue)"
+    where = (
+        result.export_dir or f"{result.out}/checkpoints (stopped at step {result.step}; --resume to continue)"
+    )
     print(f"tune: step {result.step}/{result.total_steps}, last loss {result.last_loss} -> {where}")
     return 0
 
@@ -115,35 +143,63 @@ def _run_merge(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    tune = subparsers.add_parser("tune", help="fine-tune a backend (LoRA or full) on data_gen supervision records")
+    tune = subparsers.add_parser(
+        "tune", help="fine-tune a backend (LoRA or full) on data_gen supervision records"
+    )
     tune.add_argument("--data", help="dataset directory (Parquet record shards per split)")
-    tune.add_argument("--model", help="base checkpoint: registry name, Hugging Face id (local cache) or directory")
+    tune.add_argument(
+        "--model", help="base checkpoint: registry name, Hugging Face id (local cache) or directory"
+    )
     tune.add_argument("--out", help="output directory (config, checkpoints, adapter/ or model/)")
-    tune.add_argument("--preset", default=DEFAULT_PRESET, help=f"named preset (default {DEFAULT_PRESET}); "
-                      "see --list-presets")
+    tune.add_argument(
+        "--preset",
+        default=DEFAULT_PRESET,
+        help=f"named preset (default {DEFAULT_PRESET}); see --list-presets",
+    )
     tune.add_argument("--list-presets", action="store_true")
     tune.add_argument("--resume", action="store_true", help="continue from OUT/checkpoints/latest")
-    tune.add_argument("--allow-partial", action="store_true",
-                      help="load a base checkpoint with missing tensors (left at random init) or non-finite "
-                           "values anyway; refused by default (checkpoints/weights_check.py)")
+    tune.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="load a base checkpoint with missing tensors (left at random init) or non-finite "
+        "values anyway; refused by default (checkpoints/weights_check.py)",
+    )
     tune.add_argument("--method", choices=["lora", "full"])
     tune.add_argument("--lora-r", type=positive_int)
     tune.add_argument("--lora-alpha", type=positive_float)
     tune.add_argument("--lora-dropout", type=unit_interval_float)
-    tune.add_argument("--tune-vision", action="store_true", help="also tune the vision tower (LoRA on its blocks)")
-    tune.add_argument("--tune-merger", action="store_true", help="also train the vision-language merger in full")
-    tune.add_argument("--freeze-vision", action="store_true",
-                      help="keep the vision tower and merger as they are, whatever the preset says "
-                           "(after vision_pretrain --objective code; docs/finetune.md)")
-    tune.add_argument("--language-layers", type=parse_layers, metavar="I[,J...]",
-                      help="train only these text decoder layers (-1: the last); full tuning then freezes the "
-                           "token embeddings too, so what lower layers compute stays exactly as it was")
-    tune.add_argument("--freeze", metavar="REGEX",
-                      help="also keep the parameters whose name this regular expression matches (re.search) "
-                           "as they are, e.g. one layer's attention scores: 'layers\\.2\\.self_attn\\.(q|k)_'")
+    tune.add_argument(
+        "--tune-vision", action="store_true", help="also tune the vision tower (LoRA on its blocks)"
+    )
+    tune.add_argument(
+        "--tune-merger", action="store_true", help="also train the vision-language merger in full"
+    )
+    tune.add_argument(
+        "--freeze-vision",
+        action="store_true",
+        help="keep the vision tower and merger as they are, whatever the preset says "
+        "(after vision_pretrain --objective code; docs/finetune.md)",
+    )
+    tune.add_argument(
+        "--language-layers",
+        type=parse_layers,
+        metavar="I[,J...]",
+        help="train only these text decoder layers (-1: the last); full tuning then freezes the "
+        "token embeddings too, so what lower layers compute stays exactly as it was",
+    )
+    tune.add_argument(
+        "--freeze",
+        metavar="REGEX",
+        help="also keep the parameters whose name this regular expression matches (re.search) "
+        "as they are, e.g. one layer's attention scores: 'layers\\.2\\.self_attn\\.(q|k)_'",
+    )
     tune.add_argument("--epochs", type=positive_float)
-    tune.add_argument("--max-steps", type=positive_int, help="optimizer steps, 1 or more (wins over --epochs)")
-    tune.add_argument("--stop-after-steps", type=positive_int, help="stop early with a checkpoint, keeping the schedule")
+    tune.add_argument(
+        "--max-steps", type=positive_int, help="optimizer steps, 1 or more (wins over --epochs)"
+    )
+    tune.add_argument(
+        "--stop-after-steps", type=positive_int, help="stop early with a checkpoint, keeping the schedule"
+    )
     tune.add_argument("--batch-size", type=positive_int)
     tune.add_argument("--grad-accum", type=positive_int)
     tune.add_argument("--lr", type=positive_float)
@@ -153,36 +209,69 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--gradient-checkpointing", action="store_true", default=None)
     tune.add_argument("--seed", type=non_negative_int)
     tune.add_argument("--device", help="auto | cpu (under accelerate launch the launcher decides)")
-    tune.add_argument("--eval-every", type=non_negative_int, help="evaluate every N steps (0: only at the end)")
-    tune.add_argument("--eval-records", type=non_negative_int, help="val records to generate answers for at each evaluation")
-    tune.add_argument("--save-every", type=non_negative_int, help="checkpoint every N steps (0: only at the end)")
-    tune.add_argument("--stage-weight", action="append", type=parse_stage_weight, metavar="STAGE=W",
-                      help="repeat factor per epoch for a stage, e.g. affordance=2 (repeatable)")
+    tune.add_argument(
+        "--eval-every", type=non_negative_int, help="evaluate every N steps (0: only at the end)"
+    )
+    tune.add_argument(
+        "--eval-records", type=non_negative_int, help="val records to generate answers for at each evaluation"
+    )
+    tune.add_argument(
+        "--save-every", type=non_negative_int, help="checkpoint every N steps (0: only at the end)"
+    )
+    tune.add_argument(
+        "--stage-weight",
+        action="append",
+        type=parse_stage_weight,
+        metavar="STAGE=W",
+        help="repeat factor per epoch for a stage, e.g. affordance=2 (repeatable)",
+    )
     tune.add_argument("--max-records", type=positive_int)
     tune.add_argument("--train-split", help="split to train on (default train)")
-    tune.add_argument("--val-split", help="split to evaluate on (default val; a missing split skips evaluation)")
+    tune.add_argument(
+        "--val-split", help="split to evaluate on (default val; a missing split skips evaluation)"
+    )
     tune.add_argument("--num-workers", type=non_negative_int)
-    tune.add_argument("--base-pose-label", choices=POSE_LABELS,
-                      help="which feasible pose a base-pose record teaches: data_gen's label, or the one on its "
-                           "ring nearest the robot (finetune/pose_labels.py)")
-    tune.add_argument("--pointer-weight", type=non_negative_float,
-                      help="weight of the pointer-attention loss (finetune/pointer.py; 0 = off)")
-    tune.add_argument("--pointer-target", choices=POINTER_TARGETS,
-                      help="an affordance answer's target tokens: the labelled pixel's patch, or every patch of "
-                           "the label's region box (finetune/pointer.py)")
-    tune.add_argument("--loss-logits", choices=LOSS_LOGITS,
-                      help="where the LM head runs for the loss: the supervised positions only (default), or "
-                           "all (transformers' own loss; the reference, far more memory; finetune/supervised_loss.py)")
-    tune.add_argument("--memory-budget-gb", type=non_negative_float,
-                      help="refuse to start when the estimated peak exceeds this (default: the memory the device "
-                           "reports free; 0 turns the check off; finetune/memory_estimate.py)")
-    tune.add_argument("--dry-run", action="store_true",
-                      help="print tokens per sample, the estimated peak memory and the budget, then stop "
-                           "(nothing loaded onto the device, nothing written)")
+    tune.add_argument(
+        "--base-pose-label",
+        choices=POSE_LABELS,
+        help="which feasible pose a base-pose record teaches: data_gen's label, or the one on its "
+        "ring nearest the robot (finetune/pose_labels.py)",
+    )
+    tune.add_argument(
+        "--pointer-weight",
+        type=non_negative_float,
+        help="weight of the pointer-attention loss (finetune/pointer.py; 0 = off)",
+    )
+    tune.add_argument(
+        "--pointer-target",
+        choices=POINTER_TARGETS,
+        help="an affordance answer's target tokens: the labelled pixel's patch, or every patch of "
+        "the label's region box (finetune/pointer.py)",
+    )
+    tune.add_argument(
+        "--loss-logits",
+        choices=LOSS_LOGITS,
+        help="where the LM head runs for the loss: the supervised positions only (default), or "
+        "all (transformers' own loss; the reference, far more memory; finetune/supervised_loss.py)",
+    )
+    tune.add_argument(
+        "--memory-budget-gb",
+        type=non_negative_float,
+        help="refuse to start when the estimated peak exceeds this (default: the memory the device "
+        "reports free; 0 turns the check off; finetune/memory_estimate.py)",
+    )
+    tune.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="print tokens per sample, the estimated peak memory and the budget, then stop "
+        "(nothing loaded onto the device, nothing written)",
+    )
     tune.add_argument("--no-progress", action="store_true")
     tune.set_defaults(handler=_run_tune)
     actions = tune.add_subparsers(dest="tune_action", metavar="merge")
-    merge = actions.add_parser("merge", help="fold a LoRA adapter into its base: a full checkpoint the engine loads")
+    merge = actions.add_parser(
+        "merge", help="fold a LoRA adapter into its base: a full checkpoint the engine loads"
+    )
     merge.add_argument("adapter", help="adapter directory (OUT/adapter)")
     merge.add_argument("--out", required=True, help="where to write the merged checkpoint")
     merge.add_argument("--base", help="base checkpoint (default: the one the adapter was tuned on)")

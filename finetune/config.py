@@ -29,8 +29,17 @@ SCHEDULES = ("cosine", "linear", "constant")
 SEED_LIMIT = 2**32  # numpy's seed range, which accelerate's set_seed also feeds
 
 
-def check_number(owner: str, name: str, value: Any, *, integer: bool = False, minimum: float | None = None,
-                 above: float | None = None, below: float | None = None, optional: bool = False) -> None:
+def check_number(
+    owner: str,
+    name: str,
+    value: Any,
+    *,
+    integer: bool = False,
+    minimum: float | None = None,
+    above: float | None = None,
+    below: float | None = None,
+    optional: bool = False,
+) -> None:
     """Refuse ``owner.name`` unless it is a (finite) number in range, with one line naming the field.
 
     Why here and not only on the command line: the Python API and a hand-edited ``config.json`` reach
@@ -42,8 +51,11 @@ def check_number(owner: str, name: str, value: Any, *, integer: bool = False, mi
         raise ValueError(f"{owner}.{name} must be {kind}, got {value!r}")
     if not integer and not math.isfinite(value):
         raise ValueError(f"{owner}.{name} must be a finite number, got {value!r}")
-    for bound, holds, words in ((minimum, lambda b: value >= b, "at least"), (above, lambda b: value > b, "above"),
-                                (below, lambda b: value < b, "below")):
+    for bound, holds, words in (
+        (minimum, lambda b: value >= b, "at least"),
+        (above, lambda b: value > b, "above"),
+        (below, lambda b: value < b, "below"),
+    ):
         if bound is not None and not holds(bound):
             raise ValueError(f"{owner}.{name} must be {words} {bound:g}, got {value!r}")
 
@@ -72,7 +84,9 @@ class DataConfig:
         from .pose_labels import POSE_LABELS
 
         if self.base_pose_label not in POSE_LABELS:
-            raise ValueError(f"DataConfig.base_pose_label must be one of {POSE_LABELS}, got {self.base_pose_label!r}")
+            raise ValueError(
+                f"DataConfig.base_pose_label must be one of {POSE_LABELS}, got {self.base_pose_label!r}"
+            )
         check_number("DataConfig", "max_records", self.max_records, integer=True, minimum=1, optional=True)
         check_number("DataConfig", "max_length", self.max_length, integer=True, minimum=1)
         check_number("DataConfig", "group_size", self.group_size, integer=True, minimum=1)
@@ -82,7 +96,9 @@ class DataConfig:
         weights = {stage: 1.0 for stage in RECORD_STAGES}
         for stage, weight in self.stage_weights:
             if stage not in weights:
-                raise ValueError(f"DataConfig.stage_weights: unknown stage {stage!r}; stages: {RECORD_STAGES}")
+                raise ValueError(
+                    f"DataConfig.stage_weights: unknown stage {stage!r}; stages: {RECORD_STAGES}"
+                )
             if weight < 0:
                 raise ValueError(f"DataConfig.stage_weights: {stage} weight must be >= 0, got {weight}")
             weights[stage] = float(weight)
@@ -121,7 +137,9 @@ class AdapterConfig:
             try:
                 re.compile(self.freeze)
             except re.error as error:
-                raise ValueError(f"AdapterConfig.freeze: {self.freeze!r} is not a regular expression ({error})") from None
+                raise ValueError(
+                    f"AdapterConfig.freeze: {self.freeze!r} is not a regular expression ({error})"
+                ) from None
         if self.method not in METHODS:
             raise ValueError(f"AdapterConfig.method must be one of {METHODS}, got {self.method!r}")
         check_number("AdapterConfig", "r", self.r, integer=True, minimum=1)
@@ -131,7 +149,9 @@ class AdapterConfig:
             if not self.language_layers:
                 raise ValueError("AdapterConfig.language_layers is empty; leave it None to train every layer")
             if any(isinstance(i, bool) or not isinstance(i, int) for i in self.language_layers):
-                raise ValueError(f"AdapterConfig.language_layers must be integers, got {self.language_layers!r}")
+                raise ValueError(
+                    f"AdapterConfig.language_layers must be integers, got {self.language_layers!r}"
+                )
 
     def resolved_layers(self, count: int) -> tuple[int, ...] | None:
         """``language_layers`` as sorted indices in ``range(count)`` (``None``: every layer trains)."""
@@ -139,8 +159,10 @@ class AdapterConfig:
             return None
         for index in self.language_layers:
             if not -count <= index < count:
-                raise ValueError(f"AdapterConfig.language_layers: layer {index} does not exist in a language model "
-                                 f"of {count} layers")
+                raise ValueError(
+                    f"AdapterConfig.language_layers: layer {index} does not exist in a language model "
+                    f"of {count} layers"
+                )
         return tuple(sorted({index % count for index in self.language_layers}))
 
     def target_regex(self, layers: tuple[int, ...] | None = None) -> str:
@@ -225,7 +247,9 @@ class LoopConfig:
             raise ValueError(f"LoopConfig.precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.loss_logits not in LOSS_LOGITS:
             raise ValueError(f"LoopConfig.loss_logits must be one of {LOSS_LOGITS}, got {self.loss_logits!r}")
-        check_number("LoopConfig", "memory_budget_gb", self.memory_budget_gb, minimum=0, optional=True)  # 0: no check
+        check_number(
+            "LoopConfig", "memory_budget_gb", self.memory_budget_gb, minimum=0, optional=True
+        )  # 0: no check
         for name in ("batch_size", "grad_accum", "eval_max_new_tokens", "keep_checkpoints", "log_every"):
             check_number("LoopConfig", name, getattr(self, name), integer=True, minimum=1)
         for name in ("max_steps", "stop_after_steps", "eval_loss_records"):  # None: unset
@@ -239,16 +263,29 @@ class LoopConfig:
 
 
 # Fields that may change between a run and its ``--resume`` without changing what is computed.
-RESUMABLE_FIELDS = {"resume", "loop.stop_after_steps", "loop.eval_every", "loop.save_every", "loop.log_every",
-                    "loop.progress", "loop.keep_checkpoints", "loop.eval_records", "loop.eval_loss_records",
-                    "data.num_workers", "data.cache", "loop.loss_logits", "loop.memory_budget_gb", "allow_partial"}
+RESUMABLE_FIELDS = {
+    "resume",
+    "loop.stop_after_steps",
+    "loop.eval_every",
+    "loop.save_every",
+    "loop.log_every",
+    "loop.progress",
+    "loop.keep_checkpoints",
+    "loop.eval_records",
+    "loop.eval_loss_records",
+    "data.num_workers",
+    "data.cache",
+    "loop.loss_logits",
+    "loop.memory_budget_gb",
+    "allow_partial",
+}
 
 
 @dataclass(frozen=True)
 class TuneConfig:
     """One tuning run: base model, records, output folder and the component configs (``pointer``: the
-auxiliary attention supervision of ``finetune.pointer``, off unless its weight is set). ``allow_partial``
-loads a base checkpoint with missing or non-finite tensors anyway (``checkpoints.weights_check``)."""
+    auxiliary attention supervision of ``finetune.pointer``, off unless its weight is set). ``allow_partial``
+    loads a base checkpoint with missing or non-finite tensors anyway (``checkpoints.weights_check``)."""
 
     model: str = ""
     data_dir: str = ""
@@ -270,8 +307,13 @@ loads a base checkpoint with missing or non-finite tensors anyway (``checkpoints
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TuneConfig:
-        parts = {"data": DataConfig, "adapter": AdapterConfig, "optim": OptimConfig, "loop": LoopConfig,
-                 "pointer": PointerConfig}
+        parts = {
+            "data": DataConfig,
+            "adapter": AdapterConfig,
+            "optim": OptimConfig,
+            "loop": LoopConfig,
+            "pointer": PointerConfig,
+        }
         kwargs = {k: v for k, v in values.items() if k not in parts}
         for name, part in parts.items():
             raw = dict(values.get(name, {}))
@@ -284,6 +326,7 @@ loads a base checkpoint with missing or non-finite tensors anyway (``checkpoints
 
 def config_differences(old: TuneConfig, new: TuneConfig) -> list[str]:
     """``section.field: old -> new`` for every field that differs and matters to the result."""
+
     def flat(config: TuneConfig) -> dict[str, Any]:
         out = {}
         for key, value in json.loads(config.to_json()).items():
@@ -294,5 +337,8 @@ def config_differences(old: TuneConfig, new: TuneConfig) -> list[str]:
         return out
 
     a, b = flat(old), flat(new)
-    return [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in sorted(set(a) | set(b))
-            if a.get(k) != b.get(k) and k not in RESUMABLE_FIELDS]
+    return [
+        f"{k}: {a.get(k)!r} -> {b.get(k)!r}"
+        for k in sorted(set(a) | set(b))
+        if a.get(k) != b.get(k) and k not in RESUMABLE_FIELDS
+    ]

@@ -61,8 +61,10 @@ def _split_shards(root: Path, split: str) -> list:
         except (OSError, RuntimeError) as exc:  # a link loop
             raise DataError(f"{path}: file: cannot be resolved: {exc}") from None
         if not target.is_relative_to(folder):
-            raise DataError(f"{path}: file: resolves to {target}, outside the dataset directory {folder}; "
-                            "copy the shard in instead of linking it")
+            raise DataError(
+                f"{path}: file: resolves to {target}, outside the dataset directory {folder}; "
+                "copy the shard in instead of linking it"
+            )
     return files
 
 
@@ -119,8 +121,10 @@ def data_manifest(data_dir: str | Path, splits: dict[str, Any]) -> dict[str, Any
             continue
         files = split_files(root, split)
         out["splits"][split] = {
-            "files": [{"path": str(f.relative_to(root)), "bytes": f.stat().st_size, "sha256": _sha256(f)}
-                      for f in files],
+            "files": [
+                {"path": str(f.relative_to(root)), "bytes": f.stat().st_size, "sha256": _sha256(f)}
+                for f in files
+            ],
             "records": len(dataset),
             "stages": dict(Counter(dataset["stage"])),
             "answer_formats": dict(Counter(dataset["answer_format"])),

@@ -22,7 +22,9 @@ class EngineView(TransformersBackend):
     engine would get (none by default, so training uses the budget serving uses).
     """
 
-    def __init__(self, checkpoint, processor, model=None, device: str = "cpu", config: BackendConfig | None = None):
+    def __init__(
+        self, checkpoint, processor, model=None, device: str = "cpu", config: BackendConfig | None = None
+    ):
         self.config = config or BackendConfig(model=str(checkpoint.path), device=device)
         self.checkpoint = checkpoint
         self.device = device

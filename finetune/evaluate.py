@@ -20,8 +20,9 @@ from .samples import label_of, record_text
 PIXEL_KEYS = ("pixel", "affordance_pixel", "point", "uv")
 
 
-def eval_loss(model, batches: Sequence[dict], accelerator, shuffle_images: bool = False,
-              logits: str = "supervised") -> float | None:
+def eval_loss(
+    model, batches: Sequence[dict], accelerator, shuffle_images: bool = False, logits: str = "supervised"
+) -> float | None:
     """Token-weighted mean loss over ``batches`` (this process's share), reduced over processes.
 
     ``logits`` is ``LoopConfig.loss_logits``: the same loss as training computes, the LM head only at
@@ -91,8 +92,13 @@ def _score(row: dict[str, Any], generation, tolerances: tuple[float, float]) -> 
     return True, math.dist((predicted.value.x, predicted.value.y), (expected.x, expected.y)) <= pose_tol
 
 
-def answer_accuracy(view, rows: Sequence[dict[str, Any]], max_new_tokens: int = 64,
-                    point_tolerance_px: float = 10.0, pose_tolerance_m: float = 0.1) -> dict[str, Any]:
+def answer_accuracy(
+    view,
+    rows: Sequence[dict[str, Any]],
+    max_new_tokens: int = 64,
+    point_tolerance_px: float = 10.0,
+    pose_tolerance_m: float = 0.1,
+) -> dict[str, Any]:
     """Per-stage ``{"n", "parsed", "hits", "accuracy"}`` for ``rows``, generating with ``view``'s model."""
     import torch
     from unilm_nav.engine.types import Request, SamplingParams
@@ -101,8 +107,15 @@ def answer_accuracy(view, rows: Sequence[dict[str, Any]], max_new_tokens: int = 
     requests = []
     for row in rows:
         record = record_text(row)
-        requests.append(Request(text=record.prompt, images=tuple(record.images), stage=record.stage,
-                                sampling=sampling, request_id=record.record_id))
+        requests.append(
+            Request(
+                text=record.prompt,
+                images=tuple(record.images),
+                stage=record.stage,
+                sampling=sampling,
+                request_id=record.record_id,
+            )
+        )
     model = view.model
     was_training = model.training
     model.eval()

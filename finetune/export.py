@@ -37,8 +37,14 @@ def checkpoint_metadata(checkpoint, extra: dict[str, Any] | None = None) -> dict
     return metadata
 
 
-def write_checkpoint_dir(model, processor, checkpoint, out: str | Path, extra: dict[str, Any] | None = None,
-                         state_dict: dict | None = None) -> Path:
+def write_checkpoint_dir(
+    model,
+    processor,
+    checkpoint,
+    out: str | Path,
+    extra: dict[str, Any] | None = None,
+    state_dict: dict | None = None,
+) -> Path:
     """Save ``model`` (a plain transformers model) as a complete engine checkpoint folder.
 
     ``state_dict`` is the gathered full state when the model was sharded (FSDP / ZeRO-3).
@@ -107,8 +113,13 @@ def run_merge(cfg: MergeConfig) -> Path:
     checkpoint = resolve_checkpoint(cfg.base or adapter_base(cfg.adapter))
     model = load_base_model(checkpoint, dtype=cfg.dtype)
     merged = attach_adapter(model, cfg.adapter, merge=True)
-    extra = {"tuned_from": {"base": str(checkpoint.path), "adapter": str(Path(cfg.adapter).resolve()),
-                            "method": "lora-merged"}}
+    extra = {
+        "tuned_from": {
+            "base": str(checkpoint.path),
+            "adapter": str(Path(cfg.adapter).resolve()),
+            "method": "lora-merged",
+        }
+    }
     out = write_checkpoint_dir(merged, load_processor(checkpoint), checkpoint, cfg.out, extra)
     for name in (TUNE_CONFIG, DATA_MANIFEST):
         if (Path(cfg.adapter) / name).exists():

@@ -71,10 +71,23 @@ def child(model: str, path: str, batch_size: int, cfg: MemoryBenchConfig, out: s
     from .train import run
 
     torch.set_num_threads(cfg.threads)
-    tune = resolve_config(cfg.preset, {
-        "model": model, "data_dir": cfg.data, "out": out, "loop.max_steps": cfg.steps, "loop.batch_size": batch_size,
-        "loop.grad_accum": 1, "loop.log_every": 1, "loop.eval_records": 0, "loop.eval_every": 0,
-        "loop.progress": False, "loop.loss_logits": path, "loop.memory_budget_gb": cfg.memory_budget_gb})
+    tune = resolve_config(
+        cfg.preset,
+        {
+            "model": model,
+            "data_dir": cfg.data,
+            "out": out,
+            "loop.max_steps": cfg.steps,
+            "loop.batch_size": batch_size,
+            "loop.grad_accum": 1,
+            "loop.log_every": 1,
+            "loop.eval_records": 0,
+            "loop.eval_every": 0,
+            "loop.progress": False,
+            "loop.loss_logits": path,
+            "loop.memory_budget_gb": cfg.memory_budget_gb,
+        },
+    )
     row = {"model": Path(model).name, "path": path, "batch_size": batch_size}
     try:
         result = run(tune)
@@ -82,10 +95,15 @@ def child(model: str, path: str, batch_size: int, cfg: MemoryBenchConfig, out: s
         return {**row, "refused": str(error), "peak_rss_mb": _peak_rss_mb()}
     logged = [json.loads(x) for x in (Path(out) / "metrics.jsonl").read_text().splitlines() if '"loss"' in x]
     last = logged[-1]
-    return {**row, "samples_per_s": last["samples_per_s"],
-            "samples_per_cpu_s": cfg.steps * batch_size / last["cpu_s"], "last_loss": last["loss"],
-            "estimate_mb": result.memory.estimate.total / GB * 1000, "tokens": result.memory.estimate.tokens,
-            "peak_rss_mb": _peak_rss_mb()}
+    return {
+        **row,
+        "samples_per_s": last["samples_per_s"],
+        "samples_per_cpu_s": cfg.steps * batch_size / last["cpu_s"],
+        "last_loss": last["loss"],
+        "estimate_mb": result.memory.estimate.total / GB * 1000,
+        "tokens": result.memory.estimate.tokens,
+        "peak_rss_mb": _peak_rss_mb(),
+    }
 
 
 def _peak_rss_mb() -> float:
@@ -101,15 +119,28 @@ def run(cfg: MemoryBenchConfig) -> list[dict]:
             for path in cfg.paths:
                 out = work / f"{Path(model).name}-{path}-b{batch_size}"
                 shutil.rmtree(out, ignore_errors=True)
-                command = [sys.executable, "-m", "unilm_nav.finetune.memory_bench", "--child", model, path,
-                           str(batch_size), str(out), json.dumps(asdict(cfg))]
+                command = [
+                    sys.executable,
+                    "-m",
+                    "unilm_nav.finetune.memory_bench",
+                    "--child",
+                    model,
+                    path,
+                    str(batch_size),
+                    str(out),
+                    json.dumps(asdict(cfg)),
+                ]
                 done = subprocess.run(command, capture_output=True, text=True, check=False)
                 lines = [x for x in done.stdout.splitlines() if x.startswith("BENCH ")]
                 if done.returncode != 0 or not lines:
-                    row = {"model": Path(model).name, "path": path, "batch_size": batch_size,
-                           "failed": f"exit {done.returncode}: {done.stderr.strip()[-300:]}"}
+                    row = {
+                        "model": Path(model).name,
+                        "path": path,
+                        "batch_size": batch_size,
+                        "failed": f"exit {done.returncode}: {done.stderr.strip()[-300:]}",
+                    }
                 else:
-                    row = json.loads(lines[-1][len("BENCH "):])
+                    row = json.loads(lines[-1][len("BENCH ") :])
                 rows.append(row)
                 print(format_row(row), flush=True)
     return rows
@@ -121,22 +152,32 @@ def format_row(row: dict) -> str:
         return f"{head}  FAILED {row['failed']}"
     if "refused" in row:
         return f"{head}  refused before loading: {row['refused'][:160]}"
-    return (f"{head}  peak RSS {row['peak_rss_mb']:7.0f} MB ({row['peak_rss_mb'] / row['batch_size']:6.0f} MB/sample), "
-            f"estimate {row['estimate_mb']:7.0f} MB, {row['samples_per_s']:5.2f} samples/s, "
-            f"{row['samples_per_cpu_s']:5.2f} samples/CPU-s, {row['tokens']} tokens, loss {row['last_loss']:.3f}")
+    return (
+        f"{head}  peak RSS {row['peak_rss_mb']:7.0f} MB ({row['peak_rss_mb'] / row['batch_size']:6.0f} MB/sample), "
+        f"estimate {row['estimate_mb']:7.0f} MB, {row['samples_per_s']:5.2f} samples/s, "
+        f"{row['samples_per_cpu_s']:5.2f} samples/CPU-s, {row['tokens']} tokens, loss {row['last_loss']:.3f}"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m unilm_nav.finetune.bench --memory",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m unilm_nav.finetune.bench --memory", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--model", action="append", default=[], help="checkpoint directory (repeatable)")
-    parser.add_argument("--like", action="append", default=[], choices=sorted(LIKES),
-                        help="build a checkpoint to measure (repeatable): qwen3-vl-4b (real tokenizer and config, "
-                             "10 M parameters) or tiny (2,048-token vocabulary)")
+    parser.add_argument(
+        "--like",
+        action="append",
+        default=[],
+        choices=sorted(LIKES),
+        help="build a checkpoint to measure (repeatable): qwen3-vl-4b (real tokenizer and config, "
+        "10 M parameters) or tiny (2,048-token vocabulary)",
+    )
     parser.add_argument("--data", help="record dataset directory (unilm-nav gen --out)")
     parser.add_argument("--preset", default=MemoryBenchConfig.preset)
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=list(MemoryBenchConfig.batch_sizes))
-    parser.add_argument("--paths", nargs="+", choices=["supervised", "all"], default=list(MemoryBenchConfig.paths))
+    parser.add_argument(
+        "--paths", nargs="+", choices=["supervised", "all"], default=list(MemoryBenchConfig.paths)
+    )
     parser.add_argument("--steps", type=int, default=MemoryBenchConfig.steps)
     parser.add_argument("--threads", type=int, default=MemoryBenchConfig.threads)
     parser.add_argument("--memory-budget-gb", type=float, help="refuse configurations estimated above this")
@@ -156,9 +197,17 @@ def main(argv: list[str] | None = None) -> int:
     models = list(args.model) + [build_like(name, work / "checkpoints") for name in args.like]
     if not models:
         raise SystemExit("bench --memory: give --model DIR or --like NAME")
-    cfg = MemoryBenchConfig(models=tuple(models), data=args.data, preset=args.preset,
-                            batch_sizes=tuple(args.batch_sizes), paths=tuple(args.paths), steps=args.steps,
-                            threads=args.threads, memory_budget_gb=args.memory_budget_gb, work_dir=str(work))
+    cfg = MemoryBenchConfig(
+        models=tuple(models),
+        data=args.data,
+        preset=args.preset,
+        batch_sizes=tuple(args.batch_sizes),
+        paths=tuple(args.paths),
+        steps=args.steps,
+        threads=args.threads,
+        memory_budget_gb=args.memory_budget_gb,
+        work_dir=str(work),
+    )
     rows = run(cfg)
     if args.json:
         Path(args.json).write_text(json.dumps({"config": asdict(cfg), "rows": rows}, indent=2) + "\n")

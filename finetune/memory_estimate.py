@@ -83,18 +83,24 @@ class MemoryEstimate:
     gradient_checkpointing: bool
     loss_logits: str
     parts: dict[str, float] = field(default_factory=dict)
-    step_temporaries: float = 0.0  # the optimizer step's buffers: after backward, so they overlap nothing above
+    step_temporaries: float = (
+        0.0  # the optimizer step's buffers: after backward, so they overlap nothing above
+    )
 
     @property
     def total(self) -> float:
-        after_backward = self.parts.get("activations", 0) + self.parts.get("inputs", 0) + self.parts.get("logits", 0)
+        after_backward = (
+            self.parts.get("activations", 0) + self.parts.get("inputs", 0) + self.parts.get("logits", 0)
+        )
         return sum(self.parts.values()) + max(0.0, self.step_temporaries - after_backward)
 
     def describe(self) -> str:
         parts = ", ".join(f"{name} {value / GB:.2f}" for name, value in self.parts.items())
-        return (f"estimated peak {self.total / GB:.2f} GB for batch {self.batch_size} x {self.tokens} tokens "
-                f"({self.supervised_tokens} supervised), {self.precision}, gradient checkpointing "
-                f"{'on' if self.gradient_checkpointing else 'off'}, logits {self.loss_logits}: {parts} GB")
+        return (
+            f"estimated peak {self.total / GB:.2f} GB for batch {self.batch_size} x {self.tokens} tokens "
+            f"({self.supervised_tokens} supervised), {self.precision}, gradient checkpointing "
+            f"{'on' if self.gradient_checkpointing else 'off'}, logits {self.loss_logits}: {parts} GB"
+        )
 
 
 def _keeps_random_state(function):
@@ -118,8 +124,15 @@ def stage_tokens(stages, lengths, supervised) -> list[StageTokens]:
     for stage in sorted(set(stages)):
         picked = [i for i, s in enumerate(stages) if s == stage]
         values = [int(lengths[i]) for i in picked]
-        out.append(StageTokens(stage, len(values), sum(values) / len(values), max(values),
-                               max(int(supervised[i]) for i in picked)))
+        out.append(
+            StageTokens(
+                stage,
+                len(values),
+                sum(values) / len(values),
+                max(values),
+                max(int(supervised[i]) for i in picked),
+            )
+        )
     return out
 
 
@@ -128,8 +141,14 @@ def answer_tokens(answers, tokenizer) -> list[int]:
     return [len(ids) + 2 for ids in tokenizer(list(answers), add_special_tokens=False)["input_ids"]]
 
 
-def _meta_model(config_dict: dict, arch_class, adapter, attention: str = "sdpa", text_layers: int | None = None,
-                vision_layers: int | None = None):
+def _meta_model(
+    config_dict: dict,
+    arch_class,
+    adapter,
+    attention: str = "sdpa",
+    text_layers: int | None = None,
+    vision_layers: int | None = None,
+):
     """The architecture (optionally with fewer layers) on the meta device, the run's adapter applied."""
     import copy
 
@@ -233,15 +252,24 @@ def _cached(kind: str, config_json: str, arch_class, adapter, precision: str, at
 
 
 @_keeps_random_state
-def probe_layer(config_dict: dict, arch_class, adapter, precision: str, attention: str,
-                lengths: tuple[int, int, int] = (16, 32, 64)) -> LayerProbe:
+def probe_layer(
+    config_dict: dict,
+    arch_class,
+    adapter,
+    precision: str,
+    attention: str,
+    lengths: tuple[int, int, int] = (16, 32, 64),
+) -> LayerProbe:
     """Measured saved bytes of one text decoder layer at the checkpoint's width (``LayerProbe``)."""
     import torch
 
     base_dtype = torch.bfloat16 if precision == "bf16" and adapter.method == "lora" else torch.float32
     model = _meta_model(config_dict, arch_class, adapter, attention, text_layers=1, vision_layers=1)
-    language = model.get_base_model().model.language_model if hasattr(model, "get_base_model") \
+    language = (
+        model.get_base_model().model.language_model
+        if hasattr(model, "get_base_model")
         else model.model.language_model
+    )
     layer = _materialised(language.layers[0], base_dtype)
     rotary = language.rotary_emb.to_empty(device="cpu")
     hidden = language.config.hidden_size
@@ -253,8 +281,13 @@ def probe_layer(config_dict: dict, arch_class, adapter, precision: str, attentio
         def run(states=states, positions=positions):
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
                 cos_sin = rotary(states, positions)
-                return layer(states, position_embeddings=cos_sin, attention_mask=None, position_ids=positions[0],
-                             output_attentions=attention == "eager")
+                return layer(
+                    states,
+                    position_embeddings=cos_sin,
+                    attention_mask=None,
+                    position_ids=positions[0],
+                    output_attentions=attention == "eager",
+                )
 
         with torch.enable_grad():
             measured.append(_saved_bytes(run, layer))
@@ -262,8 +295,14 @@ def probe_layer(config_dict: dict, arch_class, adapter, precision: str, attentio
 
 
 @_keeps_random_state
-def probe_vision_block(config_dict: dict, arch_class, adapter, precision: str, attention: str,
-                       lengths: tuple[int, int, int] = (16, 32, 64)) -> LayerProbe:
+def probe_vision_block(
+    config_dict: dict,
+    arch_class,
+    adapter,
+    precision: str,
+    attention: str,
+    lengths: tuple[int, int, int] = (16, 32, 64),
+) -> LayerProbe:
     """Measured saved bytes of one vision block for one image of ``P`` patches (``LayerProbe`` in
     patches: eager attention keeps a ``P x P`` map per image and head)."""
     import torch
@@ -281,8 +320,11 @@ def probe_vision_block(config_dict: dict, arch_class, adapter, precision: str, a
 
         def run(states=states, cos=cos, sin=sin, patches=patches):
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
-                return block(states, cu_seqlens=torch.tensor([0, patches], dtype=torch.int32),
-                             position_embeddings=(cos, sin))
+                return block(
+                    states,
+                    cu_seqlens=torch.tensor([0, patches], dtype=torch.int32),
+                    position_embeddings=(cos, sin),
+                )
 
         with torch.enable_grad():
             measured.append(_saved_bytes(run, block))
@@ -296,8 +338,11 @@ def _fit(lengths: tuple[int, int, int], measured: list[int]) -> LayerProbe:
     slope12, slope23 = (b2 - b1) / (n2 - n1), (b3 - b2) / (n3 - n2)
     squared = max(0.0, (slope23 - slope12) / (n3 - n1))
     per_token = slope12 - squared * (n1 + n2)
-    return LayerProbe(fixed=max(0.0, b1 - per_token * n1 - squared * n1 * n1), per_token=per_token,
-                      per_token_squared=squared)
+    return LayerProbe(
+        fixed=max(0.0, b1 - per_token * n1 - squared * n1 * n1),
+        per_token=per_token,
+        per_token_squared=squared,
+    )
 
 
 def logits_bytes(positions: int, vocab: int, precision: str) -> float:
@@ -308,10 +353,23 @@ def logits_bytes(positions: int, vocab: int, precision: str) -> float:
     return float(positions) * vocab * per
 
 
-def estimate_peak(config_dict: dict, arch_class, adapter, *, batch_size: int, tokens: int, supervised_tokens: int,
-                  image_patches: tuple[int, ...], precision: str, gradient_checkpointing: bool, attention: str,
-                  loss_logits: str, runtime_bytes: float, trained_layers: tuple[int, ...] | None = None,
-                  foreach_step: bool = False) -> MemoryEstimate:
+def estimate_peak(
+    config_dict: dict,
+    arch_class,
+    adapter,
+    *,
+    batch_size: int,
+    tokens: int,
+    supervised_tokens: int,
+    image_patches: tuple[int, ...],
+    precision: str,
+    gradient_checkpointing: bool,
+    attention: str,
+    loss_logits: str,
+    runtime_bytes: float,
+    trained_layers: tuple[int, ...] | None = None,
+    foreach_step: bool = False,
+) -> MemoryEstimate:
     """The peak of a step on ``batch_size`` samples padded to ``tokens`` tokens, ``supervised_tokens``
     labelled tokens per sample and ``image_patches`` vision patches of each image of a sample (before
     merging; the pixel values alone are ``patch volume x 4`` bytes per patch). ``foreach_step``: AdamW
@@ -329,8 +387,9 @@ def estimate_peak(config_dict: dict, arch_class, adapter, *, batch_size: int, to
     act_bytes = 2 if precision == "bf16" else 4
     per_sample_layer = probe.bytes(tokens)
     if gradient_checkpointing:  # each layer keeps its input (and eager's returned weights); one recomputes
-        kept = depth * tokens * hidden * act_bytes + (depth * probe.per_token_squared * tokens**2 if attention == "eager"
-                                                      else 0.0)
+        kept = depth * tokens * hidden * act_bytes + (
+            depth * probe.per_token_squared * tokens**2 if attention == "eager" else 0.0
+        )
         activations = batch_size * (kept + per_sample_layer) + probe.fixed
     else:
         activations = batch_size * depth * per_sample_layer + depth * probe.fixed
@@ -340,17 +399,31 @@ def estimate_peak(config_dict: dict, arch_class, adapter, *, batch_size: int, to
         per_sample = sum(block.bytes(p) for p in image_patches)
         blocks = 1 if gradient_checkpointing else int(vision["depth"])
         activations += blocks * (batch_size * per_sample + block.fixed)
-    patch_volume = int(vision.get("in_channels", 3)) * int(vision.get("temporal_patch_size", 2)) \
+    patch_volume = (
+        int(vision.get("in_channels", 3))
+        * int(vision.get("temporal_patch_size", 2))
         * int(vision.get("patch_size", 16)) ** 2
+    )
     inputs = batch_size * sum(image_patches) * patch_volume * 4
     positions = batch_size * (supervised_tokens if loss_logits == "supervised" else tokens)
-    parts = {"weights": (total - trainable) * base_bytes, "trainable state": trainable * _TRAINED_BYTES,
-             "activations": activations, "inputs": inputs, "logits": logits_bytes(positions, vocab, precision),
-             "runtime": runtime_bytes}
-    return MemoryEstimate(batch_size=batch_size, tokens=tokens, supervised_tokens=supervised_tokens,
-                          precision=precision, gradient_checkpointing=gradient_checkpointing,
-                          loss_logits=loss_logits, parts=parts,
-                          step_temporaries=trainable * 4.0 if foreach_step else 0.0)
+    parts = {
+        "weights": (total - trainable) * base_bytes,
+        "trainable state": trainable * _TRAINED_BYTES,
+        "activations": activations,
+        "inputs": inputs,
+        "logits": logits_bytes(positions, vocab, precision),
+        "runtime": runtime_bytes,
+    }
+    return MemoryEstimate(
+        batch_size=batch_size,
+        tokens=tokens,
+        supervised_tokens=supervised_tokens,
+        precision=precision,
+        gradient_checkpointing=gradient_checkpointing,
+        loss_logits=loss_logits,
+        parts=parts,
+        step_temporaries=trainable * 4.0 if foreach_step else 0.0,
+    )
 
 
 def available_bytes(device) -> tuple[float, str]:
@@ -388,10 +461,17 @@ def gb(value: float) -> str:
     return f"{value / GB:.1f} GB" if math.isfinite(value) else "unlimited"
 
 
-def summary_lines(stages: list[StageTokens], estimate: MemoryEstimate, budget: float | None, where: str) -> list[str]:
+def summary_lines(
+    stages: list[StageTokens], estimate: MemoryEstimate, budget: float | None, where: str
+) -> list[str]:
     """The lines a run prints before it loads the model: tokens by stage, the estimate, the budget."""
-    lines = ["tokens per sample: " + "; ".join(f"{s.stage} {s.count} x mean {s.mean:.0f}, max {s.max} "
-                                               f"({s.max_supervised} supervised)" for s in stages)]
+    lines = [
+        "tokens per sample: "
+        + "; ".join(
+            f"{s.stage} {s.count} x mean {s.mean:.0f}, max {s.max} ({s.max_supervised} supervised)"
+            for s in stages
+        )
+    ]
     lines.append(estimate.describe())
     if budget is not None:
         lines.append(f"memory budget: {gb(budget)} {where}")

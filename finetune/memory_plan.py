@@ -65,14 +65,25 @@ def plan_memory(cfg, checkpoint, data, view, device, processes_per_device: int =
     layers = int(text_section(config_dict)["num_hidden_layers"])
     pixels = view.budget  # the engine's pixel budget
 
-    def estimate_for(batch_size: int, gradient_checkpointing: bool = cfg.loop.gradient_checkpointing) -> MemoryEstimate:
+    def estimate_for(
+        batch_size: int, gradient_checkpointing: bool = cfg.loop.gradient_checkpointing
+    ) -> MemoryEstimate:
         return estimate_peak(
-            config_dict, arch_class, cfg.adapter, batch_size=batch_size, tokens=tokens,
-            supervised_tokens=max(supervised), image_patches=image_patches(data.train, longest, checkpoint.arch,
-                                                                           pixels), precision=cfg.loop.precision,
-            gradient_checkpointing=gradient_checkpointing, attention="eager" if cfg.pointer.enabled else "sdpa",
-            loss_logits=cfg.loop.loss_logits, runtime_bytes=_runtime_bytes(device),
-            trained_layers=cfg.adapter.resolved_layers(layers), foreach_step=_is_cuda(device))
+            config_dict,
+            arch_class,
+            cfg.adapter,
+            batch_size=batch_size,
+            tokens=tokens,
+            supervised_tokens=max(supervised),
+            image_patches=image_patches(data.train, longest, checkpoint.arch, pixels),
+            precision=cfg.loop.precision,
+            gradient_checkpointing=gradient_checkpointing,
+            attention="eager" if cfg.pointer.enabled else "sdpa",
+            loss_logits=cfg.loop.loss_logits,
+            runtime_bytes=_runtime_bytes(device),
+            trained_layers=cfg.adapter.resolved_layers(layers),
+            foreach_step=_is_cuda(device),
+        )
 
     estimate = estimate_for(cfg.loop.batch_size)
     budget, source = _budget(cfg.loop.memory_budget_gb, device, processes_per_device)
@@ -130,7 +141,8 @@ def _refusal(cfg, estimate: MemoryEstimate, budget: float, source: str, estimate
     if cfg.loop.loss_logits == "all":
         options.append("--loss-logits supervised")
     advice = "; try " + " or ".join(options) if options else "; no smaller batch fits: use a larger device"
-    return (f"--batch-size {cfg.loop.batch_size} needs an estimated {gb(estimate.total)} "
-            f"({', '.join(f'{k} {gb(v)}' for k, v in estimate.parts.items())}), more than the {gb(budget)} "
-            f"{source}{advice} (--memory-budget-gb 0 skips this check)")
-
+    return (
+        f"--batch-size {cfg.loop.batch_size} needs an estimated {gb(estimate.total)} "
+        f"({', '.join(f'{k} {gb(v)}' for k, v in estimate.parts.items())}), more than the {gb(budget)} "
+        f"{source}{advice} (--memory-budget-gb 0 skips this check)"
+    )

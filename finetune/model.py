@@ -33,8 +33,9 @@ class TrainableSummary:
         return f"{self.trainable:,} of {self.total:,} parameters trainable ({100 * self.trainable / self.total:.2f} %)"
 
 
-def load_base_model(checkpoint, dtype: str = "float32", attn_implementation: str = "sdpa",
-                    allow_partial: bool = False):
+def load_base_model(
+    checkpoint, dtype: str = "float32", attn_implementation: str = "sdpa", allow_partial: bool = False
+):
     """The checkpoint in the engine's architecture class, on CPU, in ``dtype``.
 
     A truncated weight file, missing tensors (which transformers would leave at random init with only
@@ -47,9 +48,14 @@ def load_base_model(checkpoint, dtype: str = "float32", attn_implementation: str
 
     check_weight_headers(checkpoint.path, [f for f in checkpoint.weight_files if f.endswith(".safetensors")])
     cls = model_class_for(checkpoint.arch)
-    model, loading_info = cls.from_pretrained(str(checkpoint.path), dtype=getattr(torch, dtype), local_files_only=True,
-                                              attn_implementation=attn_implementation, use_safetensors=True,
-                                              output_loading_info=True)
+    model, loading_info = cls.from_pretrained(
+        str(checkpoint.path),
+        dtype=getattr(torch, dtype),
+        local_files_only=True,
+        attn_implementation=attn_implementation,
+        use_safetensors=True,
+        output_loading_info=True,
+    )
     report = check_loaded_weights(model, loading_info, checkpoint.path, allow_partial=allow_partial)
     if not report.complete:
         warnings.warn(f"--allow-partial: {report.describe()}", stacklevel=2)

@@ -59,9 +59,17 @@ def write_grounding_curves(runs: dict[str, str | Path], path: str | Path) -> Pat
             left.plot(*zip(*logged), label=name, linewidth=1.2)
         evals = [m for m in lines if m.get("eval_loss") is not None]
         if evals:
-            right.plot([offset + m["step"] for m in evals], [m["eval_loss"] for m in evals], "o-", label=f"{name}: val loss")
-            shuffled = [(offset + m["step"], m["eval_loss_shuffled_images"]) for m in evals
-                        if m.get("eval_loss_shuffled_images") is not None]
+            right.plot(
+                [offset + m["step"] for m in evals],
+                [m["eval_loss"] for m in evals],
+                "o-",
+                label=f"{name}: val loss",
+            )
+            shuffled = [
+                (offset + m["step"], m["eval_loss_shuffled_images"])
+                for m in evals
+                if m.get("eval_loss_shuffled_images") is not None
+            ]
             if shuffled:
                 right.plot(*zip(*shuffled), "x--", label=f"{name}: images shuffled")
         offset = max([offset] + [offset + m["step"] for m in lines if "step" in m])

@@ -81,8 +81,9 @@ def _image_spans(input_ids, image_token_id: int, grid_thw, merge: int) -> list[t
     return spans
 
 
-def _target_tokens(stage: str, label: dict, image_size: tuple[int, int] | None, spans,
-                   target: str = "pixel") -> list[int]:
+def _target_tokens(
+    stage: str, label: dict, image_size: tuple[int, int] | None, spans, target: str = "pixel"
+) -> list[int]:
     """Token indices the supervised head should attend to, or [] when the label does not say."""
     if stage == "view_selection":
         best = label.get("best_view")
@@ -97,7 +98,10 @@ def _target_tokens(stage: str, label: dict, image_size: tuple[int, int] | None, 
     first, _, rows, cols = spans[0]
 
     def cell(u: float, v: float) -> tuple[int, int]:
-        return (min(rows - 1, max(0, int(float(v) / height * rows))), min(cols - 1, max(0, int(float(u) / width * cols))))
+        return (
+            min(rows - 1, max(0, int(float(v) / height * rows))),
+            min(cols - 1, max(0, int(float(u) / width * cols))),
+        )
 
     row, col = cell(*pixel)
     tokens = {first + row * cols + col}
@@ -108,8 +112,17 @@ def _target_tokens(stage: str, label: dict, image_size: tuple[int, int] | None, 
     return sorted(tokens)
 
 
-def pointer_targets(sample: dict, stage: str, label: dict, image_size, tokenizer, image_token_id: int,
-                    merge: int, max_queries: int, target: str = "pixel") -> tuple | None:
+def pointer_targets(
+    sample: dict,
+    stage: str,
+    label: dict,
+    image_size,
+    tokenizer,
+    image_token_id: int,
+    merge: int,
+    max_queries: int,
+    target: str = "pixel",
+) -> tuple | None:
     """``(target token mask, query positions)`` for ``sample`` (an encoded sample), or ``None``.
 
     Query positions are those whose *next* token is a digit of the answer (the logits there predict
@@ -123,8 +136,11 @@ def pointer_targets(sample: dict, stage: str, label: dict, image_size, tokenizer
     targets = _target_tokens(stage, label, image_size, spans, target)
     if not targets:
         return None
-    queries = [i - 1 for i in range(1, len(labels))
-               if int(labels[i]) >= 0 and _DIGIT.search(tokenizer.decode([int(labels[i])]))][:max_queries]
+    queries = [
+        i - 1
+        for i in range(1, len(labels))
+        if int(labels[i]) >= 0 and _DIGIT.search(tokenizer.decode([int(labels[i])]))
+    ][:max_queries]
     if not queries:
         return None
     mask = torch.zeros(len(input_ids), dtype=torch.bool)

@@ -31,8 +31,11 @@ def nearest_feasible_pose(label: dict) -> tuple[float, float, float] | None:
         return None
     reachable = feasible.get("reachable") or [True] * len(poses)
     ring = math.dist(target[:2], chosen[:2])
-    on_ring = [p for p, ok in zip(poses, reachable)
-               if ok and abs(math.dist(target[:2], p[:2]) - ring) <= RING_TOLERANCE_M]
+    on_ring = [
+        p
+        for p, ok in zip(poses, reachable)
+        if ok and abs(math.dist(target[:2], p[:2]) - ring) <= RING_TOLERANCE_M
+    ]
     if not on_ring:
         return None
     x, y, theta = min(on_ring, key=lambda p: (math.hypot(p[0], p[1]), p[0], p[1]))
@@ -53,7 +56,9 @@ def relabel_base_pose(record, policy: str):
     fmt = get_format("base-pose")
     answer = fmt.parse(record.answer)
     x, y, theta = pose
-    text = fmt.format_answer(dataclasses.replace(answer, x=x, y=y, theta=theta if answer.theta is not None else None))
+    text = fmt.format_answer(
+        dataclasses.replace(answer, x=x, y=y, theta=theta if answer.theta is not None else None)
+    )
     return dataclasses.replace(record, answer=text)
 
 

@@ -21,8 +21,17 @@ from .pointer import PointerConfig
 _LORA_4B = {
     "adapter": AdapterConfig(method="lora", r=16, alpha=32.0, dropout=0.05),
     "optim": OptimConfig(lr=1e-4, schedule="cosine", warmup_ratio=0.03, weight_decay=0.0),
-    "loop": LoopConfig(batch_size=4, grad_accum=4, epochs=2.0, precision="bf16", gradient_checkpointing=True,
-                       eval_every=200, eval_records=64, save_every=500, log_every=10),
+    "loop": LoopConfig(
+        batch_size=4,
+        grad_accum=4,
+        epochs=2.0,
+        precision="bf16",
+        gradient_checkpointing=True,
+        eval_every=200,
+        eval_records=64,
+        save_every=500,
+        log_every=10,
+    ),
     "data": DataConfig(cache=False, num_workers=4, group_size=16),
 }
 _TINY_LOOP = LoopConfig(batch_size=4, epochs=60.0, precision="fp32", eval_records=8, log_every=10)
@@ -42,8 +51,16 @@ PRESETS: dict[str, TuneConfig] = {
         preset="scratch-tiny",
         adapter=AdapterConfig(method="full", tune_vision=True, tune_merger=True),
         optim=OptimConfig(lr=1e-3, schedule="cosine", warmup_steps=100, weight_decay=0.01, max_grad_norm=1.0),
-        loop=LoopConfig(batch_size=8, epochs=10.0, precision="fp32", eval_every=1000, eval_records=16,
-                        eval_loss_records=128, save_every=500, log_every=25),
+        loop=LoopConfig(
+            batch_size=8,
+            epochs=10.0,
+            precision="fp32",
+            eval_every=1000,
+            eval_records=16,
+            eval_loss_records=128,
+            save_every=500,
+            log_every=25,
+        ),
         pointer=PointerConfig(weight=1.0, layer=-2, head=0),
         # not cached: the pixel values of the recipe's thousands of multi-view records outgrow memory
         data=DataConfig(cache=False),
@@ -52,10 +69,20 @@ PRESETS: dict[str, TuneConfig] = {
     # supervision kept; the default model's adapter step runs it with the vision side frozen.
     "lora-default": TuneConfig(
         preset="lora-default",
-        adapter=AdapterConfig(method="lora", r=32, alpha=64.0, dropout=0.0, tune_vision=True, tune_merger=True),
+        adapter=AdapterConfig(
+            method="lora", r=32, alpha=64.0, dropout=0.0, tune_vision=True, tune_merger=True
+        ),
         optim=OptimConfig(lr=1e-3, schedule="cosine", warmup_steps=50, max_grad_norm=1.0),
-        loop=LoopConfig(batch_size=8, epochs=4.0, precision="fp32", eval_every=1000, eval_records=16,
-                        eval_loss_records=128, save_every=500, log_every=25),
+        loop=LoopConfig(
+            batch_size=8,
+            epochs=4.0,
+            precision="fp32",
+            eval_every=1000,
+            eval_records=16,
+            eval_loss_records=128,
+            save_every=500,
+            log_every=25,
+        ),
         pointer=PointerConfig(weight=1.0, layer=-2, head=0),
         data=DataConfig(cache=False),
     ),
@@ -95,7 +122,9 @@ def resolve_config(preset: str, overrides: dict[str, Any] | None = None) -> Tune
     for section, values in sections.items():
         part = getattr(config, section, None)
         if not dataclasses.is_dataclass(part):
-            raise KeyError(f"unknown config section {section!r}; sections: data, adapter, optim, loop, pointer")
+            raise KeyError(
+                f"unknown config section {section!r}; sections: data, adapter, optim, loop, pointer"
+            )
         names = {f.name for f in dataclasses.fields(part)}
         unknown = sorted(set(values) - names)
         if unknown:

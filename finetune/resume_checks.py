@@ -24,7 +24,14 @@ MODEL_FILE = "model.safetensors"
 OPTIMIZER_FILE = "optimizer.safetensors"
 _RNG_FILE = re.compile(r"rng-(\d+)\.json")
 _STEP_FOLDER = re.compile(r"step-(\d+)")
-_PROGRESS_FIELDS = {"step": int, "epoch": int, "batches_done": int, "samples_seen": int, "losses": list, "evals": list}
+_PROGRESS_FIELDS = {
+    "step": int,
+    "epoch": int,
+    "batches_done": int,
+    "samples_seen": int,
+    "losses": list,
+    "evals": list,
+}
 _REDO = "start a fresh run into another --out, or resume from an intact copy"
 
 
@@ -64,11 +71,17 @@ def _check_listing(folder: Path) -> None:
         if known and entry.is_file() and not entry.is_symlink():
             continue
         if entry.suffix in (".pkl", ".bin", ".pt", ".pth", ".pickle"):
-            raise refusal(folder, f"{name} is a pickle file, which resume never loads (it can run code); it was "
-                                  "written by accelerate's save_state (unilm-nav before issue 28) or planted")
+            raise refusal(
+                folder,
+                f"{name} is a pickle file, which resume never loads (it can run code); it was "
+                "written by accelerate's save_state (unilm-nav before issue 28) or planted",
+            )
         kind = "a symlink" if entry.is_symlink() else "a folder" if entry.is_dir() else "a file"
-        raise refusal(folder, f"{name} is {kind} a resume folder does not hold (only {STATE_FILE}, {MODEL_FILE}, "
-                              f"{OPTIMIZER_FILE}, rng-<rank>.json)")
+        raise refusal(
+            folder,
+            f"{name} is {kind} a resume folder does not hold (only {STATE_FILE}, {MODEL_FILE}, "
+            f"{OPTIMIZER_FILE}, rng-<rank>.json)",
+        )
 
 
 def _read_json(path: Path, folder: Path) -> Any:
@@ -77,7 +90,9 @@ def _read_json(path: Path, folder: Path) -> Any:
     except FileNotFoundError:
         raise refusal(folder, f"{path.name} is missing (an incomplete or foreign checkpoint)") from None
     except (ValueError, UnicodeDecodeError, RecursionError) as error:
-        raise refusal(folder, f"{path.name} is not valid JSON ({type(error).__name__}: {str(error)[:120]})") from None
+        raise refusal(
+            folder, f"{path.name} is not valid JSON ({type(error).__name__}: {str(error)[:120]})"
+        ) from None
 
 
 def _field(mapping: Any, key: str, kind: type, where: str, folder: Path) -> Any:
@@ -99,11 +114,16 @@ def _check_files(folder: Path, listed: Any, world_size: int, hash_tensors: bool)
         entry = listed[name] if isinstance(listed[name], dict) else {}
         size = path.stat().st_size
         if entry.get("bytes") != size:
-            raise refusal(folder, f"{name} is {size} bytes, {STATE_FILE} says {entry.get('bytes')!r:.40} "
-                                  "(truncated or replaced)")
+            raise refusal(
+                folder,
+                f"{name} is {size} bytes, {STATE_FILE} says {entry.get('bytes')!r:.40} "
+                "(truncated or replaced)",
+            )
         hashed = hash_tensors or name not in (MODEL_FILE, OPTIMIZER_FILE)
         if hashed and entry.get("sha256") != sha256_of(path):
-            raise refusal(folder, f"{name} does not match its sha256 in {STATE_FILE} (altered after it was saved)")
+            raise refusal(
+                folder, f"{name} does not match its sha256 in {STATE_FILE} (altered after it was saved)"
+            )
 
 
 def _integers(values: Any, low: int, high: int) -> bool:
@@ -118,15 +138,31 @@ def _check_rng(state: Any, name: str, step: int, folder: Path) -> None:
     if _field(state, "step", int, name, folder) != step:
         raise refusal(folder, f"{name} is for step {state['step']}, the checkpoint for step {step}")
     python = _field(state, "python", list, name, folder)
-    if (len(python) != 3 or python[0] != random.getstate()[0] or not _integers(python[1], 0, 2**32)
-            or len(python[1]) != 625 or not (python[2] is None or type(python[2]) is float)):
-        raise refusal(folder, f"{name}: python must be [{random.getstate()[0]}, 625 integers below 2**32, "
-                              "null or a float]")
+    if (
+        len(python) != 3
+        or python[0] != random.getstate()[0]
+        or not _integers(python[1], 0, 2**32)
+        or len(python[1]) != 625
+        or not (python[2] is None or type(python[2]) is float)
+    ):
+        raise refusal(
+            folder,
+            f"{name}: python must be [{random.getstate()[0]}, 625 integers below 2**32, null or a float]",
+        )
     numpy = _field(state, "numpy", list, name, folder)
-    if (len(numpy) != 5 or numpy[0] != "MT19937" or not _integers(numpy[1], 0, 2**32) or len(numpy[1]) != 624
-            or type(numpy[2]) is not int or not 0 <= numpy[2] <= 624 or numpy[3] not in (0, 1)
-            or type(numpy[4]) not in (int, float)):
-        raise refusal(folder, f"{name}: numpy must be ['MT19937', 624 integers below 2**32, 0-624, 0 or 1, a float]")
+    if (
+        len(numpy) != 5
+        or numpy[0] != "MT19937"
+        or not _integers(numpy[1], 0, 2**32)
+        or len(numpy[1]) != 624
+        or type(numpy[2]) is not int
+        or not 0 <= numpy[2] <= 624
+        or numpy[3] not in (0, 1)
+        or type(numpy[4]) not in (int, float)
+    ):
+        raise refusal(
+            folder, f"{name}: numpy must be ['MT19937', 624 integers below 2**32, 0-624, 0 or 1, a float]"
+        )
     size = torch.get_rng_state().numel()
     if not _integers(_field(state, "torch", list, name, folder), 0, 256) or len(state["torch"]) != size:
         raise refusal(folder, f"{name}: torch must be the CPU generator's {size} bytes (0-255)")
@@ -135,8 +171,11 @@ def _check_rng(state: Any, name: str, step: int, folder: Path) -> None:
     if cuda is not None and not (isinstance(cuda, list) and all(_integers(s, 0, 256) for s in cuda)):
         raise refusal(folder, f"{name}: cuda must be null or one list of bytes (0-255) per CUDA device")
     if len(cuda or []) != seen:
-        raise refusal(folder, f"{name} holds {len(cuda or [])} CUDA generator state(s), this process sees {seen} "
-                              "CUDA device(s): resume on the machine kind the run was saved on")
+        raise refusal(
+            folder,
+            f"{name} holds {len(cuda or [])} CUDA generator state(s), this process sees {seen} "
+            "CUDA device(s): resume on the machine kind the run was saved on",
+        )
     if cuda and any(len(s) != torch.cuda.get_rng_state(i).numel() for i, s in enumerate(cuda)):
         raise refusal(folder, f"{name}: a CUDA generator state has the wrong length for this device")
 
@@ -153,11 +192,17 @@ def _same_kind(saved: Any, current: Any) -> bool:
     if _is_number(current):
         return _is_number(saved)
     if isinstance(current, (list, tuple)):
-        return (isinstance(saved, list) and len(saved) == len(current)
-                and all(_same_kind(a, b) for a, b in zip(saved, current)))
+        return (
+            isinstance(saved, list)
+            and len(saved) == len(current)
+            and all(_same_kind(a, b) for a, b in zip(saved, current))
+        )
     if isinstance(current, dict):
-        return isinstance(saved, dict) and set(saved) == set(current) and all(
-            _same_kind(saved[k], current[k]) for k in current)
+        return (
+            isinstance(saved, dict)
+            and set(saved) == set(current)
+            and all(_same_kind(saved[k], current[k]) for k in current)
+        )
     return type(saved) is type(current)
 
 
@@ -169,46 +214,65 @@ def _check_progress(folder: Path, progress: dict) -> None:
         _field(progress, key, kind, where, folder)
         if kind is int and progress[key] < 0:
             raise refusal(folder, f"{where}: {key} must be 0 or more, got {progress[key]}")
-    if not all(isinstance(e, list) and len(e) == 3 and type(e[0]) is int and _is_number(e[1]) and _is_number(e[2])
-               for e in progress["losses"]):
+    if not all(
+        isinstance(e, list) and len(e) == 3 and type(e[0]) is int and _is_number(e[1]) and _is_number(e[2])
+        for e in progress["losses"]
+    ):
         raise refusal(folder, f"{where}: losses must be [step, loss, lr] entries")
-    if not all(isinstance(e, list) and len(e) == 2 and type(e[0]) is int and isinstance(e[1], dict)
-               for e in progress["evals"]):
+    if not all(
+        isinstance(e, list) and len(e) == 2 and type(e[0]) is int and isinstance(e[1], dict)
+        for e in progress["evals"]
+    ):
         raise refusal(folder, f"{where}: evals must be [step, metrics] entries")
 
 
 def _check_steps(folder: Path, state: dict, world_size: int) -> int:
     if _field(state, "format", int, STATE_FILE, folder) != FORMAT:
-        raise refusal(folder, f"{STATE_FILE} has format {state['format']}, this unilm-nav reads format {FORMAT}")
+        raise refusal(
+            folder, f"{STATE_FILE} has format {state['format']}, this unilm-nav reads format {FORMAT}"
+        )
     found = _STEP_FOLDER.fullmatch(folder.name)
     step = _field(state, "step", int, STATE_FILE, folder)
     if found and int(found.group(1)) != step:
         raise refusal(folder, f"{STATE_FILE} is for step {step}, the folder name says {int(found.group(1))}")
     if _field(state, "world_size", int, STATE_FILE, folder) != world_size:
-        raise refusal(folder, f"saved by {state['world_size']} process(es), resumed by {world_size}: the data "
-                              "order and the RNG states are per process; resume with the same number")
+        raise refusal(
+            folder,
+            f"saved by {state['world_size']} process(es), resumed by {world_size}: the data "
+            "order and the RNG states are per process; resume with the same number",
+        )
     progress = _field(state, "progress", dict, STATE_FILE, folder)
     _check_progress(folder, progress)
     if progress["step"] != step:
         raise refusal(folder, f"{STATE_FILE}: progress.step {progress['step']} disagrees with step {step}")
     saved_scheduler = _field(state, "scheduler", dict, STATE_FILE, folder)
     if "last_epoch" in saved_scheduler and saved_scheduler["last_epoch"] != step:
-        raise refusal(folder, f"{STATE_FILE}: the scheduler is at step {saved_scheduler['last_epoch']!r:.20}, the "
-                              f"checkpoint at step {step}")
+        raise refusal(
+            folder,
+            f"{STATE_FILE}: the scheduler is at step {saved_scheduler['last_epoch']!r:.20}, the "
+            f"checkpoint at step {step}",
+        )
     _field(state, "accelerator_step", int, STATE_FILE, folder)
     return step
 
 
 def check_scheduler(folder: Path, saved: dict, scheduler_state: dict) -> None:
     if set(saved) != set(scheduler_state):
-        raise refusal(folder, f"{STATE_FILE}: the scheduler state has keys {sorted(saved)}, this run's "
-                              f"scheduler {sorted(scheduler_state)}")
+        raise refusal(
+            folder,
+            f"{STATE_FILE}: the scheduler state has keys {sorted(saved)}, this run's "
+            f"scheduler {sorted(scheduler_state)}",
+        )
     if saved.get("lr_lambdas") != scheduler_state.get("lr_lambdas"):
-        raise refusal(folder, f"{STATE_FILE}: scheduler lr_lambdas {saved.get('lr_lambdas')!r:.80} differ from "
-                              "this run's")
+        raise refusal(
+            folder,
+            f"{STATE_FILE}: scheduler lr_lambdas {saved.get('lr_lambdas')!r:.80} differ from this run's",
+        )
     for key, value in scheduler_state.items():
         if key != "lr_lambdas" and not _same_kind(saved[key], value):
-            raise refusal(folder, f"{STATE_FILE}: scheduler {key} is {saved[key]!r:.60}, not the kind of {value!r:.60}")
+            raise refusal(
+                folder, f"{STATE_FILE}: scheduler {key} is {saved[key]!r:.60}, not the kind of {value!r:.60}"
+            )
 
 
 def _read_tensors(folder: Path, name: str) -> dict:
@@ -227,12 +291,18 @@ def checked_model_tensors(folder: Path, model) -> dict:
     missing, extra = sorted(set(parameters) - set(tensors)), sorted(set(tensors) - set(parameters))
     if missing or extra:
         first = f"lacks {missing[0]}" if missing else f"holds {extra[0]}, which this run does not train"
-        raise refusal(folder, f"{MODEL_FILE} {first} ({len(missing)} missing, {len(extra)} extra); was it "
-                              "written by a run with another adapter config?")
+        raise refusal(
+            folder,
+            f"{MODEL_FILE} {first} ({len(missing)} missing, {len(extra)} extra); was it "
+            "written by a run with another adapter config?",
+        )
     for key, value in tensors.items():
         if value.shape != parameters[key].shape or value.dtype != parameters[key].dtype:
-            raise refusal(folder, f"{MODEL_FILE}: {key} is {value.dtype} {tuple(value.shape)}, this run's "
-                                  f"{parameters[key].dtype} {tuple(parameters[key].shape)}")
+            raise refusal(
+                folder,
+                f"{MODEL_FILE}: {key} is {value.dtype} {tuple(value.shape)}, this run's "
+                f"{parameters[key].dtype} {tuple(parameters[key].shape)}",
+            )
     return tensors
 
 
@@ -242,15 +312,23 @@ def checked_optimizer_state(folder: Path, saved: Any, model, optimizer) -> dict:
     names = _field(saved, "param_names", list, where, folder)
     scalars = _field(saved, "scalars", dict, where, folder)
     if names != optimizer_names(model, optimizer) or len(groups) != len(optimizer.param_groups):
-        raise refusal(folder, f"{where}: the parameters in optimizer order differ from this run's (another "
-                              "adapter config or freeze pattern)")
+        raise refusal(
+            folder,
+            f"{where}: the parameters in optimizer order differ from this run's (another "
+            "adapter config or freeze pattern)",
+        )
     for index, (group, current) in enumerate(zip(groups, optimizer.param_groups)):
         if not isinstance(group, dict) or set(group) != set(current):
-            raise refusal(folder, f"{where}: param group {index} has other settings than this run's optimizer")
+            raise refusal(
+                folder, f"{where}: param group {index} has other settings than this run's optimizer"
+            )
         for key, value in current.items():
             if key != "params" and not _same_kind(group[key], value):
-                raise refusal(folder, f"{where}: param group {index} {key} is {group[key]!r:.60}, not the kind "
-                                      f"of {value!r:.60}")
+                raise refusal(
+                    folder,
+                    f"{where}: param group {index} {key} is {group[key]!r:.60}, not the kind "
+                    f"of {value!r:.60}",
+                )
     count, numbering = 0, []
     for group in names:  # torch's state_dict numbers the parameters 0, 1, ... across the groups in order
         numbering.append(list(range(count, count + len(group))))
@@ -262,10 +340,14 @@ def checked_optimizer_state(folder: Path, saved: Any, model, optimizer) -> dict:
     for key, value in _read_tensors(folder, OPTIMIZER_FILE).items():
         index, _, name = key.partition(".")
         if not index.isdigit() or int(index) >= count or not name:
-            raise refusal(folder, f"{OPTIMIZER_FILE}: tensor {key!r:.80} is not <parameter index>.<state name>")
+            raise refusal(
+                folder, f"{OPTIMIZER_FILE}: tensor {key!r:.80} is not <parameter index>.<state name>"
+            )
         shape = shapes[int(index)]
         if value.dim() > 0 and shape is not None and value.shape != shape:  # AdamW's moments: the parameter's
-            raise refusal(folder, f"{OPTIMIZER_FILE}: {key} is {tuple(value.shape)}, its parameter {tuple(shape)}")
+            raise refusal(
+                folder, f"{OPTIMIZER_FILE}: {key} is {tuple(value.shape)}, its parameter {tuple(shape)}"
+            )
         state.setdefault(int(index), {})[name] = value
     for index, values in scalars.items():
         if not index.isdigit() or int(index) >= count or not isinstance(values, dict):
@@ -274,8 +356,9 @@ def checked_optimizer_state(folder: Path, saved: Any, model, optimizer) -> dict:
     return {"state": state, "param_groups": groups}
 
 
-def check_resume_folder(folder: str | Path, rank: int, world_size: int,
-                        hash_tensors: bool = True) -> tuple[dict, dict]:
+def check_resume_folder(
+    folder: str | Path, rank: int, world_size: int, hash_tensors: bool = True
+) -> tuple[dict, dict]:
     """What can be checked before the model exists (so a broken folder is refused before a large
     model loads): the listing, ``resume_state.json``, every step, every file's size and hash, and this
     process's RNG file. ``hash_tensors=False`` skips hashing the two tensor files (sizes are still

@@ -53,9 +53,22 @@ from .resume_checks import (
     sha256_of,
 )
 
-__all__ = ["FORMAT", "MODEL_FILE", "OPTIMIZER_FILE", "STATE_FILE", "ResumeStateError", "ResumeTensors",
-           "agree_on_refusal", "check_resume_folder", "check_shardable", "gather_resume_tensors", "is_fully_sharded",
-           "load_resume_state", "write_resume_state", "write_rng_state"]
+__all__ = [
+    "FORMAT",
+    "MODEL_FILE",
+    "OPTIMIZER_FILE",
+    "STATE_FILE",
+    "ResumeStateError",
+    "ResumeTensors",
+    "agree_on_refusal",
+    "check_resume_folder",
+    "check_shardable",
+    "gather_resume_tensors",
+    "is_fully_sharded",
+    "load_resume_state",
+    "write_resume_state",
+    "write_rng_state",
+]
 
 
 @dataclass(frozen=True)
@@ -77,8 +90,11 @@ def _write_json(path: Path, value: Any) -> None:
 # -- what is saved ------------------------------------------------------------------------------------
 def trainable_tensors(model) -> dict:
     """The trainable parameters of ``model`` (unwrapped) by name, as contiguous CPU copies."""
-    return {name: parameter.detach().to("cpu").contiguous().clone()
-            for name, parameter in model.named_parameters() if parameter.requires_grad}
+    return {
+        name: parameter.detach().to("cpu").contiguous().clone()
+        for name, parameter in model.named_parameters()
+        if parameter.requires_grad
+    }
 
 
 def _rng_state(step: int) -> dict:
@@ -87,9 +103,13 @@ def _rng_state(step: int) -> dict:
 
     version, internal, gauss = random.getstate()
     kind, keys, position, has_gauss, cached = np.random.get_state()
-    state = {"step": step, "python": [version, list(internal), gauss],
-             "numpy": [kind, [int(k) for k in keys], int(position), int(has_gauss), float(cached)],
-             "torch": torch.get_rng_state().tolist(), "cuda": None}
+    state = {
+        "step": step,
+        "python": [version, list(internal), gauss],
+        "numpy": [kind, [int(k) for k in keys], int(position), int(has_gauss), float(cached)],
+        "torch": torch.get_rng_state().tolist(),
+        "cuda": None,
+    }
     if torch.cuda.is_available():
         state["cuda"] = [s.tolist() for s in torch.cuda.get_rng_state_all()]
     return state
@@ -113,8 +133,10 @@ def check_shardable(model) -> None:
     from torch.distributed.fsdp import FullyShardedDataParallel
 
     if any(isinstance(module, FullyShardedDataParallel) for module in model.modules()):
-        raise ResumeStateError("checkpoints under FSDP1 (FullyShardedDataParallel) are not supported; set "
-                               "fsdp_version: 2 in the accelerate config to stop and resume")
+        raise ResumeStateError(
+            "checkpoints under FSDP1 (FullyShardedDataParallel) are not supported; set "
+            "fsdp_version: 2 in the accelerate config to stop and resume"
+        )
 
 
 def _full_options(**extra):
@@ -131,7 +153,9 @@ def gather_resume_tensors(model, optimizer, is_main: bool) -> ResumeTensors | No
     if not is_fully_sharded(model):
         if not is_main:
             return None
-        return ResumeTensors(trainable_tensors(model), optimizer.state_dict(), optimizer_names(model, optimizer))
+        return ResumeTensors(
+            trainable_tensors(model), optimizer.state_dict(), optimizer_names(model, optimizer)
+        )
     from torch.distributed.checkpoint.state_dict import get_model_state_dict, get_optimizer_state_dict
 
     options = _full_options(cpu_offload=True, ignore_frozen_params=True)  # rank 0 receives, the others get {}
@@ -144,14 +168,20 @@ def gather_resume_tensors(model, optimizer, is_main: bool) -> ResumeTensors | No
     trainable = [name for name, parameter in model.named_parameters() if parameter.requires_grad]
     return ResumeTensors(
         {name: model_state[name].contiguous() for name in trainable},
-        {"state": {index[name]: values for name, values in optimizer_state["state"].items()},
-         "param_groups": [{**group, "params": [index[n] for n in group["params"]]}
-                          for group in optimizer_state["param_groups"]]},
-        names)
+        {
+            "state": {index[name]: values for name, values in optimizer_state["state"].items()},
+            "param_groups": [
+                {**group, "params": [index[n] for n in group["params"]]}
+                for group in optimizer_state["param_groups"]
+            ],
+        },
+        names,
+    )
 
 
-def write_resume_state(folder: Path, tensors: ResumeTensors, scheduler, progress, accelerator_step: int,
-                       world_size: int) -> None:
+def write_resume_state(
+    folder: Path, tensors: ResumeTensors, scheduler, progress, accelerator_step: int, world_size: int
+) -> None:
     """The main process's part: tensors, then ``resume_state.json`` naming every file with its hash.
 
     Call after every process's ``write_rng_state`` is on disk; ``tensors`` from ``gather_resume_tensors``."""
@@ -168,17 +198,32 @@ def write_resume_state(folder: Path, tensors: ResumeTensors, scheduler, progress
             elif isinstance(value, (bool, int, float)):
                 scalars.setdefault(str(index), {})[name] = value
             else:
-                raise TypeError(f"optimizer state {index}.{name} is a {type(value).__name__}; resume stores tensors "
-                                "and numbers only")
+                raise TypeError(
+                    f"optimizer state {index}.{name} is a {type(value).__name__}; resume stores tensors "
+                    "and numbers only"
+                )
     save_file(saved, str(folder / OPTIMIZER_FILE), metadata={"format": "pt"})
     files = [MODEL_FILE, OPTIMIZER_FILE] + [rng_file(rank) for rank in range(world_size)]
-    _write_json(folder / STATE_FILE, {
-        "format": FORMAT, "step": progress.step, "world_size": world_size, "accelerator_step": accelerator_step,
-        "progress": progress.state_dict(), "scheduler": scheduler.state_dict(),
-        "optimizer": {"param_groups": state["param_groups"], "param_names": tensors.param_names, "scalars": scalars},
-        "files": {name: {"bytes": (folder / name).stat().st_size, "sha256": sha256_of(folder / name)}
-                  for name in files},
-    })
+    _write_json(
+        folder / STATE_FILE,
+        {
+            "format": FORMAT,
+            "step": progress.step,
+            "world_size": world_size,
+            "accelerator_step": accelerator_step,
+            "progress": progress.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "optimizer": {
+                "param_groups": state["param_groups"],
+                "param_names": tensors.param_names,
+                "scalars": scalars,
+            },
+            "files": {
+                name: {"bytes": (folder / name).stat().st_size, "sha256": sha256_of(folder / name)}
+                for name in files
+            },
+        },
+    )
 
 
 def agree_on_refusal(error: ResumeStateError | None) -> None:
@@ -211,14 +256,20 @@ def _scatter(model, optimizer, tensors: dict | None, optimizer_state: dict | Non
     flat = [name for group in names for name in group]
     by_name = {}
     if optimizer_state is not None:
-        by_name = {"state": {flat[index]: values for index, values in optimizer_state["state"].items()},
-                   "param_groups": [{**group, "params": [flat[i] for i in group["params"]]}
-                                    for group in optimizer_state["param_groups"]]}
+        by_name = {
+            "state": {flat[index]: values for index, values in optimizer_state["state"].items()},
+            "param_groups": [
+                {**group, "params": [flat[i] for i in group["params"]]}
+                for group in optimizer_state["param_groups"]
+            ],
+        }
     set_model_state_dict(model, tensors or {}, options=options)
     set_optimizer_state_dict(model, optimizer, by_name, options=options)
 
 
-def load_resume_state(folder: str | Path, model, optimizer, scheduler, progress, rank: int, world_size: int) -> int:
+def load_resume_state(
+    folder: str | Path, model, optimizer, scheduler, progress, rank: int, world_size: int
+) -> int:
     """Check ``folder`` completely, then load it into ``model`` (unwrapped), ``optimizer`` (the torch
     optimizer), ``scheduler``, ``progress`` and this process's generators; returns accelerate's step
     counter. Raises ``ResumeStateError`` naming the file and what is wrong; every check runs before the

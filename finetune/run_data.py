@@ -28,33 +28,50 @@ class RunData:
     pad_token_id: int
     manifest: dict
 
-    def batches(self, epoch: int, batches_done: int, num_workers: int = 0) -> Iterator[tuple[int, int, list, dict]]:
+    def batches(
+        self, epoch: int, batches_done: int, num_workers: int = 0
+    ) -> Iterator[tuple[int, int, list, dict]]:
         """``(epoch, global index, record indices, collated batch)`` for this process, from a position."""
         import torch
 
         while True:
             plan = self.plan
-            mine = [(i, b) for i, b in enumerate(plan.epoch(epoch))
-                    if i >= batches_done and i % plan.world_size == plan.rank]
+            mine = [
+                (i, b)
+                for i, b in enumerate(plan.epoch(epoch))
+                if i >= batches_done and i % plan.world_size == plan.rank
+            ]
             if num_workers > 0 and mine:
                 loader = torch.utils.data.DataLoader(
-                    self.train_samples, batch_sampler=[b for _, b in mine], num_workers=num_workers,
-                    collate_fn=functools.partial(collate, pad_token_id=self.pad_token_id))
+                    self.train_samples,
+                    batch_sampler=[b for _, b in mine],
+                    num_workers=num_workers,
+                    collate_fn=functools.partial(collate, pad_token_id=self.pad_token_id),
+                )
                 for (index, indices), batch in zip(mine, loader):
                     yield epoch, index, indices, batch
             else:
                 for index, indices in mine:
-                    yield epoch, index, indices, collate([self.train_samples[i] for i in indices], self.pad_token_id)
+                    yield (
+                        epoch,
+                        index,
+                        indices,
+                        collate([self.train_samples[i] for i in indices], self.pad_token_id),
+                    )
             epoch, batches_done = epoch + 1, 0
 
-    def val_batches(self, batch_size: int, rank: int = 0, world_size: int = 1, limit: int | None = None) -> list[dict]:
+    def val_batches(
+        self, batch_size: int, rank: int = 0, world_size: int = 1, limit: int | None = None
+    ) -> list[dict]:
         """This process's share of the (first ``limit``) val records, in fixed order, collated."""
         if self.val_samples is None:
             return []
         count = len(self.val_samples) if limit is None else min(limit, len(self.val_samples))
         indices = list(range(rank, count, world_size))
-        return [collate([self.val_samples[i] for i in indices[s : s + batch_size]], self.pad_token_id)
-                for s in range(0, len(indices), batch_size)]
+        return [
+            collate([self.val_samples[i] for i in indices[s : s + batch_size]], self.pad_token_id)
+            for s in range(0, len(indices), batch_size)
+        ]
 
 
 def _raw_rows(dataset):
@@ -64,18 +81,36 @@ def _raw_rows(dataset):
     return dataset.cast_column("images", datasets.Sequence(datasets.Image(decode=False)))
 
 
-def build_run_data(data_dir: str, data_cfg: DataConfig, loop: LoopConfig, view, rank: int = 0,
-                   world_size: int = 1, pointer=None) -> RunData:
+def build_run_data(
+    data_dir: str,
+    data_cfg: DataConfig,
+    loop: LoopConfig,
+    view,
+    rank: int = 0,
+    world_size: int = 1,
+    pointer=None,
+) -> RunData:
     """``pointer`` (a ``PointerConfig``) adds pointer targets to every sample when enabled."""
     train = load_split(data_dir, data_cfg.train_split, data_cfg.max_records)
     val = load_split(data_dir, data_cfg.val_split, required=False)
-    encoder = SampleEncoder(view, max_length=data_cfg.max_length, pointer=pointer,
-                            base_pose_label=data_cfg.base_pose_label)
+    encoder = SampleEncoder(
+        view, max_length=data_cfg.max_length, pointer=pointer, base_pose_label=data_cfg.base_pose_label
+    )
     merge = getattr(view.processor.image_processor, "merge_size", 2)
-    lengths = [approximate_length(row, view.tokenizer, view.checkpoint.arch, view.budget, merge)
-               for row in _raw_rows(train)]
-    plan = BatchPlan(train["stage"], lengths, loop.batch_size, data_cfg.weights(), seed=loop.seed,
-                     group_size=data_cfg.group_size, world_size=world_size, rank=rank)
+    lengths = [
+        approximate_length(row, view.tokenizer, view.checkpoint.arch, view.budget, merge)
+        for row in _raw_rows(train)
+    ]
+    plan = BatchPlan(
+        train["stage"],
+        lengths,
+        loop.batch_size,
+        data_cfg.weights(),
+        seed=loop.seed,
+        group_size=data_cfg.group_size,
+        world_size=world_size,
+        rank=rank,
+    )
     pad = view.tokenizer.pad_token_id
     if pad is None:
         pad = view.tokenizer.convert_tokens_to_ids("<|endoftext|>")

@@ -49,8 +49,14 @@ class RecordText:
 def record_text(row: dict[str, Any]) -> RecordText:
     from unilm_nav.data_gen.records import row_images
 
-    return RecordText(stage=row["stage"], prompt=row["prompt"], answer=row["answer"], images=row_images(row),
-                      record_id=f"{row.get('episode_id', '?')}/{row['stage']}", label=label_of(row))
+    return RecordText(
+        stage=row["stage"],
+        prompt=row["prompt"],
+        answer=row["answer"],
+        images=row_images(row),
+        record_id=f"{row.get('episode_id', '?')}/{row['stage']}",
+        label=label_of(row),
+    )
 
 
 class SampleEncoder:
@@ -83,25 +89,37 @@ class SampleEncoder:
         from .pose_labels import relabel_base_pose
 
         record = relabel_base_pose(record, self.base_pose_label)
-        encoded = self.view.encode(Request(text=record.prompt, images=tuple(record.images), stage=record.stage))
+        encoded = self.view.encode(
+            Request(text=record.prompt, images=tuple(record.images), stage=record.stage)
+        )
         full_text = encoded.prompt + self.target_text(record.answer)
         prompt_ids, full_ids = self._ids(encoded.prompt), self._ids(full_text)
         if full_ids[: len(prompt_ids)] != prompt_ids:
             at = next(i for i, (a, b) in enumerate(zip(prompt_ids, full_ids)) if a != b) if prompt_ids else 0
-            raise SampleError(f"record {record.record_id}: prompt+answer tokenizes differently from the prompt "
-                              f"at token {at}; the answer mask would be shifted")
+            raise SampleError(
+                f"record {record.record_id}: prompt+answer tokenizes differently from the prompt "
+                f"at token {at}; the answer mask would be shifted"
+            )
         answer_len = len(full_ids) - len(prompt_ids)
         inputs = self.view.model_inputs([full_text], [encoded.images])
         input_ids = inputs["input_ids"][0].cpu()
         if input_ids[-answer_len:].tolist() != full_ids[-answer_len:]:
-            raise SampleError(f"record {record.record_id}: the processor's tokens end differently from the "
-                              f"tokenizer's answer tokens")
+            raise SampleError(
+                f"record {record.record_id}: the processor's tokens end differently from the "
+                f"tokenizer's answer tokens"
+            )
         if input_ids.shape[0] > self.max_length:
-            raise SampleError(f"record {record.record_id}: {input_ids.shape[0]} tokens > max_length "
-                              f"{self.max_length}; raise DataConfig.max_length or lower the pixel budget")
+            raise SampleError(
+                f"record {record.record_id}: {input_ids.shape[0]} tokens > max_length "
+                f"{self.max_length}; raise DataConfig.max_length or lower the pixel budget"
+            )
         labels = input_ids.clone()
         labels[: input_ids.shape[0] - answer_len] = IGNORE_INDEX
-        sample = {"input_ids": input_ids, "attention_mask": inputs["attention_mask"][0].cpu(), "labels": labels}
+        sample = {
+            "input_ids": input_ids,
+            "attention_mask": inputs["attention_mask"][0].cpu(),
+            "labels": labels,
+        }
         if "mm_token_type_ids" in inputs:
             sample["mm_token_type_ids"] = inputs["mm_token_type_ids"][0].cpu()
         if "pixel_values" in inputs:
@@ -121,10 +139,22 @@ class SampleEncoder:
         size = (int(image.shape[1]), int(image.shape[0])) if image is not None else None
         merge = getattr(self.view.processor.image_processor, "merge_size", 2)
         image_token = self.tokenizer.convert_tokens_to_ids("<|image_pad|>")
-        found = pointer_targets(sample, record.stage, record.label or {}, size, self.tokenizer, image_token, merge,
-                                self.pointer.max_queries, self.pointer.target)
-        mask, queries = found if found else (torch.zeros(len(sample["input_ids"]), dtype=torch.bool),
-                                             torch.zeros(0, dtype=torch.long))
+        found = pointer_targets(
+            sample,
+            record.stage,
+            record.label or {},
+            size,
+            self.tokenizer,
+            image_token,
+            merge,
+            self.pointer.max_queries,
+            self.pointer.target,
+        )
+        mask, queries = (
+            found
+            if found
+            else (torch.zeros(len(sample["input_ids"]), dtype=torch.bool), torch.zeros(0, dtype=torch.long))
+        )
         sample["pointer_mask"], sample["pointer_queries"] = mask, queries
 
 

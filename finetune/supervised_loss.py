@@ -83,9 +83,13 @@ def supervised_forward(model, batch: dict, **kwargs):
     output = model(**inputs, logits_to_keep=positions.keep, **kwargs)
     logits = output.logits
     if logits.dim() != 2 or logits.shape[0] != positions.count:
-        raise RuntimeError(f"{type(model).__name__}.forward ignored the boolean logits_to_keep mask: logits of shape "
-                           f"{tuple(logits.shape)} for {positions.count} supervised positions (it needs a "
-                           "transformers release whose slice_logits_to_keep takes a (batch, T) bool mask)")
+        raise RuntimeError(
+            f"{type(model).__name__}.forward ignored the boolean logits_to_keep mask: logits of shape "
+            f"{tuple(logits.shape)} for {positions.count} supervised positions (it needs a "
+            "transformers release whose slice_logits_to_keep takes a (batch, T) bool mask)"
+        )
     targets = positions.targets.to(logits.device)
-    loss = torch.nn.functional.cross_entropy(logits.float(), targets, ignore_index=IGNORE_INDEX, reduction="mean")
+    loss = torch.nn.functional.cross_entropy(
+        logits.float(), targets, ignore_index=IGNORE_INDEX, reduction="mean"
+    )
     return output, loss

@@ -15,9 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
-SHAPES = (("red cube", (220, 30, 30)), ("blue ball", (30, 60, 220)), ("green box", (30, 170, 60)),
-          ("yellow cup", (230, 200, 30)), ("purple block", (140, 50, 170)), ("orange can", (245, 130, 20)),
-          ("black mug", (20, 20, 20)), ("white bottle", (250, 250, 250)))
+SHAPES = (
+    ("red cube", (220, 30, 30)),
+    ("blue ball", (30, 60, 220)),
+    ("green box", (30, 170, 60)),
+    ("yellow cup", (230, 200, 30)),
+    ("purple block", (140, 50, 170)),
+    ("orange can", (245, 130, 20)),
+    ("black mug", (20, 20, 20)),
+    ("white bottle", (250, 250, 250)),
+)
 RECEPTACLES = ("table", "shelf", "counter", "desk")
 
 
@@ -81,8 +88,11 @@ def _draw_distractors(image, rng, cfg: SyntheticConfig, target: int, centre, hal
     height, width = image.shape[:2]
     others = [i for i in range(len(SHAPES)) if i != target]
     for _ in range(int(rng.integers(cfg.distractors[0], cfg.distractors[1] + 1))):
-        other_half = half if cfg.size_range is None else max(
-            3, round(min(width, height) * float(rng.uniform(*cfg.size_range))))
+        other_half = (
+            half
+            if cfg.size_range is None
+            else max(3, round(min(width, height) * float(rng.uniform(*cfg.size_range))))
+        )
         for _attempt in range(20):
             u = int(rng.integers(other_half, width - other_half))
             v = int(rng.integers(other_half, height - other_half))
@@ -95,7 +105,7 @@ def _record(stage, index, split, cfg, rng, shape_index):
     from unilm_nav.data_gen.records import SupervisionRecord
     from unilm_nav.engine.episode import Task
     from unilm_nav.engine.formats import get_format
-    from unilm_nav.engine.formats.types import BasePoseAnswer, GroundingAnswer, ImageGeometry, PixelPoint
+    from unilm_nav.engine.formats.types import GroundingAnswer, ImageGeometry, PixelPoint
     from unilm_nav.engine.prompts import (
         PROMPT_VERSION,
         affordance_prompt,
@@ -118,8 +128,10 @@ def _record(stage, index, split, cfg, rng, shape_index):
     if cfg.distractors != (0, 0):
         _draw_distractors(image, rng, cfg, shape_index % len(SHAPES), centre, half)
     _draw_square(image, colour, centre, half)
-    label: dict = {"pixel": [float(centre[0]), float(centre[1])],
-                   "region": [centre[0] - half, centre[1] - half, centre[0] + half, centre[1] + half]}
+    label: dict = {
+        "pixel": [float(centre[0]), float(centre[1])],
+        "region": [centre[0] - half, centre[1] - half, centre[0] + half, centre[1] + half],
+    }
     if stage == "affordance":
         fmt = get_format(cfg.grounding_format)
         geometry = ImageGeometry(width, height, *_resized(cfg, width, height))
@@ -130,7 +142,11 @@ def _record(stage, index, split, cfg, rng, shape_index):
         best = int(rng.integers(0, cfg.num_views))
         images = tuple(image if k == best else _canvas(rng, cfg.image_size) for k in range(cfg.num_views))
         fmt = get_format("view-id")
-        prompt, answer, answer_format = view_selection_prompt(task, cfg.num_views, fmt), fmt.format_answer(best), fmt.name
+        prompt, answer, answer_format = (
+            view_selection_prompt(task, cfg.num_views, fmt),
+            fmt.format_answer(best),
+            fmt.name,
+        )
         label = {"best_view": best, "scores": [1.0 if k == best else 0.0 for k in range(cfg.num_views)]}
     else:
         robot = get_robot(cfg.robot)
@@ -141,9 +157,20 @@ def _record(stage, index, split, cfg, rng, shape_index):
         answer, answer_format = fmt.format_answer(pose), fmt.name
         label = {"pose": [pose.x, pose.y, pose.theta], "target_base": list(target)}
     return SupervisionRecord(
-        stage=stage, images=images, prompt=prompt, answer=answer, answer_format=answer_format, label=label,
-        episode_id=f"synthetic-{split}-{index:05d}", robot=cfg.robot, task_kind=task.kind, scene_family="synthetic",
-        scene_seed=cfg.seed, scene_index=index, generator_version="finetune-synthetic-1", prompt_version=PROMPT_VERSION,
+        stage=stage,
+        images=images,
+        prompt=prompt,
+        answer=answer,
+        answer_format=answer_format,
+        label=label,
+        episode_id=f"synthetic-{split}-{index:05d}",
+        robot=cfg.robot,
+        task_kind=task.kind,
+        scene_family="synthetic",
+        scene_seed=cfg.seed,
+        scene_index=index,
+        generator_version="finetune-synthetic-1",
+        prompt_version=PROMPT_VERSION,
     )
 
 
@@ -156,20 +183,30 @@ def _pose_answer(robot, target, rule: str):
     lift = round(target[2] + robot.arm.gripper_offset, 3)
     if rule == "front":
         reach = 0.75 * robot.arm.max_reach
-        return BasePoseAnswer(x=round(target[0] - reach * math.cos(bearing), 3),
-                              y=round(target[1] - reach * math.sin(bearing), 3), theta=round(bearing, 3),
-                              arm_reach=round(reach, 3), arm_lift=lift)
+        return BasePoseAnswer(
+            x=round(target[0] - reach * math.cos(bearing), 3),
+            y=round(target[1] - reach * math.sin(bearing), 3),
+            theta=round(bearing, 3),
+            arm_reach=round(reach, 3),
+            arm_lift=lift,
+        )
     if rule != "arm":
         raise ValueError(f"SyntheticConfig.pose_rule must be one of {POSE_RULES}, got {rule!r}")
     from unilm_nav.data_gen.labels.base_pose import standing_distance
 
     distance = standing_distance(robot, 0.75, float(target[2]))
     if distance is None:
-        raise ValueError(f"SyntheticConfig.target_range: {robot.name} cannot reach height {target[2]:.3f} m at 75 % reach")
+        raise ValueError(
+            f"SyntheticConfig.target_range: {robot.name} cannot reach height {target[2]:.3f} m at 75 % reach"
+        )
     x, y = target[0] - distance * math.cos(bearing), target[1] - distance * math.sin(bearing)
-    return BasePoseAnswer(x=round(x, 3), y=round(y, 3),
-                          theta=round(heading_to_face((x, y), target[:2], robot.arm.mount_angle), 3),
-                          arm_reach=round(0.75 * robot.arm.max_reach, 3), arm_lift=lift)
+    return BasePoseAnswer(
+        x=round(x, 3),
+        y=round(y, 3),
+        theta=round(heading_to_face((x, y), target[:2], robot.arm.mount_angle), 3),
+        arm_reach=round(0.75 * robot.arm.max_reach, 3),
+        arm_lift=lift,
+    )
 
 
 def _resized(cfg: SyntheticConfig, width: int, height: int) -> tuple[int | None, int | None]:
@@ -195,11 +232,15 @@ def write_synthetic_records(out_dir: str | Path, cfg: SyntheticConfig = Syntheti
     rng = np.random.default_rng(cfg.seed)
     offset = 0
     for split, count in (("train", cfg.train), ("val", cfg.val)):
-        rows = [_record(cfg.stages[i % len(cfg.stages)], offset + i, split, cfg, rng, offset + i).to_row()
-                for i in range(count)]
+        rows = [
+            _record(cfg.stages[i % len(cfg.stages)], offset + i, split, cfg, rng, offset + i).to_row()
+            for i in range(count)
+        ]
         offset += count
         if rows:
-            datasets.Dataset.from_list(rows, features=record_features()).to_parquet(str(out / f"{split}-00000.parquet"))
+            datasets.Dataset.from_list(rows, features=record_features()).to_parquet(
+                str(out / f"{split}-00000.parquet")
+            )
     return out
 
 
@@ -212,6 +253,7 @@ def _pair(kind):
         if low > high:
             raise ValueError(f"low must be <= high, got {text!r}")
         return low, high
+
     return parse
 
 
@@ -224,25 +266,46 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", required=True)
     parser.add_argument("--train", type=int, default=8)
     parser.add_argument("--val", type=int, default=4)
-    parser.add_argument("--stages", default="affordance", help="comma separated: affordance,view_selection,base_pose")
+    parser.add_argument(
+        "--stages", default="affordance", help="comma separated: affordance,view_selection,base_pose"
+    )
     parser.add_argument("--width", type=int, default=128)
     parser.add_argument("--height", type=int, default=96)
-    parser.add_argument("--distractors", type=_pair(int), default=(0, 0), help="min,max other squares per image")
-    parser.add_argument("--size-range", type=_pair(float), default=None, help="min,max half-side / shorter side")
+    parser.add_argument(
+        "--distractors", type=_pair(int), default=(0, 0), help="min,max other squares per image"
+    )
+    parser.add_argument(
+        "--size-range", type=_pair(float), default=None, help="min,max half-side / shorter side"
+    )
     parser.add_argument("--format", default="qwen3-vl")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--scene-nouns", action="store_true",
-                        help="call the target by a random MuJoCo object noun (only its colour word names it)")
+    parser.add_argument(
+        "--scene-nouns",
+        action="store_true",
+        help="call the target by a random MuJoCo object noun (only its colour word names it)",
+    )
     parser.add_argument("--robot", default="stretch", help="the robot of base-pose records (stretch | b2z1)")
-    parser.add_argument("--pose-rule", choices=POSE_RULES, default="front",
-                        help="where base-pose answers stand: 75 %% of max reach from the base centre (front) or "
-                             "the robot's arm geometry, as data_gen labels last-mile records (arm)")
+    parser.add_argument(
+        "--pose-rule",
+        choices=POSE_RULES,
+        default="front",
+        help="where base-pose answers stand: 75 %% of max reach from the base centre (front) or "
+        "the robot's arm geometry, as data_gen labels last-mile records (arm)",
+    )
     args = parser.parse_args(argv)
-    cfg = SyntheticConfig(train=args.train, val=args.val, stages=tuple(args.stages.split(",")),
-                          image_size=(args.width, args.height), grounding_format=args.format, seed=args.seed,
-                          distractors=args.distractors, size_range=args.size_range,
-                          nouns=scene_nouns() if args.scene_nouns else (), robot=args.robot,
-                          pose_rule=args.pose_rule)
+    cfg = SyntheticConfig(
+        train=args.train,
+        val=args.val,
+        stages=tuple(args.stages.split(",")),
+        image_size=(args.width, args.height),
+        grounding_format=args.format,
+        seed=args.seed,
+        distractors=args.distractors,
+        size_range=args.size_range,
+        nouns=scene_nouns() if args.scene_nouns else (),
+        robot=args.robot,
+        pose_rule=args.pose_rule,
+    )
     print(f"wrote {args.train} train and {args.val} val records to {write_synthetic_records(args.out, cfg)}")
     return 0
 

@@ -82,14 +82,19 @@ def _evaluate(cfg, accelerator, model, data, checkpoint, processor) -> dict:
     rank, world = accelerator.process_index, accelerator.num_processes
     val_batches = data.val_batches(cfg.loop.batch_size, rank, world, cfg.loop.eval_loss_records)
     logits = cfg.loop.loss_logits
-    metrics = {"eval_loss": eval_loss(model, val_batches, accelerator, logits=logits),
-               "eval_loss_shuffled_images": eval_loss(model, val_batches, accelerator, True, logits)}
+    metrics = {
+        "eval_loss": eval_loss(model, val_batches, accelerator, logits=logits),
+        "eval_loss_shuffled_images": eval_loss(model, val_batches, accelerator, True, logits),
+    }
     sharded = accelerator.distributed_type in (DistributedType.FSDP, DistributedType.DEEPSPEED)
     if data.val is not None and cfg.loop.eval_records > 0 and not sharded:
         rows = [data.val[i] for i in range(rank, min(len(data.val), cfg.loop.eval_records), world)]
-        view = EngineView(checkpoint, processor, model=accelerator.unwrap_model(model), device=str(accelerator.device))
-        counts = answer_accuracy(view, rows, cfg.loop.eval_max_new_tokens, cfg.loop.point_tolerance_px,
-                                 cfg.loop.pose_tolerance_m)
+        view = EngineView(
+            checkpoint, processor, model=accelerator.unwrap_model(model), device=str(accelerator.device)
+        )
+        counts = answer_accuracy(
+            view, rows, cfg.loop.eval_max_new_tokens, cfg.loop.point_tolerance_px, cfg.loop.pose_tolerance_m
+        )
         stages = merge_counts(gather_object([counts]))
         metrics["answers"] = stages
         total = sum(s["n"] for s in stages.values())
@@ -113,9 +118,11 @@ def _check_pointer_layers(cfg: TuneConfig, model) -> None:
         return
     pointer_layer = cfg.pointer.layer % language_layer_count(model)
     if min(layers) > pointer_layer:
-        raise TuneError(f"the pointer loss (pointer.weight {cfg.pointer.weight:g}) supervises text layer {pointer_layer}, "
-                        f"below every trained layer {list(layers)} (adapter.language_layers): it could not change; "
-                        "pass --pointer-weight 0 or train that layer")
+        raise TuneError(
+            f"the pointer loss (pointer.weight {cfg.pointer.weight:g}) supervises text layer {pointer_layer}, "
+            f"below every trained layer {list(layers)} (adapter.language_layers): it could not change; "
+            "pass --pointer-weight 0 or train that layer"
+        )
 
 
 def _pointer_head_note(cfg, checkpoint) -> dict:
@@ -144,10 +151,19 @@ def _export(cfg, accelerator, model, checkpoint, processor, data, progress) -> P
         if cfg.adapter.method == "lora":
             save_adapter(unwrapped, folder, state_dict=state)
         else:
-            extra = {"tuned_from": {"base": str(checkpoint.path), "method": "full"}, **_pointer_head_note(cfg, checkpoint)}
+            extra = {
+                "tuned_from": {"base": str(checkpoint.path), "method": "full"},
+                **_pointer_head_note(cfg, checkpoint),
+            }
             write_checkpoint_dir(unwrapped, processor, checkpoint, folder, extra, state_dict=state)
-        record = {"tune": cfg.to_dict(), "base_checkpoint": str(checkpoint.path), "arch": checkpoint.arch,
-                  "grammar": checkpoint.grammar, "step": progress.step, "samples_seen": progress.samples_seen}
+        record = {
+            "tune": cfg.to_dict(),
+            "base_checkpoint": str(checkpoint.path),
+            "arch": checkpoint.arch,
+            "grammar": checkpoint.grammar,
+            "step": progress.step,
+            "samples_seen": progress.samples_seen,
+        }
         write_run_files(folder, json.dumps(record, indent=2, sort_keys=True), data.manifest)
     accelerator.wait_for_everyone()
     return folder
@@ -164,7 +180,9 @@ def _prepare(accelerator, model, cfg: TuneConfig):
 
     def adamw(parameters):
         trainable = [p for p in parameters if p.requires_grad]
-        return torch.optim.AdamW(trainable, lr=cfg.optim.lr, betas=cfg.optim.betas, weight_decay=cfg.optim.weight_decay)
+        return torch.optim.AdamW(
+            trainable, lr=cfg.optim.lr, betas=cfg.optim.betas, weight_decay=cfg.optim.weight_decay
+        )
 
     plugin = accelerator.state.deepspeed_plugin
     if plugin is not None:
@@ -203,14 +221,18 @@ def _check_strategy(accelerator) -> None:
 
     from accelerate.utils import DistributedType
 
-    asked = [name for name, variable in (("FSDP", "ACCELERATE_USE_FSDP"), ("DEEPSPEED", "ACCELERATE_USE_DEEPSPEED"))
-             if os.environ.get(variable, "false").lower() == "true"]
+    asked = [
+        name
+        for name, variable in (("FSDP", "ACCELERATE_USE_FSDP"), ("DEEPSPEED", "ACCELERATE_USE_DEEPSPEED"))
+        if os.environ.get(variable, "false").lower() == "true"
+    ]
     if asked and accelerator.distributed_type.value not in asked:
         raise RuntimeError(
             f"the accelerate config asks for {asked[0]}, but accelerate set up {accelerator.distributed_type.value} "
             f"on {accelerator.device}; accelerate runs FSDP / DeepSpeed only on GPUs (and other accelerators), "
             "not on CPU processes. Launch on GPUs, or drop the strategy to train with DDP "
-            f"({DistributedType.MULTI_CPU.value} on CPU)")
+            f"({DistributedType.MULTI_CPU.value} on CPU)"
+        )
 
 
 def _writes_checkpoints(cfg: TuneConfig, accelerator) -> bool:
@@ -228,12 +250,17 @@ def _writes_checkpoints(cfg: TuneConfig, accelerator) -> bool:
         return True
     if cfg.resume or cfg.loop.stop_after_steps:
         flag = "--resume" if cfg.resume else "--stop-after-steps"
-        fix = ("set fsdp_version: 2 in the accelerate config" if kind == DistributedType.FSDP
-               else "train with FSDP (fsdp_version: 2) or DDP")
+        fix = (
+            "set fsdp_version: 2 in the accelerate config"
+            if kind == DistributedType.FSDP
+            else "train with FSDP (fsdp_version: 2) or DDP"
+        )
         strategy = "FSDP1" if kind == DistributedType.FSDP else kind.value
-        raise TuneError(f"{flag} under {strategy}: this strategy writes no resumable checkpoint (only DDP and "
-                        f"FSDP2 do; its own formats are pickles, which resume never loads); {fix} to stop and "
-                        "resume, or run to the end")
+        raise TuneError(
+            f"{flag} under {strategy}: this strategy writes no resumable checkpoint (only DDP and "
+            f"FSDP2 do; its own formats are pickles, which resume never loads); {fix} to stop and "
+            "resume, or run to the end"
+        )
     return False
 
 
@@ -276,10 +303,15 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
     out = _check_inputs(cfg)
     loop = cfg.loop
     # A vision LoRA / merger gets no gradient from a text-only batch; DDP must then look for unused ones.
-    unused = DistributedDataParallelKwargs(find_unused_parameters=cfg.adapter.tune_vision or cfg.adapter.tune_merger)
-    accelerator = Accelerator(mixed_precision="bf16" if loop.precision == "bf16" else "no",
-                              gradient_accumulation_steps=loop.grad_accum, cpu=_on_cpu(loop.device),
-                              kwargs_handlers=[unused])
+    unused = DistributedDataParallelKwargs(
+        find_unused_parameters=cfg.adapter.tune_vision or cfg.adapter.tune_merger
+    )
+    accelerator = Accelerator(
+        mixed_precision="bf16" if loop.precision == "bf16" else "no",
+        gradient_accumulation_steps=loop.grad_accum,
+        cpu=_on_cpu(loop.device),
+        kwargs_handlers=[unused],
+    )
     _check_strategy(accelerator)
     checkpoints = _writes_checkpoints(cfg, accelerator)
     # before loading anything; under FSDP2 only the main process reads (and hashes) the tensors
@@ -288,22 +320,38 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
     checkpoint = resolve_checkpoint(cfg.model)
     processor = load_processor(checkpoint)
     view = EngineView(checkpoint, processor)
-    data = build_run_data(cfg.data_dir, cfg.data, loop, view, accelerator.process_index, accelerator.num_processes,
-                          pointer=cfg.pointer)
+    data = build_run_data(
+        cfg.data_dir,
+        cfg.data,
+        loop,
+        view,
+        accelerator.process_index,
+        accelerator.num_processes,
+        pointer=cfg.pointer,
+    )
     steps_per_epoch = data.plan.batches_per_epoch() / accelerator.num_processes / loop.grad_accum
     total_steps = loop.max_steps or max(1, math.ceil(loop.epochs * steps_per_epoch))
     # Before the model exists: a run that cannot fit is refused here (MemoryBudgetError), not killed later.
     sharing = accelerator.num_processes if accelerator.device.type == "cpu" else 1
     try:
         memory = plan_memory(cfg, checkpoint, data, view, accelerator.device, sharing)
-    except ValueError as error:  # an adapter setting the architecture refuses (a missing layer, a void freeze)
+    except (
+        ValueError
+    ) as error:  # an adapter setting the architecture refuses (a missing layer, a void freeze)
         raise TuneError(str(error)) from None
     if accelerator.is_main_process:
         for line in memory.lines():
             print(f"unilm-nav tune: {line}")
     if dry_run:
-        return TuneResult(out=str(out), step=0, total_steps=total_steps, finished=False, export_dir=None,
-                          last_loss=None, memory=memory)
+        return TuneResult(
+            out=str(out),
+            step=0,
+            total_steps=total_steps,
+            finished=False,
+            export_dir=None,
+            last_loss=None,
+            memory=memory,
+        )
     # Pointer supervision reads attention weights, which only eager attention returns.
     attention = "eager" if cfg.pointer.enabled else "sdpa"
     base = load_base_model(checkpoint, _base_dtype(cfg), attention, allow_partial=cfg.allow_partial)
@@ -316,8 +364,12 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
         check_language_model_targets(model)
     summary = trainable_summary(model)
     model, optimizer = _prepare(accelerator, model, cfg)
-    scheduler = get_scheduler(cfg.optim.schedule, getattr(optimizer, "optimizer", optimizer),
-                              num_warmup_steps=cfg.optim.warmup(total_steps), num_training_steps=total_steps)
+    scheduler = get_scheduler(
+        cfg.optim.schedule,
+        getattr(optimizer, "optimizer", optimizer),
+        num_warmup_steps=cfg.optim.warmup(total_steps),
+        num_training_steps=total_steps,
+    )
     progress = TrainingProgress()
     if cfg.resume:  # safetensors and JSON only: nothing in the folder can run code (finetune.resume_state)
         resume_checkpoint(accelerator, resume_from, model, optimizer, scheduler, progress)
@@ -325,9 +377,15 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(cfg.to_json() + "\n")
         (out / "data_manifest.json").write_text(json.dumps(data.manifest, indent=2) + "\n")
-        print(f"unilm-nav tune: {checkpoint.path.name} ({checkpoint.arch}), {cfg.adapter.method}, {summary.describe()}; "
-              f"{len(data.train)} train records, {total_steps} steps, on {accelerator.device} x{accelerator.num_processes}"
-              + ("" if accelerator.distributed_type.value == "NO" else f" ({accelerator.distributed_type.value})"))
+        print(
+            f"unilm-nav tune: {checkpoint.path.name} ({checkpoint.arch}), {cfg.adapter.method}, {summary.describe()}; "
+            f"{len(data.train)} train records, {total_steps} steps, on {accelerator.device} x{accelerator.num_processes}"
+            + (
+                ""
+                if accelerator.distributed_type.value == "NO"
+                else f" ({accelerator.distributed_type.value})"
+            )
+        )
     metrics_file = out / "metrics.jsonl"
 
     def log(entry: dict) -> None:
@@ -336,8 +394,13 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
                 handle.write(json.dumps(entry) + "\n")
 
     stop_at = min(total_steps, loop.stop_after_steps or total_steps)
-    bar = tqdm(total=total_steps, initial=progress.step, disable=not (loop.progress and accelerator.is_main_process),
-               desc="tune", unit="step")
+    bar = tqdm(
+        total=total_steps,
+        initial=progress.step,
+        disable=not (loop.progress and accelerator.is_main_process),
+        desc="tune",
+        unit="step",
+    )
     model.train()
     first_samples = progress.samples_seen  # throughput counts this session only (a resume starts anew)
     micro_losses, started, cpu_started, last_loss = [], time.perf_counter(), time.process_time(), None
@@ -352,11 +415,14 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
             batch = {k: v.to(accelerator.device) for k, v in batch.items()}
             targets = {k: batch.pop(k) for k in POINTER_KEYS if k in batch}
             with accelerator.accumulate(model):
-                output, loss = language_model_loss(model, batch, loop.loss_logits, output_attentions=bool(targets))
+                output, loss = language_model_loss(
+                    model, batch, loop.loss_logits, output_attentions=bool(targets)
+                )
                 objective = loss
                 if targets:
-                    extra, hit = pointer_loss(output.attentions, targets["pointer_mask"], targets["pointer_queries"],
-                                              cfg.pointer)
+                    extra, hit = pointer_loss(
+                        output.attentions, targets["pointer_mask"], targets["pointer_queries"], cfg.pointer
+                    )
                     objective = loss + cfg.pointer.weight * extra
                     pointer_losses.append(float(extra.detach()))
                     if hit is not None:
@@ -382,27 +448,48 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
             bar.set_postfix(loss=f"{last_loss:.4f}", lr=f"{lr:.2e}")
             if progress.step % max(1, loop.log_every) == 0:
                 elapsed = time.perf_counter() - started
-                log({"step": progress.step, "loss": last_loss, "lr": lr, "epoch": epoch,
-                     "samples_per_s": (progress.samples_seen - first_samples) / max(1e-9, elapsed),
-                     "elapsed_s": elapsed, "cpu_s": time.process_time() - cpu_started,
-                     "pad_fraction": 1.0 - real_tokens / max(1, padded_tokens),
-                     **_pointer_log(pointer_losses, pointer_hits)})
+                log(
+                    {
+                        "step": progress.step,
+                        "loss": last_loss,
+                        "lr": lr,
+                        "epoch": epoch,
+                        "samples_per_s": (progress.samples_seen - first_samples) / max(1e-9, elapsed),
+                        "elapsed_s": elapsed,
+                        "cpu_s": time.process_time() - cpu_started,
+                        "pad_fraction": 1.0 - real_tokens / max(1, padded_tokens),
+                        **_pointer_log(pointer_losses, pointer_hits),
+                    }
+                )
                 pointer_losses, pointer_hits = [], []
             done = progress.step >= stop_at
             if (loop.eval_every and progress.step % loop.eval_every == 0) or progress.step >= total_steps:
                 metrics = _evaluate(cfg, accelerator, model, data, checkpoint, processor)
                 progress.evals.append((progress.step, metrics))
                 log({"step": progress.step, **metrics})
-                bar.write(f"step {progress.step}: " + ", ".join(f"{k}={v:.4f}" for k, v in metrics.items()
-                                                               if isinstance(v, float)))
+                bar.write(
+                    f"step {progress.step}: "
+                    + ", ".join(f"{k}={v:.4f}" for k, v in metrics.items() if isinstance(v, float))
+                )
             if checkpoints and (done or (loop.save_every and progress.step % loop.save_every == 0)):
-                save_checkpoint(accelerator, out, model, optimizer, scheduler, progress, loop.keep_checkpoints)
+                save_checkpoint(
+                    accelerator, out, model, optimizer, scheduler, progress, loop.keep_checkpoints
+                )
     bar.close()
     finished = progress.step >= total_steps
     export_dir = _export(cfg, accelerator, model, checkpoint, processor, data, progress) if finished else None
     if accelerator.is_main_process:
-        write_loss_curve(progress.losses, progress.evals, out / "loss_curve.png", f"{cfg.preset or 'tune'}: {cfg.model}")
+        write_loss_curve(
+            progress.losses, progress.evals, out / "loss_curve.png", f"{cfg.preset or 'tune'}: {cfg.model}"
+        )
     accelerator.end_training()
-    return TuneResult(out=str(out), step=progress.step, total_steps=total_steps, finished=finished,
-                      export_dir=str(export_dir) if export_dir else None, last_loss=last_loss, evals=progress.evals,
-                      memory=memory)
+    return TuneResult(
+        out=str(out),
+        step=progress.step,
+        total_steps=total_steps,
+        finished=finished,
+        export_dir=str(export_dir) if export_dir else None,
+        last_loss=last_loss,
+        evals=progress.evals,
+        memory=memory,
+    )

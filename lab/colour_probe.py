@@ -88,7 +88,9 @@ def run(model: str, data: str, split: str = "val", records: int = 200) -> Colour
     checkpoint = resolve_checkpoint(model)
     processor = load_processor(checkpoint)
     merge = getattr(processor.image_processor, "merge_size", 2)
-    vision = load_base_model(checkpoint, "float32").model.visual if _palette_model(Path(checkpoint.path)) else None
+    vision = (
+        load_base_model(checkpoint, "float32").model.visual if _palette_model(Path(checkpoint.path)) else None
+    )
     picks = [r for r in load_split(data, split) if r["stage"] == "affordance" and r["task_kind"] == "pick"]
     hits_pixels = hits_vision = used = skipped = 0
     in_region = {1: 0, 2: 0}  # cell subdivision: the token, its quarter
@@ -122,15 +124,23 @@ def run(model: str, data: str, split: str = "val", records: int = 200) -> Colour
         used += 1
     if not used:
         raise ValueError(f"{data} ({split}): no pick affordance record names a palette colour")
-    return ColourProbeReport(used, hits_pixels / used, hits_vision / used if vision is not None else None,
-                             chance / used, skipped, boxed, in_region[1] / boxed if boxed else None,
-                             in_region[2] / boxed if boxed else None)
+    return ColourProbeReport(
+        used,
+        hits_pixels / used,
+        hits_vision / used if vision is not None else None,
+        chance / used,
+        skipped,
+        boxed,
+        in_region[1] / boxed if boxed else None,
+        in_region[2] / boxed if boxed else None,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m lab.colour_probe",
-                                     description=__doc__.splitlines()[0])
-    parser.add_argument("--model", required=True, help="checkpoint (its processor; its vision tower if palette)")
+    parser = argparse.ArgumentParser(prog="python -m lab.colour_probe", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--model", required=True, help="checkpoint (its processor; its vision tower if palette)"
+    )
     parser.add_argument("--data", required=True, help="record shards (data_gen)")
     parser.add_argument("--split", default="val")
     parser.add_argument("--records", type=int, default=200)
@@ -138,11 +148,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     report = run(args.model, args.data, args.split, args.records)
     vision = "n/a (not a palette model)" if report.vision_tower is None else f"{report.vision_tower:.3f}"
-    print(f"colour word -> token on {report.records} {args.split} pick records: pixels {report.pixels:.3f}, "
-          f"vision tower {vision}, chance {report.chance:.3f} ({report.skipped} without a palette colour word)")
+    print(
+        f"colour word -> token on {report.records} {args.split} pick records: pixels {report.pixels:.3f}, "
+        f"vision tower {vision}, chance {report.chance:.3f} ({report.skipped} without a palette colour word)"
+    )
     if report.region_records:
-        print(f"the labelled pixel's token centre in the region box, {report.region_records} records: "
-              f"{report.token_centre_in_region:.3f}; its quarter's centre {report.subcell_centre_in_region:.3f}")
+        print(
+            f"the labelled pixel's token centre in the region box, {report.region_records} records: "
+            f"{report.token_centre_in_region:.3f}; its quarter's centre {report.subcell_centre_in_region:.3f}"
+        )
     if args.out:
         Path(args.out).write_text(json.dumps(asdict(report), indent=2) + "\n")
     return 0

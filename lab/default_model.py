@@ -76,8 +76,12 @@ TUNE_PRESETS = ("lora-default", "scratch-tiny")  # the last-mile step: LoRA, or 
 
 # The base's generic pointing data: (folder, (width, height), seed, train records, val records),
 # squares of 4-10 % of the shorter side with 1-3 distractors, all three stages.
-SYNTHETIC_SETS = (("portrait", (224, 320), 1, 1000, 32), ("landscape", (320, 224), 2, 1000, 32),
-                  ("portrait2", (224, 320), 3, 1000, 0), ("landscape2", (320, 224), 4, 1000, 0))
+SYNTHETIC_SETS = (
+    ("portrait", (224, 320), 1, 1000, 32),
+    ("landscape", (320, 224), 2, 1000, 32),
+    ("portrait2", (224, 320), 3, 1000, 0),
+    ("landscape2", (320, 224), 4, 1000, 0),
+)
 # The one-square phase's data, in the same layout: one square of 1/10 of the shorter side, no
 # distractor, affordance records only (``SyntheticConfig``'s defaults; the set of the probe
 # experiment, ``runs/rep/syn`` in lab/LOG.md, on which the readout was first learned).
@@ -189,8 +193,11 @@ class RecipeConfig:
         """The ``recommended`` block the installed default model carries, or ``None``."""
         if self.demo_preset is None:
             return None
-        return {"preset": self.demo_preset, "backend": "transformers-pointer",
-                "why": "its best measured preset on the benchmark's test split, read from its pointer head (README)"}
+        return {
+            "preset": self.demo_preset,
+            "backend": "transformers-pointer",
+            "why": "its best measured preset on the benchmark's test split, read from its pointer head (README)",
+        }
 
 
 def _generate(out: Path, robot: str, scenes: int, seed: int, cfg: RecipeConfig) -> None:
@@ -200,23 +207,44 @@ def _generate(out: Path, robot: str, scenes: int, seed: int, cfg: RecipeConfig) 
     from unilm_nav.data_gen.labelling import LabelConfig
 
     labels = LabelConfig() if cfg.arm_check else LabelConfig(arm_clearance=None)
-    dataset = DatasetConfig(scenes=scenes, seed=seed, robot=robot, render=RenderConfig(image_scale=cfg.image_scale),
-                            labels=labels)
+    dataset = DatasetConfig(
+        scenes=scenes, seed=seed, robot=robot, render=RenderConfig(image_scale=cfg.image_scale), labels=labels
+    )
     run(GenConfig(dataset=dataset, out=str(out), workers=cfg.workers, progress=False))
 
 
-def _tune(preset: str, model: str, data: Path, out: Path, steps: int, seed: int, stage_weights=(),
-          pointer_target: str = "pixel", base_pose_label: str = "labelled", pointer_weight: float | None = None,
-          language_layers: tuple[int, ...] | None = None) -> Path:
+def _tune(
+    preset: str,
+    model: str,
+    data: Path,
+    out: Path,
+    steps: int,
+    seed: int,
+    stage_weights=(),
+    pointer_target: str = "pixel",
+    base_pose_label: str = "labelled",
+    pointer_weight: float | None = None,
+    language_layers: tuple[int, ...] | None = None,
+) -> Path:
     """A tuning run with the vision tower and merger frozen (the module docstring says why);
     ``pointer_weight`` None keeps the preset's, ``language_layers`` None trains every text layer."""
     from unilm_nav.finetune.presets import resolve_config
     from unilm_nav.finetune.train import run
 
-    overrides = {"model": model, "data_dir": str(data), "out": str(out), "loop.max_steps": steps,
-                 "loop.seed": seed, "loop.progress": False, "adapter.tune_vision": False, "adapter.tune_merger": False,
-                 "data.stage_weights": tuple(stage_weights) or None, "pointer.target": pointer_target,
-                 "data.base_pose_label": base_pose_label, "adapter.language_layers": language_layers}
+    overrides = {
+        "model": model,
+        "data_dir": str(data),
+        "out": str(out),
+        "loop.max_steps": steps,
+        "loop.seed": seed,
+        "loop.progress": False,
+        "adapter.tune_vision": False,
+        "adapter.tune_merger": False,
+        "data.stage_weights": tuple(stage_weights) or None,
+        "pointer.target": pointer_target,
+        "data.base_pose_label": base_pose_label,
+        "adapter.language_layers": language_layers,
+    }
     if pointer_weight is not None:
         overrides["pointer.weight"] = pointer_weight
     lora = resolve_config(preset, overrides).adapter.method == "lora"
@@ -231,8 +259,15 @@ def _synthetic(out: Path, sets, scene_nouns: bool = False, pose_rule: str = "fro
     """The base's pointing data: small squares among 1-3 distractors, all three stages."""
     from unilm_nav.finetune.synthetic import scene_nouns as nouns
 
-    return _write_sets(out, sets, stages=("affordance", "view_selection", "base_pose"), distractors=(1, 3),
-                       size_range=(0.04, 0.1), nouns=nouns() if scene_nouns else (), pose_rule=pose_rule)
+    return _write_sets(
+        out,
+        sets,
+        stages=("affordance", "view_selection", "base_pose"),
+        distractors=(1, 3),
+        size_range=(0.04, 0.1),
+        nouns=nouns() if scene_nouns else (),
+        pose_rule=pose_rule,
+    )
 
 
 def _write_sets(out: Path, sets, **options) -> Path:
@@ -244,7 +279,9 @@ def _write_sets(out: Path, sets, **options) -> Path:
             continue
         partial = out / f"{name}.partial"  # written beside, renamed into place: a crash leaves no half set
         shutil.rmtree(partial, ignore_errors=True)
-        write_synthetic_records(partial, SyntheticConfig(train=train, val=val, image_size=size, seed=seed, **options))
+        write_synthetic_records(
+            partial, SyntheticConfig(train=train, val=val, image_size=size, seed=seed, **options)
+        )
         partial.rename(out / name)
     return out
 
@@ -253,8 +290,13 @@ def _drill_data(work: Path, cfg: RecipeConfig) -> Path:
     """``work/drill``: the drill's synthetic base-pose sets, one per robot; sets already there are kept.
     With ``drill_mix_weights``, ``work/drill-mix`` (``_mixed_data``)."""
     for robot, seed, train, val in cfg.drill_sets:
-        _write_sets(work / "drill", ((robot, DRILL_IMAGE_SIZE, seed, train, val),), stages=("base_pose",),
-                    robot=robot, pose_rule="arm")
+        _write_sets(
+            work / "drill",
+            ((robot, DRILL_IMAGE_SIZE, seed, train, val),),
+            stages=("base_pose",),
+            robot=robot,
+            pose_rule="arm",
+        )
     return _mixed_data(work) if cfg.drill_mix_weights else work / "drill"
 
 
@@ -276,10 +318,18 @@ def _vision_pretrain(model: Path, data: Path, synthetic: Path, out: Path, cfg: R
     from lab.vision_pretrain import VisionPretrainConfig, run
 
     if not (out / "config.json").exists():
-        run(VisionPretrainConfig(model=str(model), data=str(data), out=str(out), steps=cfg.vision_pretrain_steps,
-                                 seed=cfg.seed, objective=cfg.vision_objective,
-                                 more_data=(str(synthetic),) if cfg.vision_on_synthetic else (),
-                                 palette_scale=cfg.vision_palette_scale))
+        run(
+            VisionPretrainConfig(
+                model=str(model),
+                data=str(data),
+                out=str(out),
+                steps=cfg.vision_pretrain_steps,
+                seed=cfg.seed,
+                objective=cfg.vision_objective,
+                more_data=(str(synthetic),) if cfg.vision_on_synthetic else (),
+                palette_scale=cfg.vision_palette_scale,
+            )
+        )
     return out
 
 
@@ -298,9 +348,13 @@ def run(cfg: RecipeConfig) -> dict:
 
         get_preset(cfg.demo_preset)  # an unknown name: KeyError with the valid ones, before any step
     if cfg.tune_base_pose_label not in POSE_LABELS:
-        raise ValueError(f"RecipeConfig.tune_base_pose_label must be one of {POSE_LABELS}, got {cfg.tune_base_pose_label!r}")
+        raise ValueError(
+            f"RecipeConfig.tune_base_pose_label must be one of {POSE_LABELS}, got {cfg.tune_base_pose_label!r}"
+        )
     if cfg.synthetic_pose_rule not in POSE_RULES:
-        raise ValueError(f"RecipeConfig.synthetic_pose_rule must be one of {POSE_RULES}, got {cfg.synthetic_pose_rule!r}")
+        raise ValueError(
+            f"RecipeConfig.synthetic_pose_rule must be one of {POSE_RULES}, got {cfg.synthetic_pose_rule!r}"
+        )
     if cfg.drill_steps < 0:
         raise ValueError(f"RecipeConfig.drill_steps must be >= 0, got {cfg.drill_steps}")
     if cfg.drill_steps:
@@ -326,25 +380,60 @@ def run(cfg: RecipeConfig) -> dict:
         return value
 
     for robot, scenes in (("stretch", cfg.base_scenes), ("b2z1", cfg.base_scenes)):
-        timed(f"data_base_{robot}", lambda r=robot, n=scenes: _generate(work / "data" / "s0" / r, r, n, 0, cfg))
+        timed(
+            f"data_base_{robot}", lambda r=robot, n=scenes: _generate(work / "data" / "s0" / r, r, n, 0, cfg)
+        )
     for robot, scenes in cfg.tune_scenes:
-        timed(f"data_tune_{robot}", lambda r=robot, n=scenes: _generate(work / "data" / "s1" / r, r, n, 1, cfg))
-    synthetic = timed("data_synthetic", lambda: _synthetic(work / "synthetic", cfg.synthetic_sets,
-                                                            cfg.synthetic_scene_nouns, cfg.synthetic_pose_rule))
+        timed(
+            f"data_tune_{robot}", lambda r=robot, n=scenes: _generate(work / "data" / "s1" / r, r, n, 1, cfg)
+        )
+    synthetic = timed(
+        "data_synthetic",
+        lambda: _synthetic(
+            work / "synthetic", cfg.synthetic_sets, cfg.synthetic_scene_nouns, cfg.synthetic_pose_rule
+        ),
+    )
     init = work / "init"
     if not (init / "config.json").exists():
         make_tiny_checkpoint(init, TinyConfig(**{**asdict(DEFAULT_TINY_CONFIG), "seed": cfg.seed}))
-    pretrained = timed("vision_pretrain", lambda: _vision_pretrain(init, work / "data" / "s0", synthetic,
-                                                                             work / "vision", cfg))
+    pretrained = timed(
+        "vision_pretrain",
+        lambda: _vision_pretrain(init, work / "data" / "s0", synthetic, work / "vision", cfg),
+    )
     if cfg.readout_steps:
         squares = timed("data_readout", lambda: _write_sets(work / "readout-squares", cfg.readout_sets))
-        pretrained = timed("train_readout", lambda: _tune("scratch-tiny", str(pretrained), squares, work / "readout",
-                                                          cfg.readout_steps, cfg.seed))
-    base = timed("train_base", lambda: _tune("scratch-tiny", str(pretrained), synthetic, work / "base",
-                                             cfg.base_steps, cfg.seed, cfg.base_stage_weights))
-    adapter = timed("train_adapter", lambda: _tune(cfg.tune_preset, str(base), work / "data", work / "tuned",
-                                                   cfg.tune_steps, cfg.seed, cfg.tune_stage_weights,
-                                                   cfg.tune_pointer_target, cfg.tune_base_pose_label))
+        pretrained = timed(
+            "train_readout",
+            lambda: _tune(
+                "scratch-tiny", str(pretrained), squares, work / "readout", cfg.readout_steps, cfg.seed
+            ),
+        )
+    base = timed(
+        "train_base",
+        lambda: _tune(
+            "scratch-tiny",
+            str(pretrained),
+            synthetic,
+            work / "base",
+            cfg.base_steps,
+            cfg.seed,
+            cfg.base_stage_weights,
+        ),
+    )
+    adapter = timed(
+        "train_adapter",
+        lambda: _tune(
+            cfg.tune_preset,
+            str(base),
+            work / "data",
+            work / "tuned",
+            cfg.tune_steps,
+            cfg.seed,
+            cfg.tune_stage_weights,
+            cfg.tune_pointer_target,
+            cfg.tune_base_pose_label,
+        ),
+    )
     merged = work / "merged"
     if adapter.name == "model":  # a full step: its export is the tuned model already
         merged = adapter
@@ -355,19 +444,43 @@ def run(cfg: RecipeConfig) -> dict:
         tuned, drill_data = merged, timed("data_drill", lambda: _drill_data(work, cfg))
         # mixed-in base-pose records teach what step 7's did (a drill record has no feasible set to relabel)
         label = cfg.tune_base_pose_label if cfg.drill_mix_weights else "labelled"
-        merged = timed("train_drill", lambda: _tune("scratch-tiny", str(tuned), drill_data, work / "drilled",
-                                                    cfg.drill_steps, cfg.seed, cfg.drill_mix_weights,
-                                                    base_pose_label=label, pointer_weight=0.0,
-                                                    language_layers=cfg.drill_layers))
+        merged = timed(
+            "train_drill",
+            lambda: _tune(
+                "scratch-tiny",
+                str(tuned),
+                drill_data,
+                work / "drilled",
+                cfg.drill_steps,
+                cfg.seed,
+                cfg.drill_mix_weights,
+                base_pose_label=label,
+                pointer_weight=0.0,
+                language_layers=cfg.drill_layers,
+            ),
+        )
         report["drilled_from"] = str(tuned)
         if cfg.format_steps:  # the top layer relearns the other stages' answer formats
             drilled, mix = merged, timed("data_format", lambda: _mixed_data(work))
-            merged = timed("train_format", lambda: _tune("scratch-tiny", str(drilled), mix, work / "formatted",
-                                                         cfg.format_steps, cfg.seed, cfg.format_weights,
-                                                         base_pose_label=cfg.tune_base_pose_label,
-                                                         pointer_weight=0.0, language_layers=cfg.format_layers))
+            merged = timed(
+                "train_format",
+                lambda: _tune(
+                    "scratch-tiny",
+                    str(drilled),
+                    mix,
+                    work / "formatted",
+                    cfg.format_steps,
+                    cfg.seed,
+                    cfg.format_weights,
+                    base_pose_label=cfg.tune_base_pose_label,
+                    pointer_weight=0.0,
+                    language_layers=cfg.format_layers,
+                ),
+            )
             report["formatted_from"] = str(drilled)
-    report.update(merged=str(merged), first_run_timings_s=_first_run_timings(work / "recipe.json", cfg, timings))
+    report.update(
+        merged=str(merged), first_run_timings_s=_first_run_timings(work / "recipe.json", cfg, timings)
+    )
     atomic_write_json(work / "recipe.json", report)
     if cfg.install:
         install(base, EMBEDDED_ROOT / BASE_NAME, BASE_NAME)
@@ -383,17 +496,31 @@ def _first_run_timings(path: Path, cfg: RecipeConfig, timings: dict) -> dict:
         earlier = json.loads(path.read_text())
     except (FileNotFoundError, json.JSONDecodeError):
         return dict(timings)
-    recipe, current, defaults = (earlier.get("recipe") or {}, json.loads(json.dumps(asdict(cfg))),
-                                 json.loads(json.dumps(asdict(RecipeConfig()))))
+    recipe, current, defaults = (
+        earlier.get("recipe") or {},
+        json.loads(json.dumps(asdict(cfg))),
+        json.loads(json.dumps(asdict(RecipeConfig()))),
+    )
     # an option added since the earlier run is missing from its report: it ran with the default
-    same = all(recipe.get(name, defaults[name]) == value for name, value in current.items() if name != "install")
+    same = all(
+        recipe.get(name, defaults[name]) == value for name, value in current.items() if name != "install"
+    )
     first = (earlier.get("first_run_timings_s") or earlier.get("timings_s") or {}) if same else {}
     return {name: max(float(first.get(name, 0.0)), seconds) for name, seconds in timings.items()}
 
 
-INSTALLED_FILES = ("config.json", "generation_config.json", "model.safetensors", "tokenizer.json",
-                   "tokenizer_config.json", "processor_config.json", "chat_template.jinja", "unilm_nav.json",
-                   "tune_config.json", "data_manifest.json")
+INSTALLED_FILES = (
+    "config.json",
+    "generation_config.json",
+    "model.safetensors",
+    "tokenizer.json",
+    "tokenizer_config.json",
+    "processor_config.json",
+    "chat_template.jinja",
+    "unilm_nav.json",
+    "tune_config.json",
+    "data_manifest.json",
+)
 
 
 def install(model_dir: Path, target: Path, registry_name: str, recommended: dict | None = None) -> Path:
@@ -425,68 +552,152 @@ def build_parser() -> argparse.ArgumentParser:
 
     from lab.vision_pretrain import CODED_OBJECTIVES
 
-    build = argparse.ArgumentParser(prog="python -m lab.default_model", description="rebuild the embedded default model (its recipe, seeded)")
-    build.add_argument("--work", default="runs/default-model", help="folder for data, runs and models (resumes)")
+    build = argparse.ArgumentParser(
+        prog="python -m lab.default_model",
+        description="rebuild the embedded default model (its recipe, seeded)",
+    )
+    build.add_argument(
+        "--work", default="runs/default-model", help="folder for data, runs and models (resumes)"
+    )
     build.add_argument("--base-steps", type=int, default=None, help="default: RecipeConfig's")
     build.add_argument("--tune-steps", type=int, default=None, help="default: RecipeConfig's")
     build.add_argument("--workers", type=int, default=2, help="data generation worker processes")
     build.add_argument("--seed", type=int, default=0)
-    build.add_argument("--no-arm-check", action="store_true",
-                       help="labels without the arm-scene collision check (how the model shipped before 2026-12-18 was made)")
-    build.add_argument("--vision-objective", choices=CODED_OBJECTIVES, default=None,
-                       help="the vision pretraining's code (default: RecipeConfig's)")
-    build.add_argument("--base-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
-                       help="repeat factor of a stage in the base's synthetic data (repeatable; replaces RecipeConfig's)")
-    build.add_argument("--tune-stage-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
-                       help="repeat factor of a stage in the last-mile step's data (repeatable; replaces RecipeConfig's)")
+    build.add_argument(
+        "--no-arm-check",
+        action="store_true",
+        help="labels without the arm-scene collision check (how the model shipped before 2026-12-18 was made)",
+    )
+    build.add_argument(
+        "--vision-objective",
+        choices=CODED_OBJECTIVES,
+        default=None,
+        help="the vision pretraining's code (default: RecipeConfig's)",
+    )
+    build.add_argument(
+        "--base-stage-weight",
+        action="append",
+        default=None,
+        metavar="STAGE=W",
+        type=parse_stage_weight,
+        help="repeat factor of a stage in the base's synthetic data (repeatable; replaces RecipeConfig's)",
+    )
+    build.add_argument(
+        "--tune-stage-weight",
+        action="append",
+        default=None,
+        metavar="STAGE=W",
+        type=parse_stage_weight,
+        help="repeat factor of a stage in the last-mile step's data (repeatable; replaces RecipeConfig's)",
+    )
     build.add_argument("--vision-pretrain-steps", type=int, default=None, help="default: RecipeConfig's")
-    build.add_argument("--tune-pointer-target", choices=POINTER_TARGETS, default=None,
-                       help="the last-mile step's pointer target on affordance answers (default: RecipeConfig's, region)")
-    build.add_argument("--tune-preset", choices=TUNE_PRESETS, default=None,
-                       help="the last-mile step: a LoRA adapter, merged, or the language model in full "
-                            "(default: RecipeConfig's, scratch-tiny)")
-    build.add_argument("--tune-base-pose-label", choices=POSE_LABELS, default=None,
-                       help="which feasible pose the last-mile step's base-pose records teach: data_gen's label "
-                            "or the one on its ring nearest the robot (default: RecipeConfig's, nearest)")
-    build.add_argument("--readout-steps", type=int, default=None,
-                       help="steps on one-square records before the base (default: RecipeConfig's; 0: none)")
-    build.add_argument("--vision-palette-scale", type=float, default=None,
-                       help="the palette block's scale in the vision code (default: RecipeConfig's, 1)")
-    build.add_argument("--synthetic-scene-nouns", action=argparse.BooleanOptionalAction, default=None,
-                       help="call each synthetic target by a random scene noun, so only its colour word names it "
-                            "(default: RecipeConfig's, on)")
-    build.add_argument("--synthetic-pose-rule", choices=("front", "arm"), default=None,
-                       help="where the synthetic base-pose answers stand: 75 %% of max reach from the base centre, "
-                            "or the robot's arm geometry as the last-mile labels (default: RecipeConfig's, front)")
-    build.add_argument("--vision-on-synthetic", action=argparse.BooleanOptionalAction, default=None,
-                       help="pretrain the vision tower on the synthetic images too, not only the MuJoCo ones "
-                            "(default: RecipeConfig's, on)")
-    build.add_argument("--drill-steps", type=int, default=None,
-                       help="steps of the pose drill after the last-mile step (0: none; default: RecipeConfig's)")
-    build.add_argument("--drill-layers", type=parse_layers, default=None, metavar="I[,J...]",
-                       help="the only text layers the drill trains (-1: the last; default: RecipeConfig's)")
-    build.add_argument("--drill-mix-weight", action="append", default=None, metavar="STAGE=W", type=parse_stage_weight,
-                       help="mix the last-mile records into the drill's with this repeat factor per stage "
-                            "(repeatable; replaces RecipeConfig's)")
-    build.add_argument("--format-steps", type=int, default=None,
-                       help="steps of the format step after the drill (600 measured; default: RecipeConfig's, 0: none)")
-    build.add_argument("--install", action="store_true", help="copy the models into the package (checkpoints/)")
+    build.add_argument(
+        "--tune-pointer-target",
+        choices=POINTER_TARGETS,
+        default=None,
+        help="the last-mile step's pointer target on affordance answers (default: RecipeConfig's, region)",
+    )
+    build.add_argument(
+        "--tune-preset",
+        choices=TUNE_PRESETS,
+        default=None,
+        help="the last-mile step: a LoRA adapter, merged, or the language model in full "
+        "(default: RecipeConfig's, scratch-tiny)",
+    )
+    build.add_argument(
+        "--tune-base-pose-label",
+        choices=POSE_LABELS,
+        default=None,
+        help="which feasible pose the last-mile step's base-pose records teach: data_gen's label "
+        "or the one on its ring nearest the robot (default: RecipeConfig's, nearest)",
+    )
+    build.add_argument(
+        "--readout-steps",
+        type=int,
+        default=None,
+        help="steps on one-square records before the base (default: RecipeConfig's; 0: none)",
+    )
+    build.add_argument(
+        "--vision-palette-scale",
+        type=float,
+        default=None,
+        help="the palette block's scale in the vision code (default: RecipeConfig's, 1)",
+    )
+    build.add_argument(
+        "--synthetic-scene-nouns",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="call each synthetic target by a random scene noun, so only its colour word names it "
+        "(default: RecipeConfig's, on)",
+    )
+    build.add_argument(
+        "--synthetic-pose-rule",
+        choices=("front", "arm"),
+        default=None,
+        help="where the synthetic base-pose answers stand: 75 %% of max reach from the base centre, "
+        "or the robot's arm geometry as the last-mile labels (default: RecipeConfig's, front)",
+    )
+    build.add_argument(
+        "--vision-on-synthetic",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="pretrain the vision tower on the synthetic images too, not only the MuJoCo ones "
+        "(default: RecipeConfig's, on)",
+    )
+    build.add_argument(
+        "--drill-steps",
+        type=int,
+        default=None,
+        help="steps of the pose drill after the last-mile step (0: none; default: RecipeConfig's)",
+    )
+    build.add_argument(
+        "--drill-layers",
+        type=parse_layers,
+        default=None,
+        metavar="I[,J...]",
+        help="the only text layers the drill trains (-1: the last; default: RecipeConfig's)",
+    )
+    build.add_argument(
+        "--drill-mix-weight",
+        action="append",
+        default=None,
+        metavar="STAGE=W",
+        type=parse_stage_weight,
+        help="mix the last-mile records into the drill's with this repeat factor per stage "
+        "(repeatable; replaces RecipeConfig's)",
+    )
+    build.add_argument(
+        "--format-steps",
+        type=int,
+        default=None,
+        help="steps of the format step after the drill (600 measured; default: RecipeConfig's, 0: none)",
+    )
+    build.add_argument(
+        "--install", action="store_true", help="copy the models into the package (checkpoints/)"
+    )
     return build
 
 
 def recipe_config_from_args(args: argparse.Namespace):
     """``build-default``'s options → ``RecipeConfig`` (options left out keep the config's defaults)."""
-    steps = {name: value for name, value in (("base_steps", args.base_steps), ("tune_steps", args.tune_steps),
-                                             ("vision_objective", args.vision_objective),
-                                             ("vision_pretrain_steps", args.vision_pretrain_steps),
-                                             ("readout_steps", args.readout_steps),
-                                             ("drill_steps", args.drill_steps),
-                                             ("format_steps", args.format_steps),
-                                             ("tune_pointer_target", args.tune_pointer_target),
-                                             ("tune_preset", args.tune_preset),
-                                             ("tune_base_pose_label", args.tune_base_pose_label),
-                                             ("synthetic_pose_rule", args.synthetic_pose_rule),
-                                             ("vision_palette_scale", args.vision_palette_scale)) if value is not None}
+    steps = {
+        name: value
+        for name, value in (
+            ("base_steps", args.base_steps),
+            ("tune_steps", args.tune_steps),
+            ("vision_objective", args.vision_objective),
+            ("vision_pretrain_steps", args.vision_pretrain_steps),
+            ("readout_steps", args.readout_steps),
+            ("drill_steps", args.drill_steps),
+            ("format_steps", args.format_steps),
+            ("tune_pointer_target", args.tune_pointer_target),
+            ("tune_preset", args.tune_preset),
+            ("tune_base_pose_label", args.tune_base_pose_label),
+            ("synthetic_pose_rule", args.synthetic_pose_rule),
+            ("vision_palette_scale", args.vision_palette_scale),
+        )
+        if value is not None
+    }
     for name in ("synthetic_scene_nouns", "vision_on_synthetic"):
         if getattr(args, name) is not None:
             steps[name] = getattr(args, name)
@@ -498,8 +709,14 @@ def recipe_config_from_args(args: argparse.Namespace):
         steps["drill_mix_weights"] = tuple(args.drill_mix_weight)
     if args.drill_layers is not None:
         steps["drill_layers"] = args.drill_layers
-    return RecipeConfig(work=args.work, workers=args.workers, seed=args.seed, arm_check=not args.no_arm_check,
-                        install=args.install, **steps)
+    return RecipeConfig(
+        work=args.work,
+        workers=args.workers,
+        seed=args.seed,
+        arm_check=not args.no_arm_check,
+        install=args.install,
+        **steps,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -26,8 +26,12 @@ class FormatProbeReport:
     config: dict = field(default_factory=dict)
 
 
-def run(model: str, robots: tuple[str, ...] = ("stretch", "b2z1"), tasks: tuple[str, ...] = ("pick", "place"),
-        max_new_tokens: int = 96) -> FormatProbeReport:
+def run(
+    model: str,
+    robots: tuple[str, ...] = ("stretch", "b2z1"),
+    tasks: tuple[str, ...] = ("pick", "place"),
+    max_new_tokens: int = 96,
+) -> FormatProbeReport:
     from unilm_nav.engine import prompts
     from unilm_nav.engine.backends import BackendConfig, create_backend
     from unilm_nav.engine.formats import get_format
@@ -49,14 +53,30 @@ def run(model: str, robots: tuple[str, ...] = ("stretch", "b2z1"), tasks: tuple[
                 views = len(episode.observations)
                 geometry = ImageGeometry(rgb.shape[1], rgb.shape[0])
                 requests += [
-                    Request(prompts.view_selection_prompt(episode.task, views, view),
-                            tuple(o.rgb for o in episode.observations), stage="view_selection", sampling=sampling),
-                    Request(prompts.affordance_prompt(episode.task, point), (rgb,), stage="affordance", sampling=sampling),
-                    Request(prompts.base_pose_prompt(episode.task, get_robot(robot), (1.2, -0.3, 0.8), pose), (rgb,),
-                            stage="base_pose", sampling=sampling),
+                    Request(
+                        prompts.view_selection_prompt(episode.task, views, view),
+                        tuple(o.rgb for o in episode.observations),
+                        stage="view_selection",
+                        sampling=sampling,
+                    ),
+                    Request(
+                        prompts.affordance_prompt(episode.task, point),
+                        (rgb,),
+                        stage="affordance",
+                        sampling=sampling,
+                    ),
+                    Request(
+                        prompts.base_pose_prompt(episode.task, get_robot(robot), (1.2, -0.3, 0.8), pose),
+                        (rgb,),
+                        stage="base_pose",
+                        sampling=sampling,
+                    ),
                 ]
-                checks += [lambda t, n=views: view.try_parse(t, None, n).ok,
-                           lambda t, g=geometry: point.try_parse(t, g).ok, lambda t: pose.try_parse(t).ok]
+                checks += [
+                    lambda t, n=views: view.try_parse(t, None, n).ok,
+                    lambda t, g=geometry: point.try_parse(t, g).ok,
+                    lambda t: pose.try_parse(t).ok,
+                ]
         answers = backend.generate(requests)
     finally:
         backend.close()
@@ -67,21 +87,26 @@ def run(model: str, robots: tuple[str, ...] = ("stretch", "b2z1"), tasks: tuple[
             parsed[request.stage] += 1
         elif len(failures.setdefault(request.stage, [])) < 2:
             failures[request.stage].append(answer.text[:120])
-    return FormatProbeReport(asked=len(robots) * len(tasks), parsed=parsed, failures=failures,
-                             config={"model": model, "robots": list(robots), "tasks": list(tasks)})
+    return FormatProbeReport(
+        asked=len(robots) * len(tasks),
+        parsed=parsed,
+        failures=failures,
+        config={"model": model, "robots": list(robots), "tasks": list(tasks)},
+    )
 
 
 def lines(report: FormatProbeReport) -> list[str]:
-    out = [f"format probe of {report.config['model']}, unconstrained: "
-           + ", ".join(f"{stage} {report.parsed[stage]}/{report.asked}" for stage in STAGES)]
+    out = [
+        f"format probe of {report.config['model']}, unconstrained: "
+        + ", ".join(f"{stage} {report.parsed[stage]}/{report.asked}" for stage in STAGES)
+    ]
     for stage, texts in report.failures.items():
         out += [f"  {stage} failed: {text!r}" for text in texts]
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m lab.format_probe",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m lab.format_probe", description=__doc__.splitlines()[0])
     parser.add_argument("--model", required=True, help="checkpoint: registry name or directory")
     parser.add_argument("--out", help="write the report as JSON here")
     args = parser.parse_args(argv)

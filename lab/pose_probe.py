@@ -74,8 +74,17 @@ def run(model: str, data: str, split: str = "val", records: int = 64, batch: int
     fmt = get_format("base-pose")
     backend = create_backend("transformers", BackendConfig(model=model, max_batch_size=batch))
     texts = [record_text(row) for row in rows]
-    requests = [Request(text=t.prompt, images=tuple(t.images), stage="base_pose", grammar=fmt.grammar(),
-                        sampling=SamplingParams(max_new_tokens=96), request_id=str(i)) for i, t in enumerate(texts)]
+    requests = [
+        Request(
+            text=t.prompt,
+            images=tuple(t.images),
+            stage="base_pose",
+            grammar=fmt.grammar(),
+            sampling=SamplingParams(max_new_tokens=96),
+            request_id=str(i),
+        )
+        for i, t in enumerate(texts)
+    ]
     try:
         generations = backend.generate(requests)
     finally:
@@ -96,13 +105,17 @@ def run(model: str, data: str, split: str = "val", records: int = 64, batch: int
     answers_np, targets_np = np.asarray(answers).reshape(-1, 2), np.asarray(targets).reshape(-1, 2)
     near = [float(np.mean([d <= limit for d in distances])) if distances else 0.0 for limit in NEAR_M]
     return PoseProbeReport(
-        records=len(rows), unparsed=unparsed,
+        records=len(rows),
+        unparsed=unparsed,
         median_distance_to_feasible_m=float(np.median(distances)) if distances else None,
-        within_0_1_m=near[0] * len(distances) / len(rows), within_0_25_m=near[1] * len(distances) / len(rows),
+        within_0_1_m=near[0] * len(distances) / len(rows),
+        within_0_25_m=near[1] * len(distances) / len(rows),
         answer_spread_m=tuple(float(v) for v in answers_np.std(0)) if len(answers) else (0.0, 0.0),
         target_spread_m=tuple(float(v) for v in targets_np.std(0)) if len(targets) else (0.0, 0.0),
-        correlation_with_target=(_correlation(answers_np[:, 0], targets_np[:, 0]),
-                                 _correlation(answers_np[:, 1], targets_np[:, 1])),
+        correlation_with_target=(
+            _correlation(answers_np[:, 0], targets_np[:, 0]),
+            _correlation(answers_np[:, 1], targets_np[:, 1]),
+        ),
         config={"model": model, "data": data, "split": split, "records": records},
     )
 
@@ -115,12 +128,18 @@ def lines(report: PoseProbeReport) -> list[str]:
     (ax, ay), (tx, ty) = report.answer_spread_m, report.target_spread_m
     cx, cy = report.correlation_with_target
     return [
-        (f"base-pose probe of {report.config['model']} on {report.records} {report.config['split']} records "
-         f"({report.unparsed} unparsed)"),
-        (f"distance to the nearest reachable feasible pose: median {_number(report.median_distance_to_feasible_m)} m; "
-         f"within 0.1 m {report.within_0_1_m:.3f}, within 0.25 m {report.within_0_25_m:.3f}"),
-        (f"spread of the answers x {ax:.3f} y {ay:.3f} m (of the targets x {tx:.3f} y {ty:.3f} m); "
-         f"correlation with the target x {_number(cx)} y {_number(cy)}"),
+        (
+            f"base-pose probe of {report.config['model']} on {report.records} {report.config['split']} records "
+            f"({report.unparsed} unparsed)"
+        ),
+        (
+            f"distance to the nearest reachable feasible pose: median {_number(report.median_distance_to_feasible_m)} m; "
+            f"within 0.1 m {report.within_0_1_m:.3f}, within 0.25 m {report.within_0_25_m:.3f}"
+        ),
+        (
+            f"spread of the answers x {ax:.3f} y {ay:.3f} m (of the targets x {tx:.3f} y {ty:.3f} m); "
+            f"correlation with the target x {_number(cx)} y {_number(cy)}"
+        ),
     ]
 
 

@@ -71,31 +71,44 @@ class ProbeReport:
     attention_on_region: float = 0.0
     region_token_share: float = 0.0
     top_token_in_region: float = 0.0  # the head's most-attended image token is a region token (first digit)
-    readout_in_region: float = 0.0  # the pointer readout's point (engine --backend transformers-pointer) lies in the region box
+    readout_in_region: float = (
+        0.0  # the pointer readout's point (engine --backend transformers-pointer) lies in the region box
+    )
     config: dict = field(default_factory=dict)
 
     def lines(self) -> list[str]:
         return [
             f"probe of {self.config.get('model')} on {self.records} {self.config.get('split')} affordance records",
             f"pointer head attention on the target: {self.attention_mass:.3f} (images rolled: {self.attention_mass_rolled:.3f})",
-            (f"first x digit, linear probe (majority {self.first_digit_majority:.2f}): target hidden "
-             f"{self.probe_target_hidden:.2f} (unstandardised {self.probe_target_hidden_raw:.2f}), target value "
-             f"{self.probe_target_value:.2f}, head output {self.probe_head_output:.2f}"),
+            (
+                f"first x digit, linear probe (majority {self.first_digit_majority:.2f}): target hidden "
+                f"{self.probe_target_hidden:.2f} (unstandardised {self.probe_target_hidden_raw:.2f}), target value "
+                f"{self.probe_target_value:.2f}, head output {self.probe_head_output:.2f}"
+            ),
             f"target hidden covariance, largest / median eigenvalue: {self.target_hidden_spread:.3g}",
-            (f"coordinate digits, teacher-forced: {self.digit_accuracy:.3f} "
-             f"(images rolled: {self.digit_accuracy_rolled:.3f}); "
-             f"first x digit {self.first_digit_accuracy:.3f} (rolled {self.first_digit_accuracy_rolled:.3f})"),
-            (f"attention on the named colour's tokens, {self.colour_records} pick records: "
-             f"{self.attention_on_colour:.3f} (their share of the image: {self.colour_token_share:.3f})"),
-            (f"attention on the label region's tokens, {self.region_records} records: "
-             f"{self.attention_on_region:.3f} (their share of the image: {self.region_token_share:.3f})"),
-            (f"pointer readout at the first digit, {self.region_records} records: most-attended token in the region "
-             f"{self.top_token_in_region:.3f}; readout point in the region box {self.readout_in_region:.3f}"),
+            (
+                f"coordinate digits, teacher-forced: {self.digit_accuracy:.3f} "
+                f"(images rolled: {self.digit_accuracy_rolled:.3f}); "
+                f"first x digit {self.first_digit_accuracy:.3f} (rolled {self.first_digit_accuracy_rolled:.3f})"
+            ),
+            (
+                f"attention on the named colour's tokens, {self.colour_records} pick records: "
+                f"{self.attention_on_colour:.3f} (their share of the image: {self.colour_token_share:.3f})"
+            ),
+            (
+                f"attention on the label region's tokens, {self.region_records} records: "
+                f"{self.attention_on_region:.3f} (their share of the image: {self.region_token_share:.3f})"
+            ),
+            (
+                f"pointer readout at the first digit, {self.region_records} records: most-attended token in the region "
+                f"{self.top_token_in_region:.3f}; readout point in the region box {self.readout_in_region:.3f}"
+            ),
         ]
 
 
-def linear_probe_accuracy(features, labels, seed: int = 0, classes: int = 10, steps: int = 400,
-                          standardise: bool = True) -> float:
+def linear_probe_accuracy(
+    features, labels, seed: int = 0, classes: int = 10, steps: int = 400, standardise: bool = True
+) -> float:
     """Held-out accuracy of a logistic regression (centred and, by default, standardised features;
     Adam, weight decay 1e-3) trained on the first 75 % of ``features`` (N x D) to predict ``labels``."""
     import torch
@@ -142,7 +155,7 @@ def named_colour_mask(row, image, rows: int, cols: int):
     colour = pick_colour(row)
     if colour is None:
         return None
-    return token_palette(image, rows, cols)[:, colour] >= COLOUR_SHARE ** 0.5
+    return token_palette(image, rows, cols)[:, colour] >= COLOUR_SHARE**0.5
 
 
 def _readout_hits(attention, sample, region, image_token: int, merge: int, image, box) -> tuple[bool, bool]:
@@ -165,7 +178,9 @@ def _rows(cfg: ProbeConfig):
     rows = load_split(cfg.data, cfg.split)
     picked = [rows[i] for i in range(len(rows)) if rows[i]["stage"] == "affordance"][: cfg.records]
     if len(picked) < 4:
-        raise ValueError(f"{cfg.data}: split {cfg.split!r} has {len(picked)} affordance records; the probe needs >= 4")
+        raise ValueError(
+            f"{cfg.data}: split {cfg.split!r} has {len(picked)} affordance records; the probe needs >= 4"
+        )
     return picked
 
 
@@ -180,10 +195,14 @@ def run(cfg: ProbeConfig) -> ProbeReport:
 
     checkpoint = resolve_checkpoint(cfg.model)
     view = EngineView(checkpoint, load_processor(checkpoint))
-    encoder = SampleEncoder(view, pointer=PointerConfig(weight=1.0, layer=cfg.layer, head=cfg.head, max_queries=16))
+    encoder = SampleEncoder(
+        view, pointer=PointerConfig(weight=1.0, layer=cfg.layer, head=cfg.head, max_queries=16)
+    )
     # the same samples' region-box targets (finetune.pointer, target "region"), for the attention on them
-    region_encoder = SampleEncoder(view, pointer=PointerConfig(weight=1.0, layer=cfg.layer, head=cfg.head,
-                                                               max_queries=16, target="region"))
+    region_encoder = SampleEncoder(
+        view,
+        pointer=PointerConfig(weight=1.0, layer=cfg.layer, head=cfg.head, max_queries=16, target="region"),
+    )
     model = load_base_model(checkpoint, "float32", "eager").eval()
     text = model.config.text_config
     head_dim, group = int(text.head_dim), text.num_attention_heads // text.num_key_value_heads
@@ -192,8 +211,10 @@ def run(cfg: ProbeConfig) -> ProbeReport:
     layer = model.model.language_model.layers[cfg.layer]
     layer_index = cfg.layer % len(model.model.language_model.layers)
     captured: dict = {}
-    hooks = [layer.input_layernorm.register_forward_hook(lambda m, i, o: captured.__setitem__("normed", o)),
-             layer.self_attn.o_proj.register_forward_hook(lambda m, i, o: captured.__setitem__("heads", i[0]))]
+    hooks = [
+        layer.input_layernorm.register_forward_hook(lambda m, i, o: captured.__setitem__("normed", o)),
+        layer.self_attn.o_proj.register_forward_hook(lambda m, i, o: captured.__setitem__("heads", i[0])),
+    ]
     rows = _rows(cfg)
     samples = [encoder.encode(record_text(row)) for row in rows]
     tokenizer = view.tokenizer
@@ -202,13 +223,33 @@ def run(cfg: ProbeConfig) -> ProbeReport:
 
     def forward(sample, pixel_values):
         with torch.no_grad():
-            return model(input_ids=sample["input_ids"][None], attention_mask=sample["attention_mask"][None],
-                         pixel_values=pixel_values, image_grid_thw=sample["image_grid_thw"],
-                         mm_token_type_ids=sample["mm_token_type_ids"][None], output_attentions=True)
+            return model(
+                input_ids=sample["input_ids"][None],
+                attention_mask=sample["attention_mask"][None],
+                pixel_values=pixel_values,
+                image_grid_thw=sample["image_grid_thw"],
+                mm_token_type_ids=sample["mm_token_type_ids"][None],
+                output_attentions=True,
+            )
 
-    found = {"mass": [], "mass_rolled": [], "hidden": [], "value": [], "head": [], "digit": [], "hits": [], "hits_rolled": [],
-             "first": [], "first_rolled": [], "colour": [], "colour_share": [], "region": [], "region_share": [],
-             "top_in_region": [], "readout_in_region": []}
+    found = {
+        "mass": [],
+        "mass_rolled": [],
+        "hidden": [],
+        "value": [],
+        "head": [],
+        "digit": [],
+        "hits": [],
+        "hits_rolled": [],
+        "first": [],
+        "first_rolled": [],
+        "colour": [],
+        "colour_share": [],
+        "region": [],
+        "region_share": [],
+        "top_in_region": [],
+        "readout_in_region": [],
+    }
     for i, sample in enumerate(samples):
         queries, target = sample["pointer_queries"].tolist(), int(sample["pointer_mask"].nonzero()[0, 0])
         coordinate = [q for q in queries if _starts_or_continues_a_number(tokenizer, sample["input_ids"], q)]
@@ -227,17 +268,30 @@ def run(cfg: ProbeConfig) -> ProbeReport:
             found["first" + key].append(bool(predicted[0] == truth[0]))
             if not key:
                 _, h, w = sample["image_grid_thw"][0].tolist()
-                named = named_colour_mask(rows[i], np.asarray(record_text(rows[i]).images[0]), h // merge, w // merge)
+                named = named_colour_mask(
+                    rows[i], np.asarray(record_text(rows[i]).images[0]), h // merge, w // merge
+                )
                 if named is not None and named.any():
-                    positions = (sample["input_ids"] == image_token).nonzero()[: len(named), 0][torch.from_numpy(named)]
+                    positions = (sample["input_ids"] == image_token).nonzero()[: len(named), 0][
+                        torch.from_numpy(named)
+                    ]
                     found["colour"].append(float(weights[coordinate][:, positions].sum(-1).mean()))
                     found["colour_share"].append(float(named.mean()))
                 if "region_bbox" in (label_of(rows[i]) or {}):
                     region = region_encoder.encode(record_text(rows[i]))["pointer_mask"]
                     found["region"].append(float(weights[coordinate][:, region].sum(-1).mean()))
-                    found["region_share"].append(float(region.sum()) / max(1, int((sample["input_ids"] == image_token).sum())))
-                    top, inside = _readout_hits(weights[coordinate[0]], sample, region, image_token, merge,
-                                                record_text(rows[i]).images[0], label_of(rows[i])["region_bbox"])
+                    found["region_share"].append(
+                        float(region.sum()) / max(1, int((sample["input_ids"] == image_token).sum()))
+                    )
+                    top, inside = _readout_hits(
+                        weights[coordinate[0]],
+                        sample,
+                        region,
+                        image_token,
+                        merge,
+                        record_text(rows[i]).images[0],
+                        label_of(rows[i])["region_bbox"],
+                    )
                     found["top_in_region"].append(top)
                     found["readout_in_region"].append(inside)
                 first = coordinate[0]
@@ -249,7 +303,7 @@ def run(cfg: ProbeConfig) -> ProbeReport:
     for hook in hooks:
         hook.remove()
     digit = np.array(found["digit"])
-    held_out = digit[int(0.75 * len(digit)):]
+    held_out = digit[int(0.75 * len(digit)) :]
     hidden = np.array(found["hidden"])
     eigenvalues = np.linalg.eigvalsh(np.cov(hidden.T))
     report = ProbeReport(
@@ -295,7 +349,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--head", type=int, default=0)
     parser.add_argument("--out", default=None, help="write the report as JSON here")
     args = parser.parse_args(argv)
-    report = run(ProbeConfig(args.model, args.data, args.split, args.records, args.layer, args.head, out=args.out))
+    report = run(
+        ProbeConfig(args.model, args.data, args.split, args.records, args.layer, args.head, out=args.out)
+    )
     print("\n".join(report.lines()))
     return 0
 

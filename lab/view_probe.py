@@ -37,7 +37,9 @@ def acceptable(label: dict, view: int) -> bool:
     return bool(reachable[view]) and scores[view] >= VIEW_SCORE_RATIO * scores[label["best_view"]] - 1e-9
 
 
-def run(model: str, data: str, split: str = "val", records: int = 150, batch: int = 8, seed: int = 0) -> ViewProbeReport:
+def run(
+    model: str, data: str, split: str = "val", records: int = 150, batch: int = 8, seed: int = 0
+) -> ViewProbeReport:
     import random
 
     from unilm_nav.checkpoints.resolve import resolve_checkpoint
@@ -55,11 +57,21 @@ def run(model: str, data: str, split: str = "val", records: int = 150, batch: in
     texts = [record_text(row) for row in rows[:records]]
     fmt = get_format("view-id")
     has_head = pointer_head_in(resolve_checkpoint(model).path) is not None
-    backend = create_backend("transformers-pointer-views" if has_head else "transformers",
-                             BackendConfig(model=model, max_batch_size=batch))
-    requests = [Request(text=t.prompt, images=tuple(t.images), stage="view_selection",
-                        grammar=fmt.grammar(len(t.images)), sampling=SamplingParams(max_new_tokens=16),
-                        request_id=str(i)) for i, t in enumerate(texts)]
+    backend = create_backend(
+        "transformers-pointer-views" if has_head else "transformers",
+        BackendConfig(model=model, max_batch_size=batch),
+    )
+    requests = [
+        Request(
+            text=t.prompt,
+            images=tuple(t.images),
+            stage="view_selection",
+            grammar=fmt.grammar(len(t.images)),
+            sampling=SamplingParams(max_new_tokens=16),
+            request_id=str(i),
+        )
+        for i, t in enumerate(texts)
+    ]
     try:
         generations = backend.generate(requests)
     finally:
@@ -72,19 +84,27 @@ def run(model: str, data: str, split: str = "val", records: int = 150, batch: in
         pointer += view is not None and acceptable(text.label, view)
     n = len(texts)
     return ViewProbeReport(
-        records=n, digit_acceptable=digit / n, pointer_acceptable=pointer / n if has_head else None,
+        records=n,
+        digit_acceptable=digit / n,
+        pointer_acceptable=pointer / n if has_head else None,
         last_view_acceptable=sum(acceptable(t.label, len(t.images) - 1) for t in texts) / n,
-        random_acceptable=sum(sum(acceptable(t.label, k) for k in range(len(t.images))) / len(t.images)
-                              for t in texts) / n,
+        random_acceptable=sum(
+            sum(acceptable(t.label, k) for k in range(len(t.images))) / len(t.images) for t in texts
+        )
+        / n,
         config={"model": model, "data": data, "split": split, "records": records, "seed": seed},
     )
 
 
 def lines(report: ViewProbeReport) -> list[str]:
-    pointer = "n/a (no pointer head)" if report.pointer_acceptable is None else f"{report.pointer_acceptable:.3f}"
-    return [f"view probe of {report.config['model']} on {report.records} {report.config['split']} records",
-            f"acceptable view: its digit {report.digit_acceptable:.3f}, its pointer head {pointer}, "
-            f"always the last {report.last_view_acceptable:.3f}, random {report.random_acceptable:.3f}"]
+    pointer = (
+        "n/a (no pointer head)" if report.pointer_acceptable is None else f"{report.pointer_acceptable:.3f}"
+    )
+    return [
+        f"view probe of {report.config['model']} on {report.records} {report.config['split']} records",
+        f"acceptable view: its digit {report.digit_acceptable:.3f}, its pointer head {pointer}, "
+        f"always the last {report.last_view_acceptable:.3f}, random {report.random_acceptable:.3f}",
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -93,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", required=True, help="record shards (data_gen); sub-folders are read too")
     parser.add_argument("--split", default="val")
     parser.add_argument("--records", type=int, default=150)
-    parser.add_argument("--seed", type=int, default=0, help="which records, when there are more than --records")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="which records, when there are more than --records"
+    )
     parser.add_argument("--out", help="write the report as JSON here")
     args = parser.parse_args(argv)
     from unilm_nav.data_gen.shards import atomic_write_json

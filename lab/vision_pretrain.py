@@ -88,8 +88,10 @@ class VisionPretrainConfig:
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         if self.steps < 1 or self.batch_size < 1 or self.records < 1:
-            raise ValueError(f"steps, batch_size and records must be >= 1, got {self.steps}, "
-                             f"{self.batch_size}, {self.records}")
+            raise ValueError(
+                f"steps, batch_size and records must be >= 1, got {self.steps}, "
+                f"{self.batch_size}, {self.records}"
+            )
 
 
 def token_targets(image, rows: int, cols: int):
@@ -103,7 +105,9 @@ def token_targets(image, rows: int, cols: int):
     out = []
     for r in range(rows):
         for c in range(cols):
-            pixel = image[min(height - 1, int((r + 0.5) * height / rows)), min(width - 1, int((c + 0.5) * width / cols))]
+            pixel = image[
+                min(height - 1, int((r + 0.5) * height / rows)), min(width - 1, int((c + 0.5) * width / cols))
+            ]
             match = np.flatnonzero((colours == pixel[:3]).all(1))
             out.append((r, c, int(match[0]) + 1 if len(match) else 0))
     return out
@@ -139,7 +143,7 @@ def digit_shares(cells: int):
 
     token = np.arange(cells + 1) / cells
     tenth = np.arange(DIGIT_BINS + 1) / DIGIT_BINS
-    overlap = (np.minimum(token[1:, None], tenth[None, 1:]) - np.maximum(token[:-1, None], tenth[None, :-1]))
+    overlap = np.minimum(token[1:, None], tenth[None, 1:]) - np.maximum(token[:-1, None], tenth[None, :-1])
     return (np.clip(overlap, 0.0, None) * cells).astype(np.float32)
 
 
@@ -161,7 +165,9 @@ def pixel_palette_index(image):
     palette = np.array(list(PALETTE.values()), np.float32)  # (P, 3)
     rgb = image[..., :3].reshape(-1, 3).astype(np.float32) / 255.0
     scale = np.clip(rgb @ palette.T / (palette * palette).sum(1), 0.3, 1.3)  # (N, P)
-    residual = ((rgb[:, None, :] - scale[..., None] * palette[None]) ** 2).sum(-1) + 0.002 * (scale - 1.0) ** 2
+    residual = ((rgb[:, None, :] - scale[..., None] * palette[None]) ** 2).sum(-1) + 0.002 * (
+        scale - 1.0
+    ) ** 2
     return residual.argmin(1).reshape(image.shape[:2])
 
 
@@ -178,7 +184,10 @@ def token_palette(image, rows: int, cols: int):
     out = np.zeros((rows * cols, size), np.float32)
     for i in range(rows):
         for j in range(cols):
-            block = index[r_edges[i]:max(r_edges[i + 1], r_edges[i] + 1), c_edges[j]:max(c_edges[j + 1], c_edges[j] + 1)]
+            block = index[
+                r_edges[i] : max(r_edges[i + 1], r_edges[i] + 1),
+                c_edges[j] : max(c_edges[j + 1], c_edges[j] + 1),
+            ]
             out[i * cols + j] = np.sqrt(np.bincount(block.ravel(), minlength=size) / block.size)
     return out
 
@@ -196,14 +205,24 @@ def token_colours(image, rows: int, cols: int):
     cells = np.zeros((rows * SUB_CELLS, cols * SUB_CELLS, 3), np.float32)
     for i in range(rows * SUB_CELLS):
         for j in range(cols * SUB_CELLS):
-            block = rgb[r_edges[i]:max(r_edges[i + 1], r_edges[i] + 1), c_edges[j]:max(c_edges[j + 1], c_edges[j] + 1)]
+            block = rgb[
+                r_edges[i] : max(r_edges[i + 1], r_edges[i] + 1),
+                c_edges[j] : max(c_edges[j + 1], c_edges[j] + 1),
+            ]
             cells[i, j] = block.reshape(-1, 3).mean(0)
     cells = cells.reshape(rows, SUB_CELLS, cols, SUB_CELLS, 3).transpose(0, 2, 1, 3, 4)
     return cells.reshape(rows * cols, 3 * SUB_CELLS * SUB_CELLS)
 
 
-def code_targets(targets, width: int, scale: float, colours=None, palette=None, positions=None,
-                 palette_scale: float | None = None):
+def code_targets(
+    targets,
+    width: int,
+    scale: float,
+    colours=None,
+    palette=None,
+    positions=None,
+    palette_scale: float | None = None,
+):
     """The code objectives' target per token: one-hot row and column (clipped to ``CODE_GRID``; or
     ``positions``, ``token_digit_positions`` rows, if given: the y and x tenths in the first
     ``DIGIT_BINS`` of each block), the colour block (the one-hot colour class, or ``palette``:
@@ -217,7 +236,7 @@ def code_targets(targets, width: int, scale: float, colours=None, palette=None, 
     block = len(SHAPES) + 1 if palette is None else palette.shape[1]
     if colours is not None:
         start = 2 * CODE_GRID + block
-        code[:, start:start + colours.shape[1]] = scale * torch.as_tensor(colours, dtype=torch.float32)
+        code[:, start : start + colours.shape[1]] = scale * torch.as_tensor(colours, dtype=torch.float32)
     index = torch.arange(len(targets))
     if positions is None:
         code[index, targets[:, 0].clamp(max=CODE_GRID - 1)] = scale
@@ -225,12 +244,12 @@ def code_targets(targets, width: int, scale: float, colours=None, palette=None, 
     else:
         positions = torch.as_tensor(positions, dtype=torch.float32)
         code[:, :DIGIT_BINS] = scale * positions[:, 0]
-        code[:, CODE_GRID:CODE_GRID + DIGIT_BINS] = scale * positions[:, 1]
+        code[:, CODE_GRID : CODE_GRID + DIGIT_BINS] = scale * positions[:, 1]
     if palette is None:
         code[index, 2 * CODE_GRID + targets[:, 2]] = scale
     else:
         loud = scale if palette_scale is None else palette_scale
-        code[:, 2 * CODE_GRID:2 * CODE_GRID + block] = loud * torch.as_tensor(palette, dtype=torch.float32)
+        code[:, 2 * CODE_GRID : 2 * CODE_GRID + block] = loud * torch.as_tensor(palette, dtype=torch.float32)
     return code
 
 
@@ -270,21 +289,31 @@ def run(cfg: VisionPretrainConfig) -> dict:
     vision, width = model.model.visual, model.config.text_config.hidden_size
     coded = cfg.objective in CODED_OBJECTIVES
     if coded and width < code_width(cfg.objective):
-        raise ValueError(f"{cfg.model}: the {cfg.objective} objective needs image tokens at least "
-                         f"{code_width(cfg.objective)} wide, this model's are {width}")
+        raise ValueError(
+            f"{cfg.model}: the {cfg.objective} objective needs image tokens at least "
+            f"{code_width(cfg.objective)} wide, this model's are {width}"
+        )
     heads = torch.nn.ModuleDict()  # the "code" objective reads the token itself: no heads
     if cfg.objective == "heads":
-        heads.update({"row": torch.nn.Linear(width, GRID_CLASSES), "col": torch.nn.Linear(width, GRID_CLASSES),
-                      "colour": torch.nn.Linear(width, len(SHAPES) + 1)})
-    optimiser = torch.optim.AdamW(list(vision.parameters()) + list(heads.parameters()), lr=cfg.lr, weight_decay=0.01)
+        heads.update(
+            {
+                "row": torch.nn.Linear(width, GRID_CLASSES),
+                "col": torch.nn.Linear(width, GRID_CLASSES),
+                "colour": torch.nn.Linear(width, len(SHAPES) + 1),
+            }
+        )
+    optimiser = torch.optim.AdamW(
+        list(vision.parameters()) + list(heads.parameters()), lr=cfg.lr, weight_decay=0.01
+    )
     merge = getattr(processor.image_processor, "merge_size", 2)
     last: dict = {}
     first: dict = {}
     palettes: dict = {}  # (image, rows, cols) -> token_palette, computed once per image
     with torch.enable_grad():
         for step in range(cfg.steps):
-            picked = np.random.default_rng([cfg.seed, step]).choice(len(images), min(cfg.batch_size, len(images)),
-                                                                     replace=False)
+            picked = np.random.default_rng([cfg.seed, step]).choice(
+                len(images), min(cfg.batch_size, len(images)), replace=False
+            )
             batch = processor.image_processor(images=[images[i] for i in picked], return_tensors="pt")
             tokens = vision(batch["pixel_values"], grid_thw=batch["image_grid_thw"]).pooler_output
             targets, colours, palette, positions = [], [], [], []
@@ -301,30 +330,57 @@ def run(cfg: VisionPretrainConfig) -> dict:
             targets = torch.tensor(targets)
             if coded:
                 used, block = code_width(cfg.objective), colour_block_width(cfg.objective)
-                code = code_targets(targets, width, cfg.code_scale, np.concatenate(colours),
-                                    np.concatenate(palette) if palette else None,
-                                    np.concatenate(positions) if positions else None, cfg.palette_scale)
-                loss = (torch.nn.functional.mse_loss(tokens[:, :used], code[:, :used])
-                        + cfg.free_weight * tokens[:, used:].pow(2).mean())
-                logits = {"row": tokens[:, :CODE_GRID], "col": tokens[:, CODE_GRID:2 * CODE_GRID],
-                          "colour": tokens[:, 2 * CODE_GRID:2 * CODE_GRID + block]}
+                code = code_targets(
+                    targets,
+                    width,
+                    cfg.code_scale,
+                    np.concatenate(colours),
+                    np.concatenate(palette) if palette else None,
+                    np.concatenate(positions) if positions else None,
+                    cfg.palette_scale,
+                )
+                loss = (
+                    torch.nn.functional.mse_loss(tokens[:, :used], code[:, :used])
+                    + cfg.free_weight * tokens[:, used:].pow(2).mean()
+                )
+                logits = {
+                    "row": tokens[:, :CODE_GRID],
+                    "col": tokens[:, CODE_GRID : 2 * CODE_GRID],
+                    "colour": tokens[:, 2 * CODE_GRID : 2 * CODE_GRID + block],
+                }
                 if palette:  # the dominant palette colour of the token is its "colour class"
-                    targets[:, 2] = code[:, 2 * CODE_GRID:2 * CODE_GRID + block].argmax(1)
-                if positions:  # "row" / "col": tenths, and a tie (a token covering 3 tenths whole) is right either way
-                    logits["row"], logits["col"] = tokens[:, :DIGIT_BINS], tokens[:, CODE_GRID:CODE_GRID + DIGIT_BINS]
-                    for j, block in enumerate((code[:, :DIGIT_BINS], code[:, CODE_GRID:CODE_GRID + DIGIT_BINS])):
+                    targets[:, 2] = code[:, 2 * CODE_GRID : 2 * CODE_GRID + block].argmax(1)
+                if (
+                    positions
+                ):  # "row" / "col": tenths, and a tie (a token covering 3 tenths whole) is right either way
+                    logits["row"], logits["col"] = (
+                        tokens[:, :DIGIT_BINS],
+                        tokens[:, CODE_GRID : CODE_GRID + DIGIT_BINS],
+                    )
+                    for j, block in enumerate(
+                        (code[:, :DIGIT_BINS], code[:, CODE_GRID : CODE_GRID + DIGIT_BINS])
+                    ):
                         chosen = block.gather(1, logits[("row", "col")[j]].argmax(1, keepdim=True))[:, 0]
-                        targets[:, j] = torch.where(chosen >= block.amax(1) - 1e-4, logits[("row", "col")[j]].argmax(1), -1)
+                        targets[:, j] = torch.where(
+                            chosen >= block.amax(1) - 1e-4, logits[("row", "col")[j]].argmax(1), -1
+                        )
             else:
                 logits = {name: head(tokens) for name, head in heads.items()}
-                loss = sum(torch.nn.functional.cross_entropy(logits[name], targets[:, j])
-                           for j, name in enumerate(("row", "col", "colour")))
+                loss = sum(
+                    torch.nn.functional.cross_entropy(logits[name], targets[:, j])
+                    for j, name in enumerate(("row", "col", "colour"))
+                )
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
-            last = {"step": step + 1, "loss": float(loss.detach()),
-                    **{f"{name}_accuracy": float((logits[name].argmax(1) == targets[:, j]).float().mean())
-                       for j, name in enumerate(("row", "col", "colour"))}}
+            last = {
+                "step": step + 1,
+                "loss": float(loss.detach()),
+                **{
+                    f"{name}_accuracy": float((logits[name].argmax(1) == targets[:, j]).float().mean())
+                    for j, name in enumerate(("row", "col", "colour"))
+                },
+            }
             first = first or dict(last)
     last["first"] = first
     out = Path(cfg.out)
@@ -332,17 +388,25 @@ def run(cfg: VisionPretrainConfig) -> dict:
     shutil.rmtree(partial, ignore_errors=True)
     shutil.copytree(checkpoint.path, partial)
     model.save_pretrained(partial, safe_serialization=True)
-    (partial / "vision_pretrain.json").write_text(json.dumps({"config": asdict(cfg), "last": last}, indent=2) + "\n")
+    (partial / "vision_pretrain.json").write_text(
+        json.dumps({"config": asdict(cfg), "last": last}, indent=2) + "\n"
+    )
     shutil.rmtree(out, ignore_errors=True)
     partial.rename(out)
     return last
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m lab.vision_pretrain", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m lab.vision_pretrain", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--model", required=True)
-    parser.add_argument("--data", required=True, nargs="+",
-                        help="record folders whose train images it learns from (several: the same number from each)")
+    parser.add_argument(
+        "--data",
+        required=True,
+        nargs="+",
+        help="record folders whose train images it learns from (several: the same number from each)",
+    )
     parser.add_argument("--out", required=True, help="the checkpoint folder to write")
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--batch-size", type=int, default=16)
@@ -352,11 +416,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--objective", choices=OBJECTIVES, default="heads")
     parser.add_argument("--code-scale", type=float, default=4.0)
     parser.add_argument("--free-weight", type=float, default=0.1)
-    parser.add_argument("--palette-scale", type=float, default=None, help="the palette block's scale (default: --code-scale)")
+    parser.add_argument(
+        "--palette-scale", type=float, default=None, help="the palette block's scale (default: --code-scale)"
+    )
     args = parser.parse_args(argv)
-    last = run(VisionPretrainConfig(args.model, args.data[0], args.out, args.steps, args.batch_size, args.lr,
-                                    args.records, args.seed, args.objective, args.code_scale, args.free_weight,
-                                    tuple(args.data[1:]), args.palette_scale))
+    last = run(
+        VisionPretrainConfig(
+            args.model,
+            args.data[0],
+            args.out,
+            args.steps,
+            args.batch_size,
+            args.lr,
+            args.records,
+            args.seed,
+            args.objective,
+            args.code_scale,
+            args.free_weight,
+            tuple(args.data[1:]),
+            args.palette_scale,
+        )
+    )
     print(f"vision pretraining: {json.dumps(last)} -> {args.out}")
     return 0
 

@@ -41,14 +41,26 @@ def views_from_npz(path: str) -> list[View]:
     count = len(rgb)
     per_view_K = K if K.ndim == 3 else np.broadcast_to(K, (count, 3, 3))
     stamps = arrays["stamps"] if "stamps" in arrays else [None] * count
-    for name, array in (("depth", depth), ("K", per_view_K), ("T_world_cam", arrays["T_world_cam"]),
-                        ("base_pose", arrays["base_pose"]), ("stamps", stamps)):
+    for name, array in (
+        ("depth", depth),
+        ("K", per_view_K),
+        ("T_world_cam", arrays["T_world_cam"]),
+        ("base_pose", arrays["base_pose"]),
+        ("stamps", stamps),
+    ):
         if len(array) != count:
             raise EpisodeError(path, name, f"has {len(array)} entries but rgb has {count} views")
-    return [View(rgb=rgb[k], depth=depth[k], intrinsics=per_view_K[k], T_world_cam=arrays["T_world_cam"][k],
-                 base_pose=tuple(float(v) for v in arrays["base_pose"][k]),
-                 stamp=None if stamps[k] is None else float(stamps[k]))
-            for k in range(count)]
+    return [
+        View(
+            rgb=rgb[k],
+            depth=depth[k],
+            intrinsics=per_view_K[k],
+            T_world_cam=arrays["T_world_cam"][k],
+            base_pose=tuple(float(v) for v in arrays["base_pose"][k]),
+            stamp=None if stamps[k] is None else float(stamps[k]),
+        )
+        for k in range(count)
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,22 +69,37 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--task", choices=["pick", "place"], required=True)
     parser.add_argument("--object", required=True, help="the object, as you would name it to a person")
     parser.add_argument("--receptacle", required=True, help="where it is (pick) or goes (place)")
-    parser.add_argument("--instruction", default="", help='free text, e.g. "on the table, left of the laptop"')
+    parser.add_argument(
+        "--instruction", default="", help='free text, e.g. "on the table, left of the laptop"'
+    )
     parser.add_argument("--robot", default="stretch", help="a registered robot (unilm_nav.robot_names())")
-    parser.add_argument("--world-frame", default="map", help="the frame the poses are in (nav2's global frame)")
+    parser.add_argument(
+        "--world-frame", default="map", help="the frame the poses are in (nav2's global frame)"
+    )
     parser.add_argument("--model", help="checkpoint (default: the embedded model)")
-    parser.add_argument("--backend", default="transformers",
-                        help="transformers | vllm | replay | transformers-pointer (the embedded model's pointer head)")
+    parser.add_argument(
+        "--backend",
+        default="transformers",
+        help="transformers | vllm | replay | transformers-pointer (the embedded model's pointer head)",
+    )
     parser.add_argument("--answers", help="recorded answers (replay backend)")
     parser.add_argument("--preset", default="default")
-    parser.add_argument("--json", action="store_true", help="print the goal and the arm settings as JSON instead")
+    parser.add_argument(
+        "--json", action="store_true", help="print the goal and the arm settings as JSON instead"
+    )
     args = parser.parse_args(argv)
     try:
-        episode = make_episode(Task(args.task, args.object, args.receptacle, args.instruction), args.robot,
-                               views_from_npz(args.views), world_frame=args.world_frame)
+        episode = make_episode(
+            Task(args.task, args.object, args.receptacle, args.instruction),
+            args.robot,
+            views_from_npz(args.views),
+            world_frame=args.world_frame,
+        )
         navigator = Navigator.load(args.model, backend=args.backend, preset=args.preset, answers=args.answers)
     except (EpisodeError, BackendError, CheckpointError, KeyError) as error:  # bad input: one line, exit 2
-        print(f"example_own_robot: {error.args[0] if isinstance(error, KeyError) else error}", file=sys.stderr)
+        print(
+            f"example_own_robot: {error.args[0] if isinstance(error, KeyError) else error}", file=sys.stderr
+        )
         return 2
     with navigator:
         result = navigator.run(episode)

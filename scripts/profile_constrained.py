@@ -48,7 +48,9 @@ def main(model: str) -> None:
         table = time.perf_counter() - start
         start = time.perf_counter()
         grammar = grammar_cache.compiled_grammar(key, info, "json_schema", source)
-        print(f"{label}: tokenizer table {table:.2f} s, Qwen3-VL point grammar {time.perf_counter() - start:.3f} s")
+        print(
+            f"{label}: tokenizer table {table:.2f} s, Qwen3-VL point grammar {time.perf_counter() - start:.3f} s"
+        )
 
     matcher, bitmask = xgr.GrammarMatcher(grammar), xgr.allocate_token_bitmask(1, vocab)
     worst = 0.0
@@ -61,19 +63,28 @@ def main(model: str) -> None:
     bitmask = xgr.allocate_token_bitmask(24, vocab)
     for threads in (1, 2):
         batch = xgr.BatchGrammarMatcher(max_threads=threads)
-        print(f"24 rows' mask fill on {threads} thread(s): "
-              f"{_ms(lambda: batch.batch_fill_next_token_bitmask(matchers, bitmask, indices=rows)):.3f} ms")
+        print(
+            f"24 rows' mask fill on {threads} thread(s): "
+            f"{_ms(lambda: batch.batch_fill_next_token_bitmask(matchers, bitmask, indices=rows)):.3f} ms"
+        )
     scores = torch.randn(24, vocab)
-    kernel = _ms(lambda: xgr.apply_token_bitmask_inplace(scores.clone(), bitmask, vocab_size=vocab, indices=rows))
+    kernel = _ms(
+        lambda: xgr.apply_token_bitmask_inplace(scores.clone(), bitmask, vocab_size=vocab, indices=rows)
+    )
     ours = _ms(lambda: constrained.apply_bitmask_cpu(scores.clone(), bitmask, rows, vocab))
     copy = _ms(lambda: scores.clone())
-    print(f"applying 24 rows' masks (first step): xgrammar's kernel {kernel - copy:.1f} ms, ours {ours - copy:.1f} ms")
+    print(
+        f"applying 24 rows' masks (first step): xgrammar's kernel {kernel - copy:.1f} ms, ours {ours - copy:.1f} ms"
+    )
 
     requests, constrained_requests = workload(EngineBenchConfig(requests=24))
     backend.generate(constrained_requests[:3])
     backend.generate(requests[:3])
     steps = max(g.completion_tokens for g in backend.generate(constrained_requests))
-    matched = [dataclasses.replace(r, sampling=dataclasses.replace(r.sampling, max_new_tokens=steps)) for r in requests]
+    matched = [
+        dataclasses.replace(r, sampling=dataclasses.replace(r.sampling, max_new_tokens=steps))
+        for r in requests
+    ]
     spent = [0.0]
     call = constrained.BatchGrammarLogitsProcessor.__call__
 
@@ -89,8 +100,10 @@ def main(model: str) -> None:
     free = time.perf_counter() - start
     start = time.perf_counter()
     backend.generate(constrained_requests)
-    print(f"24 requests, {steps} steps: free {free:.2f} s, constrained {time.perf_counter() - start:.2f} s, "
-          f"of which the logits processor {spent[0]:.2f} s")
+    print(
+        f"24 requests, {steps} steps: free {free:.2f} s, constrained {time.perf_counter() - start:.2f} s, "
+        f"of which the logits processor {spent[0]:.2f} s"
+    )
 
 
 if __name__ == "__main__":

@@ -22,14 +22,18 @@ import pytest  # noqa: E402
 def tiny_qwen3_vl(tmp_path_factory) -> str:
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 
-    return str(make_tiny_checkpoint(tmp_path_factory.mktemp("tiny") / "qwen3_vl", TinyConfig(arch="qwen3_vl")))
+    return str(
+        make_tiny_checkpoint(tmp_path_factory.mktemp("tiny") / "qwen3_vl", TinyConfig(arch="qwen3_vl"))
+    )
 
 
 @pytest.fixture(scope="session")
 def tiny_qwen2_5_vl(tmp_path_factory) -> str:
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 
-    return str(make_tiny_checkpoint(tmp_path_factory.mktemp("tiny") / "qwen2_5_vl", TinyConfig(arch="qwen2_5_vl")))
+    return str(
+        make_tiny_checkpoint(tmp_path_factory.mktemp("tiny") / "qwen2_5_vl", TinyConfig(arch="qwen2_5_vl"))
+    )
 
 
 @pytest.fixture(scope="session")
@@ -53,7 +57,10 @@ REAL_FILES = Path(__file__).parent / "data" / "real_checkpoint_files"
 # the Qwen3 tokenizer (Qwen3-VL's, and the closest we hold to Qwen2.5-VL's) plus the model's own files.
 REAL_CHECKPOINTS = {
     "Qwen3-VL-4B-Instruct": ("qwen3_vl_4b_instruct",),
-    "Qwen3-VL-4B-Thinking": ("qwen3_vl_4b_instruct", "qwen3_vl_thinking"),  # the Instruct config, Thinking template
+    "Qwen3-VL-4B-Thinking": (
+        "qwen3_vl_4b_instruct",
+        "qwen3_vl_thinking",
+    ),  # the Instruct config, Thinking template
     "Qwen2.5-VL-7B-Instruct": ("qwen2_5_vl_7b_instruct",),
 }
 
@@ -113,8 +120,19 @@ def with_region_boxes(src: Path, dst: Path, split: str, half: int) -> Path:
     for text in table.column("label").to_pylist():
         label = json.loads(text)
         u, v = label["pixel"]
-        labels.append(json.dumps({**label, "region_bbox": [max(0, int(u) - half), max(0, int(v) - half),
-                                                          int(u) + half, int(v) + half]}))
+        labels.append(
+            json.dumps(
+                {
+                    **label,
+                    "region_bbox": [
+                        max(0, int(u) - half),
+                        max(0, int(v) - half),
+                        int(u) + half,
+                        int(v) + half,
+                    ],
+                }
+            )
+        )
     Path(dst).mkdir(parents=True)
     table = table.set_column(table.schema.get_field_index("label"), "label", pa.array(labels))
     pq.write_table(table, Path(dst) / f"{split}-00000.parquet")
@@ -136,6 +154,11 @@ def scene_records(tmp_path_factory) -> str:
     from unilm_nav.data_gen.gen import run
 
     out = tmp_path_factory.mktemp("gen") / "scenes"
-    run(GenConfig(DatasetConfig(scenes=3, seed=7, shard_size=2, render=RenderConfig(image_scale=0.2)), str(out),
-                  progress=False))
+    run(
+        GenConfig(
+            DatasetConfig(scenes=3, seed=7, shard_size=2, render=RenderConfig(image_scale=0.2)),
+            str(out),
+            progress=False,
+        )
+    )
     return str(out)

@@ -46,15 +46,20 @@ def part_of(module: str) -> str | None:
 
 
 def violations(package: str) -> list[str]:
-    own = "errors" if package == "unilm_nav" else package  # unilm_nav/errors.py and registry.py: the lowest layer
+    own = (
+        "errors" if package == "unilm_nav" else package
+    )  # unilm_nav/errors.py and registry.py: the lowest layer
     bad = []
     for path in sorted((ROOT / package).rglob("*.py")):
         for line, module in imported_modules(path):
             target = part_of(module)
             if target is None or target == own:
                 continue
-            if target == "lab" or (own == "errors" and target not in ("errors", "registry")) or (
-                    own != "errors" and LAYERS[target] >= LAYERS[own]):
+            if (
+                target == "lab"
+                or (own == "errors" and target not in ("errors", "registry"))
+                or (own != "errors" and LAYERS[target] >= LAYERS[own])
+            ):
                 bad.append(f"{path.relative_to(ROOT)}:{line} imports {module} ({own} -> {target})")
     return bad
 
@@ -71,8 +76,11 @@ def test_the_checker_sees_an_upward_import(tmp_path, monkeypatch):
     import tests.test_layers as layers
 
     (tmp_path / "checkpoints").mkdir()
-    (tmp_path / "checkpoints" / "bad.py").write_text("def f():\n    from unilm_nav.engine.types import Request\n")
+    (tmp_path / "checkpoints" / "bad.py").write_text(
+        "def f():\n    from unilm_nav.engine.types import Request\n"
+    )
     (tmp_path / "checkpoints" / "fine.py").write_text("from .sampling import SamplingParams\n")
     monkeypatch.setattr(layers, "ROOT", tmp_path)
     assert layers.violations("checkpoints") == [
-        "checkpoints/bad.py:2 imports unilm_nav.engine.types (checkpoints -> engine)"]
+        "checkpoints/bad.py:2 imports unilm_nav.engine.types (checkpoints -> engine)"
+    ]

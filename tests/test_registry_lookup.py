@@ -30,13 +30,13 @@ def _registry_and_name(draw):
         name = key
     elif edit == "drop":
         i = draw(st.integers(0, len(key) - 1))
-        name = key[:i] + key[i + 1:]
+        name = key[:i] + key[i + 1 :]
     elif edit == "add":
         i = draw(st.integers(0, len(key)))
         name = key[:i] + draw(st.sampled_from("abz-")) + key[i:]
     elif edit == "swap" and len(key) > 1:
         i = draw(st.integers(0, len(key) - 2))
-        name = key[:i] + key[i + 1] + key[i] + key[i + 2:]
+        name = key[:i] + key[i + 1] + key[i] + key[i + 2 :]
     else:
         name = draw(st.text(max_size=14))
     return registry, name

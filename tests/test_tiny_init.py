@@ -35,7 +35,9 @@ def test_sincos_needs_qwen3_vl_and_a_known_name():
 
 def test_make_tiny_writes_the_table_and_keeps_the_rest_of_the_init(tmp_path):
     normal = run_make_tiny(MakeTinyConfig(arch="qwen3_vl", out=str(tmp_path / "normal")))
-    sincos = run_make_tiny(MakeTinyConfig(arch="qwen3_vl", out=str(tmp_path / "sincos"), vision_pos_init="sincos"))
+    sincos = run_make_tiny(
+        MakeTinyConfig(arch="qwen3_vl", out=str(tmp_path / "sincos"), vision_pos_init="sincos")
+    )
     a, b = load_file(str(normal / "model.safetensors")), load_file(str(sincos / "model.safetensors"))
     key = "model.visual.pos_embed.weight"
     assert torch.equal(b[key], vision_sincos_table(*b[key].shape))

@@ -50,8 +50,9 @@ def nearest(name: Any, names: Iterable[str], cutoff: float = SUGGESTION_CUTOFF) 
     return close[0] if close else None
 
 
-def lookup(name: Any, registry: Mapping[str, V], kind: str, *,
-           error: type[UnknownNameError] = UnknownNameError) -> V:
+def lookup(
+    name: Any, registry: Mapping[str, V], kind: str, *, error: type[UnknownNameError] = UnknownNameError
+) -> V:
     """``registry[name]``; an unknown (or unhashable) name raises ``error`` (an :class:`UnknownNameError`)
     naming ``kind``, the nearest registered name and all of them, sorted."""
     try:

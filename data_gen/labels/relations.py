@@ -130,20 +130,20 @@ class PlacementRelation:
     def holds(self, points_xy) -> np.ndarray:
         """Boolean per world point (N x 2, m): inside the relation's region."""
         p = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
-        f, l = np.asarray(self.front), self.left
+        f, lft = np.asarray(self.front), self.left
         if self.kind == "on":
             return np.ones(len(p), dtype=bool)
         if self.kind == "corner":
             d = p - np.asarray(self.surface_centre)
             h_f = extent_along(self.surface_half, self.surface_yaw, f) - self.margin
-            h_l = extent_along(self.surface_half, self.surface_yaw, l) - self.margin
-            t_f, t_l = d @ f, d @ l
+            h_l = extent_along(self.surface_half, self.surface_yaw, lft) - self.margin
+            t_f, t_l = d @ f, d @ lft
             vertical, horizontal = self.corner.split("-")
             ok_f = t_f >= h_f / 2 if vertical == "bottom" else t_f <= -h_f / 2
             ok_l = t_l >= h_l / 2 if horizontal == "left" else t_l <= -h_l / 2
             return ok_f & ok_l
         d = p - np.asarray(self.anchor_xy)
-        s_f, s_l = d @ f, d @ l
+        s_f, s_l = d @ f, d @ lft
         e_f, e_l = self.anchor_extent
         near, far = self.gap, self.gap + self.band
         if self.kind in ("in_front_of", "behind"):

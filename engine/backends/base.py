@@ -40,7 +40,9 @@ class BackendConfig:
     min_pixels: int | None = None
     max_pixels: int | None = None
     allow_pickle_weights: bool = False
-    allow_partial: bool = False  # load a checkpoint with missing or non-finite tensors (warned), not refuse it
+    allow_partial: bool = (
+        False  # load a checkpoint with missing or non-finite tensors (warned), not refuse it
+    )
     trust_remote_code: bool = False
     answers: str | None = None
     # the openai backend (backends/openai_backend.py): a server's URL, the environment variable holding

@@ -146,8 +146,10 @@ class OpenAIBackend(Backend):
         if not config.base_url:
             raise BackendError("the openai backend needs the server's URL (--base-url http://HOST:PORT)")
         if config.max_in_flight < 1 or config.max_retries < 0:
-            raise BackendError(f"max_in_flight must be >= 1 and max_retries >= 0, got {config.max_in_flight}, "
-                               f"{config.max_retries}")
+            raise BackendError(
+                f"max_in_flight must be >= 1 and max_retries >= 0, got {config.max_in_flight}, "
+                f"{config.max_retries}"
+            )
         self.config = config
         self.extra = dict(config.extra)
         self.root = config.base_url.rstrip("/").removesuffix("/v1")
@@ -155,13 +157,17 @@ class OpenAIBackend(Backend):
         if config.api_key_env:
             key = os.environ.get(config.api_key_env)
             if not key:
-                raise BackendError(f"--api-key-env {config.api_key_env}: that environment variable is not set")
+                raise BackendError(
+                    f"--api-key-env {config.api_key_env}: that environment variable is not set"
+                )
             headers["Authorization"] = f"Bearer {key}"
         self.backoff_s = float(self.extra.get("retry_backoff_s", 0.5))
         self.http = httpx.Client(
             timeout=httpx.Timeout(config.request_timeout_s, connect=config.connect_timeout_s),
             headers=headers,
-            limits=httpx.Limits(max_connections=config.max_in_flight, max_keepalive_connections=config.max_in_flight),
+            limits=httpx.Limits(
+                max_connections=config.max_in_flight, max_keepalive_connections=config.max_in_flight
+            ),
         )
         self.pool = ThreadPoolExecutor(max_workers=config.max_in_flight, thread_name_prefix="openai-backend")
         models = self._get("/v1/models").get("data") or []
@@ -177,27 +183,53 @@ class OpenAIBackend(Backend):
 
     # -- what the server is ---------------------------------------------------------------------
     def _rule(self, served: dict, own: dict | None) -> ResizeRule:
-        budget_of = (lambda lo, hi: PixelBudget(int(self.config.min_pixels or lo), int(self.config.max_pixels or hi)))
+        def budget_of(lo, hi) -> PixelBudget:
+            return PixelBudget(int(self.config.min_pixels or lo), int(self.config.max_pixels or hi))
+
         if own:
-            return ResizeRule(own["arch"], budget_of(own["min_pixels"], own["max_pixels"]), own.get("coordinate_format"),
-                              bool(own.get("thinking")), "", "server")
+            return ResizeRule(
+                own["arch"],
+                budget_of(own["min_pixels"], own["max_pixels"]),
+                own.get("coordinate_format"),
+                bool(own.get("thinking")),
+                "",
+                "server",
+            )
         from unilm_nav.checkpoints.registry import MODELS, entry_by_hf_id, entry_by_repo_name
 
         names = [str(served.get("id", "")), str(served.get("root", ""))]
-        entry = next((e for n in names if n for e in (MODELS.get(n), entry_by_hf_id(n),
-                                                      entry_by_repo_name(n.rstrip("/").split("/")[-1])) if e), None)
+        entry = next(
+            (
+                e
+                for n in names
+                if n
+                for e in (MODELS.get(n), entry_by_hf_id(n), entry_by_repo_name(n.rstrip("/").split("/")[-1]))
+                if e
+            ),
+            None,
+        )
         arch = self.extra.get("arch") or (entry.arch if entry else None)
         if arch is None:
             raise BackendError(
                 f"{self.root} does not say how its model resizes images and {names[0]!r} is not in our registry: pass "
-                "extra arch=qwen3_vl (or qwen2_5_vl) and --min-pixels/--max-pixels as the server's processor has them")
+                "extra arch=qwen3_vl (or qwen2_5_vl) and --min-pixels/--max-pixels as the server's processor has them"
+            )
         from unilm_nav.checkpoints.registry import DEFAULT_GRAMMAR_BY_ARCH, DEFAULT_PIXELS_BY_ARCH
 
-        pixels = {"min_pixels": entry.min_pixels, "max_pixels": entry.max_pixels} if entry else DEFAULT_PIXELS_BY_ARCH[arch]
+        pixels = (
+            {"min_pixels": entry.min_pixels, "max_pixels": entry.max_pixels}
+            if entry
+            else DEFAULT_PIXELS_BY_ARCH[arch]
+        )
         grammar = self.extra.get("grammar") or (entry.grammar if entry else DEFAULT_GRAMMAR_BY_ARCH.get(arch))
-        return ResizeRule(arch, budget_of(pixels["min_pixels"], pixels["max_pixels"]), grammar,
-                          bool(entry.thinking) if entry else False, entry.generation_suffix if entry else "",
-                          "registry" if entry and not self.extra.get("arch") else "config")
+        return ResizeRule(
+            arch,
+            budget_of(pixels["min_pixels"], pixels["max_pixels"]),
+            grammar,
+            bool(entry.thinking) if entry else False,
+            entry.generation_suffix if entry else "",
+            "registry" if entry and not self.extra.get("arch") else "config",
+        )
 
     def _grammar_field(self, own: dict | None) -> str:
         chosen = self.extra.get("structured_output_field")
@@ -210,7 +242,9 @@ class OpenAIBackend(Backend):
         try:
             version = self._get("/version").get("version")
         except ServerRequestError:
-            version = None  # not vLLM: the current field, and the answer check catches a server that ignores it
+            version = (
+                None  # not vLLM: the current field, and the answer check catches a server that ignores it
+            )
         return grammar_field_for_version(version) if version else STRUCTURED_OUTPUTS
 
     @property
@@ -249,7 +283,9 @@ class OpenAIBackend(Backend):
                 try:
                     return response.json()
                 except ValueError:
-                    raise ServerRequestError(url, 200, f"not JSON: {response.text[:200]!r}", attempt) from None
+                    raise ServerRequestError(
+                        url, 200, f"not JSON: {response.text[:200]!r}", attempt
+                    ) from None
             if response.status_code in RETRY_STATUSES and attempt < attempts:
                 after = response.headers.get("retry-after", "")
                 time.sleep(min(MAX_BACKOFF_S, float(after)) if after.replace(".", "", 1).isdigit() else wait)
@@ -261,15 +297,20 @@ class OpenAIBackend(Backend):
     def body(self, request: Request) -> tuple[dict, tuple, tuple, str | None]:
         """The chat-completions body of ``request``, its original and resized sizes, and its EBNF."""
         prepared = [prepare_image(image, self.rule.arch, self.rule.budget) for image in request.images]
-        content: list[dict] = [{"type": "image_url", "image_url": {"url": png_data_url(np.asarray(p.image))}}
-                               for p in prepared]
+        content: list[dict] = [
+            {"type": "image_url", "image_url": {"url": png_data_url(np.asarray(p.image))}} for p in prepared
+        ]
         content.append({"type": "text", "text": request.text})
         messages = [{"role": "system", "content": request.system}] if request.system else []
         messages.append({"role": "user", "content": content})
         sampling = request.sampling
         own_server = self.rule.source == "server"
-        extra_thinking = self.rule.thinking and not own_server  # our server adds the budget itself, as in-process
-        settings = effective_sampling(sampling, sampling.max_new_tokens + (sampling.thinking_budget if extra_thinking else 0))
+        extra_thinking = (
+            self.rule.thinking and not own_server
+        )  # our server adds the budget itself, as in-process
+        settings = effective_sampling(
+            sampling, sampling.max_new_tokens + (sampling.thinking_budget if extra_thinking else 0)
+        )
         body: dict[str, Any] = {
             "model": self.model_name,
             "messages": messages,
@@ -284,8 +325,12 @@ class OpenAIBackend(Backend):
         if settings["seed"] is not None:
             body["seed"] = settings["seed"]
         if own_server:
-            body.update(thinking_budget=sampling.thinking_budget, stage=request.stage, request_id=request.request_id)
-        if self.rule.generation_suffix:  # text after the generation prompt, as the model's own inference sends it
+            body.update(
+                thinking_budget=sampling.thinking_budget, stage=request.stage, request_id=request.request_id
+            )
+        if (
+            self.rule.generation_suffix
+        ):  # text after the generation prompt, as the model's own inference sends it
             messages.append({"role": "assistant", "content": self.rule.generation_suffix})
             body.update(add_generation_prompt=False, continue_final_message=True)
         ebnf = None
@@ -312,12 +357,19 @@ class OpenAIBackend(Backend):
         own = answer.get("unilm_nav") or {}
         seen = _sizes(own.get("resized_sizes"))
         if seen is not None and seen != resized:
-            raise ServerRequestError(url, 200, f"the server's model saw images at {seen}, not the {resized} sent; "
-                                               "its resize rule differs from the one it listed in /v1/models")
+            raise ServerRequestError(
+                url,
+                200,
+                f"the server's model saw images at {seen}, not the {resized} sent; "
+                "its resize rule differs from the one it listed in /v1/models",
+            )
         if ebnf is not None and not grammar_allows(ebnf, constrained_part(text), complete=finish == "stop"):
             raise ServerRequestError(
-                url, 200, f"answer {text[:120]!r} breaks the grammar sent in {self.grammar_field!r}: the server did not "
-                          "apply it (an older vLLM takes guided_grammar: extra structured_output_field=guided_grammar)")
+                url,
+                200,
+                f"answer {text[:120]!r} breaks the grammar sent in {self.grammar_field!r}: the server did not "
+                "apply it (an older vLLM takes guided_grammar: extra structured_output_field=guided_grammar)",
+            )
         reasoning = message.get("reasoning_content") or message.get("reasoning") or ""
         if not reasoning and THINK_CLOSE in text:
             reasoning = text.split(THINK_CLOSE)[0].replace("<think>", "").strip()
@@ -350,8 +402,11 @@ def _reading(read: dict):
     from ..types import Reading
 
     point = read.get("point")
-    return Reading(point=tuple(float(v) for v in point) if point else None, view=read.get("view"),
-                   source=str(read.get("source", "")))
+    return Reading(
+        point=tuple(float(v) for v in point) if point else None,
+        view=read.get("view"),
+        source=str(read.get("source", "")),
+    )
 
 
 def _error_text(response) -> str:

@@ -70,7 +70,12 @@ def attention_point(weights, rows: int, cols: int, width: float, height: float) 
     grid = np.asarray(weights, dtype=np.float64).reshape(rows, cols)
     grid = np.where(np.isfinite(grid) & (grid > 0), grid, 0.0)
     row, col = divmod(int(np.argmax(grid)), cols)
-    r0, r1, c0, c1 = max(0, row - WINDOW), min(rows, row + WINDOW + 1), max(0, col - WINDOW), min(cols, col + WINDOW + 1)
+    r0, r1, c0, c1 = (
+        max(0, row - WINDOW),
+        min(rows, row + WINDOW + 1),
+        max(0, col - WINDOW),
+        min(cols, col + WINDOW + 1),
+    )
     window = grid[r0:r1, c0:c1]
     total = float(window.sum())
     if total <= 0.0:
@@ -101,8 +106,17 @@ def first_coordinate_digit(tokens, previous: int, decode) -> int | None:
     return None
 
 
-def read_pointer(model, inputs, sequences, prompt_len: int, rows: dict[int, tuple[int, int]], head: PointerHead,
-                 image_token_id: int, merge: int, decode) -> dict[int, tuple[float, float]]:
+def read_pointer(
+    model,
+    inputs,
+    sequences,
+    prompt_len: int,
+    rows: dict[int, tuple[int, int]],
+    head: PointerHead,
+    image_token_id: int,
+    merge: int,
+    decode,
+) -> dict[int, tuple[float, float]]:
     """``{row: (u, v)}`` in pixels of the *resized* image, for the batch ``rows`` (``{row: (resized
     width, resized height)}``) whose completion has a coordinate digit: one forward pass over prompt
     + completion that returns the pointer head's attention.
@@ -112,8 +126,18 @@ def read_pointer(model, inputs, sequences, prompt_len: int, rows: dict[int, tupl
     return read_heads(model, inputs, sequences, prompt_len, rows, (), head, image_token_id, merge, decode)[0]
 
 
-def read_heads(model, inputs, sequences, prompt_len: int, rows: dict[int, tuple[int, int]], view_rows, head: PointerHead,
-               image_token_id: int, merge: int, decode) -> tuple[dict[int, tuple[float, float]], dict[int, int]]:
+def read_heads(
+    model,
+    inputs,
+    sequences,
+    prompt_len: int,
+    rows: dict[int, tuple[int, int]],
+    view_rows,
+    head: PointerHead,
+    image_token_id: int,
+    merge: int,
+    decode,
+) -> tuple[dict[int, tuple[float, float]], dict[int, int]]:
     """``read_pointer``'s points for ``rows`` and, for the multi-image ``view_rows``, ``{row: view}``:
     the image on whose tokens the head puts the most attention where the completion's first number
     (the view ID) is predicted (``view_choice``). One forward pass for both."""
@@ -134,8 +158,9 @@ def read_heads(model, inputs, sequences, prompt_len: int, rows: dict[int, tuple[
         query = _first_number_query(sequences, row, prompt_len, decode)
         if query is None or len(spans.get(row, ())) < 2:
             continue
-        views[row] = view_choice([float(weights[row, head.head, query, positions].float().sum())
-                                  for positions, _ in spans[row]])
+        views[row] = view_choice(
+            [float(weights[row, head.head, query, positions].float().sum()) for positions, _ in spans[row]]
+        )
     return points, views
 
 
@@ -155,7 +180,9 @@ def view_choice(masses) -> int:
 
 def _first_number_query(sequences, row: int, prompt_len: int, decode) -> int | None:
     """The position whose logits predict the completion's first number-starting digit, or ``None``."""
-    index = first_coordinate_digit(sequences[row, prompt_len:].tolist(), int(sequences[row, prompt_len - 1]), decode)
+    index = first_coordinate_digit(
+        sequences[row, prompt_len:].tolist(), int(sequences[row, prompt_len - 1]), decode
+    )
     return None if index is None else prompt_len + index - 1
 
 
@@ -187,7 +214,7 @@ def image_token_spans(sequences, image_token_id: int, grids, merge: int) -> dict
         while start < int(positions.numel()) and image < len(grids):
             t, h, w = grids[image]
             rows, cols = h // merge, w // merge
-            mine.append((positions[start:start + t * rows * cols], (rows, cols)))
+            mine.append((positions[start : start + t * rows * cols], (rows, cols)))
             frames = frames and t == 1
             start += t * rows * cols
             image += 1
@@ -198,8 +225,11 @@ def image_token_spans(sequences, image_token_id: int, grids, merge: int) -> dict
 
 def single_image_tokens(sequences, image_token_id: int, grids, merge: int) -> dict:
     """``{row: (image token positions, (cell rows, cell cols))}`` for the rows holding exactly one image."""
-    return {row: spans[0] for row, spans in image_token_spans(sequences, image_token_id, grids, merge).items()
-            if len(spans) == 1}
+    return {
+        row: spans[0]
+        for row, spans in image_token_spans(sequences, image_token_id, grids, merge).items()
+        if len(spans) == 1
+    }
 
 
 __all__ = [

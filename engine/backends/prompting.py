@@ -23,7 +23,9 @@ class EncodedRequest:
     resized_sizes: tuple[ImageSize, ...]
 
 
-def encode_request(processor, arch: str, budget: PixelBudget, request: Request, suffix: str = "") -> EncodedRequest:
+def encode_request(
+    processor, arch: str, budget: PixelBudget, request: Request, suffix: str = ""
+) -> EncodedRequest:
     """Images resized once for ``arch`` (``engine.images``); the chat template renders the prompt, and
     ``suffix`` (the checkpoint's ``generation_suffix``, e.g. RoboBrain 2.0's ``<think></think><answer>``)
     follows its generation prompt, as the model's official inference sends it."""
@@ -54,7 +56,9 @@ def prompt_token_count(tokenizer, image_processor, encoded: EncodedRequest) -> i
 def context_length(model_config) -> int | None:
     """The model's context (``max_position_embeddings``, on the text config of a vision-language model)."""
     text = getattr(model_config, "text_config", None) or model_config
-    value = getattr(text, "max_position_embeddings", None) or getattr(model_config, "max_position_embeddings", None)
+    value = getattr(text, "max_position_embeddings", None) or getattr(
+        model_config, "max_position_embeddings", None
+    )
     return int(value) if value else None
 
 
@@ -62,8 +66,10 @@ def too_long(prompt_tokens: int, new_tokens: int, context: int | None) -> str:
     """Why a request cannot fit the context ("" when it can)."""
     if context is None or prompt_tokens + new_tokens <= context:
         return ""
-    return (f"the prompt is {prompt_tokens} tokens and up to {new_tokens} new ones may follow, more than the "
-            f"model's context of {context} (max_position_embeddings): shorten the text or use fewer or smaller images")
+    return (
+        f"the prompt is {prompt_tokens} tokens and up to {new_tokens} new ones may follow, more than the "
+        f"model's context of {context} (max_position_embeddings): shorten the text or use fewer or smaller images"
+    )
 
 
 _ERROR_CHARS = 400  # an error's text kept in a failed Generation (an out-of-memory message can be long)
@@ -72,9 +78,15 @@ _ERROR_CHARS = 400  # an error's text kept in a failed Generation (an out-of-mem
 def failed_generation(encoded: EncodedRequest | None, prompt_tokens: int, why: str) -> Generation:
     """The answer of a request that could not be served: no text, ``finish_reason`` "error", and why."""
     why = why if len(why) <= _ERROR_CHARS else why[: _ERROR_CHARS - 3] + "..."
-    return Generation(text="", prompt_tokens=prompt_tokens, completion_tokens=0,
-                      original_sizes=encoded.original_sizes if encoded else (),
-                      resized_sizes=encoded.resized_sizes if encoded else (), finish_reason="error", error=why)
+    return Generation(
+        text="",
+        prompt_tokens=prompt_tokens,
+        completion_tokens=0,
+        original_sizes=encoded.original_sizes if encoded else (),
+        resized_sizes=encoded.resized_sizes if encoded else (),
+        finish_reason="error",
+        error=why,
+    )
 
 
 def pixel_budget(checkpoint, config, processor) -> PixelBudget:

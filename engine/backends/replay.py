@@ -39,7 +39,9 @@ def _read_answers(path: Path) -> tuple[dict, list[dict]]:
         except json.JSONDecodeError as error:
             raise BackendError(f"{path}:{number}: not valid JSON ({error.msg})") from None
         if not isinstance(record, dict):
-            raise BackendError(f"{path}:{number}: each line must be a JSON object, got {type(record).__name__}")
+            raise BackendError(
+                f"{path}:{number}: each line must be a JSON object, got {type(record).__name__}"
+            )
         if "_meta" in record:
             meta = dict(record["_meta"])
             continue
@@ -106,7 +108,9 @@ class ReplayBackend(Backend):
                     completion_tokens=len(text.split()),
                     original_sizes=original,
                     resized_sizes=resized,
-                    reasoning=text.split("</think>")[0].replace("<think>", "").strip() if "</think>" in text else "",
+                    reasoning=text.split("</think>")[0].replace("<think>", "").strip()
+                    if "</think>" in text
+                    else "",
                 )
             )
         return results

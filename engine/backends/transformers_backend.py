@@ -39,7 +39,9 @@ def pick_device_and_dtype(device: str, dtype: str):
         device = "cuda" if torch.cuda.is_available() else "cpu"
     if dtype == "auto":
         on_gpu = device.startswith("cuda")
-        dtype = "bfloat16" if on_gpu and torch.cuda.is_bf16_supported() else ("float16" if on_gpu else "float32")
+        dtype = (
+            "bfloat16" if on_gpu and torch.cuda.is_bf16_supported() else ("float16" if on_gpu else "float32")
+        )
     if not hasattr(torch, dtype):
         raise BackendError(f"unknown dtype {dtype!r}; use float32, bfloat16 or float16")
     return device, getattr(torch, dtype)
@@ -72,7 +74,9 @@ class TransformersBackend(Backend):
         self.model.to(self.device).eval()
         self.budget = self._pixel_budget()
         self.stop_token_ids = self._stop_token_ids()
-        self.pad_token_id = self.tokenizer.pad_token_id if self.tokenizer.pad_token_id is not None else self.stop_token_ids[0]
+        self.pad_token_id = (
+            self.tokenizer.pad_token_id if self.tokenizer.pad_token_id is not None else self.stop_token_ids[0]
+        )
         self.checkpoint_generation_config = self._neutral_generation_config()
         self.think_close_id = self.tokenizer.convert_tokens_to_ids(THINK_CLOSE)
         self._grammar_compiler = None
@@ -100,7 +104,9 @@ class TransformersBackend(Backend):
 
         from unilm_nav.checkpoints.weights_check import check_loaded_weights, check_weight_headers
 
-        check_weight_headers(self.checkpoint.path, [f for f in self.checkpoint.weight_files if f.endswith(".safetensors")])
+        check_weight_headers(
+            self.checkpoint.path, [f for f in self.checkpoint.weight_files if f.endswith(".safetensors")]
+        )
         model, loading_info = model_class.from_pretrained(
             path,
             dtype=self.torch_dtype,
@@ -110,7 +116,9 @@ class TransformersBackend(Backend):
             use_safetensors=not self.config.allow_pickle_weights or None,
             output_loading_info=True,
         )
-        report = check_loaded_weights(model, loading_info, self.checkpoint.path, allow_partial=self.config.allow_partial)
+        report = check_loaded_weights(
+            model, loading_info, self.checkpoint.path, allow_partial=self.config.allow_partial
+        )
         if not report.complete:
             warnings.warn(f"allow_partial: {report.describe()}", stacklevel=3)
         return model
@@ -137,12 +145,15 @@ class TransformersBackend(Backend):
         from transformers import GenerationConfig
 
         own = self.model.generation_config.to_diff_dict()
-        self.model.generation_config = GenerationConfig(eos_token_id=list(self.stop_token_ids),
-                                                        pad_token_id=self.pad_token_id)
+        self.model.generation_config = GenerationConfig(
+            eos_token_id=list(self.stop_token_ids), pad_token_id=self.pad_token_id
+        )
         return own
 
     def _stop_token_ids(self) -> list[int]:
-        return stop_token_ids(self.tokenizer, self.model.generation_config.eos_token_id, str(self.checkpoint.path))
+        return stop_token_ids(
+            self.tokenizer, self.model.generation_config.eos_token_id, str(self.checkpoint.path)
+        )
 
     @property
     def grammar_compiler(self):
@@ -155,8 +166,9 @@ class TransformersBackend(Backend):
 
     # -- prompt rendering ---------------------------------------------------------------------
     def encode(self, request: Request) -> EncodedRequest:
-        return encode_request(self.processor, self.checkpoint.arch, self.budget, request,
-                              self.checkpoint.generation_suffix)
+        return encode_request(
+            self.processor, self.checkpoint.arch, self.budget, request, self.checkpoint.generation_suffix
+        )
 
     def model_inputs(self, prompts: Sequence[str], images: Sequence):
         """Tokenize a batch (left padded) with its images, without a second resize."""
@@ -167,7 +179,9 @@ class TransformersBackend(Backend):
         return inputs.to(self.device)
 
     # -- generation ---------------------------------------------------------------------------
-    def _generate_batch(self, prompts, images, sampling: SamplingParams, grammars, max_new_tokens, extra_stop=()):
+    def _generate_batch(
+        self, prompts, images, sampling: SamplingParams, grammars, max_new_tokens, extra_stop=()
+    ):
         import torch
         from transformers import GenerationConfig, LogitsProcessorList
 
@@ -211,7 +225,11 @@ class TransformersBackend(Backend):
         return self.tokenizer.decode(token_ids, skip_special_tokens=True)
 
     def _finish(self, tokens: list[int], limit: int) -> str:
-        return "stop" if tokens and tokens[-1] in self.stop_token_ids else ("length" if len(tokens) >= limit else "stop")
+        return (
+            "stop"
+            if tokens and tokens[-1] in self.stop_token_ids
+            else ("length" if len(tokens) >= limit else "stop")
+        )
 
     def _run_group(self, requests: Sequence[Request], encoded: Sequence[EncodedRequest]) -> list[Generation]:
         start = time.perf_counter()
@@ -225,7 +243,12 @@ class TransformersBackend(Backend):
         two_phase = self.thinking and any(g is not None for g in grammars)
         if two_phase:
             rows, elapsed = self._generate_batch(
-                prompts, images, sampling, [None] * len(requests), sampling.thinking_budget, [self.think_close_id]
+                prompts,
+                images,
+                sampling,
+                [None] * len(requests),
+                sampling.thinking_budget,
+                [self.think_close_id],
             )
             model_time += elapsed
             first_prompt_tokens = [prompt_tokens for _, prompt_tokens in rows]
@@ -247,7 +270,7 @@ class TransformersBackend(Backend):
         results = []
         for i, (tokens, prompt_tokens) in enumerate(rows):
             answer = self._decode(tokens)
-            thought = prompts[i][len(encoded[i].prompt):] if two_phase else ""
+            thought = prompts[i][len(encoded[i].prompt) :] if two_phase else ""
             full = thought + answer
             reasoning = full.split(THINK_CLOSE)[0] if THINK_CLOSE in full else ""
             results.append(
@@ -308,7 +331,9 @@ class TransformersBackend(Backend):
             served[i] = generation
         return served  # type: ignore[return-value]
 
-    def _run_isolating(self, requests: Sequence[Request], encoded: Sequence[EncodedRequest]) -> list[Generation]:
+    def _run_isolating(
+        self, requests: Sequence[Request], encoded: Sequence[EncodedRequest]
+    ) -> list[Generation]:
         if not requests:
             return []
         try:
@@ -318,8 +343,9 @@ class TransformersBackend(Backend):
             if len(requests) == 1:
                 return [failed_generation(encoded[0], 0, f"{type(error).__name__}: {error}")]
             half = len(requests) // 2
-            return (self._run_isolating(requests[:half], encoded[:half])
-                    + self._run_isolating(requests[half:], encoded[half:]))
+            return self._run_isolating(requests[:half], encoded[:half]) + self._run_isolating(
+                requests[half:], encoded[half:]
+            )
 
     def _new_token_budget(self, sampling: SamplingParams) -> int:
         """The most tokens a request may add: its answer, and a Thinking model's reasoning before it."""

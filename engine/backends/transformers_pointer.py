@@ -42,24 +42,43 @@ class PointerBackend(TransformersBackend):
             raise BackendError(
                 f"{self.checkpoint.path}: --backend {self.name} needs a checkpoint trained with a pointer head "
                 "(tune_config.json with pointer.weight > 0, or 'pointer_head' in unilm_nav.json); this one has none; "
-                "use --backend transformers")
+                "use --backend transformers"
+            )
         return "eager"
 
     def readings(self, requests: Sequence[Request], encoded: Sequence[EncodedRequest]) -> dict[int, Reading]:
-        points = {i: (e.resized_sizes[0].width, e.resized_sizes[0].height)
-                  for i, (r, e) in enumerate(zip(requests, encoded))
-                  if r.stage in READOUT_STAGES and len(e.resized_sizes) == 1}
-        views = [i for i, (r, e) in enumerate(zip(requests, encoded))
-                 if self.reads_views and r.stage in VIEW_READOUT_STAGES and len(e.resized_sizes) > 1]
+        points = {
+            i: (e.resized_sizes[0].width, e.resized_sizes[0].height)
+            for i, (r, e) in enumerate(zip(requests, encoded))
+            if r.stage in READOUT_STAGES and len(e.resized_sizes) == 1
+        }
+        views = [
+            i
+            for i, (r, e) in enumerate(zip(requests, encoded))
+            if self.reads_views and r.stage in VIEW_READOUT_STAGES and len(e.resized_sizes) > 1
+        ]
         if not points and not views:
             return {}
         inputs, output, prompt_len = self.last_batch
         merge = int(getattr(self.processor.image_processor, "merge_size", 2))
         image_token = self.tokenizer.convert_tokens_to_ids("<|image_pad|>")
         decode = lambda ids: self.tokenizer.decode(ids, skip_special_tokens=False)  # noqa: E731
-        pointed, chosen = read_heads(self.model, inputs, output, prompt_len, points, views, self.pointer_head,
-                                     image_token, merge, decode)
-        read = {i: Reading(point=_original_pixels(point, encoded[i]), source=SOURCE) for i, point in pointed.items()}
+        pointed, chosen = read_heads(
+            self.model,
+            inputs,
+            output,
+            prompt_len,
+            points,
+            views,
+            self.pointer_head,
+            image_token,
+            merge,
+            decode,
+        )
+        read = {
+            i: Reading(point=_original_pixels(point, encoded[i]), source=SOURCE)
+            for i, point in pointed.items()
+        }
         read.update({i: Reading(view=int(view), source=SOURCE) for i, view in chosen.items()})
         return read
 

@@ -61,7 +61,9 @@ class VLLMBackend(Backend):
 
         # a truncated download is named before vLLM's loader fails on it (reading every tensor for
         # NaN, as the transformers backend checks its loaded model, would double an 8B model's start)
-        check_weight_headers(self.checkpoint.path, [f for f in self.checkpoint.weight_files if f.endswith(".safetensors")])
+        check_weight_headers(
+            self.checkpoint.path, [f for f in self.checkpoint.weight_files if f.endswith(".safetensors")]
+        )
         self.processor = AutoProcessor.from_pretrained(
             path, local_files_only=True, trust_remote_code=config.trust_remote_code
         )
@@ -156,8 +158,9 @@ class VLLMBackend(Backend):
 
     # -- prompt rendering (as TransformersBackend.encode) ----------------------------------------
     def encode(self, request: Request) -> EncodedRequest:
-        return encode_request(self.processor, self.checkpoint.arch, self.budget, request,
-                              self.checkpoint.generation_suffix)
+        return encode_request(
+            self.processor, self.checkpoint.arch, self.budget, request, self.checkpoint.generation_suffix
+        )
 
     def _prompt(self, text: str, images: tuple) -> dict:
         return {"prompt": text, "multi_modal_data": {"image": list(images)}} if images else {"prompt": text}
@@ -215,22 +218,31 @@ class VLLMBackend(Backend):
         the request it refuses stands alone (``Generation.error``)."""
         served: list[Generation | None] = [None] * len(requests)
         fitting, encoded = [], {}
-        context = getattr(getattr(getattr(self.llm, "llm_engine", None), "model_config", None), "max_model_len", None)
+        context = getattr(
+            getattr(getattr(self.llm, "llm_engine", None), "model_config", None), "max_model_len", None
+        )
         for index, request in enumerate(requests):
             if len(request.images) > self.max_images:
-                served[index] = failed_generation(None, 0, f"{len(request.images)} images; this backend was started for at "
-                                                 f"most {self.max_images} (extra max_images)")
+                served[index] = failed_generation(
+                    None,
+                    0,
+                    f"{len(request.images)} images; this backend was started for at "
+                    f"most {self.max_images} (extra max_images)",
+                )
                 continue
             encoded[index] = self.encode(request)
             tokens = prompt_token_count(self.tokenizer, self.processor.image_processor, encoded[index])
-            budget = request.sampling.max_new_tokens + (request.sampling.thinking_budget if self.thinking else 0)
+            budget = request.sampling.max_new_tokens + (
+                request.sampling.thinking_budget if self.thinking else 0
+            )
             problem = too_long(tokens, budget, context)
             if problem:
                 served[index] = failed_generation(encoded[index], tokens, problem)
             else:
                 fitting.append(index)
-        for index, generation in zip(fitting, self._isolating([requests[i] for i in fitting],
-                                                                [encoded[i] for i in fitting])):
+        for index, generation in zip(
+            fitting, self._isolating([requests[i] for i in fitting], [encoded[i] for i in fitting])
+        ):
             served[index] = generation
         return served  # type: ignore[return-value]
 
@@ -243,9 +255,13 @@ class VLLMBackend(Backend):
             if len(requests) == 1:
                 return [failed_generation(encoded[0], 0, str(error))]
             half = len(requests) // 2
-            return self._isolating(requests[:half], encoded[:half]) + self._isolating(requests[half:], encoded[half:])
+            return self._isolating(requests[:half], encoded[:half]) + self._isolating(
+                requests[half:], encoded[half:]
+            )
 
-    def _generate_batch(self, requests: Sequence[Request], encoded: Sequence[EncodedRequest]) -> list[Generation]:
+    def _generate_batch(
+        self, requests: Sequence[Request], encoded: Sequence[EncodedRequest]
+    ) -> list[Generation]:
         start = time.perf_counter()
         model_time_before = self.model_time_s
         prompts = [e.prompt for e in encoded]

@@ -121,7 +121,9 @@ def detect_api() -> VLLMApi:
     try:
         import vllm
 
-        if getattr(vllm, "__file__", None) is None:  # a folder named vllm on sys.path (a stray folder named vllm), not vLLM
+        if (
+            getattr(vllm, "__file__", None) is None
+        ):  # a folder named vllm on sys.path (a stray folder named vllm), not vLLM
             raise ImportError(f"'vllm' resolves to a namespace package at {list(vllm.__path__)}")
     except ImportError as error:
         raise BackendError(

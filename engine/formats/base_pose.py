@@ -108,7 +108,13 @@ class BasePoseFormat(AnswerFormat):
         signed = r"-?\d{1,2}(?:\.\d{1,3})?"
         angle = r"-?[0-3](?:\.\d{1,3})?"
         unsigned = r"\d(?:\.\d{1,3})?"
-        parts = [("x", signed), ("y", signed), ("theta", angle), ("arm_reach", unsigned), ("arm_lift", unsigned)]
+        parts = [
+            ("x", signed),
+            ("y", signed),
+            ("theta", angle),
+            ("arm_reach", unsigned),
+            ("arm_lift", unsigned),
+        ]
         body = ", ".join(f'"{name}": {pattern}' for name, pattern in parts)
         return Grammar(kind="regex", value=r"\{" + body + r"\}")
 

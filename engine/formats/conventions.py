@@ -68,8 +68,9 @@ def _require_geometry(convention: CoordinateConvention, geometry: ImageGeometry 
     return geometry
 
 
-def _clip_axis(axis: str, value: float, extent: float, convention: CoordinateConvention,
-               clipped: list[str] | None) -> float:
+def _clip_axis(
+    axis: str, value: float, extent: float, convention: CoordinateConvention, clipped: list[str] | None
+) -> float:
     if not math.isfinite(value):
         raise AnswerRejected(f"{axis}={value!r} is not a finite number")
     slack = convention.clip_tolerance * extent
@@ -85,7 +86,10 @@ def _clip_axis(axis: str, value: float, extent: float, convention: CoordinateCon
 
 
 def to_pixels(
-    convention: CoordinateConvention, x: float, y: float, geometry: ImageGeometry | None,
+    convention: CoordinateConvention,
+    x: float,
+    y: float,
+    geometry: ImageGeometry | None,
     clipped: list[str] | None = None,
 ) -> tuple[float, float]:
     """Model coordinates -> ``(u, v)`` pixels of the stored image. Raises ``AnswerRejected``.

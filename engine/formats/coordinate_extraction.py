@@ -51,7 +51,9 @@ _REF_START, _REF_END = "<|object_ref_start|>", "<|object_ref_end|>"
 _TRAILING_SPACE = re.compile(r"\s*\Z")
 _XML_POINTS = re.compile(r"<\s*points?\b(?P<attrs>[^<>]*)>", re.IGNORECASE)
 # One whitespace run per gap: "\s*[\"']?\s*" would try every split of a long run of spaces.
-_XML_COORD = re.compile(rf"\b(?P<axis>[xy])(?P<index>\d*)\s*=\s*(?:[\"']\s*)?(?P<value>{_NUM})", re.IGNORECASE)
+_XML_COORD = re.compile(
+    rf"\b(?P<axis>[xy])(?P<index>\d*)\s*=\s*(?:[\"']\s*)?(?P<value>{_NUM})", re.IGNORECASE
+)
 _XML_ALT = re.compile(r"\balt\s*=\s*\"(?P<alt>[^\"]*)\"", re.IGNORECASE)
 _PLAIN_BOX_LINE = re.compile(
     rf"^[ \t]*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})(?P<label>[^\n]*)$", re.MULTILINE

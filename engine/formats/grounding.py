@@ -73,7 +73,9 @@ class GroundingFormat(AnswerFormat):
                 boxes.append(PixelBox(min(u1, u2), min(v1, v2), max(u1, u2), max(v1, v2)))
                 box_labels.append(item.label)
         labels = tuple(point_labels + box_labels)
-        return GroundingAnswer(tuple(points), tuple(boxes), labels, raw=text, answer_text=answer, clipped=tuple(clipped))
+        return GroundingAnswer(
+            tuple(points), tuple(boxes), labels, raw=text, answer_text=answer, clipped=tuple(clipped)
+        )
 
     def format_answer(self, value: Any, geometry: ImageGeometry | None = None) -> str:
         answer = as_grounding_answer(value)
@@ -122,7 +124,11 @@ class JsonListGroundingFormat(GroundingFormat):
 
     def grammar(self, num_views: int | None = None, geometry: ImageGeometry | None = None) -> Grammar:
         """One labelled point with integer coordinates (bounded when the range is known)."""
-        coordinate: dict[str, Any] = {"type": "integer", "minimum": 0, "maximum": int(self._coordinate_bound(geometry))}
+        coordinate: dict[str, Any] = {
+            "type": "integer",
+            "minimum": 0,
+            "maximum": int(self._coordinate_bound(geometry)),
+        }
         point = {"type": "array", "items": coordinate, "minItems": 2, "maxItems": 2}
         entry = {
             "type": "object",

@@ -2,7 +2,8 @@
 
 Each input kind (a megabyte of ``"``, of ``[``, Qwen2-VL box tokens without an end, "view" followed
 by spaces, ...) is built at every size and parsed once by every registered format; the table shows the
-slowest format's time, in CPU seconds of the process (steadier than wall time on a shared machine). A parser that is linear takes ten times longer for ten times the input; a
+slowest format's time, in CPU seconds of the process (steadier than wall time on a shared machine). A parser
+that is linear takes ten times longer for ten times the input; a
 quadratic one a hundred times. Each kind runs in its own process under ``--timeout`` seconds, so a
 catastrophic case shows as ``> T s`` instead of hanging the benchmark.
 
@@ -84,19 +85,31 @@ def _time_kind(kind: str, sizes: list[int], engine_dir: str | None, uncapped: bo
             elapsed = time.process_time() - start
             if elapsed >= slowest:
                 slowest, slowest_name = elapsed, name
-        print(json.dumps({"size": size, "seconds": slowest, "format": slowest_name, "outcomes": outcomes}), flush=True)
+        print(
+            json.dumps({"size": size, "seconds": slowest, "format": slowest_name, "outcomes": outcomes}),
+            flush=True,
+        )
 
 
 def _run_kind(kind: str, sizes: list[int], args: argparse.Namespace) -> dict[int, dict | None]:
     """Time ``kind`` in a child process; a size not reached within ``args.timeout`` maps to ``None``."""
-    command = [sys.executable, "-m", __spec__.name if __spec__ else "unilm_nav.engine.formats.parse_bench",
-               "--child", kind, "--sizes", ",".join(map(str, sizes))]
+    command = [
+        sys.executable,
+        "-m",
+        __spec__.name if __spec__ else "unilm_nav.engine.formats.parse_bench",
+        "--child",
+        kind,
+        "--sizes",
+        ",".join(map(str, sizes)),
+    ]
     if args.engine_dir:
         command += ["--engine-dir", args.engine_dir]
     if args.uncapped:
         command.append("--uncapped")
     try:
-        output = subprocess.run(command, capture_output=True, text=True, timeout=args.timeout, check=True).stdout
+        output = subprocess.run(
+            command, capture_output=True, text=True, timeout=args.timeout, check=True
+        ).stdout
     except subprocess.TimeoutExpired as error:
         output = error.stdout.decode() if isinstance(error.stdout, bytes) else (error.stdout or "")
     rows = {row["size"]: row for row in map(json.loads, output.splitlines())}
@@ -111,12 +124,22 @@ def _cell(row: dict | None, timeout: float) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m unilm_nav.engine.formats.parse_bench", description=__doc__.split("\n")[0])
-    parser.add_argument("--sizes", default=",".join(map(str, SIZES)), help="input sizes in characters, comma-separated")
-    parser.add_argument("--kinds", default=",".join(KINDS), help="input kinds, comma-separated: " + ", ".join(KINDS))
-    parser.add_argument("--engine-dir", help="time the formats of this engine/ folder (another checkout) instead")
+    parser = argparse.ArgumentParser(
+        prog="python -m unilm_nav.engine.formats.parse_bench", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument(
+        "--sizes", default=",".join(map(str, SIZES)), help="input sizes in characters, comma-separated"
+    )
+    parser.add_argument(
+        "--kinds", default=",".join(KINDS), help="input kinds, comma-separated: " + ", ".join(KINDS)
+    )
+    parser.add_argument(
+        "--engine-dir", help="time the formats of this engine/ folder (another checkout) instead"
+    )
     parser.add_argument("--uncapped", action="store_true", help="lift MAX_TEXT_CHARS / MAX_ANSWER_CHARS")
-    parser.add_argument("--timeout", type=float, default=30.0, help="seconds per input kind, all sizes together")
+    parser.add_argument(
+        "--timeout", type=float, default=30.0, help="seconds per input kind, all sizes together"
+    )
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     sizes = [int(size) for size in args.sizes.split(",")]
@@ -128,14 +151,21 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown --kinds {', '.join(unknown)}; valid: {', '.join(KINDS)}")
     source = args.engine_dir or "this checkout"
-    print(f"slowest of all formats per parse; formats from {source}{', caps lifted' if args.uncapped else ''}\n")
+    print(
+        f"slowest of all formats per parse; formats from {source}{', caps lifted' if args.uncapped else ''}\n"
+    )
     print("| input | " + " | ".join(f"{size:,} chars" for size in sizes) + " | slowest format |")
     print("|---" * (len(sizes) + 2) + "|")
     for kind in kinds:
         rows = _run_kind(kind, sizes, args)
         reached = [row for row in rows.values() if row is not None]
         slowest = reached[-1]["format"] if reached else "?"
-        print(f"| {kind} | " + " | ".join(_cell(rows[size], args.timeout) for size in sizes) + f" | {slowest} |", flush=True)
+        print(
+            f"| {kind} | "
+            + " | ".join(_cell(rows[size], args.timeout) for size in sizes)
+            + f" | {slowest} |",
+            flush=True,
+        )
     return 0
 
 

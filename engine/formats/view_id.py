@@ -84,7 +84,9 @@ def _prose_id(answer: str) -> int | None:
         found = [_integer(match.group(1)) for match in pattern.finditer(answer)]
         named = sorted(set(found))
         if len(named) > 1:
-            listed = ", ".join(map(str, named[:_LISTED_IDS])) + (f", ... ({len(named)} in all)" if len(named) > _LISTED_IDS else "")
+            listed = ", ".join(map(str, named[:_LISTED_IDS])) + (
+                f", ... ({len(named)} in all)" if len(named) > _LISTED_IDS else ""
+            )
             raise AnswerRejected(
                 f'the answer names several views ({listed}) and no object says which one; expected {{"ID": k}}'
             )

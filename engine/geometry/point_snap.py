@@ -59,20 +59,39 @@ class SnapConfig:
     place_margin_m: float = 0.12
 
     def __post_init__(self) -> None:
-        for name in ("radius_fraction", "horizontal_cos", "height_bin", "above_surface", "max_object_size",
-                     "depth_jump", "place_margin_m"):
+        for name in (
+            "radius_fraction",
+            "horizontal_cos",
+            "height_bin",
+            "above_surface",
+            "max_object_size",
+            "depth_jump",
+            "place_margin_m",
+        ):
             value = getattr(self, name)
             if not (_is_number(value) and np.isfinite(value) and value > 0):
                 raise SnapConfigError(f"SnapConfig.{name} must be a positive finite number, got {value!r}")
         if self.horizontal_cos > 1.0:
-            raise SnapConfigError(f"SnapConfig.horizontal_cos is a cosine: at most 1, got {self.horizontal_cos!r}")
-        if not (_is_number(self.min_support_height) and np.isfinite(self.min_support_height)
-                and self.min_support_height >= 0):
-            raise SnapConfigError(f"SnapConfig.min_support_height must be a finite height >= 0 (m), got "
-                                  f"{self.min_support_height!r}")
-        if not (isinstance(self.min_object_pixels, int) and not isinstance(self.min_object_pixels, bool)
-                and self.min_object_pixels >= 1):
-            raise SnapConfigError(f"SnapConfig.min_object_pixels must be an integer >= 1, got {self.min_object_pixels!r}")
+            raise SnapConfigError(
+                f"SnapConfig.horizontal_cos is a cosine: at most 1, got {self.horizontal_cos!r}"
+            )
+        if not (
+            _is_number(self.min_support_height)
+            and np.isfinite(self.min_support_height)
+            and self.min_support_height >= 0
+        ):
+            raise SnapConfigError(
+                f"SnapConfig.min_support_height must be a finite height >= 0 (m), got "
+                f"{self.min_support_height!r}"
+            )
+        if not (
+            isinstance(self.min_object_pixels, int)
+            and not isinstance(self.min_object_pixels, bool)
+            and self.min_object_pixels >= 1
+        ):
+            raise SnapConfigError(
+                f"SnapConfig.min_object_pixels must be an integer >= 1, got {self.min_object_pixels!r}"
+            )
 
 
 def _is_number(value) -> bool:
@@ -95,8 +114,12 @@ class SnapResult:
             object.__setattr__(self, "support_height", float(self.support_height))
 
     def to_dict(self) -> dict:
-        return {"pixel": list(self.pixel), "moved": self.moved, "reason": self.reason,
-                "support_height": self.support_height}
+        return {
+            "pixel": list(self.pixel),
+            "moved": self.moved,
+            "reason": self.reason,
+            "support_height": self.support_height,
+        }
 
 
 def lift_image(depth: np.ndarray, intrinsics: CameraIntrinsics, T_world_cam: np.ndarray) -> np.ndarray:
@@ -105,7 +128,9 @@ def lift_image(depth: np.ndarray, intrinsics: CameraIntrinsics, T_world_cam: np.
     height, width = d.shape
     cols, rows = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
     z = np.where(valid_depth_mask(d), d, np.nan)
-    cam = np.stack([(cols - intrinsics.cx) / intrinsics.fx * z, (rows - intrinsics.cy) / intrinsics.fy * z, z], axis=-1)
+    cam = np.stack(
+        [(cols - intrinsics.cx) / intrinsics.fx * z, (rows - intrinsics.cy) / intrinsics.fy * z, z], axis=-1
+    )
     T = np.asarray(T_world_cam, dtype=np.float64)
     return cam @ T[:3, :3].T + T[:3, 3]
 
@@ -129,7 +154,9 @@ def depth_edges(depth: np.ndarray, jump: float) -> np.ndarray:
     edge = ~np.isfinite(d)
     with np.errstate(invalid="ignore"):
         for axis in (0, 1):
-            diff = np.abs(np.diff(d, axis=axis)) / np.fmin(np.delete(d, -1, axis=axis), np.delete(d, 0, axis=axis))
+            diff = np.abs(np.diff(d, axis=axis)) / np.fmin(
+                np.delete(d, -1, axis=axis), np.delete(d, 0, axis=axis)
+            )
             big = np.nan_to_num(diff, nan=1.0) > jump
             if axis == 0:
                 edge[:-1] |= big
@@ -145,7 +172,9 @@ def _disk(shape: tuple[int, int], u: float, v: float, radius: float) -> np.ndarr
     return (cols + 0.5 - u) ** 2 + (rows + 0.5 - v) ** 2 <= radius**2
 
 
-def support_height(heights: np.ndarray, horizontal: np.ndarray, near: np.ndarray, cfg: SnapConfig) -> float | None:
+def support_height(
+    heights: np.ndarray, horizontal: np.ndarray, near: np.ndarray, cfg: SnapConfig
+) -> float | None:
     """Modal height (m) of the horizontal pixels in ``near`` above ``min_support_height`` (not the
     floor): the surface the target stands on, or the receptacle's top."""
     pick = near & horizontal & np.isfinite(heights) & (heights > cfg.min_support_height)
@@ -195,7 +224,10 @@ def snap_pick(points: np.ndarray, depth: np.ndarray, u: float, v: float, cfg: Sn
             continue
         xyz = points[mask]
         low, high = np.nanmin(xyz, axis=0), np.nanmax(xyz, axis=0)
-        if max(high[0] - low[0], high[1] - low[1]) > cfg.max_object_size or low[2] > h + 3 * cfg.above_surface + 0.02:
+        if (
+            max(high[0] - low[0], high[1] - low[1]) > cfg.max_object_size
+            or low[2] > h + 3 * cfg.above_surface + 0.02
+        ):
             continue  # furniture or a wall; or floating above the support (a shelf above, not a thing on it)
         distance = float(_distance_to(mask, u, v).min())
         if distance < best_distance:
@@ -204,12 +236,17 @@ def snap_pick(points: np.ndarray, depth: np.ndarray, u: float, v: float, cfg: Sn
         return SnapResult((u, v), False, "no small thing on the support near the point", h)
     inside = distance_inside(labels == best)
     row, col = np.unravel_index(int(np.argmax(inside)), inside.shape)
-    return SnapResult((float(col) + 0.5, float(row) + 0.5), True,
-                      f"moved {best_distance:.1f} px to a thing on the {h:.2f} m surface", h)
+    return SnapResult(
+        (float(col) + 0.5, float(row) + 0.5),
+        True,
+        f"moved {best_distance:.1f} px to a thing on the {h:.2f} m surface",
+        h,
+    )
 
 
-def snap_place(points: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, u: float, v: float,
-               cfg: SnapConfig) -> SnapResult:
+def snap_place(
+    points: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, u: float, v: float, cfg: SnapConfig
+) -> SnapResult:
     """The free support pixel nearest ``(u, v)`` with at least ``place_margin_m`` of clearance."""
     import cv2
 
@@ -243,17 +280,32 @@ def snap_place(points: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsi
         return SnapResult((u, v), False, "no free spot with clearance near the point", h)
     moved = distance[i] > 0.71  # another pixel than the one the point is in
     pixel = (float(cols[i]) + 0.5, float(rows[i]) + 0.5) if moved else (u, v)
-    reason = (f"moved {distance[i]:.1f} px to free surface at {h:.2f} m with "
-              f"{min(clearance[rows[i], cols[i]], 9.99):.2f} m clearance") if moved else "already on free surface"
+    reason = (
+        (
+            f"moved {distance[i]:.1f} px to free surface at {h:.2f} m with "
+            f"{min(clearance[rows[i], cols[i]], 9.99):.2f} m clearance"
+        )
+        if moved
+        else "already on free surface"
+    )
     return SnapResult(pixel, moved, reason, h)
 
 
-def snap_point(kind: str, u: float, v: float, depth: np.ndarray, intrinsics: CameraIntrinsics,
-               T_world_cam: np.ndarray, cfg: SnapConfig = SnapConfig()) -> SnapResult:
+def snap_point(
+    kind: str,
+    u: float,
+    v: float,
+    depth: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    T_world_cam: np.ndarray,
+    cfg: SnapConfig = SnapConfig(),
+) -> SnapResult:
     """Snap ``(u, v)`` of a ``kind`` ("pick" or "place") leg on one view (module docstring)."""
     d = np.asarray(depth)
     if d.ndim != 2 or d.shape != (intrinsics.height, intrinsics.width):
-        raise ValueError(f"depth is {d.shape} but the intrinsics describe {intrinsics.height}x{intrinsics.width} (H x W)")
+        raise ValueError(
+            f"depth is {d.shape} but the intrinsics describe {intrinsics.height}x{intrinsics.width} (H x W)"
+        )
     if not (np.isfinite(u) and np.isfinite(v) and 0 <= u < d.shape[1] and 0 <= v < d.shape[0]):
         raise ValueError(f"pixel (u={u}, v={v}) is outside the {d.shape[1]}x{d.shape[0]} view")
     points = lift_image(d, intrinsics, T_world_cam)

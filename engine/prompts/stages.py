@@ -36,14 +36,18 @@ def _task_sentence(task: "Task") -> str:
 
 
 def _target_phrase(task: "Task") -> str:
-    return f"the {task.object_name}" if task.kind == "pick" else f"the top surface of the {task.receptacle_name}"
+    return (
+        f"the {task.object_name}" if task.kind == "pick" else f"the top surface of the {task.receptacle_name}"
+    )
 
 
 def _cot(cot: bool) -> str:
     return f"\n{THINK_STEP_BY_STEP}" if cot else ""
 
 
-def view_selection_prompt(task: "Task", num_views: int, answer_format: "AnswerFormat", cot: bool = False) -> str:
+def view_selection_prompt(
+    task: "Task", num_views: int, answer_format: "AnswerFormat", cot: bool = False
+) -> str:
     """K first-person views (IDs drawn bottom-right, 0..K-1 oldest first) → one view ID."""
     target = _target_phrase(task)
     return (
@@ -67,7 +71,9 @@ def _affordance_requirements(task: "Task") -> str:
             f"clearly visible, unoccluded part of the object, reachable from the robot's side, and not "
             f"behind any barrier."
         )
-    relation = " The point must satisfy the instruction's spatial relation." if task.instruction.strip() else ""
+    relation = (
+        " The point must satisfy the instruction's spatial relation." if task.instruction.strip() else ""
+    )
     return (
         f"Point at one spot on the top surface of the {task.receptacle_name} where the {task.object_name} "
         f"can be put down safely: a flat, stable and free region, away from the surface's edges, not on "

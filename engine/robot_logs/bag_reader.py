@@ -37,7 +37,9 @@ def storage_name(path: Path) -> str:
     if path.suffix == ".bag":
         return "ROS 1"
     files = [path] if path.is_file() else sorted(path.iterdir())
-    kinds = sorted({{".db3": "sqlite3", ".mcap": "mcap"}[f.suffix] for f in files if f.suffix in (".db3", ".mcap")})
+    kinds = sorted(
+        {{".db3": "sqlite3", ".mcap": "mcap"}[f.suffix] for f in files if f.suffix in (".db3", ".mcap")}
+    )
     return "ROS 2 " + ("+".join(kinds) or "(no storage file)")
 
 
@@ -49,10 +51,16 @@ def open_bag(path: str | Path) -> Iterator[Any]:
 
     bag = Path(path)
     if not bag.exists():
-        raise BagError(bag, "file", "does not exist; give a ROS 1 .bag file or a ROS 2 bag folder (metadata.yaml)")
+        raise BagError(
+            bag, "file", "does not exist; give a ROS 1 .bag file or a ROS 2 bag folder (metadata.yaml)"
+        )
     if bag.is_dir() and not (bag / "metadata.yaml").is_file():
-        raise BagError(bag, "metadata.yaml", "missing: a ROS 2 bag is the folder `ros2 bag record` wrote, "
-                                             "with metadata.yaml beside its .db3 / .mcap files")
+        raise BagError(
+            bag,
+            "metadata.yaml",
+            "missing: a ROS 2 bag is the folder `ros2 bag record` wrote, "
+            "with metadata.yaml beside its .db3 / .mcap files",
+        )
     try:
         reader = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
@@ -66,20 +74,20 @@ def open_bag(path: str | Path) -> Iterator[Any]:
 
 def peek_header(raw: bytes, ros1: bool) -> tuple[int, str]:
     """``(stamp ns, frame_id)`` of a serialised message that starts with a ``std_msgs/Header``, without
-    deserialising the rest: an image's pixels would be copied for nothing (the reading times are in
-docs/own_robot.md, "From a robot's bag").
+        deserialising the rest: an image's pixels would be copied for nothing (the reading times are in
+    docs/own_robot.md, "From a robot's bag").
 
-    ROS 1: ``uint32 seq, uint32 secs, uint32 nsecs, uint32 length, frame bytes``. ROS 2 (CDR): a 4-byte
-    encapsulation header (its second byte 1: little-endian, 0: big-endian), ``int32 sec, uint32 nanosec,
-    uint32 length`` (counting a closing NUL), frame bytes. :func:`read_image` checks the stamp against
-    rosbags' full deserialisation.
+        ROS 1: ``uint32 seq, uint32 secs, uint32 nsecs, uint32 length, frame bytes``. ROS 2 (CDR): a 4-byte
+        encapsulation header (its second byte 1: little-endian, 0: big-endian), ``int32 sec, uint32 nanosec,
+        uint32 length`` (counting a closing NUL), frame bytes. :func:`read_image` checks the stamp against
+        rosbags' full deserialisation.
     """
     if ros1:
         _, sec, nanosec, length = struct.unpack_from("<IIII", raw, 0)
-        return sec * NANOSECONDS + nanosec, bytes(raw[16:16 + length]).decode()
+        return sec * NANOSECONDS + nanosec, bytes(raw[16 : 16 + length]).decode()
     order = "<" if raw[1] == 1 else ">"
     sec, nanosec, length = struct.unpack_from(order + "iII", raw, 4)
-    return sec * NANOSECONDS + nanosec, bytes(raw[16:16 + max(length - 1, 0)]).decode()
+    return sec * NANOSECONDS + nanosec, bytes(raw[16 : 16 + max(length - 1, 0)]).decode()
 
 
 @dataclass(frozen=True)
@@ -111,23 +119,40 @@ def topic_types(reader: Any) -> dict[str, tuple[str, int]]:
     return {name: (info.msgtype or "?", info.msgcount) for name, info in sorted(reader.topics.items())}
 
 
-def check_topic(reader: Any, bag: Path, topic: str, allowed: Sequence[str], flag: str,
-                error: type[BagError] = BagTopicError) -> None:
+def check_topic(
+    reader: Any,
+    bag: Path,
+    topic: str,
+    allowed: Sequence[str],
+    flag: str,
+    error: type[BagError] = BagTopicError,
+) -> None:
     """Refuse a topic that is absent, of another type or empty (``error``), listing the bag's topics of the right type."""
     topics = topic_types(reader)
     candidates = [name for name, (msgtype, _) in topics.items() if msgtype in allowed] or ["none"]
     kinds = " or ".join(t.replace("/msg/", "/") for t in allowed)
     if topic not in topics:
-        raise error(bag, topic, f"no such topic in the bag ({flag}); its {kinds} topics: {', '.join(candidates)}")
+        raise error(
+            bag, topic, f"no such topic in the bag ({flag}); its {kinds} topics: {', '.join(candidates)}"
+        )
     msgtype, count = topics[topic]
     if msgtype not in allowed:
-        raise error(bag, topic, f"is {msgtype}, but {flag} needs {kinds}; such topics: {', '.join(candidates)}")
+        raise error(
+            bag, topic, f"is {msgtype}, but {flag} needs {kinds}; such topics: {', '.join(candidates)}"
+        )
     if count == 0:
         raise error(bag, topic, "holds no message")
 
 
-def scan_bag(reader: Any, bag: Path, image_topics: Sequence[str], info_topics: Sequence[str], *,
-             nearest_tolerance_ns: int, max_gap_ns: int) -> BagContents:
+def scan_bag(
+    reader: Any,
+    bag: Path,
+    image_topics: Sequence[str],
+    info_topics: Sequence[str],
+    *,
+    nearest_tolerance_ns: int,
+    max_gap_ns: int,
+) -> BagContents:
     """One pass over the image, camera-info and tf topics (checked with :func:`check_topic` first)."""
     wanted = set(image_topics) | set(info_topics) | {TF_TOPIC, TF_STATIC_TOPIC}
     connections = [c for c in reader.connections if c.topic in wanted]
@@ -138,15 +163,23 @@ def scan_bag(reader: Any, bag: Path, image_topics: Sequence[str], info_topics: S
         topic, msgtype = connection.topic, connection.msgtype
         if topic in images and msgtype in IMAGE_TYPES:
             stamp, frame = peek_header(raw, ros1=not reader.is2)
-            images[topic].append(ImageHeader(topic, msgtype, stamp, int(log_ns), frame_name(frame), connection))
+            images[topic].append(
+                ImageHeader(topic, msgtype, stamp, int(log_ns), frame_name(frame), connection)
+            )
         elif topic in infos and msgtype == CAMERA_INFO_TYPE:
             msg = reader.deserialize(raw, msgtype)
             infos[topic].append((stamp_ns(msg.header), msg))
         elif topic in (TF_TOPIC, TF_STATIC_TOPIC) and msgtype in TF_TYPES:
             for transform in reader.deserialize(raw, msgtype).transforms:
                 t, q = transform.transform.translation, transform.transform.rotation
-                tf.add(transform.header.frame_id, transform.child_frame_id, stamp_ns(transform.header),
-                       (t.x, t.y, t.z), (q.x, q.y, q.z, q.w), static=topic == TF_STATIC_TOPIC)
+                tf.add(
+                    transform.header.frame_id,
+                    transform.child_frame_id,
+                    stamp_ns(transform.header),
+                    (t.x, t.y, t.z),
+                    (q.x, q.y, q.z, q.w),
+                    static=topic == TF_STATIC_TOPIC,
+                )
     for frames in images.values():
         frames.sort(key=lambda f: f.stamp_ns)
     for messages in infos.values():
@@ -156,9 +189,14 @@ def scan_bag(reader: Any, bag: Path, image_topics: Sequence[str], info_topics: S
 
 def read_image(reader: Any, bag: Path, header: ImageHeader) -> Any:
     """The message of ``header``, read back by its log time (an indexed seek in sqlite3, MCAP and ROS 1 bags)."""
-    for _, _, raw in reader.messages(connections=[header.connection], start=header.log_ns, stop=header.log_ns + 1):
+    for _, _, raw in reader.messages(
+        connections=[header.connection], start=header.log_ns, stop=header.log_ns + 1
+    ):
         msg = reader.deserialize(raw, header.msgtype)
         if stamp_ns(msg.header) == header.stamp_ns:
             return msg
-    raise BagTopicError(bag, header.topic, f"the message stamped {header.stamp_ns} ns (read at {header.log_ns}) "
-                                           "cannot be read back")
+    raise BagTopicError(
+        bag,
+        header.topic,
+        f"the message stamped {header.stamp_ns} ns (read at {header.log_ns}) cannot be read back",
+    )

@@ -53,14 +53,28 @@ def run(repeats: int = 5, storages=STORAGES, workdir: str | None = None) -> list
     try:
         for storage in storages:
             for case, (rgb_topic, depth, compressed) in CASES.items():
-                spec = BagSpec(storage=storage, rgb_encoding=None if compressed else "rgb8", compressed_format=compressed,
-                               depth_encodings=(depth,), dwell_frames=14, move_frames=10)
+                spec = BagSpec(
+                    storage=storage,
+                    rgb_encoding=None if compressed else "rgb8",
+                    compressed_format=compressed,
+                    depth_encodings=(depth,),
+                    dwell_frames=14,
+                    move_frames=10,
+                )
                 bag = root / f"{storage}-{depth}" if storage != "ros1" else root / f"{storage}-{depth}.bag"
                 written = write_robot_bag(episode, bag, spec)
                 size_mb = sum(f.stat().st_size for f in ([bag] if bag.is_file() else bag.iterdir())) / 1e6
-                cfg = BagEpisodeConfig(bag=str(bag), rgb_topic=rgb_topic, depth_topic=DEPTH_TOPICS[depth],
-                                       out=str(root / "episode"), object_name="cup", receptacle_name="table",
-                                       robot="b2z1", stride=written.stride, overwrite=True)
+                cfg = BagEpisodeConfig(
+                    bag=str(bag),
+                    rgb_topic=rgb_topic,
+                    depth_topic=DEPTH_TOPICS[depth],
+                    out=str(root / "episode"),
+                    object_name="cup",
+                    receptacle_name="table",
+                    robot="b2z1",
+                    stride=written.stride,
+                    overwrite=True,
+                )
                 read_s, read_cpu_s, write_s = [], [], []
                 for _ in range(repeats):
                     start, start_cpu = time.perf_counter(), time.process_time()
@@ -70,10 +84,18 @@ def run(repeats: int = 5, storages=STORAGES, workdir: str | None = None) -> list
                     read_s.append(middle - start)
                     read_cpu_s.append(middle_cpu - start_cpu)
                     write_s.append(time.perf_counter() - middle)
-                rows.append({"storage": storage, "case": case, "bag_mb": round(size_mb, 1),
-                             "messages": written.messages, "read_best_s": min(read_s),
-                             "read_median_s": statistics.median(read_s), "read_cpu_median_s": statistics.median(read_cpu_s),
-                             "write_median_s": statistics.median(write_s)})
+                rows.append(
+                    {
+                        "storage": storage,
+                        "case": case,
+                        "bag_mb": round(size_mb, 1),
+                        "messages": written.messages,
+                        "read_best_s": min(read_s),
+                        "read_median_s": statistics.median(read_s),
+                        "read_cpu_median_s": statistics.median(read_cpu_s),
+                        "write_median_s": statistics.median(write_s),
+                    }
+                )
                 shutil.rmtree(bag) if bag.is_dir() else bag.unlink()
     finally:
         if workdir is None:
@@ -86,12 +108,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--storage", action="append", choices=STORAGES, help="default: all three")
     args = parser.parse_args(argv)
-    print("| storage | topics | bag | bag -> checked Episode: best / median (CPU median) | save_episode: median |")
+    print(
+        "| storage | topics | bag | bag -> checked Episode: best / median (CPU median) | save_episode: median |"
+    )
     print("| --- | --- | --- | --- | --- |")
     for row in run(args.repeats, tuple(args.storage or STORAGES)):
-        print(f"| {row['storage']} | {row['case']} | {row['bag_mb']} MB, {row['messages']} messages | "
-              f"{row['read_best_s'] * 1e3:.0f} / {row['read_median_s'] * 1e3:.0f} ms ({row['read_cpu_median_s'] * 1e3:.0f} ms) | "
-              f"{row['write_median_s'] * 1e3:.0f} ms |")
+        print(
+            f"| {row['storage']} | {row['case']} | {row['bag_mb']} MB, {row['messages']} messages | "
+            f"{row['read_best_s'] * 1e3:.0f} / {row['read_median_s'] * 1e3:.0f} ms ({row['read_cpu_median_s'] * 1e3:.0f} ms) | "
+            f"{row['write_median_s'] * 1e3:.0f} ms |"
+        )
 
 
 if __name__ == "__main__":

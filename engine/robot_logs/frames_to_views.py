@@ -34,25 +34,45 @@ _REGISTERED_M, _REGISTERED_RAD = 1e-3, 1e-3
 
 def camera_info_field(msg, name: str) -> np.ndarray:
     """``k``, ``p``, ``d`` of a ROS 2 ``CameraInfo``, or ``K``, ``P``, ``D`` of a ROS 1 one, as float64."""
-    return np.asarray(getattr(msg, name) if hasattr(msg, name) else getattr(msg, name.upper()), dtype=np.float64)
+    return np.asarray(
+        getattr(msg, name) if hasattr(msg, name) else getattr(msg, name.upper()), dtype=np.float64
+    )
 
 
-def intrinsics_from_camera_info(msg, width: int, height: int, bag, topic: str, rectified: bool) -> CameraIntrinsics:
+def intrinsics_from_camera_info(
+    msg, width: int, height: int, bag, topic: str, rectified: bool
+) -> CameraIntrinsics:
     """``CameraIntrinsics`` of a ``CameraInfo`` (``K``, or ``P`` for a rectified image), checked against the image."""
     if (int(msg.width), int(msg.height)) != (width, height):
-        raise CameraInfoError(bag, topic, f"is for a {msg.width}x{msg.height} image but the images are "
-                                          f"{width}x{height} (W x H): camera info of another resolution or binning")
+        raise CameraInfoError(
+            bag,
+            topic,
+            f"is for a {msg.width}x{msg.height} image but the images are "
+            f"{width}x{height} (W x H): camera info of another resolution or binning",
+        )
     P, K = camera_info_field(msg, "p"), camera_info_field(msg, "k")
     fx, fy, cx, cy = (P[0], P[5], P[2], P[6]) if rectified else (K[0], K[4], K[2], K[5])
     if not (np.isfinite([fx, fy, cx, cy]).all() and fx > 0 and fy > 0):
-        raise CameraInfoError(bag, topic, f"has no focal length (K = {K.tolist()}): the camera is not calibrated")
-    return CameraIntrinsics(float(fx), float(fy), float(cx) + ROS_PIXEL_CENTRE_OFFSET,
-                            float(cy) + ROS_PIXEL_CENTRE_OFFSET, width, height)
+        raise CameraInfoError(
+            bag, topic, f"has no focal length (K = {K.tolist()}): the camera is not calibrated"
+        )
+    return CameraIntrinsics(
+        float(fx),
+        float(fy),
+        float(cx) + ROS_PIXEL_CENTRE_OFFSET,
+        float(cy) + ROS_PIXEL_CENTRE_OFFSET,
+        width,
+        height,
+    )
 
 
 def base_pose_from_matrix(T_world_base: np.ndarray) -> tuple[float, float, float]:
     """``(x, y, theta)`` of a base pose: its position's x, y and its yaw (radians CCW from world x)."""
-    return float(T_world_base[0, 3]), float(T_world_base[1, 3]), math.atan2(T_world_base[1, 0], T_world_base[0, 0])
+    return (
+        float(T_world_base[0, 3]),
+        float(T_world_base[1, 3]),
+        math.atan2(T_world_base[1, 0], T_world_base[0, 0]),
+    )
 
 
 def world_frame_of(contents: BagContents, asked: str | None) -> str:
@@ -61,8 +81,12 @@ def world_frame_of(contents: BagContents, asked: str | None) -> str:
     for name in DEFAULT_WORLD_FRAMES:
         if contents.tf.has_frame(name):
             return name
-    raise TfLookupError(contents.path, "--world-frame", f"the tf tree has neither {' nor '.join(DEFAULT_WORLD_FRAMES)}; "
-                                                        f"name one of its frames: {', '.join(contents.tf.frames) or 'none'}")
+    raise TfLookupError(
+        contents.path,
+        "--world-frame",
+        f"the tf tree has neither {' nor '.join(DEFAULT_WORLD_FRAMES)}; "
+        f"name one of its frames: {', '.join(contents.tf.frames) or 'none'}",
+    )
 
 
 def _nearest_camera_info(contents: BagContents, topic: str, stamp_ns: int):
@@ -72,15 +96,20 @@ def _nearest_camera_info(contents: BagContents, topic: str, stamp_ns: int):
     return min(messages, key=lambda m: abs(m[0] - stamp_ns))[1]
 
 
-def _check_registered(contents: BagContents, depth_topic: str, depth_frame: str, rgb_frame: str, stamp_ns: int) -> None:
+def _check_registered(
+    contents: BagContents, depth_topic: str, depth_frame: str, rgb_frame: str, stamp_ns: int
+) -> None:
     T = contents.tf.lookup(rgb_frame, depth_frame, stamp_ns)
     offset = float(np.linalg.norm(T[:3, 3]))
     angle = math.acos(min(1.0, max(-1.0, (np.trace(T[:3, :3]) - 1.0) / 2.0)))
     if offset > _REGISTERED_M or angle > _REGISTERED_RAD:
-        raise BagTopicError(contents.path, depth_topic,
-                            f"is in frame {depth_frame!r}, {offset:.3f} m and {angle:.3f} rad from the RGB frame "
-                            f"{rgb_frame!r}: depth not registered to the colour image; record the aligned depth "
-                            "(RealSense: /camera/aligned_depth_to_color/image_raw, depth_image_proc's register)")
+        raise BagTopicError(
+            contents.path,
+            depth_topic,
+            f"is in frame {depth_frame!r}, {offset:.3f} m and {angle:.3f} rad from the RGB frame "
+            f"{rgb_frame!r}: depth not registered to the colour image; record the aligned depth "
+            "(RealSense: /camera/aligned_depth_to_color/image_raw, depth_image_proc's register)",
+        )
 
 
 def views_from_frames(cfg, contents: BagContents, chosen, images, info_topic: str):
@@ -95,25 +124,43 @@ def views_from_frames(cfg, contents: BagContents, chosen, images, info_topic: st
         depth = decode_depth(depth_msg, depth_header.msgtype, str(bag), cfg.depth_topic)
         height, width = rgb.shape[:2]
         if depth.shape != (height, width):
-            raise BagTopicError(bag, cfg.depth_topic, f"images are {depth.shape[1]}x{depth.shape[0]} but the RGB "
-                                                      f"images are {width}x{height} (W x H): depth not registered to "
-                                                      "the colour image; record the aligned depth topic")
+            raise BagTopicError(
+                bag,
+                cfg.depth_topic,
+                f"images are {depth.shape[1]}x{depth.shape[0]} but the RGB "
+                f"images are {width}x{height} (W x H): depth not registered to "
+                "the colour image; record the aligned depth topic",
+            )
         camera_frame = (cfg.camera_frame or rgb_header.frame_id).lstrip("/")
         if not camera_frame:
-            raise TfLookupError(bag, cfg.rgb_topic, "header.frame_id is empty: name the camera's optical frame "
-                                                    "with --camera-frame")
+            raise TfLookupError(
+                bag,
+                cfg.rgb_topic,
+                "header.frame_id is empty: name the camera's optical frame with --camera-frame",
+            )
         if depth_header.frame_id and rgb_header.frame_id and depth_header.frame_id != rgb_header.frame_id:
             _check_registered(contents, cfg.depth_topic, depth_header.frame_id, rgb_header.frame_id, stamp)
         info = _nearest_camera_info(contents, info_topic, stamp)
-        intrinsics = intrinsics_from_camera_info(info, width, height, bag, info_topic, "rect" in cfg.rgb_topic)
+        intrinsics = intrinsics_from_camera_info(
+            info, width, height, bag, info_topic, "rect" in cfg.rgb_topic
+        )
         distortion = camera_info_field(info, "d")
-        if "rect" not in cfg.rgb_topic and distortion.size and np.abs(distortion).max() > 1e-6 and not warnings:
-            warnings.append(f"{info_topic}: distortion {info.distortion_model} D = {np.round(distortion, 4).tolist()} "
-                            "is not undone; record a rectified (image_rect) topic for exact geometry")
+        if (
+            "rect" not in cfg.rgb_topic
+            and distortion.size
+            and np.abs(distortion).max() > 1e-6
+            and not warnings
+        ):
+            warnings.append(
+                f"{info_topic}: distortion {info.distortion_model} D = {np.round(distortion, 4).tolist()} "
+                "is not undone; record a rectified (image_rect) topic for exact geometry"
+            )
         T_world_cam = tf.lookup(world_frame, camera_frame, stamp)
         base_pose = base_pose_from_matrix(tf.lookup(world_frame, cfg.base_frame, stamp))
         views.append(View(rgb, depth, intrinsics, T_world_cam, base_pose, stamp=divmod(stamp, NANOSECONDS)))
     if "optical" not in camera_frame:
-        warnings.append(f"camera frame {camera_frame!r} is not named *_optical_frame: T_world_cam must be the "
-                        "optical frame (x right, y down, z forward)")
+        warnings.append(
+            f"camera frame {camera_frame!r} is not named *_optical_frame: T_world_cam must be the "
+            "optical frame (x right, y down, z forward)"
+        )
     return views, world_frame, camera_frame, tuple(warnings)

@@ -52,19 +52,39 @@ def run_info(bag: str | Path) -> dict:
             topics.append(row)
         tf_topics = [t for t in (TF_TOPIC, TF_STATIC_TOPIC) if t in reader.topics]
         contents = scan_bag(reader, path, [], [], nearest_tolerance_ns=0, max_gap_ns=0) if tf_topics else None
-    edges = [] if contents is None else [
-        {"parent": e.parent, "child": e.child, "static": e.static, "samples": len(e.stamps), "rate_hz": round(e.rate_hz, 1)}
-        for e in sorted(contents.tf.edges.values(), key=lambda e: (e.parent, e.child))]
-    return {"bag": str(path), "storage": storage_name(path), "start_ns": start, "end_ns": end,
-            "duration_s": round((end - start) / NANOSECONDS, 3), "messages": sum(t["count"] for t in topics),
-            "topics": topics, "tf": edges}
+    edges = (
+        []
+        if contents is None
+        else [
+            {
+                "parent": e.parent,
+                "child": e.child,
+                "static": e.static,
+                "samples": len(e.stamps),
+                "rate_hz": round(e.rate_hz, 1),
+            }
+            for e in sorted(contents.tf.edges.values(), key=lambda e: (e.parent, e.child))
+        ]
+    )
+    return {
+        "bag": str(path),
+        "storage": storage_name(path),
+        "start_ns": start,
+        "end_ns": end,
+        "duration_s": round((end - start) / NANOSECONDS, 3),
+        "messages": sum(t["count"] for t in topics),
+        "topics": topics,
+        "tf": edges,
+    }
 
 
 def format_info(info: dict) -> str:
     """Plain text of :func:`run_info`'s dict, one topic and one tf edge a line."""
     start = divmod(info["start_ns"], NANOSECONDS)
-    head = (f"{info['bag']}: {info['storage']}, {info['duration_s']:.2f} s from {start[0]}.{start[1]:09d}, "
-            f"{info['messages']} messages")
+    head = (
+        f"{info['bag']}: {info['storage']}, {info['duration_s']:.2f} s from {start[0]}.{start[1]:09d}, "
+        f"{info['messages']} messages"
+    )
     lines = [head, "topics:"]
     width = max([len(t["topic"]) for t in info["topics"]] + [5])
     for t in info["topics"]:
@@ -75,7 +95,9 @@ def format_info(info: dict) -> str:
             detail = f"  {t['format']!r} in {t['frame_id']!r}"
         elif "width" in t:
             detail = f"  {t['width']}x{t['height']} in {t['frame_id']!r}"
-        lines.append(f"  {t['topic']:<{width}}  {t['type']:<32} {t['count']:>6}  {t['rate_hz']:>6.1f} Hz{detail}")
+        lines.append(
+            f"  {t['topic']:<{width}}  {t['type']:<32} {t['count']:>6}  {t['rate_hz']:>6.1f} Hz{detail}"
+        )
     lines.append("tf:" if info["tf"] else "tf: none (no /tf or /tf_static)")
     for e in info["tf"]:
         kind = "static" if e["static"] else f"{e['rate_hz']:.1f} Hz, {e['samples']} samples"

@@ -33,8 +33,11 @@ from ..geometry.frames import base_pose_to_matrix, invert_pose, rotation_to_quat
 STORAGES = ("sqlite3", "mcap", "ros1")
 RGB_TOPIC, COMPRESSED_TOPIC = "/camera/color/image_raw", "/camera/color/image_raw/compressed"
 COLOR_INFO_TOPIC = "/camera/color/camera_info"
-DEPTH_TOPICS = {"16UC1": "/camera/aligned_depth_to_color/image_raw", "32FC1": "/camera/depth_registered/image",
-                "compressedDepth": "/camera/aligned_depth_to_color/image_raw/compressedDepth"}
+DEPTH_TOPICS = {
+    "16UC1": "/camera/aligned_depth_to_color/image_raw",
+    "32FC1": "/camera/depth_registered/image",
+    "compressedDepth": "/camera/aligned_depth_to_color/image_raw/compressedDepth",
+}
 CAMERA_FRAME, DEPTH_FRAME = "camera_color_optical_frame", "camera_depth_optical_frame"
 NS = 1_000_000_000
 # camera_link (x forward, y left, z up) -> its optical frame (x right, y down, z forward): columns are
@@ -66,7 +69,9 @@ class BagSpec:
     camera_info_size: tuple[int, int] | None = None  # (width, height) written instead of the image's
     depth_shift_s: float = 0.0
     depth_frame: str = CAMERA_FRAME  # DEPTH_FRAME: depth not registered to the colour image
-    receive_offset_s: float = 0.0  # added to every receive time: stamps on a simulator's clock, received in wall time
+    receive_offset_s: float = (
+        0.0  # added to every receive time: stamps on a simulator's clock, received in wall time
+    )
 
 
 @dataclass(frozen=True)
@@ -89,8 +94,12 @@ class _Writer:
         if self.ros1:
             from rosbags.rosbag1 import Writer
 
-            self.ts = get_typestore(Stores.ROS1_NOETIC)  # Noetic's store lacks tf2_msgs: its one-line definition
-            self.ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
+            self.ts = get_typestore(
+                Stores.ROS1_NOETIC
+            )  # Noetic's store lacks tf2_msgs: its one-line definition
+            self.ts.register(
+                get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage")
+            )
             self.writer = Writer(path)
             self.writer.set_compression(Writer.CompressionFormat.LZ4)
         else:
@@ -105,22 +114,44 @@ class _Writer:
 
     def add(self, topic: str, msgtype: str, latched: bool = False) -> None:
         if self.ros1:
-            self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.ts,
-                                                                 latching=1 if latched else None)
+            self.connections[topic] = self.writer.add_connection(
+                topic, msgtype, typestore=self.ts, latching=1 if latched else None
+            )
             return
         from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
         never = QosTime(0, 0)
-        qos = [Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, never, never,
-                   QosLiveliness.AUTOMATIC, never, False)] if latched else []
-        self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.ts, offered_qos_profiles=qos)
+        qos = (
+            [
+                Qos(
+                    QosHistory.KEEP_LAST,
+                    1,
+                    QosReliability.RELIABLE,
+                    QosDurability.TRANSIENT_LOCAL,
+                    never,
+                    never,
+                    QosLiveliness.AUTOMATIC,
+                    never,
+                    False,
+                )
+            ]
+            if latched
+            else []
+        )
+        self.connections[topic] = self.writer.add_connection(
+            topic, msgtype, typestore=self.ts, offered_qos_profiles=qos
+        )
 
     def msg(self, msgtype: str, *args, **kwargs):
         return self.ts.types[msgtype](*args, **kwargs)
 
     def header(self, stamp_ns: int, frame: str):
         time = self.msg("builtin_interfaces/msg/Time", *divmod(int(stamp_ns), NS))
-        return self.msg("std_msgs/msg/Header", 0, time, frame) if self.ros1 else self.msg("std_msgs/msg/Header", time, frame)
+        return (
+            self.msg("std_msgs/msg/Header", 0, time, frame)
+            if self.ros1
+            else self.msg("std_msgs/msg/Header", time, frame)
+        )
 
     def write(self, topic: str, log_ns: int, message) -> None:
         serialize = self.ts.serialize_ros1 if self.ros1 else self.ts.serialize_cdr
@@ -130,8 +161,11 @@ class _Writer:
     def transform(self, stamp_ns: int, parent: str, child: str, T: np.ndarray):
         w, x, y, z = rotation_to_quaternion_wxyz(T[:3, :3])
         t = T[:3, 3]
-        transform = self.msg("geometry_msgs/msg/Transform", self.msg("geometry_msgs/msg/Vector3", *map(float, t)),
-                             self.msg("geometry_msgs/msg/Quaternion", float(x), float(y), float(z), float(w)))
+        transform = self.msg(
+            "geometry_msgs/msg/Transform",
+            self.msg("geometry_msgs/msg/Vector3", *map(float, t)),
+            self.msg("geometry_msgs/msg/Quaternion", float(x), float(y), float(z), float(w)),
+        )
         return self.msg("geometry_msgs/msg/TransformStamped", self.header(stamp_ns, parent), child, transform)
 
 
@@ -183,11 +217,16 @@ def write_robot_bag(episode, path: str | Path, spec: BagSpec = BagSpec()) -> Wri
     n_frames = view_frames[-1] + 1 + spec.tail_frames
     t0 = spec.start_sec * NS + 200_000_000  # tf and the static tree start 0.2 s before the first image
     nominal = [int(t0 + n * period) for n in range(n_frames)]
-    windows = [(nominal[k * cycle] - period / 2, nominal[k * cycle + spec.dwell_frames - 1] + period / 2) for k in range(K)]
+    windows = [
+        (nominal[k * cycle] - period / 2, nominal[k * cycle + spec.dwell_frames - 1] + period / 2)
+        for k in range(K)
+    ]
     end_ns = nominal[-1] + int(0.3 * NS)
     motion = _Motion([o.base_pose for o in obs], windows, end_ns)
     T_base_cam = obs[0].T_base_cam
-    T_base_link = T_base_cam @ invert_pose(np.block([[R_LINK_OPTICAL, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    T_base_link = T_base_cam @ invert_pose(
+        np.block([[R_LINK_OPTICAL, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]])
+    )
     T_link_optical = np.eye(4)
     T_link_optical[:3, :3] = R_LINK_OPTICAL
     T_link_depth = T_link_optical.copy()
@@ -214,23 +253,47 @@ def write_robot_bag(episode, path: str | Path, spec: BagSpec = BagSpec()) -> Wri
     w.add("/tf_static", "tf2_msgs/msg/TFMessage", latched=True)
     w.add("/tf", "tf2_msgs/msg/TFMessage")
     w.add("/odom", "nav_msgs/msg/Odometry")
-    rgb_raw = {k: _encoded_rgb(o.rgb, spec.rgb_encoding).reshape(-1) for k, o in enumerate(obs)} if spec.rgb_encoding else {}
+    rgb_raw = (
+        {k: _encoded_rgb(o.rgb, spec.rgb_encoding).reshape(-1) for k, o in enumerate(obs)}
+        if spec.rgb_encoding
+        else {}
+    )
     if spec.rgb_encoding:
         w.add(RGB_TOPIC, "sensor_msgs/msg/Image")
     compressed = {}
     if spec.compressed_format:
         w.add(COMPRESSED_TOPIC, "sensor_msgs/msg/CompressedImage")
-        ext, params = (".png", []) if spec.compressed_format == "png" else (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 95])
-        compressed = {k: cv2.imencode(ext, o.rgb[:, :, ::-1], params)[1].reshape(-1) for k, o in enumerate(obs)}
+        ext, params = (
+            (".png", []) if spec.compressed_format == "png" else (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 95])
+        )
+        compressed = {
+            k: cv2.imencode(ext, o.rgb[:, :, ::-1], params)[1].reshape(-1) for k, o in enumerate(obs)
+        }
     if spec.camera_info:
         w.add(COLOR_INFO_TOPIC, "sensor_msgs/msg/CameraInfo")
     depth_names = list(spec.depth_encodings) + (["compressedDepth"] if spec.compressed_depth else [])
     for name in depth_names:
-        w.add(DEPTH_TOPICS[name], "sensor_msgs/msg/CompressedImage" if name == "compressedDepth" else "sensor_msgs/msg/Image")
-    depth_mm = {k: np.where(np.isfinite(o.depth), np.round(o.depth * 1000.0), 0).astype(np.uint16) for k, o in enumerate(obs)}
-    depth_png = {k: np.concatenate([np.frombuffer(struct.pack("<iff", 0, 0.0, 0.0), np.uint8),
-                                    cv2.imencode(".png", mm)[1].reshape(-1)]) for k, mm in depth_mm.items()} \
-        if spec.compressed_depth else {}
+        w.add(
+            DEPTH_TOPICS[name],
+            "sensor_msgs/msg/CompressedImage" if name == "compressedDepth" else "sensor_msgs/msg/Image",
+        )
+    depth_mm = {
+        k: np.where(np.isfinite(o.depth), np.round(o.depth * 1000.0), 0).astype(np.uint16)
+        for k, o in enumerate(obs)
+    }
+    depth_png = (
+        {
+            k: np.concatenate(
+                [
+                    np.frombuffer(struct.pack("<iff", 0, 0.0, 0.0), np.uint8),
+                    cv2.imencode(".png", mm)[1].reshape(-1),
+                ]
+            )
+            for k, mm in depth_mm.items()
+        }
+        if spec.compressed_depth
+        else {}
+    )
 
     def image(stamp, frame, encoding, pixels, width, height):
         step = pixels.size * pixels.dtype.itemsize // height
@@ -240,30 +303,62 @@ def write_robot_bag(episode, path: str | Path, spec: BagSpec = BagSpec()) -> Wri
     for log_ns, _, kind, args in sorted(events):
         log_ns += int(spec.receive_offset_s * NS)
         if kind == "tf_static":
-            transforms = [w.transform(spec.start_sec * NS, "base_link", "camera_link", T_base_link),
-                          w.transform(spec.start_sec * NS, "camera_link", CAMERA_FRAME, T_link_optical),
-                          w.transform(spec.start_sec * NS, "camera_link", DEPTH_FRAME, T_link_depth)]
-            w.write("/tf_static", log_ns, w.msg("tf2_msgs/msg/TFMessage", [t for t in transforms
-                                                                          if t.child_frame_id not in spec.omit_tf]))
+            transforms = [
+                w.transform(spec.start_sec * NS, "base_link", "camera_link", T_base_link),
+                w.transform(spec.start_sec * NS, "camera_link", CAMERA_FRAME, T_link_optical),
+                w.transform(spec.start_sec * NS, "camera_link", DEPTH_FRAME, T_link_depth),
+            ]
+            w.write(
+                "/tf_static",
+                log_ns,
+                w.msg(
+                    "tf2_msgs/msg/TFMessage", [t for t in transforms if t.child_frame_id not in spec.omit_tf]
+                ),
+            )
         elif kind == "tf" and args[1] not in spec.omit_tf:
             stamp, child = args
             T_odom = T_map_odom(stamp, spec.start_sec * NS)
             T = invert_pose(T_odom) @ motion.T_map_base(stamp) if child == "base_link" else T_odom
-            w.write("/tf", log_ns, w.msg("tf2_msgs/msg/TFMessage",
-                                         [w.transform(stamp, "odom" if child == "base_link" else "map", child, T)]))
+            w.write(
+                "/tf",
+                log_ns,
+                w.msg(
+                    "tf2_msgs/msg/TFMessage",
+                    [w.transform(stamp, "odom" if child == "base_link" else "map", child, T)],
+                ),
+            )
         elif kind == "odom":
-            w.write("/odom", log_ns, _odometry(w, args[0], invert_pose(T_map_odom(args[0], spec.start_sec * NS))
-                                               @ motion.T_map_base(args[0])))
+            w.write(
+                "/odom",
+                log_ns,
+                _odometry(
+                    w,
+                    args[0],
+                    invert_pose(T_map_odom(args[0], spec.start_sec * NS)) @ motion.T_map_base(args[0]),
+                ),
+            )
         elif kind == "rgb":
             stamp, view = args
             o = obs[view]
             height, width = o.rgb.shape[:2]
             if spec.rgb_encoding:
-                w.write(RGB_TOPIC, log_ns, image(stamp, CAMERA_FRAME, spec.rgb_encoding, rgb_raw[view], width, height))
+                w.write(
+                    RGB_TOPIC,
+                    log_ns,
+                    image(stamp, CAMERA_FRAME, spec.rgb_encoding, rgb_raw[view], width, height),
+                )
             if spec.compressed_format:
                 fmt = f"rgb8; {'png' if spec.compressed_format == 'png' else 'jpeg'} compressed bgr8"
-                w.write(COMPRESSED_TOPIC, log_ns, w.msg("sensor_msgs/msg/CompressedImage", w.header(stamp, CAMERA_FRAME),
-                                                        fmt, compressed[view]))
+                w.write(
+                    COMPRESSED_TOPIC,
+                    log_ns,
+                    w.msg(
+                        "sensor_msgs/msg/CompressedImage",
+                        w.header(stamp, CAMERA_FRAME),
+                        fmt,
+                        compressed[view],
+                    ),
+                )
             if spec.camera_info:
                 w.write(COLOR_INFO_TOPIC, log_ns, _camera_info(w, stamp, o.intrinsics, spec.camera_info_size))
         elif kind == "depth":
@@ -272,15 +367,27 @@ def write_robot_bag(episode, path: str | Path, spec: BagSpec = BagSpec()) -> Wri
             height, width = o.depth.shape
             for name in depth_names:
                 if name == "compressedDepth":
-                    message = w.msg("sensor_msgs/msg/CompressedImage", w.header(stamp, spec.depth_frame),
-                                    "16UC1; compressedDepth png", depth_png[view])
+                    message = w.msg(
+                        "sensor_msgs/msg/CompressedImage",
+                        w.header(stamp, spec.depth_frame),
+                        "16UC1; compressedDepth png",
+                        depth_png[view],
+                    )
                 else:
-                    pixels = depth_mm[view] if name == "16UC1" else np.ascontiguousarray(o.depth, dtype=np.float32)
+                    pixels = (
+                        depth_mm[view] if name == "16UC1" else np.ascontiguousarray(o.depth, dtype=np.float32)
+                    )
                     message = image(stamp, spec.depth_frame, name, pixels, width, height)
                 w.write(DEPTH_TOPICS[name], log_ns, message)
     w.writer.close()
-    return WrittenBag(path, tuple(rgb_stamps[n] for n in view_frames), cycle,
-                      min(e[0] for e in events) + int(spec.receive_offset_s * NS), w.count, n_frames)
+    return WrittenBag(
+        path,
+        tuple(rgb_stamps[n] for n in view_frames),
+        cycle,
+        min(e[0] for e in events) + int(spec.receive_offset_s * NS),
+        w.count,
+        n_frames,
+    )
 
 
 def _camera_info(w: _Writer, stamp: int, intrinsics, size: tuple[int, int] | None = None):
@@ -290,15 +397,34 @@ def _camera_info(w: _Writer, stamp: int, intrinsics, size: tuple[int, int] | Non
     p = np.array([fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0], dtype=np.float64)
     roi = w.msg("sensor_msgs/msg/RegionOfInterest", 0, 0, 0, 0, False)
     width, height = size or (intrinsics.width, intrinsics.height)
-    return w.msg("sensor_msgs/msg/CameraInfo", w.header(stamp, CAMERA_FRAME), height, width,
-                 "plumb_bob", np.zeros(5), k, np.eye(3).reshape(-1), p, 0, 0, roi)
+    return w.msg(
+        "sensor_msgs/msg/CameraInfo",
+        w.header(stamp, CAMERA_FRAME),
+        height,
+        width,
+        "plumb_bob",
+        np.zeros(5),
+        k,
+        np.eye(3).reshape(-1),
+        p,
+        0,
+        0,
+        roi,
+    )
 
 
 def _odometry(w: _Writer, stamp: int, T_odom_base: np.ndarray):
     v3, q = w.ts.types["geometry_msgs/msg/Vector3"], rotation_to_quaternion_wxyz(T_odom_base[:3, :3])
-    pose = w.msg("geometry_msgs/msg/Pose", w.msg("geometry_msgs/msg/Point", *map(float, T_odom_base[:3, 3])),
-                 w.msg("geometry_msgs/msg/Quaternion", float(q[1]), float(q[2]), float(q[3]), float(q[0])))
+    pose = w.msg(
+        "geometry_msgs/msg/Pose",
+        w.msg("geometry_msgs/msg/Point", *map(float, T_odom_base[:3, 3])),
+        w.msg("geometry_msgs/msg/Quaternion", float(q[1]), float(q[2]), float(q[3]), float(q[0])),
+    )
     twist = w.msg("geometry_msgs/msg/Twist", v3(0.0, 0.0, 0.0), v3(0.0, 0.0, 0.0))
-    return w.msg("nav_msgs/msg/Odometry", w.header(stamp, "odom"), "base_link",
-                 w.msg("geometry_msgs/msg/PoseWithCovariance", pose, np.zeros(36)),
-                 w.msg("geometry_msgs/msg/TwistWithCovariance", twist, np.zeros(36)))
+    return w.msg(
+        "nav_msgs/msg/Odometry",
+        w.header(stamp, "odom"),
+        "base_link",
+        w.msg("geometry_msgs/msg/PoseWithCovariance", pose, np.zeros(36)),
+        w.msg("geometry_msgs/msg/TwistWithCovariance", twist, np.zeros(36)),
+    )

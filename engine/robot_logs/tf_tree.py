@@ -31,9 +31,13 @@ def frame_name(name: str) -> str:
 def quaternion_xyzw_to_rotation(q: np.ndarray) -> np.ndarray:
     """3x3 rotation of a quaternion ``(x, y, z, w)`` (normalised first)."""
     x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, fraction: float) -> np.ndarray:
@@ -72,9 +76,11 @@ class _Edge:
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self._arrays is None:
             order = np.argsort(np.asarray(self.stamps, dtype=np.int64), kind="stable")
-            self._arrays = (np.asarray(self.stamps, dtype=np.int64)[order],
-                            np.asarray(self.translations, dtype=np.float64)[order],
-                            np.asarray(self.rotations, dtype=np.float64)[order])
+            self._arrays = (
+                np.asarray(self.stamps, dtype=np.int64)[order],
+                np.asarray(self.translations, dtype=np.float64)[order],
+                np.asarray(self.rotations, dtype=np.float64)[order],
+            )
         return self._arrays
 
     @property
@@ -87,17 +93,27 @@ class _Edge:
 class TfTree:
     """``T_parent_child`` samples of every edge; ``lookup(target, source, stamp)`` gives ``T_target_source``."""
 
-    def __init__(self, bag: str, *, nearest_tolerance_ns: int = int(TF_NEAREST_TOLERANCE_S * NANOSECONDS),
-                 max_gap_ns: int = int(TF_MAX_GAP_S * NANOSECONDS)):
+    def __init__(
+        self,
+        bag: str,
+        *,
+        nearest_tolerance_ns: int = int(TF_NEAREST_TOLERANCE_S * NANOSECONDS),
+        max_gap_ns: int = int(TF_MAX_GAP_S * NANOSECONDS),
+    ):
         self.bag, self.nearest_tolerance_ns, self.max_gap_ns = bag, nearest_tolerance_ns, max_gap_ns
         self.edges: dict[str, _Edge] = {}  # by child: tf is a tree, so a frame has one parent
 
-    def add(self, parent: str, child: str, stamp_ns: int, translation, rotation_xyzw, *, static: bool) -> None:
+    def add(
+        self, parent: str, child: str, stamp_ns: int, translation, rotation_xyzw, *, static: bool
+    ) -> None:
         parent, child = frame_name(parent), frame_name(child)
         edge = self.edges.get(child)
         if edge is not None and edge.parent != parent:
-            raise TfLookupError(self.bag, "/tf_static" if static else "/tf",
-                                f"frame {child!r} has two parents, {edge.parent!r} and {parent!r}; tf is a tree")
+            raise TfLookupError(
+                self.bag,
+                "/tf_static" if static else "/tf",
+                f"frame {child!r} has two parents, {edge.parent!r} and {parent!r}; tf is a tree",
+            )
         if edge is None:
             edge = self.edges[child] = _Edge(parent, child, static)
         if static and edge.static:  # a re-published static transform replaces the earlier one
@@ -139,32 +155,47 @@ class TfTree:
         if 0 < i < len(stamps):
             t0, t1 = int(stamps[i - 1]), int(stamps[i])
             if t1 - t0 > self.max_gap_ns:
-                raise TfLookupError(self.bag, what, f"has a gap of {(t1 - t0) / 1e9:.3f} s around stamp "
-                                                    f"{_seconds(stamp_ns)} (at most {self.max_gap_ns / 1e9:g} s is bridged)")
+                raise TfLookupError(
+                    self.bag,
+                    what,
+                    f"has a gap of {(t1 - t0) / 1e9:.3f} s around stamp "
+                    f"{_seconds(stamp_ns)} (at most {self.max_gap_ns / 1e9:g} s is bridged)",
+                )
             fraction = (stamp_ns - t0) / (t1 - t0)
             translation = translations[i - 1] + fraction * (translations[i] - translations[i - 1])
             return _matrix(translation, slerp(rotations[i - 1], rotations[i], fraction))
         nearest = 0 if i == 0 else len(stamps) - 1
         if abs(int(stamps[nearest]) - stamp_ns) <= self.nearest_tolerance_ns:
             return _matrix(translations[nearest], rotations[nearest])
-        raise TfLookupError(self.bag, what, f"has no sample within {self.nearest_tolerance_ns / 1e9:g} s of stamp "
-                                            f"{_seconds(stamp_ns)}; its {len(stamps)} samples span "
-                                            f"{_seconds(stamps[0])} to {_seconds(stamps[-1])}")
+        raise TfLookupError(
+            self.bag,
+            what,
+            f"has no sample within {self.nearest_tolerance_ns / 1e9:g} s of stamp "
+            f"{_seconds(stamp_ns)}; its {len(stamps)} samples span "
+            f"{_seconds(stamps[0])} to {_seconds(stamps[-1])}",
+        )
 
     def lookup(self, target: str, source: str, stamp_ns: int) -> np.ndarray:
         """4x4 ``T_target_source``: the pose of frame ``source`` in frame ``target`` at ``stamp_ns``."""
         target, source = frame_name(target), frame_name(source)
         for name in (target, source):
             if not self.has_frame(name):
-                raise TfLookupError(self.bag, f"frame {name!r}", f"is in no transform on /tf or /tf_static; "
-                                                                f"frames there: {', '.join(self.frames) or 'none'}")
+                raise TfLookupError(
+                    self.bag,
+                    f"frame {name!r}",
+                    f"is in no transform on /tf or /tf_static; "
+                    f"frames there: {', '.join(self.frames) or 'none'}",
+                )
         up_target, up_source = self._chain(target), self._chain(source)
         root_target = up_target[-1].parent if up_target else target
         root_source = up_source[-1].parent if up_source else source
         if root_target != root_source:
-            raise TfLookupError(self.bag, f"tf {target!r} -> {source!r}",
-                                f"no path: {target!r} hangs under {root_target!r} and {source!r} under "
-                                f"{root_source!r}; a transform between those trees is missing from /tf and /tf_static")
+            raise TfLookupError(
+                self.bag,
+                f"tf {target!r} -> {source!r}",
+                f"no path: {target!r} hangs under {root_target!r} and {source!r} under "
+                f"{root_source!r}; a transform between those trees is missing from /tf and /tf_static",
+            )
         # Drop the common part of the two chains, then T_target_source = inv(T_common_target) @ T_common_source.
         while up_target and up_source and up_target[-1] is up_source[-1]:
             up_target.pop()

@@ -42,9 +42,14 @@ def describe_backend(backend: Backend) -> dict | None:
         arch, budget = rule.arch, rule.budget
     if arch is None or budget is None:
         return None
-    return {"arch": arch, "min_pixels": budget.min_pixels, "max_pixels": budget.max_pixels,
-            "coordinate_format": backend.coordinate_format, "thinking": bool(getattr(backend, "thinking", False)),
-            "grammar_fields": ["structured_outputs", "guided_grammar"]}
+    return {
+        "arch": arch,
+        "min_pixels": budget.min_pixels,
+        "max_pixels": budget.max_pixels,
+        "coordinate_format": backend.coordinate_format,
+        "thinking": bool(getattr(backend, "thinking", False)),
+        "grammar_fields": ["structured_outputs", "guided_grammar"],
+    }
 
 
 class _Guard:
@@ -67,16 +72,24 @@ class _Guard:
         problem = None
         if self.token and route not in OPEN_ROUTES:
             given = headers.get("authorization", "")
-            if not (given.startswith("Bearer ") and secrets.compare_digest(given[7:].encode(), self.token.encode())):
-                problem = RequestProblem(401, "missing or wrong bearer token (Authorization: Bearer TOKEN)",
-                                         "authentication_error")
+            if not (
+                given.startswith("Bearer ")
+                and secrets.compare_digest(given[7:].encode(), self.token.encode())
+            ):
+                problem = RequestProblem(
+                    401, "missing or wrong bearer token (Authorization: Bearer TOKEN)", "authentication_error"
+                )
         declared = headers.get("content-length", "")
         if problem is None and declared.isdigit() and int(declared) > self.max_request_bytes:
             problem = _too_large(int(declared), self.max_request_bytes)
         try:
             if problem is not None:
-                await _send_json(counted_send, problem.status, problem.to_dict(),
-                                 [(b"www-authenticate", b"Bearer")] if problem.status == 401 else [])
+                await _send_json(
+                    counted_send,
+                    problem.status,
+                    problem.to_dict(),
+                    [(b"www-authenticate", b"Bearer")] if problem.status == 401 else [],
+                )
             else:
                 await self.app(scope, receive, counted_send)
         finally:
@@ -84,15 +97,26 @@ class _Guard:
 
 
 def _too_large(size: int, limit: int) -> RequestProblem:
-    return RequestProblem(413, f"the body is {size} bytes, over this server's limit of {limit} (--max-request-mb)",
-                          "request_too_large")
+    return RequestProblem(
+        413,
+        f"the body is {size} bytes, over this server's limit of {limit} (--max-request-mb)",
+        "request_too_large",
+    )
 
 
 async def _send_json(send, status: int, payload: dict, headers: list | None = None) -> None:
     body = json.dumps(payload).encode()
-    await send({"type": "http.response.start", "status": status,
-                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
-                            *(headers or [])]})
+    await send(
+        {
+            "type": "http.response.start",
+            "status": status,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+                *(headers or []),
+            ],
+        }
+    )
     await send({"type": "http.response.body", "body": body})
 
 
@@ -110,8 +134,13 @@ def create_app(backend: Backend, cfg: ServeConfig, token: str | None = None) -> 
     from ..pipeline_config import get_preset
 
     metrics = Metrics()
-    batcher = Batcher(backend, max_batch_size=cfg.max_batch_size, window_s=cfg.batch_window_ms / 1000.0,
-                      max_queue=cfg.max_queue, metrics=metrics)
+    batcher = Batcher(
+        backend,
+        max_batch_size=cfg.max_batch_size,
+        window_s=cfg.batch_window_ms / 1000.0,
+        max_queue=cfg.max_queue,
+        metrics=metrics,
+    )
     metrics.queue_depth = lambda: batcher.depth
     limits = Limits(cfg.max_image_pixels, cfg.max_images)
     preset = get_preset(cfg.preset)
@@ -163,8 +192,19 @@ def create_app(backend: Backend, cfg: ServeConfig, token: str | None = None) -> 
 
     @app.get("/v1/models")
     async def models():
-        return {"object": "list", "data": [{"id": model_name, "object": "model", "created": 0, "owned_by": "unilm-nav",
-                                            "root": cfg.model, "unilm_nav": describe_backend(backend)}]}
+        return {
+            "object": "list",
+            "data": [
+                {
+                    "id": model_name,
+                    "object": "model",
+                    "created": 0,
+                    "owned_by": "unilm-nav",
+                    "root": cfg.model,
+                    "unilm_nav": describe_backend(backend),
+                }
+            ],
+        }
 
     @app.get("/metrics")
     async def metrics_route(format: str = "prometheus"):
@@ -178,8 +218,11 @@ def create_app(backend: Backend, cfg: ServeConfig, token: str | None = None) -> 
             body = await read_json(request)
             model = body.get("model") if isinstance(body, dict) else None
             if model not in (None, "", model_name):
-                raise RequestProblem(404, f"model {model!r} is not served here; this server serves {model_name!r}",
-                                     "not_found_error")
+                raise RequestProblem(
+                    404,
+                    f"model {model!r} is not served here; this server serves {model_name!r}",
+                    "not_found_error",
+                )
             future = batcher.submit([chat_request(body, limits)])[0]
             generation = await answer_or_gone(request, future, future.cancel)
         except Exception as error:  # noqa: BLE001 - every refusal and failure becomes a typed JSON answer
@@ -200,7 +243,9 @@ def create_app(backend: Backend, cfg: ServeConfig, token: str | None = None) -> 
                 queued = QueuedBackend(batcher)
                 backends = {"default": queued}
                 if any(key == "thinking" for _, key in preset.stage_backends):
-                    backends["thinking"] = queued  # one model for every stage, as `unilm-nav run` without --thinking-model
+                    backends["thinking"] = (
+                        queued  # one model for every stage, as `unilm-nav run` without --thinking-model
+                    )
                 navigator = Navigator(Pipeline(backends, preset))
                 future = episodes.submit(navigator.run, episode)
                 result = await answer_or_gone(request, future, queued.cancelled.set)

@@ -46,11 +46,20 @@ class _Job:
 class Batcher:
     """Owns ``backend``; :meth:`submit` from any thread, one worker thread calls ``generate``."""
 
-    def __init__(self, backend: Backend, *, max_batch_size: int = 8, window_s: float = 0.01, max_queue: int = 64,
-                 metrics: Metrics | None = None):
+    def __init__(
+        self,
+        backend: Backend,
+        *,
+        max_batch_size: int = 8,
+        window_s: float = 0.01,
+        max_queue: int = 64,
+        metrics: Metrics | None = None,
+    ):
         if max_batch_size < 1 or max_queue < 1 or window_s < 0:
-            raise ValueError(f"Batcher needs max_batch_size >= 1, max_queue >= 1, window_s >= 0; got {max_batch_size}, "
-                             f"{max_queue}, {window_s}")
+            raise ValueError(
+                f"Batcher needs max_batch_size >= 1, max_queue >= 1, window_s >= 0; got {max_batch_size}, "
+                f"{max_queue}, {window_s}"
+            )
         self.backend = backend
         self.max_batch_size, self.window_s, self.max_queue = max_batch_size, window_s, max_queue
         self.metrics = metrics or Metrics()

@@ -35,12 +35,17 @@ class Histogram:
         self.count += 1
 
     def to_dict(self) -> dict:
-        return {"count": self.count, "sum": self.total,
-                "buckets": {_number(b): c for b, c in zip(self.buckets, self.counts)}}
+        return {
+            "count": self.count,
+            "sum": self.total,
+            "buckets": {_number(b): c for b, c in zip(self.buckets, self.counts)},
+        }
 
     def exposition(self, name: str, labels: str = "") -> list[str]:
         sep = "," if labels else ""
-        lines = [f'{name}_bucket{{{labels}{sep}le="{_number(b)}"}} {c}' for b, c in zip(self.buckets, self.counts)]
+        lines = [
+            f'{name}_bucket{{{labels}{sep}le="{_number(b)}"}} {c}' for b, c in zip(self.buckets, self.counts)
+        ]
         lines.append(f'{name}_bucket{{{labels}{sep}le="+Inf"}} {self.count}')
         suffix = f"{{{labels}}}" if labels else ""
         return lines + [f"{name}_sum{suffix} {self.total}", f"{name}_count{suffix} {self.count}"]
@@ -93,19 +98,36 @@ class Metrics:
     def exposition(self) -> str:
         """The Prometheus text format (version 0.0.4)."""
         with self._lock:
-            lines = [f"# HELP {PREFIX}_requests_total HTTP requests answered, by route and status.",
-                     f"# TYPE {PREFIX}_requests_total counter"]
-            lines += [f'{PREFIX}_requests_total{{route="{r}",status="{s}"}} {n}'
-                      for (r, s), n in sorted(self.requests.items())]
-            lines += [f"# HELP {PREFIX}_disconnected_total Clients that left before their answer.",
-                      f"# TYPE {PREFIX}_disconnected_total counter"]
-            lines += [f'{PREFIX}_disconnected_total{{route="{r}"}} {n}' for r, n in sorted(self.disconnected.items())]
-            lines += [f"# HELP {PREFIX}_request_latency_seconds Time from request to answer.",
-                      f"# TYPE {PREFIX}_request_latency_seconds histogram"]
+            lines = [
+                f"# HELP {PREFIX}_requests_total HTTP requests answered, by route and status.",
+                f"# TYPE {PREFIX}_requests_total counter",
+            ]
+            lines += [
+                f'{PREFIX}_requests_total{{route="{r}",status="{s}"}} {n}'
+                for (r, s), n in sorted(self.requests.items())
+            ]
+            lines += [
+                f"# HELP {PREFIX}_disconnected_total Clients that left before their answer.",
+                f"# TYPE {PREFIX}_disconnected_total counter",
+            ]
+            lines += [
+                f'{PREFIX}_disconnected_total{{route="{r}"}} {n}'
+                for r, n in sorted(self.disconnected.items())
+            ]
+            lines += [
+                f"# HELP {PREFIX}_request_latency_seconds Time from request to answer.",
+                f"# TYPE {PREFIX}_request_latency_seconds histogram",
+            ]
             for route, histogram in sorted(self.latency.items()):
                 lines += histogram.exposition(f"{PREFIX}_request_latency_seconds", f'route="{route}"')
-            lines += [f"# HELP {PREFIX}_batch_size Requests per backend call.", f"# TYPE {PREFIX}_batch_size histogram"]
+            lines += [
+                f"# HELP {PREFIX}_batch_size Requests per backend call.",
+                f"# TYPE {PREFIX}_batch_size histogram",
+            ]
             lines += self.batch_histogram.exposition(f"{PREFIX}_batch_size")
-            lines += [f"# HELP {PREFIX}_queue_depth Requests admitted and not yet answered.",
-                      f"# TYPE {PREFIX}_queue_depth gauge", f"{PREFIX}_queue_depth {int(self.queue_depth())}"]
+            lines += [
+                f"# HELP {PREFIX}_queue_depth Requests admitted and not yet answered.",
+                f"# TYPE {PREFIX}_queue_depth gauge",
+                f"{PREFIX}_queue_depth {int(self.queue_depth())}",
+            ]
         return "\n".join(lines) + "\n"

@@ -73,8 +73,12 @@ def decode_image(data: bytes, limits: Limits, where: str, mode: str = "RGB") -> 
         raise RequestProblem(400, f"{where}: not a readable image ({error})") from None
     width, height = image.size
     if width * height > limits.max_image_pixels:
-        raise RequestProblem(413, f"{where}: {width}x{height} is {width * height} pixels, over this server's limit of "
-                                  f"{limits.max_image_pixels} (--max-image-pixels)", "request_too_large")
+        raise RequestProblem(
+            413,
+            f"{where}: {width}x{height} is {width * height} pixels, over this server's limit of "
+            f"{limits.max_image_pixels} (--max-image-pixels)",
+            "request_too_large",
+        )
     try:
         if mode == "RGB":
             return np.asarray(image.convert("RGB"), dtype=np.uint8)
@@ -87,11 +91,16 @@ def _image_url(part: dict, limits: Limits, where: str) -> np.ndarray:
     value = part.get("image_url")
     url = value.get("url") if isinstance(value, dict) else value
     if not isinstance(url, str) or not url.startswith("data:image/"):
-        raise RequestProblem(400, f"{where}.image_url.url: must be a data:image/png;base64,... URL (the server "
-                                  f"fetches nothing), got {str(url)[:60]!r}")
+        raise RequestProblem(
+            400,
+            f"{where}.image_url.url: must be a data:image/png;base64,... URL (the server "
+            f"fetches nothing), got {str(url)[:60]!r}",
+        )
     header, _, payload = url.partition(",")
     if not header.endswith(";base64"):
-        raise RequestProblem(400, f"{where}.image_url.url: must be base64-encoded (data:image/png;base64,...)")
+        raise RequestProblem(
+            400, f"{where}.image_url.url: must be base64-encoded (data:image/png;base64,...)"
+        )
     return decode_image(_b64(payload, f"{where}.image_url.url"), limits, where)
 
 
@@ -99,12 +108,20 @@ def _grammar(body: dict) -> Grammar | None:
     structured = body.get("structured_outputs")
     sources = []
     if isinstance(structured, dict):
-        sources += [(kind, structured.get(key)) for key, kind in (("grammar", "ebnf"), ("json", "json_schema"),
-                                                                  ("regex", "regex"))]
+        sources += [
+            (kind, structured.get(key))
+            for key, kind in (("grammar", "ebnf"), ("json", "json_schema"), ("regex", "regex"))
+        ]
     elif structured is not None:
-        raise RequestProblem(400, "structured_outputs: must be an object such as {\"grammar\": EBNF}")
-    sources += [(kind, body.get(key)) for key, kind in (("guided_grammar", "ebnf"), ("guided_json", "json_schema"),
-                                                        ("guided_regex", "regex"))]
+        raise RequestProblem(400, 'structured_outputs: must be an object such as {"grammar": EBNF}')
+    sources += [
+        (kind, body.get(key))
+        for key, kind in (
+            ("guided_grammar", "ebnf"),
+            ("guided_json", "json_schema"),
+            ("guided_regex", "regex"),
+        )
+    ]
     given = [(kind, value) for kind, value in sources if value is not None]
     if len(given) > 1:
         raise RequestProblem(400, "give one output constraint (grammar, json or regex), not several")
@@ -118,7 +135,9 @@ def _grammar(body: dict) -> Grammar | None:
             value = json.loads(value)
         except ValueError as error:
             raise RequestProblem(400, f"json schema: not JSON ({error})") from None
-    if (kind == "json_schema" and not isinstance(value, dict)) or (kind != "json_schema" and not isinstance(value, str)):
+    if (kind == "json_schema" and not isinstance(value, dict)) or (
+        kind != "json_schema" and not isinstance(value, str)
+    ):
         raise RequestProblem(400, f"{kind} constraint: wrong type {type(value).__name__}")
     return Grammar(kind, value)
 
@@ -127,7 +146,11 @@ def _number(body: dict, key: str, default, kind=float, low=None):
     value = body.get(key, default)
     if value is None:
         return default
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and value != int(value)):
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or (kind is int and value != int(value))
+    ):
         raise RequestProblem(400, f"{key}: must be a number, got {value!r}")
     if low is not None and value < low:
         raise RequestProblem(400, f"{key}: must be >= {low}, got {value!r}")
@@ -153,8 +176,11 @@ def chat_request(body: Any, limits: Limits) -> Request:
         elif role == "user" and user is None:
             user = message.get("content")
         else:
-            raise RequestProblem(400, f"messages[{index}]: one optional system message (text) and one user message are "
-                                      f"offered, got role {role!r} here")
+            raise RequestProblem(
+                400,
+                f"messages[{index}]: one optional system message (text) and one user message are "
+                f"offered, got role {role!r} here",
+            )
     if user is None:
         raise RequestProblem(400, "messages: no user message")
     parts = [{"type": "text", "text": user}] if isinstance(user, str) else user
@@ -166,8 +192,9 @@ def chat_request(body: Any, limits: Limits) -> Request:
         kind = part.get("type") if isinstance(part, dict) else None
         if kind == "image_url":
             if len(images) >= limits.max_images:
-                raise RequestProblem(413, f"{where}: more than {limits.max_images} images (--max-images)",
-                                     "request_too_large")
+                raise RequestProblem(
+                    413, f"{where}: more than {limits.max_images} images (--max-images)", "request_too_large"
+                )
             images.append(_image_url(part, limits, where))
         elif kind == "text" and isinstance(part.get("text"), str):
             texts.append(part["text"])
@@ -184,9 +211,15 @@ def chat_request(body: Any, limits: Limits) -> Request:
         seed=_number(body, "seed", 0, int),
     )
     try:
-        return Request(text="\n".join(texts), images=tuple(images), stage=str(body.get("stage", "generic")),
-                       sampling=sampling, grammar=_grammar(body), system=system,
-                       request_id=str(body.get("request_id", "")))
+        return Request(
+            text="\n".join(texts),
+            images=tuple(images),
+            stage=str(body.get("stage", "generic")),
+            sampling=sampling,
+            grammar=_grammar(body),
+            system=system,
+            request_id=str(body.get("request_id", "")),
+        )
     except ValueError as error:
         raise RequestProblem(400, str(error)) from None
 
@@ -203,17 +236,31 @@ def chat_response(generation: Generation, model: str) -> dict:
         "object": "chat.completion",
         "created": int(time.time()),
         "model": model,
-        "choices": [{"index": 0, "message": {"role": "assistant", "content": generation.text},
-                     "finish_reason": generation.finish_reason, "logprobs": None}],
-        "usage": {"prompt_tokens": generation.prompt_tokens, "completion_tokens": generation.completion_tokens,
-                  "total_tokens": generation.prompt_tokens + generation.completion_tokens},
+        "choices": [
+            {
+                "index": 0,
+                "message": {"role": "assistant", "content": generation.text},
+                "finish_reason": generation.finish_reason,
+                "logprobs": None,
+            }
+        ],
+        "usage": {
+            "prompt_tokens": generation.prompt_tokens,
+            "completion_tokens": generation.completion_tokens,
+            "total_tokens": generation.prompt_tokens + generation.completion_tokens,
+        },
         "unilm_nav": {
             "original_sizes": _sizes(generation.original_sizes),
             "resized_sizes": _sizes(generation.resized_sizes),
             "model_time_s": generation.model_time_s,
             "sampling": generation.sampling,
-            "reading": None if reading is None else {"point": None if reading.point is None else list(reading.point),
-                                                     "view": reading.view, "source": reading.source},
+            "reading": None
+            if reading is None
+            else {
+                "point": None if reading.point is None else list(reading.point),
+                "view": reading.view,
+                "source": reading.source,
+            },
         },
     }
 
@@ -225,15 +272,26 @@ def _depth(data: bytes, limits: Limits, where: str) -> np.ndarray:
         except (ValueError, OSError) as error:
             raise RequestProblem(400, f"{where}: not a readable .npy ({error})") from None
         if array.ndim == 2 and array.size > limits.max_image_pixels:
-            raise RequestProblem(413, f"{where}: {array.shape[1]}x{array.shape[0]} is over this server's limit of "
-                                      f"{limits.max_image_pixels} pixels", "request_too_large")
+            raise RequestProblem(
+                413,
+                f"{where}: {array.shape[1]}x{array.shape[0]} is over this server's limit of "
+                f"{limits.max_image_pixels} pixels",
+                "request_too_large",
+            )
         return array
     if data.startswith(PNG_MAGIC):
         array = decode_image(data, limits, where, mode="raw")
-        if array.dtype.kind in "iu" and array.dtype != np.uint16 and array.size and 0 <= array.min() <= array.max() < 65536:
+        if (
+            array.dtype.kind in "iu"
+            and array.dtype != np.uint16
+            and array.size
+            and 0 <= array.min() <= array.max() < 65536
+        ):
             array = array.astype(np.uint16)  # PIL reads a 16-bit PNG as 32-bit integers ("I")
         return array
-    raise RequestProblem(400, f"{where}: must be a base64 .npy (float metres or uint16 mm) or a 16-bit PNG (mm)")
+    raise RequestProblem(
+        400, f"{where}: must be a base64 .npy (float metres or uint16 mm) or a 16-bit PNG (mm)"
+    )
 
 
 def last_mile_episode(body: Any, limits: Limits):
@@ -247,27 +305,48 @@ def last_mile_episode(body: Any, limits: Limits):
     if not isinstance(views, list) or not views:
         raise RequestProblem(400, "views: must be a non-empty list, oldest first")
     if len(views) > limits.max_images:
-        raise RequestProblem(413, f"views: {len(views)} views, over this server's limit of {limits.max_images}",
-                             "request_too_large")
+        raise RequestProblem(
+            413,
+            f"views: {len(views)} views, over this server's limit of {limits.max_images}",
+            "request_too_large",
+        )
     task = body.get("task")
     try:
         if not isinstance(task, dict):
-            raise EpisodeError("request", "task", f"must be an object with kind, object_name, receptacle_name; got {task!r}")
+            raise EpisodeError(
+                "request", "task", f"must be an object with kind, object_name, receptacle_name; got {task!r}"
+            )
         built = []
         for k, view in enumerate(views):
             if not isinstance(view, dict):
                 raise RequestProblem(400, f"views[{k}]: must be an object")
-            missing = [key for key in ("rgb", "depth", "intrinsics", "T_world_cam", "base_pose") if key not in view]
+            missing = [
+                key for key in ("rgb", "depth", "intrinsics", "T_world_cam", "base_pose") if key not in view
+            ]
             if missing:
                 raise RequestProblem(400, f"views[{k}]: missing {', '.join(missing)}")
-            built.append(View(rgb=decode_image(_b64(view["rgb"], f"views[{k}].rgb"), limits, f"views[{k}].rgb"),
-                              depth=_depth(_b64(view["depth"], f"views[{k}].depth"), limits, f"views[{k}].depth"),
-                              intrinsics=view["intrinsics"], T_world_cam=view["T_world_cam"],
-                              base_pose=view["base_pose"], stamp=view.get("stamp")))
-        return make_episode(Task(**{key: task.get(key, "") for key in ("kind", "object_name", "receptacle_name",
-                                                                      "instruction")}),
-                            str(body.get("robot", "")), built, world_frame=body.get("world_frame", "map"),
-                            episode_id=str(body.get("episode_id", "")))
+            built.append(
+                View(
+                    rgb=decode_image(_b64(view["rgb"], f"views[{k}].rgb"), limits, f"views[{k}].rgb"),
+                    depth=_depth(_b64(view["depth"], f"views[{k}].depth"), limits, f"views[{k}].depth"),
+                    intrinsics=view["intrinsics"],
+                    T_world_cam=view["T_world_cam"],
+                    base_pose=view["base_pose"],
+                    stamp=view.get("stamp"),
+                )
+            )
+        return make_episode(
+            Task(
+                **{
+                    key: task.get(key, "")
+                    for key in ("kind", "object_name", "receptacle_name", "instruction")
+                }
+            ),
+            str(body.get("robot", "")),
+            built,
+            world_frame=body.get("world_frame", "map"),
+            episode_id=str(body.get("episode_id", "")),
+        )
     except EpisodeError as error:
         raise RequestProblem(400, str(error), "invalid_episode") from None
     except (TypeError, ValueError) as error:
@@ -299,12 +378,29 @@ def encode_episode(episode, depth: str = "npy") -> dict:
             depth_text = base64.b64encode(buffer.getvalue()).decode("ascii")
         else:
             valid = np.isfinite(obs.depth) & (obs.depth > 0)
-            depth_text = _b64_png(np.where(valid, np.round(np.nan_to_num(obs.depth) * 1000.0), 0).astype(np.uint16))
-        views.append({"rgb": _b64_png(obs.rgb), "depth": depth_text, "intrinsics": obs.intrinsics.to_dict(),
-                      "T_world_cam": np.asarray(obs.T_world_cam).tolist(), "base_pose": list(obs.base_pose),
-                      "stamp": stamps[k] if stamps else None})
+            depth_text = _b64_png(
+                np.where(valid, np.round(np.nan_to_num(obs.depth) * 1000.0), 0).astype(np.uint16)
+            )
+        views.append(
+            {
+                "rgb": _b64_png(obs.rgb),
+                "depth": depth_text,
+                "intrinsics": obs.intrinsics.to_dict(),
+                "T_world_cam": np.asarray(obs.T_world_cam).tolist(),
+                "base_pose": list(obs.base_pose),
+                "stamp": stamps[k] if stamps else None,
+            }
+        )
     task = episode.task
-    return {"task": {"kind": task.kind, "object_name": task.object_name, "receptacle_name": task.receptacle_name,
-                     "instruction": task.instruction},
-            "robot": episode.robot, "world_frame": (episode.extras or {}).get(EXTRAS_WORLD_FRAME, "map"),
-            "episode_id": episode.episode_id, "views": views}
+    return {
+        "task": {
+            "kind": task.kind,
+            "object_name": task.object_name,
+            "receptacle_name": task.receptacle_name,
+            "instruction": task.instruction,
+        },
+        "robot": episode.robot,
+        "world_frame": (episode.extras or {}).get(EXTRAS_WORLD_FRAME, "map"),
+        "episode_id": episode.episode_id,
+        "views": views,
+    }

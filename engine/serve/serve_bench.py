@@ -4,7 +4,8 @@ One client in a loop, then ``--clients`` concurrent clients, each for ``--second
 and in count: ``--max-requests`` per phase). Reports requests/s of each phase and their ratio, p50 /
 p99 latency, the batch sizes the server formed (its ``/metrics``), and the accounting that every
 request got exactly one answer: every request answered 200, and the requests the backend ran (the
-sum of the batch sizes) equal the answers, so none was lost and none ran twice. The model is a tiny random-weight checkpoint built on the spot
+sum of the batch sizes) equal the answers, so none was lost and none ran twice. The model is a tiny
+random-weight checkpoint built on the spot
 unless ``--model`` names one. (Disconnects and a full queue are tested in ``tests/serve``.)
 
 Figures from this module belong in docs with the command that produced them, not here.
@@ -47,10 +48,15 @@ class Phase:
 
     def summary(self) -> dict:
         ordered = sorted(self.latencies) or [float("nan")]
-        return {"clients": self.clients, "requests": sum(self.statuses.values()), "answered": self.answered,
-                "statuses": {str(k): v for k, v in sorted(self.statuses.items())},
-                "requests_per_s": self.answered / self.elapsed_s if self.elapsed_s else 0.0,
-                "p50_s": statistics.median(ordered), "p99_s": ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]}
+        return {
+            "clients": self.clients,
+            "requests": sum(self.statuses.values()),
+            "answered": self.answered,
+            "statuses": {str(k): v for k, v in sorted(self.statuses.items())},
+            "requests_per_s": self.answered / self.elapsed_s if self.elapsed_s else 0.0,
+            "p50_s": statistics.median(ordered),
+            "p99_s": ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))],
+        }
 
 
 def _body(size: int, max_new_tokens: int) -> dict:
@@ -59,10 +65,20 @@ def _body(size: int, max_new_tokens: int) -> dict:
     from ..backends.openai_backend import png_data_url
 
     image = np.random.default_rng(0).integers(0, 256, (size, size, 3), dtype=np.uint8)
-    return {"messages": [{"role": "user", "content": [{"type": "image_url", "image_url": {"url": png_data_url(image)}},
-                                                      {"type": "text", "text": "Which view? Answer with its ID."}]}],
-            "max_tokens": max_new_tokens, "temperature": 0.0,
-            "structured_outputs": {"regex": r'\{"ID": [0-4]\}'}}
+    return {
+        "messages": [
+            {
+                "role": "user",
+                "content": [
+                    {"type": "image_url", "image_url": {"url": png_data_url(image)}},
+                    {"type": "text", "text": "Which view? Answer with its ID."},
+                ],
+            }
+        ],
+        "max_tokens": max_new_tokens,
+        "temperature": 0.0,
+        "structured_outputs": {"regex": r'\{"ID": [0-4]\}'},
+    }
 
 
 def _drive(url: str, body: dict, clients: int, seconds: float, max_requests: int) -> Phase:
@@ -108,9 +124,15 @@ def run(cfg: BenchConfig) -> dict:
             from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 
             model = str(make_tiny_checkpoint(Path(folder) / "tiny", TinyConfig(arch="qwen3_vl")))
-        backend = create_backend("transformers", BackendConfig(model=model, max_batch_size=cfg.max_batch_size))
-        serve = ServeConfig(model=model, max_batch_size=cfg.max_batch_size, batch_window_ms=cfg.batch_window_ms,
-                            max_queue=max(64, 2 * cfg.clients))
+        backend = create_backend(
+            "transformers", BackendConfig(model=model, max_batch_size=cfg.max_batch_size)
+        )
+        serve = ServeConfig(
+            model=model,
+            max_batch_size=cfg.max_batch_size,
+            batch_window_ms=cfg.batch_window_ms,
+            max_queue=max(64, 2 * cfg.clients),
+        )
         body = _body(224, cfg.max_new_tokens)
         with start_in_thread(create_app(backend, serve)) as running:
             _drive(running.url, body, 1, 60.0, 2)  # warm-up: grammar compiled, first batch run
@@ -119,18 +141,28 @@ def run(cfg: BenchConfig) -> dict:
             concurrent = _drive(running.url, body, cfg.clients, cfg.seconds, cfg.max_requests)
             after = httpx.get(running.url + "/metrics", params={"format": "json"}, timeout=10).json()
         backend.close()
-    formed = {size: n - before["batch_sizes"].get(size, 0) for size, n in after["batch_sizes"].items()
-              if n > before["batch_sizes"].get(size, 0)}
+    formed = {
+        size: n - before["batch_sizes"].get(size, 0)
+        for size, n in after["batch_sizes"].items()
+        if n > before["batch_sizes"].get(size, 0)
+    }
     ran = sum(int(size) * n for size, n in formed.items())
     answered = sequential.answered + concurrent.answered
-    report = {"sequential": sequential.summary(), "concurrent": concurrent.summary(),
-              "speedup": (concurrent.summary()["requests_per_s"] / sequential.summary()["requests_per_s"]
-                          if sequential.answered else 0.0),
-              "batch_sizes": dict(sorted(formed.items(), key=lambda kv: int(kv[0]))),
-              "model_calls_for_answers": ran, "answers": answered,
-              "every_request_answered_once": ran == answered and all(
-                  set(p.statuses) <= {200} for p in (sequential, concurrent)),
-              "config": dataclasses.asdict(cfg)}
+    report = {
+        "sequential": sequential.summary(),
+        "concurrent": concurrent.summary(),
+        "speedup": (
+            concurrent.summary()["requests_per_s"] / sequential.summary()["requests_per_s"]
+            if sequential.answered
+            else 0.0
+        ),
+        "batch_sizes": dict(sorted(formed.items(), key=lambda kv: int(kv[0]))),
+        "model_calls_for_answers": ran,
+        "answers": answered,
+        "every_request_answered_once": ran == answered
+        and all(set(p.statuses) <= {200} for p in (sequential, concurrent)),
+        "config": dataclasses.asdict(cfg),
+    }
     return report
 
 

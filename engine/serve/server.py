@@ -40,8 +40,11 @@ def url_of(sock: socket.socket) -> str:
 def _uvicorn_server(app):
     import uvicorn
 
-    return uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="off", access_log=False,
-                                         timeout_graceful_shutdown=5))
+    return uvicorn.Server(
+        uvicorn.Config(
+            app, log_level="warning", lifespan="off", access_log=False, timeout_graceful_shutdown=5
+        )
+    )
 
 
 @dataclass
@@ -65,11 +68,15 @@ class RunningServer:
         self.stop()
 
 
-def start_in_thread(app, host: str = "127.0.0.1", port: int = 0, startup_timeout_s: float = 30.0) -> RunningServer:
+def start_in_thread(
+    app, host: str = "127.0.0.1", port: int = 0, startup_timeout_s: float = 30.0
+) -> RunningServer:
     """Serve ``app`` (``create_app``) on ``host:port`` from a daemon thread; returns once it listens."""
     sock = bind(host, port)
     server = _uvicorn_server(app)
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, name="unilm-nav-serve", daemon=True)
+    thread = threading.Thread(
+        target=server.run, kwargs={"sockets": [sock]}, name="unilm-nav-serve", daemon=True
+    )
     thread.start()
     deadline = time.monotonic() + startup_timeout_s
     while not server.started:
@@ -82,9 +89,17 @@ def start_in_thread(app, host: str = "127.0.0.1", port: int = 0, startup_timeout
 
 
 def load_backend(cfg: ServeConfig):
-    return create_backend(cfg.backend, BackendConfig(model=cfg.model, answers=cfg.answers, adapter=cfg.adapter,
-                                                     device=cfg.device, dtype=cfg.dtype,
-                                                     max_batch_size=cfg.max_batch_size))
+    return create_backend(
+        cfg.backend,
+        BackendConfig(
+            model=cfg.model,
+            answers=cfg.answers,
+            adapter=cfg.adapter,
+            device=cfg.device,
+            dtype=cfg.dtype,
+            max_batch_size=cfg.max_batch_size,
+        ),
+    )
 
 
 def token_from_env(cfg: ServeConfig) -> str | None:
@@ -105,11 +120,17 @@ def run(cfg: ServeConfig) -> int:
     backend = load_backend(cfg)
     app = create_app(backend, cfg, token)
     name = cfg.served_model_name or cfg.model or backend.name
-    print(f"unilm-nav serve: {name} ({cfg.backend}) on {url_of(sock)}"
-          f"{' (bearer token from $' + cfg.token_env + ')' if token else ''}", flush=True)
+    print(
+        f"unilm-nav serve: {name} ({cfg.backend}) on {url_of(sock)}"
+        f"{' (bearer token from $' + cfg.token_env + ')' if token else ''}",
+        flush=True,
+    )
     if cfg.host not in ("127.0.0.1", "localhost", "::1") and not token:
-        print("unilm-nav serve: listening beyond this machine without --token-env: anyone who reaches the port "
-              "can use the model", file=sys.stderr)
+        print(
+            "unilm-nav serve: listening beyond this machine without --token-env: anyone who reaches the port "
+            "can use the model",
+            file=sys.stderr,
+        )
     try:
         _uvicorn_server(app).run(sockets=[sock])
     except KeyboardInterrupt:

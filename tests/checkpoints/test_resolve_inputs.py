@@ -24,13 +24,19 @@ def test_a_checkpoint_without_its_tokenizer_is_refused_naming_the_file(copy):
         (copy / name).unlink(missing_ok=True)
     with pytest.raises(CheckpointError, match=rf"{copy / 'tokenizer.json'} is missing .*no tokenizer"):
         resolve_checkpoint(str(copy))
-    run = subprocess.run([sys.executable, "-m", "unilm_nav.engine.cli", "generate", "--model", str(copy),
-                          "--prompt", "hi"], capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [sys.executable, "-m", "unilm_nav.engine.cli", "generate", "--model", str(copy), "--prompt", "hi"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 2 and "Traceback" not in run.stderr and "tokenizer.json" in run.stderr
 
 
-@pytest.mark.parametrize("content, problem", [(b"\xff\xfe{}", "not UTF-8"), (b"[" * 100_000, "nests too deeply"),
-                                              (b"{", "not valid JSON")])
+@pytest.mark.parametrize(
+    "content, problem",
+    [(b"\xff\xfe{}", "not UTF-8"), (b"[" * 100_000, "nests too deeply"), (b"{", "not valid JSON")],
+)
 def test_a_config_that_is_not_json_text_is_named(copy, content, problem):
     (copy / "config.json").write_bytes(content)
     with pytest.raises(CheckpointError, match=rf"{copy / 'config.json'}.*{problem}"):

@@ -78,15 +78,20 @@ def test_half_the_tensors_missing_is_refused_naming_the_folder_and_the_first(cop
 
 def test_allow_partial_loads_it_with_a_warning_naming_what_was_missing(copy):
     removed = _half_the_tensors(copy)
-    with pytest.warns(UserWarning, match=rf"--allow-partial: {copy}: {len(removed)} missing tensor\(s\) left at "
-                                         rf"random init \(first {removed[0]}\)"):
+    with pytest.warns(
+        UserWarning,
+        match=rf"--allow-partial: {copy}: {len(removed)} missing tensor\(s\) left at "
+        rf"random init \(first {removed[0]}\)",
+    ):
         model = load_base_model(resolve_checkpoint(str(copy)), allow_partial=True)
     assert removed[0] in dict(model.named_parameters())
 
 
 def test_a_nan_weight_is_refused_naming_the_tensor_in_the_model_and_in_the_file(copy):
     name = _nan_into(copy)
-    with pytest.raises(CheckpointError, match=rf"^{copy}: tensor {name} holds 1 non-finite value\(s\) \(NaN/inf\)"):
+    with pytest.raises(
+        CheckpointError, match=rf"^{copy}: tensor {name} holds 1 non-finite value\(s\) \(NaN/inf\)"
+    ):
         load_base_model(resolve_checkpoint(str(copy)))
     with pytest.raises(CheckpointError, match=rf"^{copy / WEIGHTS}: tensor {name} holds 1 non-finite value"):
         check_weight_files(copy)
@@ -106,8 +111,11 @@ def test_an_infinite_weight_in_bf16_is_refused_too(tiny_qwen3_vl, copy):
 def test_a_truncated_file_is_named_not_a_bare_safetensor_error(copy):
     path = copy / WEIGHTS
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
-    for check in (lambda: load_base_model(resolve_checkpoint(str(copy))), lambda: check_weight_headers(copy),
-                  lambda: check_weight_files(copy, allow_partial=True)):
+    for check in (
+        lambda: load_base_model(resolve_checkpoint(str(copy))),
+        lambda: check_weight_headers(copy),
+        lambda: check_weight_files(copy, allow_partial=True),
+    ):
         with pytest.raises(CheckpointError, match=rf"^{path} cannot be read as safetensors .* truncated"):
             check()
 
@@ -118,8 +126,11 @@ def test_the_file_check_finds_tensors_the_index_names_but_no_file_holds(copy):
     (copy / "model.safetensors.index.json").write_text(json.dumps(index))
     assert check_weight_files(copy).complete
     removed = _half_the_tensors(copy)
-    with pytest.raises(CheckpointError, match=rf"{len(removed)} of {len(names)} tensor\(s\) missing .* first "
-                                              rf"{removed[0]} \(the index places it in {WEIGHTS}\)"):
+    with pytest.raises(
+        CheckpointError,
+        match=rf"{len(removed)} of {len(names)} tensor\(s\) missing .* first "
+        rf"{removed[0]} \(the index places it in {WEIGHTS}\)",
+    ):
         check_weight_files(copy)
     assert check_weight_files(copy, allow_partial=True).missing == tuple(removed)
     (copy / "model.safetensors.index.json").unlink()
@@ -134,8 +145,11 @@ def test_loading_info_with_mismatched_shapes_counts_as_missing(tiny_qwen3_vl):
     assert check_loaded_weights(model, info, tiny_qwen3_vl).complete
     name = next(iter(dict(model.named_parameters())))
     shaped = {**info, "mismatched_keys": {(name, (2, 2), (3, 3))}, "unexpected_keys": {"lm.other.weight"}}
-    with pytest.raises(CheckpointError, match=rf"1 of \d+ tensor\(s\) missing .* first {name} \(it holds 1 tensor\(s\) "
-                                              r"this architecture does not expect, e\.g\. lm\.other\.weight"):
+    with pytest.raises(
+        CheckpointError,
+        match=rf"1 of \d+ tensor\(s\) missing .* first {name} \(it holds 1 tensor\(s\) "
+        r"this architecture does not expect, e\.g\. lm\.other\.weight",
+    ):
         check_loaded_weights(model, shaped, tiny_qwen3_vl)
 
 
@@ -143,13 +157,29 @@ def test_tune_refuses_a_partial_base_with_exit_2_and_trains_on_it_with_allow_par
     from unilm_nav.engine.cli import main
     from unilm_nav.finetune.synthetic import SyntheticConfig, write_synthetic_records
 
-    records = write_synthetic_records(tmp_path / "records", SyntheticConfig(train=2, val=1, stages=("affordance",)))
+    records = write_synthetic_records(
+        tmp_path / "records", SyntheticConfig(train=2, val=1, stages=("affordance",))
+    )
     removed = _half_the_tensors(copy)
-    argv = ["tune", "--preset", "lora-tiny", "--model", str(copy), "--data", str(records), "--max-steps", "1",
-            "--eval-records", "0", "--no-progress"]
+    argv = [
+        "tune",
+        "--preset",
+        "lora-tiny",
+        "--model",
+        str(copy),
+        "--data",
+        str(records),
+        "--max-steps",
+        "1",
+        "--eval-records",
+        "0",
+        "--no-progress",
+    ]
     assert main(argv + ["--out", str(tmp_path / "refused")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith(f"unilm-nav tune: {copy}: {len(removed)} of ") and "Traceback" not in "".join(err)
+    assert err[-1].startswith(f"unilm-nav tune: {copy}: {len(removed)} of ") and "Traceback" not in "".join(
+        err
+    )
     with pytest.warns(UserWarning, match="--allow-partial"):
         assert main(argv + ["--out", str(tmp_path / "partial"), "--allow-partial"]) == 0
     assert (tmp_path / "partial" / "adapter" / "adapter_model.safetensors").exists()
@@ -164,7 +194,9 @@ def test_the_engine_refuses_a_broken_checkpoint_by_name_and_loads_it_with_allow_
     with pytest.raises(CheckpointError, match=rf"{copy}.*missing.*{first}"):
         create_backend("transformers", BackendConfig(model=str(copy), device="cpu"))
     with pytest.warns(UserWarning, match="allow_partial"):
-        create_backend("transformers", BackendConfig(model=str(copy), device="cpu", allow_partial=True)).close()
+        create_backend(
+            "transformers", BackendConfig(model=str(copy), device="cpu", allow_partial=True)
+        ).close()
 
 
 def test_the_engine_refuses_a_nan_weight_naming_the_tensor(copy):

@@ -20,14 +20,21 @@ from unilm_nav.errors import UserError
 def _cli(*args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, HF_HUB_OFFLINE="1")
     env.pop("UNILM_NAV_DEBUG", None)
-    return subprocess.run([sys.executable, "-m", "unilm_nav.engine.cli", *args], capture_output=True, text=True,
-                          env=env, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "unilm_nav.engine.cli", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
 
 
 def _refused(result: subprocess.CompletedProcess, *named: str, one_line: bool = False) -> str:
     assert result.returncode == 2, (result.returncode, result.stderr)
     assert "Traceback" not in result.stderr, result.stderr
-    lines = [line for line in result.stderr.strip().splitlines() if "it/s]" not in line and "scene/s" not in line]
+    lines = [
+        line for line in result.stderr.strip().splitlines() if "it/s]" not in line and "scene/s" not in line
+    ]
     if one_line:
         assert len(lines) == 1, lines
     for name in named:
@@ -77,8 +84,12 @@ def test_out_that_is_a_file_is_refused(tmp_path, command, inside):
 def test_unknown_scene_family_is_one_line_listing_the_valid_ones(tmp_path, command, flag):
     """Was a ``KeyError`` traceback from the family registry."""
     extra = ["--scenes", "1"] if command == "gen" else ["--index", "0"]
-    line = _refused(_cli(command, "--out", str(tmp_path / "d"), flag, "bogus", *extra), "'bogus'", "kitchen",
-                    one_line=True)
+    line = _refused(
+        _cli(command, "--out", str(tmp_path / "d"), flag, "bogus", *extra),
+        "'bogus'",
+        "kitchen",
+        one_line=True,
+    )
     assert line.startswith(f"unilm-nav {command}: unknown scene family")
 
 

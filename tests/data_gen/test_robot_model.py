@@ -43,7 +43,9 @@ def test_camera_is_where_the_config_puts_it(robot_name):
     T = base_pose_to_matrix(*pose) @ robot.T_base_cam()
     camera = data.cam(names.camera)
     np.testing.assert_allclose(camera.xpos, T[:3, 3], atol=1e-9)
-    np.testing.assert_allclose(mujoco_camera_rotation_to_opencv(camera.xmat.reshape(3, 3)), T[:3, :3], atol=1e-9)
+    np.testing.assert_allclose(
+        mujoco_camera_rotation_to_opencv(camera.xmat.reshape(3, 3)), T[:3, :3], atol=1e-9
+    )
     assert model.cam(names.camera).fovy[0] == pytest.approx(math.degrees(robot.camera.fovy))
 
 
@@ -166,11 +168,18 @@ def test_importing_the_labeller_first_still_renders_offscreen(tmp_path):
     import subprocess
     import sys
 
-    code = ("import os; os.environ.pop('MUJOCO_GL', None)\n"
-            "import unilm_nav.data_gen.config\n"
-            "from unilm_nav.data_gen.render import SceneRenderer\n"
-            "from unilm_nav.data_gen.scenes import build_scene\n"
-            "SceneRenderer(build_scene('room', 0, 0).model, 16, 16).close(); print('rendered')\n")
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                            env={k: v for k, v in __import__("os").environ.items() if k != "MUJOCO_GL"})
+    code = (
+        "import os; os.environ.pop('MUJOCO_GL', None)\n"
+        "import unilm_nav.data_gen.config\n"
+        "from unilm_nav.data_gen.render import SceneRenderer\n"
+        "from unilm_nav.data_gen.scenes import build_scene\n"
+        "SceneRenderer(build_scene('room', 0, 0).model, 16, 16).close(); print('rendered')\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={k: v for k, v in __import__("os").environ.items() if k != "MUJOCO_GL"},
+    )
     assert result.returncode == 0 and "rendered" in result.stdout, result.stderr[-2000:]

@@ -37,23 +37,50 @@ def _answers(path: Path, labels, copies: int = 1) -> str:
     pose = labels.base_pose
     rows = [{"_meta": {"grammar": labels.point_format}}]
     for _ in range(copies):
-        rows += [{"stage": "view_selection", "text": json.dumps({"ID": labels.view.best_view})},
-                 {"stage": "affordance", "text": labels.answer_text},
-                 {"stage": "base_pose", "text": json.dumps({"x": pose.pose_local[0], "y": pose.pose_local[1],
-                                                            "arm_reach": pose.arm_reach, "arm_lift": pose.arm_lift})}]
+        rows += [
+            {"stage": "view_selection", "text": json.dumps({"ID": labels.view.best_view})},
+            {"stage": "affordance", "text": labels.answer_text},
+            {
+                "stage": "base_pose",
+                "text": json.dumps(
+                    {
+                        "x": pose.pose_local[0],
+                        "y": pose.pose_local[1],
+                        "arm_reach": pose.arm_reach,
+                        "arm_lift": pose.arm_lift,
+                    }
+                ),
+            },
+        ]
     path.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     return str(path)
 
 
 def _views(episode, **changes) -> list[View]:
     """The episode's arrays as a user holds them: K as a 3x3 matrix, poses as lists, stamps as (sec, nanosec)."""
-    views = [View(o.rgb.copy(), o.depth.copy(), o.intrinsics.matrix, o.T_world_cam.copy(), list(o.base_pose),
-                  stamp=(1_700_000_000, 200_000_000 * k)) for k, o in enumerate(episode.observations)]
+    views = [
+        View(
+            o.rgb.copy(),
+            o.depth.copy(),
+            o.intrinsics.matrix,
+            o.T_world_cam.copy(),
+            list(o.base_pose),
+            stamp=(1_700_000_000, 200_000_000 * k),
+        )
+        for k, o in enumerate(episode.observations)
+    ]
     return [dataclasses.replace(v, **changes) for v in views]
 
 
 def test_the_public_names_come_from_one_place():
-    assert set(unilm_nav.__all__) >= {"Navigator", "View", "make_episode", "Task", "NavGoal", "PipelineResult"}
+    assert set(unilm_nav.__all__) >= {
+        "Navigator",
+        "View",
+        "make_episode",
+        "Task",
+        "NavGoal",
+        "PipelineResult",
+    }
     assert unilm_nav.__all__ == sorted(unilm_nav._EXPORTS)
     assert all(getattr(unilm_nav, name) is not None for name in unilm_nav.__all__)
     with pytest.raises(AttributeError, match="public names: "):
@@ -63,15 +90,27 @@ def test_the_public_names_come_from_one_place():
 def test_the_api_gives_the_pipelines_result_and_a_stamped_goal(tmp_path, mujoco_leg):
     source, labels = mujoco_leg.episode, mujoco_leg.labels
     episode = make_episode(source.task, "stretch", _views(source), world_frame="map", episode_id="leg")
-    assert all(np.array_equal(a.depth, b.depth) and np.allclose(a.T_world_cam, b.T_world_cam)
-               for a, b in zip(episode.observations, source.observations))
+    assert all(
+        np.array_equal(a.depth, b.depth) and np.allclose(a.T_world_cam, b.T_world_cam)
+        for a, b in zip(episode.observations, source.observations)
+    )
     with Navigator.load(backend="replay", answers=_answers(tmp_path / "a.jsonl", labels)) as navigator:
         result = navigator.run(episode)
-    direct = Pipeline(create_backend("replay", BackendConfig(answers=_answers(tmp_path / "b.jsonl", labels))),
-                      get_preset("default")).run(source)
+    direct = Pipeline(
+        create_backend("replay", BackendConfig(answers=_answers(tmp_path / "b.jsonl", labels))),
+        get_preset("default"),
+    ).run(source)
     assert result.ok, result.failure
-    for name in ("selected_view", "affordance_pixel", "target_base", "target_world", "local_pose", "world_pose",
-                 "arm_reach", "arm_lift"):
+    for name in (
+        "selected_view",
+        "affordance_pixel",
+        "target_base",
+        "target_world",
+        "local_pose",
+        "world_pose",
+        "arm_reach",
+        "arm_lift",
+    ):
         assert getattr(result, name) == getattr(direct, name), name
     assert result.world_pose == pytest.approx(labels.base_pose.pose_world, abs=1e-6)
     goal = result.nav_goal()
@@ -93,7 +132,9 @@ def test_millimetre_depth_gives_the_same_goal(tmp_path, mujoco_leg):
 def test_a_batch_keeps_order_frames_and_stamps(tmp_path, mujoco_leg):
     source, labels = mujoco_leg.episode, mujoco_leg.labels
     first = make_episode(source.task, "stretch", _views(source), episode_id="a")
-    second = make_episode(source.task, "stretch", _views(source, stamp=None), world_frame="odom", episode_id="b")
+    second = make_episode(
+        source.task, "stretch", _views(source, stamp=None), world_frame="odom", episode_id="b"
+    )
     navigator = Navigator.load(backend="replay", answers=_answers(tmp_path / "a.jsonl", labels, copies=2))
     results = navigator.run_batch([first, second])
     assert [r.episode_id for r in results] == ["a", "b"]
@@ -126,17 +167,58 @@ REFUSALS = [
     (lambda v: {"depth": v.depth[:, :-1]}, "views[2].depth", "but the rgb is 240x320"),
     (lambda v: {"depth": -v.depth}, "views[2].depth", "negative"),
     (lambda v: {"intrinsics": np.where(np.eye(3) == 1, np.nan, v.intrinsics)}, "views[2].intrinsics", "NaN"),
-    (lambda v: {"intrinsics": v.intrinsics * np.array([[2], [2], [1]])}, "views[2].intrinsics", "another resolution"),
-    (lambda v: {"intrinsics": {"fx": 300.0, "fy": 300.0, "cx": 240.0, "cy": 320.0, "width": 480, "height": 640}},
-     "views[2].intrinsics", "does not match the image 240x320"),
-    (lambda v: {"intrinsics": v.intrinsics + np.array([[0, 3.0, 0], [0, 0, 0], [0, 0, 0]])}, "views[2].intrinsics", "no skew"),
-    (lambda v: {"T_world_cam": np.where(np.eye(4) == 1, np.inf, v.T_world_cam)}, "views[2].T_world_cam", "NaN or inf"),
-    (lambda v: {"T_world_cam": np.diag([1.0, 1.0, 2.0, 1.0]) @ v.T_world_cam}, "views[2].T_world_cam", "not orthonormal"),
-    (lambda v: {"T_world_cam": _translated(v.T_world_cam, (50.0, 0.0, 0.0))}, "views[2].T_world_cam", "is 50.000 m"),
-    (lambda v: {"T_world_cam": _translated(v.T_world_cam, (0.0, 0.0, 0.2))}, "views[2].T_world_cam", "z +0.200"),
-    (lambda v: {"base_pose": [v.base_pose[0], v.base_pose[1], v.base_pose[2] + 0.5]}, "views[2].T_world_cam", "0.500 rad"),
-    (lambda v: {"base_pose": [v.base_pose[0], float("nan"), v.base_pose[2]]}, "views[2].base_pose", "3 finite numbers"),
-    (lambda v: {"stamp": 1.0}, "views[2].stamp", "before view 1's 1700000000.200000000 s; views go oldest first"),
+    (
+        lambda v: {"intrinsics": v.intrinsics * np.array([[2], [2], [1]])},
+        "views[2].intrinsics",
+        "another resolution",
+    ),
+    (
+        lambda v: {
+            "intrinsics": {"fx": 300.0, "fy": 300.0, "cx": 240.0, "cy": 320.0, "width": 480, "height": 640}
+        },
+        "views[2].intrinsics",
+        "does not match the image 240x320",
+    ),
+    (
+        lambda v: {"intrinsics": v.intrinsics + np.array([[0, 3.0, 0], [0, 0, 0], [0, 0, 0]])},
+        "views[2].intrinsics",
+        "no skew",
+    ),
+    (
+        lambda v: {"T_world_cam": np.where(np.eye(4) == 1, np.inf, v.T_world_cam)},
+        "views[2].T_world_cam",
+        "NaN or inf",
+    ),
+    (
+        lambda v: {"T_world_cam": np.diag([1.0, 1.0, 2.0, 1.0]) @ v.T_world_cam},
+        "views[2].T_world_cam",
+        "not orthonormal",
+    ),
+    (
+        lambda v: {"T_world_cam": _translated(v.T_world_cam, (50.0, 0.0, 0.0))},
+        "views[2].T_world_cam",
+        "is 50.000 m",
+    ),
+    (
+        lambda v: {"T_world_cam": _translated(v.T_world_cam, (0.0, 0.0, 0.2))},
+        "views[2].T_world_cam",
+        "z +0.200",
+    ),
+    (
+        lambda v: {"base_pose": [v.base_pose[0], v.base_pose[1], v.base_pose[2] + 0.5]},
+        "views[2].T_world_cam",
+        "0.500 rad",
+    ),
+    (
+        lambda v: {"base_pose": [v.base_pose[0], float("nan"), v.base_pose[2]]},
+        "views[2].base_pose",
+        "3 finite numbers",
+    ),
+    (
+        lambda v: {"stamp": 1.0},
+        "views[2].stamp",
+        "before view 1's 1700000000.200000000 s; views go oldest first",
+    ),
     (lambda v: {"stamp": float("inf")}, "views[2].stamp", "finite seconds"),
 ]
 
@@ -161,12 +243,22 @@ def test_the_mount_check_states_its_tolerance_and_can_be_widened(mujoco_leg):
     make_episode(mujoco_leg.episode.task, "stretch", views, tolerances=Tolerances(camera_position_m=0.5))
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    ({"robot": "strech"}, "robot"), ({"world_frame": "/map"}, "world_frame"), ({"views": []}, "views"),
-    ({"task": "pick the mug"}, "task"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"robot": "strech"}, "robot"),
+        ({"world_frame": "/map"}, "world_frame"),
+        ({"views": []}, "views"),
+        ({"task": "pick the mug"}, "task"),
+    ],
+)
 def test_bad_episode_arguments_are_refused(mujoco_leg, kwargs, field):
-    arguments = {"task": mujoco_leg.episode.task, "robot": "stretch", "views": _views(mujoco_leg.episode), **kwargs}
+    arguments = {
+        "task": mujoco_leg.episode.task,
+        "robot": "stretch",
+        "views": _views(mujoco_leg.episode),
+        **kwargs,
+    }
     with pytest.raises(EpisodeError) as error:
         make_episode(**arguments)
     assert error.value.field == field
@@ -185,21 +277,41 @@ def test_a_missing_stamp_is_refused(mujoco_leg):
 def _npz(path: Path, episode, depth_mm: bool = False) -> Path:
     obs = episode.observations
     depth = np.stack([o.depth for o in obs])
-    np.savez(path, rgb=np.stack([o.rgb for o in obs]), depth=np.round(depth * 1000).astype(np.uint16) if depth_mm else depth,
-             K=obs[0].intrinsics.matrix, T_world_cam=np.stack([o.T_world_cam for o in obs]),
-             base_pose=np.array([o.base_pose for o in obs]), stamps=12.0 + 0.5 * np.arange(len(obs)))
+    np.savez(
+        path,
+        rgb=np.stack([o.rgb for o in obs]),
+        depth=np.round(depth * 1000).astype(np.uint16) if depth_mm else depth,
+        K=obs[0].intrinsics.matrix,
+        T_world_cam=np.stack([o.T_world_cam for o in obs]),
+        base_pose=np.array([o.base_pose for o in obs]),
+        stamps=12.0 + 0.5 * np.arange(len(obs)),
+    )
     return path
 
 
 def _example(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(EXAMPLE), *args], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, str(EXAMPLE), *args], capture_output=True, text=True, timeout=300, cwd=ROOT
+    )
 
 
 def test_the_example_script_sends_the_labelled_goal(tmp_path, mujoco_leg):
     task: Task = mujoco_leg.episode.task
     views = _npz(tmp_path / "views.npz", mujoco_leg.episode, depth_mm=True)
-    run = _example(str(views), "--task", task.kind, "--object", task.object_name, "--receptacle", task.receptacle_name,
-                   "--backend", "replay", "--answers", _answers(tmp_path / "a.jsonl", mujoco_leg.labels), "--json")
+    run = _example(
+        str(views),
+        "--task",
+        task.kind,
+        "--object",
+        task.object_name,
+        "--receptacle",
+        task.receptacle_name,
+        "--backend",
+        "replay",
+        "--answers",
+        _answers(tmp_path / "a.jsonl", mujoco_leg.labels),
+        "--json",
+    )
     assert run.returncode == 0, run.stderr
     goal = json.loads(run.stdout)
     header, pose = goal["pose_stamped"]["header"], goal["pose_stamped"]["pose"]
@@ -215,12 +327,26 @@ def test_the_example_script_runs_the_embedded_model(tmp_path, mujoco_leg):
 
     task = mujoco_leg.episode.task
     views = _npz(tmp_path / "views.npz", mujoco_leg.episode)
-    run = _example(str(views), "--task", task.kind, "--object", task.object_name, "--receptacle", task.receptacle_name,
-                   "--preset", "zoom_snap_repair", "--backend", "transformers-pointer")
+    run = _example(
+        str(views),
+        "--task",
+        task.kind,
+        "--object",
+        task.object_name,
+        "--receptacle",
+        task.receptacle_name,
+        "--preset",
+        "zoom_snap_repair",
+        "--backend",
+        "transformers-pointer",
+    )
     assert run.returncode in (0, 3), run.stderr
     if run.returncode == 0:
         message = yaml.safe_load(run.stdout)
-        assert message["header"]["frame_id"] == "map" and message["header"]["stamp"] == {"sec": 14, "nanosec": 0}
+        assert message["header"]["frame_id"] == "map" and message["header"]["stamp"] == {
+            "sec": 14,
+            "nanosec": 0,
+        }
         q = message["pose"]["orientation"]
         assert math.isclose(q["z"] ** 2 + q["w"] ** 2, 1.0) and q["x"] == q["y"] == 0.0
     else:
@@ -234,6 +360,19 @@ def test_the_example_script_refuses_bad_input_in_one_line(tmp_path, mujoco_leg):
     assert run.returncode == 2 and run.stdout == ""
     assert run.stderr.strip().count("\n") == 0 and "lacks depth, K, T_world_cam, base_pose" in run.stderr
     views = _npz(tmp_path / "views.npz", mujoco_leg.episode)
-    run = _example(str(views), "--task", "pick", "--object", "mug", "--receptacle", "table", "--robot", "b2z1",
-                   "--backend", "replay", "--answers", str(tmp_path / "none.jsonl"))
+    run = _example(
+        str(views),
+        "--task",
+        "pick",
+        "--object",
+        "mug",
+        "--receptacle",
+        "table",
+        "--robot",
+        "b2z1",
+        "--backend",
+        "replay",
+        "--answers",
+        str(tmp_path / "none.jsonl"),
+    )
     assert run.returncode == 2 and "views[0]" in run.stderr and "b2z1's camera mount" in run.stderr

@@ -21,8 +21,13 @@ from PIL import Image
 def _cli(*args: str, stdin: bytes = b"") -> subprocess.CompletedProcess:
     env = dict(os.environ, HF_HUB_OFFLINE="1")
     env.pop("UNILM_NAV_DEBUG", None)
-    return subprocess.run([sys.executable, "-m", "unilm_nav.engine.cli", *args], input=stdin, capture_output=True,
-                          env=env, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "unilm_nav.engine.cli", *args],
+        input=stdin,
+        capture_output=True,
+        env=env,
+        timeout=300,
+    )
 
 
 def _refused(result: subprocess.CompletedProcess, *named: str, one_line: bool = False) -> str:
@@ -60,7 +65,10 @@ PARSE = ["parse", "--format", "qwen3-vl", "--width", "640", "--height", "480"]
     [
         (["--width", "0", "--height", "10"], "--width"),
         (["--width", "10", "--height", "-5"], "--height"),
-        (["--width", "10", "--height", "10", "--resized-width", "0", "--resized-height", "5"], "--resized-width"),
+        (
+            ["--width", "10", "--height", "10", "--resized-width", "0", "--resized-height", "5"],
+            "--resized-width",
+        ),
         (["--num-views", "0"], "--num-views"),
         (["--width", "ten", "--height", "10"], "--width"),
     ],

@@ -13,9 +13,20 @@ from unilm_nav.engine.formats import format_names
 
 def test_registry_entries_are_complete():
     required = {
-        "qwen3-vl-2b-instruct", "qwen3-vl-4b-thinking", "qwen3-vl-8b-instruct", "qwen3-vl-32b-thinking",
-        "qwen3-vl-30b-a3b-instruct", "qwen3-vl-235b-a22b-thinking", "robobrain2.0-7b", "robobrain2.5-4b",
-        "robobrain2.5-8b-nv", "robobrain2.5-8b-mt", "robobrain2.0-3b", "robobrain2.0-32b", "qwen2.5-vl-3b-instruct", "qwen2.5-vl-7b-instruct",
+        "qwen3-vl-2b-instruct",
+        "qwen3-vl-4b-thinking",
+        "qwen3-vl-8b-instruct",
+        "qwen3-vl-32b-thinking",
+        "qwen3-vl-30b-a3b-instruct",
+        "qwen3-vl-235b-a22b-thinking",
+        "robobrain2.0-7b",
+        "robobrain2.5-4b",
+        "robobrain2.5-8b-nv",
+        "robobrain2.5-8b-mt",
+        "robobrain2.0-3b",
+        "robobrain2.0-32b",
+        "qwen2.5-vl-3b-instruct",
+        "qwen2.5-vl-7b-instruct",
     }
     assert required <= set(MODELS)
     for entry in MODELS.values():

@@ -13,8 +13,11 @@ from unilm_nav.engine.constrained import SPARSE_WORDS, apply_bitmask_cpu
 @given(
     vocab=st.integers(min_value=1, max_value=4000),
     padding=st.integers(min_value=0, max_value=70),
-    rows=st.lists(st.tuples(st.sampled_from(["empty", "few", "many", "all"]), st.integers(0, 2**32 - 1)),
-                  min_size=1, max_size=5),
+    rows=st.lists(
+        st.tuples(st.sampled_from(["empty", "few", "many", "all"]), st.integers(0, 2**32 - 1)),
+        min_size=1,
+        max_size=5,
+    ),
     skip=st.integers(min_value=-1, max_value=4),
 )
 def test_masked_logits_equal_xgrammars(vocab, padding, rows, skip):
@@ -32,7 +35,9 @@ def test_masked_logits_equal_xgrammars(vocab, padding, rows, skip):
             bitmask[index] = 0
             count = rng.integers(1, 8) if kind == "few" else min(words, SPARSE_WORDS + 1 + rng.integers(0, 5))
             chosen = rng.choice(words, size=min(count, words), replace=False)
-            bitmask[index, chosen] = torch.from_numpy(rng.integers(-2**31, 2**31 - 1, len(chosen)).astype(np.int32))
+            bitmask[index, chosen] = torch.from_numpy(
+                rng.integers(-(2**31), 2**31 - 1, len(chosen)).astype(np.int32)
+            )
     scores = torch.randn(len(rows), vocab + padding, generator=torch.Generator().manual_seed(vocab))
     chosen_rows = [i for i in range(len(rows)) if i != skip]
     reference = scores.clone()

@@ -397,7 +397,12 @@ def test_contract_every_format(name):
     # our own wording opens "Answer with"; RoboBrain's is its official inference's, verbatim
     opening = "Answer with" if not name.startswith("robobrain") else ("Your answer", "Please provide")
     assert instruction.startswith(opening) and instruction.endswith(".") and "\n" not in instruction
-    assert "[(x" in instruction or fmt.kind != "grounding" or fmt.convention.value != "absolute-resized" or "point_2d" in instruction
+    assert (
+        "[(x" in instruction
+        or fmt.kind != "grounding"
+        or fmt.convention.value != "absolute-resized"
+        or "point_2d" in instruction
+    )
     value, geometry, num_views = _canonical(fmt)
     grammar = fmt.grammar(num_views=num_views, geometry=geometry)
     assert isinstance(grammar, Grammar) and grammar.kind in ("json_schema", "regex")

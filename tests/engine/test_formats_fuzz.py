@@ -166,7 +166,9 @@ repeated_text = st.builds(
 )
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large]
+)
 @given(repeated_text)
 def test_repeated_text_parses_or_fails_typed(text):
     _parse_everywhere(text)
@@ -183,7 +185,10 @@ def test_megabyte_adversarial_answers_fail_typed_and_short(kind):
         assert "MAX_ANSWER_CHARS" in info.value.reason, f"{name}: {info.value.reason}"
         assert len(message) <= MAX_MESSAGE_CHARS and f"({len(text)} characters)" in message
         assert info.value.raw == text  # the full text stays available to code, not in the message
-        assert info.value.to_dict()["raw_length"] == len(text) and len(info.value.to_dict()["raw"]) <= EXCERPT_CHARS + 3
+        assert (
+            info.value.to_dict()["raw_length"] == len(text)
+            and len(info.value.to_dict()["raw"]) <= EXCERPT_CHARS + 3
+        )
 
 
 @pytest.mark.parametrize("kind", sorted(KINDS))
@@ -218,7 +223,14 @@ def test_text_over_the_total_cap_is_refused_before_reading():
         ("view-id", " ".join(f"view {i}" for i in range(10_000))),
         ("view-id", "ID " + "7" * 50_000),
     ],
-    ids=["long-string-value", "long-list-value", "long-view-string", "long-key", "many-views", "long-id-digits"],
+    ids=[
+        "long-string-value",
+        "long-list-value",
+        "long-view-string",
+        "long-key",
+        "many-views",
+        "long-id-digits",
+    ],
 )
 def test_reasons_quoting_a_value_stay_short(name, text):
     """Reasons that quote what the model wrote quote an excerpt (they also go into retry prompts)."""

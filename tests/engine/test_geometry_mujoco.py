@@ -10,7 +10,6 @@ analytic surfaces of the primitives. A portrait camera (Stretch's) catches width
 from __future__ import annotations
 
 import math
-import os
 
 from unilm_nav.engine.offscreen import prepare_offscreen_rendering
 

@@ -6,7 +6,6 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
-
 from unilm_nav.engine.images import PixelBudget, prepare_image, resized_size
 
 BUDGET = PixelBudget(4 * 32 * 32, 640 * 32 * 32)
@@ -23,7 +22,8 @@ def test_sizes_equal_qwen_vl_utils(width, height):
         budget = PixelBudget(4 * factor * factor, 640 * factor * factor)
         ours = resized_size(width, height, arch, budget)
         reference = fetch_image(
-            {"image": image, "min_pixels": budget.min_pixels, "max_pixels": budget.max_pixels}, image_patch_size=patch
+            {"image": image, "min_pixels": budget.min_pixels, "max_pixels": budget.max_pixels},
+            image_patch_size=patch,
         )
         assert (ours.width, ours.height) == reference.size
         assert ours.width % factor == 0 and ours.height % factor == 0

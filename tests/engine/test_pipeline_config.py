@@ -20,9 +20,12 @@ _FAR_POSE = {"x": -1.5, "y": 0.0, "theta": 0.0, "arm_reach": 0.4, "arm_lift": 0.
 
 
 def _replay(tmp_path, pose=None):
-    rows = [{"_meta": {"grammar": "qwen3-vl"}}, {"stage": "view_selection", "text": '{"ID": 2}'},
-            {"stage": "affordance", "text": '[{"point_2d": [500, 700], "label": "cup"}]'},
-            {"stage": "base_pose", "text": json.dumps(pose or _FAR_POSE)}]
+    rows = [
+        {"_meta": {"grammar": "qwen3-vl"}},
+        {"stage": "view_selection", "text": '{"ID": 2}'},
+        {"stage": "affordance", "text": '[{"point_2d": [500, 700], "label": "cup"}]'},
+        {"stage": "base_pose", "text": json.dumps(pose or _FAR_POSE)},
+    ]
     answers = tmp_path / "answers.jsonl"
     answers.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     return create_backend("replay", BackendConfig(answers=str(answers)))
@@ -50,24 +53,46 @@ def test_from_dict_refuses_a_field_the_config_does_not_have():
         PipelineConfig.from_dict({"snapp": {}})
 
 
-@pytest.mark.parametrize(("make", "error", "match"), [
-    (lambda: PipelineConfig(snap={"radius_fraction": 0.1}), PipelineConfigError, "PipelineConfig.snap must be a SnapConfig"),
-    (lambda: PipelineConfig(repair=SnapConfig()), PipelineConfigError, "PipelineConfig.repair must be a RepairConfig"),
-    (lambda: PipelineConfig(sampling=None), PipelineConfigError, "PipelineConfig.sampling"),
-    (lambda: PipelineConfig(heading="north"), PipelineConfigError, "PipelineConfig.heading"),
-    (lambda: PipelineConfig(stage_backends=(("afordance", "x"),)), PipelineConfigError,
-     r"PipelineConfig.stage_backends: unknown stage 'afordance'; did you mean 'affordance'\?"),
-    (lambda: SnapConfig(radius_fraction=0.0), SnapConfigError, "SnapConfig.radius_fraction"),
-    (lambda: SnapConfig(horizontal_cos=1.5), SnapConfigError, "SnapConfig.horizontal_cos"),
-    (lambda: SnapConfig(min_support_height=float("nan")), SnapConfigError, "SnapConfig.min_support_height"),
-    (lambda: SnapConfig(min_object_pixels=2.5), SnapConfigError, "SnapConfig.min_object_pixels"),
-    (lambda: RepairConfig(fractions=()), RepairConfigError, "RepairConfig.fractions"),
-    (lambda: RepairConfig(fractions=(0.7, 1.2)), RepairConfigError, "RepairConfig.fractions"),
-    (lambda: RepairConfig(step_deg=0.0), RepairConfigError, "RepairConfig.step_deg"),
-    (lambda: RepairConfig(max_turn_deg=270.0), RepairConfigError, "RepairConfig.max_turn_deg"),
-    (lambda: RepairConfig(footprint_margin=-0.1), RepairConfigError, "RepairConfig.footprint_margin"),
-    (lambda: RepairConfig(footprint_margin=float("inf")), RepairConfigError, "RepairConfig.footprint_margin"),
-])
+@pytest.mark.parametrize(
+    ("make", "error", "match"),
+    [
+        (
+            lambda: PipelineConfig(snap={"radius_fraction": 0.1}),
+            PipelineConfigError,
+            "PipelineConfig.snap must be a SnapConfig",
+        ),
+        (
+            lambda: PipelineConfig(repair=SnapConfig()),
+            PipelineConfigError,
+            "PipelineConfig.repair must be a RepairConfig",
+        ),
+        (lambda: PipelineConfig(sampling=None), PipelineConfigError, "PipelineConfig.sampling"),
+        (lambda: PipelineConfig(heading="north"), PipelineConfigError, "PipelineConfig.heading"),
+        (
+            lambda: PipelineConfig(stage_backends=(("afordance", "x"),)),
+            PipelineConfigError,
+            r"PipelineConfig.stage_backends: unknown stage 'afordance'; did you mean 'affordance'\?",
+        ),
+        (lambda: SnapConfig(radius_fraction=0.0), SnapConfigError, "SnapConfig.radius_fraction"),
+        (lambda: SnapConfig(horizontal_cos=1.5), SnapConfigError, "SnapConfig.horizontal_cos"),
+        (
+            lambda: SnapConfig(min_support_height=float("nan")),
+            SnapConfigError,
+            "SnapConfig.min_support_height",
+        ),
+        (lambda: SnapConfig(min_object_pixels=2.5), SnapConfigError, "SnapConfig.min_object_pixels"),
+        (lambda: RepairConfig(fractions=()), RepairConfigError, "RepairConfig.fractions"),
+        (lambda: RepairConfig(fractions=(0.7, 1.2)), RepairConfigError, "RepairConfig.fractions"),
+        (lambda: RepairConfig(step_deg=0.0), RepairConfigError, "RepairConfig.step_deg"),
+        (lambda: RepairConfig(max_turn_deg=270.0), RepairConfigError, "RepairConfig.max_turn_deg"),
+        (lambda: RepairConfig(footprint_margin=-0.1), RepairConfigError, "RepairConfig.footprint_margin"),
+        (
+            lambda: RepairConfig(footprint_margin=float("inf")),
+            RepairConfigError,
+            "RepairConfig.footprint_margin",
+        ),
+    ],
+)
 def test_bad_values_are_refused_naming_the_field(make, error, match):
     with pytest.raises(error, match=match) as info:
         make()
@@ -78,7 +103,9 @@ def test_the_repair_settings_of_the_config_are_the_ones_the_pipeline_uses(tmp_pa
     robot = get_robot("stretch")
     results = {}
     for fraction in (0.75, 0.85):
-        config = PipelineConfig(name="pose_repair", pose_repair=True, repair=RepairConfig(fractions=(fraction,)))
+        config = PipelineConfig(
+            name="pose_repair", pose_repair=True, repair=RepairConfig(fractions=(fraction,))
+        )
         result = results[fraction] = Pipeline(_replay(tmp_path), config).run(make_episode("stretch", "pick"))
         assert result.ok, result.failure
         assert result.arm_reach == pytest.approx(fraction * robot.arm.max_reach, abs=1e-6)

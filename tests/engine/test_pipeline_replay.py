@@ -7,12 +7,10 @@ import math
 
 import numpy as np
 import pytest
-
 from unilm_nav.engine.backends import BackendConfig, create_backend
 from unilm_nav.engine.pipeline import Pipeline
 from unilm_nav.engine.pipeline_config import PipelineConfig, get_preset
 from unilm_nav.engine.robots import get_robot
-
 from unilm_nav.engine.synthetic_episode import VIEW_YAW, expected_point_in_base, make_episode, view_base_pose
 
 POSE = {"x": 0.5, "y": 0.8, "theta": 0.3, "arm_reach": 0.4, "arm_lift": 0.9}
@@ -31,7 +29,11 @@ def _wrap(angle: float) -> float:
 
 def _world(view: int, x: float, y: float, theta: float) -> tuple[float, float, float]:
     bx, by, yaw = view_base_pose(view)
-    return (bx + math.cos(yaw) * x - math.sin(yaw) * y, by + math.sin(yaw) * x + math.cos(yaw) * y, _wrap(yaw + theta))
+    return (
+        bx + math.cos(yaw) * x - math.sin(yaw) * y,
+        by + math.sin(yaw) * x + math.cos(yaw) * y,
+        _wrap(yaw + theta),
+    )
 
 
 @pytest.mark.parametrize("robot_name", ["stretch", "b2z1"])
@@ -39,11 +41,14 @@ def _world(view: int, x: float, y: float, theta: float) -> tuple[float, float, f
 def test_full_method_exact_numbers(tmp_path, robot_name, task_kind):
     robot = get_robot(robot_name)
     K = robot.intrinsics()
-    backend = _replay(tmp_path, [
-        ("view_selection", '{"ID": 3}'),
-        ("affordance", '[{"point_2d": [250, 750], "label": "cup"}]'),
-        ("base_pose", json.dumps(POSE)),
-    ])
+    backend = _replay(
+        tmp_path,
+        [
+            ("view_selection", '{"ID": 3}'),
+            ("affordance", '[{"point_2d": [250, 750], "label": "cup"}]'),
+            ("base_pose", json.dumps(POSE)),
+        ],
+    )
     result = Pipeline(backend, get_preset("default")).run(make_episode(robot_name, task_kind))
     assert result.ok, result.failure
     assert result.selected_view == 3
@@ -57,7 +62,9 @@ def test_full_method_exact_numbers(tmp_path, robot_name, task_kind):
     assert (result.arm_reach, result.arm_lift) == (0.4, 0.9)
     bx, by, _ = view_base_pose(3)
     c, s = math.cos(VIEW_YAW), math.sin(VIEW_YAW)
-    assert result.target_world[:2] == pytest.approx((bx + c * target[0] - s * target[1], by + s * target[0] + c * target[1]))
+    assert result.target_world[:2] == pytest.approx(
+        (bx + c * target[0] - s * target[1], by + s * target[0] + c * target[1])
+    )
     assert [st.name for st in result.stages] == ["view_selection", "affordance", "lifting", "base_pose"]
     assert all(st.status == "ok" and st.retries == 0 for st in result.stages)
     assert "place" in backend.calls[1].text if task_kind == "place" else "pick up" in backend.calls[1].text
@@ -65,15 +72,23 @@ def test_full_method_exact_numbers(tmp_path, robot_name, task_kind):
 
 
 def test_mllm_heading_uses_the_model_theta(tmp_path):
-    backend = _replay(tmp_path, [("view_selection", '{"ID": 1}'), ("affordance", '[{"point_2d": [500, 500]}]'),
-                                 ("base_pose", json.dumps(POSE))])
+    backend = _replay(
+        tmp_path,
+        [
+            ("view_selection", '{"ID": 1}'),
+            ("affordance", '[{"point_2d": [500, 500]}]'),
+            ("base_pose", json.dumps(POSE)),
+        ],
+    )
     result = Pipeline(backend, get_preset("mllm_heading")).run(make_episode())
     assert result.local_pose == (0.5, 0.8, 0.3)
     assert result.world_pose == pytest.approx(_world(1, 0.5, 0.8, 0.3), abs=1e-9)
 
 
 def test_no_last_mile_only_turns(tmp_path):
-    backend = _replay(tmp_path, [("view_selection", '{"ID": 2}'), ("affordance", '[{"point_2d": [500, 500]}]')])
+    backend = _replay(
+        tmp_path, [("view_selection", '{"ID": 2}'), ("affordance", '[{"point_2d": [500, 500]}]')]
+    )
     result = Pipeline(backend, get_preset("no_last_mile")).run(make_episode("b2z1"))
     target = expected_point_in_base("b2z1", 320.0, 240.0)
     assert result.local_pose == pytest.approx((0.0, 0.0, math.atan2(target[1], target[0])), abs=1e-9)
@@ -81,15 +96,23 @@ def test_no_last_mile_only_turns(tmp_path):
 
 
 def test_no_view_selection_uses_the_last_view(tmp_path):
-    backend = _replay(tmp_path, [("affordance", '[{"point_2d": [500, 500]}]'), ("base_pose", json.dumps(POSE))])
+    backend = _replay(
+        tmp_path, [("affordance", '[{"point_2d": [500, 500]}]'), ("base_pose", json.dumps(POSE))]
+    )
     result = Pipeline(backend, get_preset("no_view_selection")).run(make_episode())
     assert result.selected_view == 4 and result.stage("view_selection").status == "skipped"
     assert [c.stage for c in backend.calls] == ["affordance", "base_pose"]
 
 
 def test_no_base_pose_reasoning_stands_on_the_floor_point(tmp_path):
-    backend = _replay(tmp_path, [("view_selection", '{"ID": 0}'), ("affordance", '[{"point_2d": [500, 400]}]'),
-                                 ("floor_point", '[{"point_2d": [500, 900]}]')])
+    backend = _replay(
+        tmp_path,
+        [
+            ("view_selection", '{"ID": 0}'),
+            ("affordance", '[{"point_2d": [500, 400]}]'),
+            ("floor_point", '[{"point_2d": [500, 900]}]'),
+        ],
+    )
     result = Pipeline(backend, get_preset("no_base_pose_reasoning")).run(make_episode())
     floor = expected_point_in_base("stretch", 240.0, 576.0)
     target = expected_point_in_base("stretch", 240.0, 256.0)
@@ -98,18 +121,27 @@ def test_no_base_pose_reasoning_stands_on_the_floor_point(tmp_path):
 
 
 def test_merged_view_and_affordance_in_one_call(tmp_path):
-    backend = _replay(tmp_path, [("merged", '{"ID": 1, "point_2d": [500, 250]}'), ("base_pose", json.dumps(POSE))])
+    backend = _replay(
+        tmp_path, [("merged", '{"ID": 1, "point_2d": [500, 250]}'), ("base_pose", json.dumps(POSE))]
+    )
     result = Pipeline(backend, get_preset("merged_view_affordance")).run(make_episode())
     assert result.selected_view == 1 and result.affordance_pixel == pytest.approx((240.0, 160.0))
     assert [c.stage for c in backend.calls] == ["merged", "base_pose"] and len(backend.calls[0].images) == 5
 
 
 def test_self_consistency_votes(tmp_path):
-    backend = _replay(tmp_path, [("view_selection", '{"ID": 2}'), ("view_selection", '{"ID": 4}'),
-                                 ("view_selection", '{"ID": 2}'),
-                                 ("affordance", '[{"point_2d": [500, 500]}]'), ("affordance", '[{"point_2d": [510, 500]}]'),
-                                 ("affordance", '[{"point_2d": [900, 100]}]')]
-                       + [("base_pose", json.dumps(POSE))] * 3)
+    backend = _replay(
+        tmp_path,
+        [
+            ("view_selection", '{"ID": 2}'),
+            ("view_selection", '{"ID": 4}'),
+            ("view_selection", '{"ID": 2}'),
+            ("affordance", '[{"point_2d": [500, 500]}]'),
+            ("affordance", '[{"point_2d": [510, 500]}]'),
+            ("affordance", '[{"point_2d": [900, 100]}]'),
+        ]
+        + [("base_pose", json.dumps(POSE))] * 3,
+    )
     config = PipelineConfig(name="sc3", self_consistency=3)
     result = Pipeline(backend, config).run(make_episode())
     assert result.selected_view == 2
@@ -119,8 +151,15 @@ def test_self_consistency_votes(tmp_path):
 
 def test_verify_pose_reasks_with_the_problem_named(tmp_path):
     far = dict(POSE, x=-6.0, y=0.0)
-    backend = _replay(tmp_path, [("view_selection", '{"ID": 4}'), ("affordance", '[{"point_2d": [500, 500]}]'),
-                                 ("base_pose", json.dumps(far)), ("base_pose", json.dumps(POSE))])
+    backend = _replay(
+        tmp_path,
+        [
+            ("view_selection", '{"ID": 4}'),
+            ("affordance", '[{"point_2d": [500, 500]}]'),
+            ("base_pose", json.dumps(far)),
+            ("base_pose", json.dumps(POSE)),
+        ],
+    )
     result = Pipeline(backend, get_preset("verify_pose")).run(make_episode())
     assert result.ok and result.local_pose[:2] == (0.5, 0.8)
     assert "beyond its maximum reach" in backend.calls[-1].text
@@ -128,9 +167,17 @@ def test_verify_pose_reasks_with_the_problem_named(tmp_path):
 
 
 def test_bad_answers_are_retried_then_fail_typed(tmp_path):
-    backend = _replay(tmp_path, [("view_selection", "I am not sure."), ("view_selection", '{"ID": 9}'),
-                                 ("view_selection", '{"ID": 3}'), ("affordance", "somewhere"), ("affordance", "left"),
-                                 ("affordance", "[{]")])
+    backend = _replay(
+        tmp_path,
+        [
+            ("view_selection", "I am not sure."),
+            ("view_selection", '{"ID": 9}'),
+            ("view_selection", '{"ID": 3}'),
+            ("affordance", "somewhere"),
+            ("affordance", "left"),
+            ("affordance", "[{]"),
+        ],
+    )
     result = Pipeline(backend, PipelineConfig(max_retries=2)).run(make_episode())
     view = result.stage("view_selection")
     assert view.status == "ok" and view.retries == 2 and result.selected_view == 3
@@ -144,14 +191,19 @@ def test_invalid_depth_is_a_typed_lifting_failure(tmp_path):
     episode = make_episode(plane_depth=0.0 + 2.0)
     for obs in episode.observations:
         obs.depth[:] = np.nan
-    backend = _replay(tmp_path, [("view_selection", '{"ID": 0}'), ("affordance", '[{"point_2d": [500, 500]}]')])
+    backend = _replay(
+        tmp_path, [("view_selection", '{"ID": 0}'), ("affordance", '[{"point_2d": [500, 500]}]')]
+    )
     result = Pipeline(backend).run(episode)
     assert result.failed_stage == "lifting" and "depth" in result.failure.lower()
 
 
 def test_absolute_pixel_backend_maps_back_through_the_resized_size(tmp_path):
-    backend = _replay(tmp_path, [("view_selection", '{"ID": 0}'), ("affordance", "[(238, 322)]"),
-                                 ("base_pose", json.dumps(POSE))], grammar="robobrain2.0")
+    backend = _replay(
+        tmp_path,
+        [("view_selection", '{"ID": 0}'), ("affordance", "[(238, 322)]"), ("base_pose", json.dumps(POSE))],
+        grammar="robobrain2.0",
+    )
     backend.arch = "qwen2_5_vl"
     result = Pipeline(backend).run(make_episode())
     # 480 x 640 is resized to 476 x 644 by Qwen2.5-VL's factor 28.
@@ -164,19 +216,33 @@ def test_affordance_refinement_regrounds_in_the_new_view(tmp_path):
 
     robot = get_robot("stretch")
     episode = make_episode()
-    backend = _replay(tmp_path, [("view_selection", '{"ID": 2}'), ("affordance", '[{"point_2d": [500, 500]}]'),
-                                 ("base_pose", json.dumps(POSE)), ("refinement", '[{"point_2d": [500, 250]}]')])
+    backend = _replay(
+        tmp_path,
+        [
+            ("view_selection", '{"ID": 2}'),
+            ("affordance", '[{"point_2d": [500, 500]}]'),
+            ("base_pose", json.dumps(POSE)),
+            ("refinement", '[{"point_2d": [500, 250]}]'),
+        ],
+    )
     seen = []
 
     def reobserve(ep, pose):
         seen.append(pose)
         view = ep.observations[0]
-        return Observation(rgb=view.rgb, depth=view.depth, intrinsics=view.intrinsics,
-                           T_world_cam=base_pose_to_matrix(*pose) @ robot.T_base_cam(), base_pose=pose)
+        return Observation(
+            rgb=view.rgb,
+            depth=view.depth,
+            intrinsics=view.intrinsics,
+            T_world_cam=base_pose_to_matrix(*pose) @ robot.T_base_cam(),
+            base_pose=pose,
+        )
 
     result = Pipeline(backend, get_preset("affordance_refinement")).run(episode, reobserve=reobserve)
     assert seen == [result.world_pose] and result.stage("refinement").status == "ok"
-    expected = base_pose_to_matrix(*result.world_pose) @ np.append(expected_point_in_base("stretch", 240.0, 160.0), 1)
+    expected = base_pose_to_matrix(*result.world_pose) @ np.append(
+        expected_point_in_base("stretch", 240.0, 160.0), 1
+    )
     assert result.target_world == pytest.approx(tuple(expected[:3]), abs=1e-9)
     goal_target = expected_point_in_base("stretch", 240.0, 160.0)
     assert result.arm_reach == pytest.approx(robot.reach_of(goal_target))
@@ -185,8 +251,15 @@ def test_affordance_refinement_regrounds_in_the_new_view(tmp_path):
 def test_affordance_zoom_regrounds_on_the_enlarged_crop(tmp_path):
     robot = get_robot("stretch")
     K = robot.intrinsics()
-    backend = _replay(tmp_path, [("view_selection", '{"ID": 1}'), ("affordance", '[{"point_2d": [500, 500]}]'),
-                                 ("affordance_zoom", '[{"point_2d": [750, 250]}]'), ("base_pose", json.dumps(POSE))])
+    backend = _replay(
+        tmp_path,
+        [
+            ("view_selection", '{"ID": 1}'),
+            ("affordance", '[{"point_2d": [500, 500]}]'),
+            ("affordance_zoom", '[{"point_2d": [750, 250]}]'),
+            ("base_pose", json.dumps(POSE)),
+        ],
+    )
     result = Pipeline(backend, get_preset("affordance_zoom")).run(make_episode())
     assert result.ok, result.failure
     # the 2x window around the centre is [W/4, 3W/4) x [H/4, 3H/4); (0.75, 0.25) of it maps back here
@@ -195,13 +268,27 @@ def test_affordance_zoom_regrounds_on_the_enlarged_crop(tmp_path):
     assert result.target_base == pytest.approx(tuple(expected_point_in_base("stretch", u, v)), abs=1e-9)
     zoom_call = backend.calls[2]
     assert zoom_call.stage == "affordance_zoom" and zoom_call.images[0].shape[:2] == (K.height, K.width)
-    assert [st.name for st in result.stages] == ["view_selection", "affordance", "affordance_zoom", "lifting", "base_pose"]
+    assert [st.name for st in result.stages] == [
+        "view_selection",
+        "affordance",
+        "affordance_zoom",
+        "lifting",
+        "base_pose",
+    ]
 
 
 def test_an_unusable_zoom_answer_keeps_the_first_point(tmp_path):
-    backend = _replay(tmp_path, [("view_selection", '{"ID": 1}'), ("affordance", '[{"point_2d": [500, 500]}]'),
-                                 ("affordance_zoom", "no"), ("affordance_zoom", "no"), ("affordance_zoom", "no"),
-                                 ("base_pose", json.dumps(POSE))])
+    backend = _replay(
+        tmp_path,
+        [
+            ("view_selection", '{"ID": 1}'),
+            ("affordance", '[{"point_2d": [500, 500]}]'),
+            ("affordance_zoom", "no"),
+            ("affordance_zoom", "no"),
+            ("affordance_zoom", "no"),
+            ("base_pose", json.dumps(POSE)),
+        ],
+    )
     result = Pipeline(backend, get_preset("affordance_zoom")).run(make_episode())
     K = get_robot("stretch").intrinsics()
     assert result.ok and result.affordance_pixel == pytest.approx((K.width / 2, K.height / 2))
@@ -211,8 +298,12 @@ def test_an_unusable_zoom_answer_keeps_the_first_point(tmp_path):
 def test_affordance_zoom_pick_zooms_pick_legs_only(tmp_path):
     """The ``affordance_zoom_pick`` preset: a pick leg is grounded a second time, a place leg is not
     (its first point stands, and no zoom call is made); an unknown task kind is refused."""
-    answers = [("view_selection", '{"ID": 1}'), ("affordance", '[{"point_2d": [500, 500]}]'),
-               ("affordance_zoom", '[{"point_2d": [750, 250]}]'), ("base_pose", json.dumps(POSE))]
+    answers = [
+        ("view_selection", '{"ID": 1}'),
+        ("affordance", '[{"point_2d": [500, 500]}]'),
+        ("affordance_zoom", '[{"point_2d": [750, 250]}]'),
+        ("base_pose", json.dumps(POSE)),
+    ]
     preset = get_preset("affordance_zoom_pick")
     (tmp_path / "pick").mkdir(), (tmp_path / "place").mkdir()
     pick = Pipeline(_replay(tmp_path / "pick", answers), preset).run(make_episode(task_kind="pick"))

@@ -61,7 +61,10 @@ def test_first_coordinate_digit_skips_the_digit_of_point_2d(tiny_qwen3_vl):
     index = first_coordinate_digit(tokens, tokenizer.encode("\n", add_special_tokens=False)[-1], decode)
     assert index is not None
     assert decode(tokens[index:]).startswith("4"), decode(tokens[index:])
-    assert first_coordinate_digit(tokenizer.encode('{"view": "none"}', add_special_tokens=False), 0, decode) is None
+    assert (
+        first_coordinate_digit(tokenizer.encode('{"view": "none"}', add_special_tokens=False), 0, decode)
+        is None
+    )
 
 
 def test_the_read_point_replaces_the_answers_first_point_inside_the_image_and_keeps_the_rest():
@@ -77,11 +80,15 @@ def test_the_read_point_replaces_the_answers_first_point_inside_the_image_and_ke
     read = _read_point(answer, Generation("", 0, 0, reading=Reading(point=(120.0, 80.0))), geometry)
     assert read.labels == answer.labels and read.points[1:] == answer.points[1:]
     assert (read.points[0].u, read.points[0].v) == (120.0, 80.0)  # the value itself: no text, no rounding
-    clamped = _read_point(answer, Generation("", 0, 0, reading=Reading(point=(500.0, -3.0))), geometry).points[0]
+    clamped = _read_point(
+        answer, Generation("", 0, 0, reading=Reading(point=(500.0, -3.0))), geometry
+    ).points[0]
     assert (clamped.u, clamped.v) == (240.0, 0.0)
     assert _read_point(answer, Generation("", 0, 0), geometry) is answer  # a plain backend: its own answer
     boxed = dataclasses.replace(answer, points=(), boxes=(PixelBox(10, 20, 30, 40),), labels=("",))
-    assert _read_point(boxed, Generation("", 0, 0, reading=Reading(point=(1.0, 1.0))), geometry) is boxed  # no point
+    assert (
+        _read_point(boxed, Generation("", 0, 0, reading=Reading(point=(1.0, 1.0))), geometry) is boxed
+    )  # no point
 
 
 def test_the_pointer_head_comes_from_unilm_nav_json_or_the_tune_record(tmp_path):
@@ -98,7 +105,9 @@ def test_the_pointer_head_comes_from_unilm_nav_json_or_the_tune_record(tmp_path)
 
 
 def test_a_checkpoint_without_a_pointer_head_is_refused_by_both_pointer_backends(tiny_qwen3_vl):
-    with pytest.raises(BackendError, match="--backend transformers-pointer needs a checkpoint trained with a pointer head"):
+    with pytest.raises(
+        BackendError, match="--backend transformers-pointer needs a checkpoint trained with a pointer head"
+    ):
         create_backend("transformers-pointer", BackendConfig(model=tiny_qwen3_vl))
     with pytest.raises(BackendError, match="--backend transformers-pointer-views needs a checkpoint trained"):
         create_backend("transformers-pointer-views", BackendConfig(model=tiny_qwen3_vl))
@@ -108,7 +117,7 @@ def _scene_image(seed: int, size=(160, 120)) -> np.ndarray:
     rng = np.random.default_rng(seed)
     image = np.full((size[1], size[0], 3), 200, dtype=np.uint8)
     x, y = int(rng.integers(10, size[0] - 40)), int(rng.integers(10, size[1] - 40))
-    image[y:y + 30, x:x + 30] = rng.integers(0, 256, 3)
+    image[y : y + 30, x : x + 30] = rng.integers(0, 256, 3)
     return image
 
 
@@ -132,14 +141,18 @@ def test_the_engine_reads_the_point_from_the_head_and_keeps_the_models_own_text(
     prompt = affordance_prompt(Task("pick", "red cup", "table"), fmt)  # the pipeline's own affordance prompt
 
     def request(seed, stage="affordance"):
-        return Request(text=prompt, images=(_scene_image(seed),), stage=stage, sampling=sampling, grammar=fmt.grammar())
+        return Request(
+            text=prompt, images=(_scene_image(seed),), stage=stage, sampling=sampling, grammar=fmt.grammar()
+        )
 
     requests = [request(0), request(1), request(2, stage="view_selection"), request(3)]
     plain = create_backend("transformers", BackendConfig(model=pointed_model, device="cpu"))
     read = create_backend("transformers-pointer", BackendConfig(model=pointed_model, device="cpu"))
     own, pointed = plain.generate(requests), read.generate(requests)
     for i, (mine, theirs) in enumerate(zip(own, pointed)):
-        assert theirs.text == mine.text  # the model's own text, and eager attention answers exactly as sdpa did
+        assert (
+            theirs.text == mine.text
+        )  # the model's own text, and eager attention answers exactly as sdpa did
         if requests[i].stage == "view_selection":  # not a grounding stage: nothing read
             assert theirs.reading is None
             continue
@@ -153,7 +166,6 @@ def test_the_engine_reads_the_point_from_the_head_and_keeps_the_models_own_text(
             assert together.reading.point == pytest.approx(single.reading.point, abs=1e-3)
     points = {tuple(np.round(g.reading.point, 1)) for g in pointed if g.reading is not None}
     assert len(points) > 1, "different images should be read to different points"
-
 
 
 def test_the_pipeline_takes_the_read_point_over_the_parsed_one_and_notes_it(pointed_model):
@@ -172,7 +184,9 @@ def test_the_pipeline_takes_the_read_point_over_the_parsed_one_and_notes_it(poin
             runs[name] = Pipeline(backend, preset).run(episode)
         finally:
             backend.close()
-    plain, read = ({s.name: s for s in runs[n].stages}["affordance"] for n in ("transformers", "transformers-pointer"))
+    plain, read = (
+        {s.name: s for s in runs[n].stages}["affordance"] for n in ("transformers", "transformers-pointer")
+    )
     assert read.raw_texts == plain.raw_texts  # the same model text: the reading travels beside it
     assert "point read by pointer-head" in read.notes and not any("read by" in n for n in plain.notes)
     assert read.parsed != plain.parsed  # the point acted on is the head's, not the digits'
@@ -184,13 +198,18 @@ def test_unilm_nav_run_takes_the_pointer_backend_by_name(tiny_qwen3_vl, tmp_path
     from unilm_nav.engine.run_command import RunConfig, build_backends
 
     with pytest.raises(BackendError, match="pointer head"):
-        build_backends(RunConfig(episode_dir=str(tmp_path), model=tiny_qwen3_vl, device="cpu",
-                                 backend="transformers-pointer"))
+        build_backends(
+            RunConfig(
+                episode_dir=str(tmp_path), model=tiny_qwen3_vl, device="cpu", backend="transformers-pointer"
+            )
+        )
     plain = build_backends(RunConfig(episode_dir=str(tmp_path), model=tiny_qwen3_vl, device="cpu"))["default"]
     assert plain.name == "transformers" and not plain.keeps_last_batch
 
 
-@given(st.lists(st.one_of(st.floats(0, 1), st.just(float("nan")), st.just(float("inf"))), min_size=1, max_size=8))
+@given(
+    st.lists(st.one_of(st.floats(0, 1), st.just(float("nan")), st.just(float("inf"))), min_size=1, max_size=8)
+)
 def test_the_view_is_the_first_image_holding_the_most_finite_attention(masses):
     chosen = view_choice(masses)
     assert 0 <= chosen < len(masses)
@@ -202,8 +221,7 @@ def test_image_token_spans_split_each_rows_tokens_per_image_in_prompt_order():
     import torch
 
     pad = 9  # the image token; two rows, left padded: row 0 holds two images (2x2 and 1x2 cells), row 1 one
-    sequences = torch.tensor([[1, pad, pad, pad, pad, 2, pad, pad, 3],
-                              [0, 0, 0, 0, 1, pad, pad, pad, 3]])
+    sequences = torch.tensor([[1, pad, pad, pad, pad, 2, pad, pad, 3], [0, 0, 0, 0, 1, pad, pad, pad, 3]])
     grids = [[1, 4, 4], [1, 2, 4], [1, 2, 6]]  # merge 2: 2x2, 1x2 and 1x3 cells
     spans = image_token_spans(sequences, pad, grids, 2)
     assert [(p.tolist(), cells) for p, cells in spans[0]] == [([1, 2, 3, 4], (2, 2)), ([6, 7], (1, 2))]
@@ -225,12 +243,22 @@ def test_the_engine_answers_the_view_its_pointer_head_attends_most(pointed_model
     prompt = "Choose the image in which the red cup is clearly visible. " + fmt.instruction(3)
 
     def request(seed):
-        return Request(text=prompt, images=tuple(_scene_image(seed + k) for k in range(3)), stage="view_selection",
-                       sampling=SamplingParams(max_new_tokens=16), grammar=fmt.grammar(3))
+        return Request(
+            text=prompt,
+            images=tuple(_scene_image(seed + k) for k in range(3)),
+            stage="view_selection",
+            sampling=SamplingParams(max_new_tokens=16),
+            grammar=fmt.grammar(3),
+        )
 
     grounding = get_format("qwen3-vl")
-    pick = Request(text=affordance_prompt(Task("pick", "red cup", "table"), grounding), images=(_scene_image(9),),
-                   stage="affordance", sampling=SamplingParams(max_new_tokens=16), grammar=grounding.grammar())
+    pick = Request(
+        text=affordance_prompt(Task("pick", "red cup", "table"), grounding),
+        images=(_scene_image(9),),
+        stage="affordance",
+        sampling=SamplingParams(max_new_tokens=16),
+        grammar=grounding.grammar(),
+    )
     requests = [request(0), request(10), request(20)]
     plain = create_backend("transformers", BackendConfig(model=pointed_model, device="cpu"))
     read = create_backend("transformers-pointer-views", BackendConfig(model=pointed_model, device="cpu"))
@@ -245,12 +273,16 @@ def test_the_engine_answers_the_view_its_pointer_head_attends_most(pointed_model
         ids = inputs["input_ids"][0]
         digit = next(i for i in range(len(ids) - 1, 0, -1) if read.tokenizer.decode([int(ids[i])]).isdigit())
         with torch.no_grad():
-            attention = read.model(**inputs, output_attentions=True).attentions[head.layer][0, head.head, digit - 1]
+            attention = read.model(**inputs, output_attentions=True).attentions[head.layer][
+                0, head.head, digit - 1
+            ]
         positions = (ids == read.tokenizer.convert_tokens_to_ids("<|image_pad|>")).nonzero()[:, 0]
         masses = [float(attention[chunk].sum()) for chunk in positions.chunk(3)]
         assert theirs.reading.view == int(np.argmax(masses)), masses
     alone = [read.generate_one(r) for r in requests]
-    assert [g.reading.view for g in alone] == [g.reading.view for g in viewed]  # left padding does not move it
+    assert [g.reading.view for g in alone] == [
+        g.reading.view for g in viewed
+    ]  # left padding does not move it
     points_only = create_backend("transformers-pointer", BackendConfig(model=pointed_model, device="cpu"))
     assert all(g.reading is None for g in points_only.generate(requests))
     assert points_only.generate_one(pick).text == plain.generate_one(pick).text

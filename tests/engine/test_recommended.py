@@ -20,10 +20,19 @@ def _write(folder, block) -> None:
 
 
 def test_a_block_is_read_and_a_checkpoint_without_one_recommends_nothing(tmp_path):
-    _write(tmp_path / "a", {"preset": "affordance_zoom_pick", "stage_models": {"affordance": "unilm-nav-tiny-base"},
-                            "backend": "transformers-pointer", "why": "measured"})
+    _write(
+        tmp_path / "a",
+        {
+            "preset": "affordance_zoom_pick",
+            "stage_models": {"affordance": "unilm-nav-tiny-base"},
+            "backend": "transformers-pointer",
+            "why": "measured",
+        },
+    )
     got = recommended_settings(tmp_path / "a")
-    assert got.preset == "affordance_zoom_pick" and got.stage_models == (("affordance", "unilm-nav-tiny-base"),)
+    assert got.preset == "affordance_zoom_pick" and got.stage_models == (
+        ("affordance", "unilm-nav-tiny-base"),
+    )
     assert got.backend == "transformers-pointer"
     assert got.source == str(tmp_path / "a" / "unilm_nav.json")
     assert recommended_settings(tmp_path / "none") == RecommendedSettings()
@@ -32,12 +41,19 @@ def test_a_block_is_read_and_a_checkpoint_without_one_recommends_nothing(tmp_pat
     assert recommended_settings(tmp_path / "plain") == RecommendedSettings()
 
 
-@pytest.mark.parametrize("block, field", [
-    ({"preset": "zoom"}, "recommended.preset"), ({"preset": 3}, "recommended.preset"),
-    ({"backend": "pointer"}, "recommended.backend"), ({"backend": ["vllm"]}, "recommended.backend"),
-    ({"stage_models": {"grasp": "m"}}, "recommended.stage_models"),
-    ({"stage_models": ["affordance", "m"]}, "recommended.stage_models"),
-    ({"stage_models": {"affordance": ""}}, "recommended.stage_models"), ("fast", "'recommended'")])
+@pytest.mark.parametrize(
+    "block, field",
+    [
+        ({"preset": "zoom"}, "recommended.preset"),
+        ({"preset": 3}, "recommended.preset"),
+        ({"backend": "pointer"}, "recommended.backend"),
+        ({"backend": ["vllm"]}, "recommended.backend"),
+        ({"stage_models": {"grasp": "m"}}, "recommended.stage_models"),
+        ({"stage_models": ["affordance", "m"]}, "recommended.stage_models"),
+        ({"stage_models": {"affordance": ""}}, "recommended.stage_models"),
+        ("fast", "'recommended'"),
+    ],
+)
 def test_a_bad_block_names_the_file_and_the_field(tmp_path, block, field):
     _write(tmp_path, block)
     with pytest.raises(CheckpointError, match="unilm_nav.json") as error:
@@ -51,14 +67,20 @@ def test_metadata_that_is_not_json_is_named(tmp_path):
         recommended_settings(tmp_path)
 
 
-JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.text(max_size=20),
-                    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=12), inner, max_size=3),
-                    max_leaves=8)
+JSON = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.text(max_size=20),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=12), inner, max_size=3),
+    max_leaves=8,
+)
 
 
 @settings(suppress_health_check=[HealthCheck.function_scoped_fixture], max_examples=60)
-@given(block=JSON | st.fixed_dictionaries({}, optional={"preset": JSON | st.sampled_from(["default", "cot"]),
-                                                         "stage_models": JSON}))
+@given(
+    block=JSON
+    | st.fixed_dictionaries(
+        {}, optional={"preset": JSON | st.sampled_from(["default", "cot"]), "stage_models": JSON}
+    )
+)
 def test_any_block_gives_settings_or_the_typed_error(tmp_path, block):
     _write(tmp_path, block)
     try:
@@ -83,5 +105,7 @@ def test_the_demo_takes_the_recommendation_only_where_the_user_gave_none(tmp_pat
     assert method.preset == "default" and method.stage_models == ()
     assert DemoConfig(model=tiny_qwen3_vl).method_config().preset == "default"  # recommends nothing
     parse = build_parser().parse_args
-    assert parse(["demo"]).preset is None and parse(["demo"]).stage_model is None and parse(["demo"]).recommended
+    assert (
+        parse(["demo"]).preset is None and parse(["demo"]).stage_model is None and parse(["demo"]).recommended
+    )
     assert parse(["demo", "--no-recommended"]).recommended is False

@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-
 from unilm_nav.engine.backends import BackendConfig, BackendError, create_backend
 from unilm_nav.engine.types import ImageSize, Request
 
@@ -17,20 +16,25 @@ def _write(path, lines):
 
 
 def test_answers_by_stage_order_and_request_id(tmp_path):
-    answers = _write(tmp_path / "a.jsonl", [
-        {"_meta": {"grammar": "robobrain2.0", "arch": "qwen2_5_vl"}},
-        {"stage": "view_selection", "text": '{"ID": 1}'},
-        {"stage": "view_selection", "text": '{"ID": 2}'},
-        {"request_id": "special", "text": "[(10, 20)]"},
-    ])
+    answers = _write(
+        tmp_path / "a.jsonl",
+        [
+            {"_meta": {"grammar": "robobrain2.0", "arch": "qwen2_5_vl"}},
+            {"stage": "view_selection", "text": '{"ID": 1}'},
+            {"stage": "view_selection", "text": '{"ID": 2}'},
+            {"request_id": "special", "text": "[(10, 20)]"},
+        ],
+    )
     backend = create_backend("replay", BackendConfig(answers=answers))
     assert backend.coordinate_format == "robobrain2.0"
     image = np.zeros((640, 480, 3), dtype=np.uint8)
-    first, special, second = backend.generate([
-        Request(text="q", stage="view_selection"),
-        Request(text="q", stage="affordance", images=(image,), request_id="special"),
-        Request(text="q", stage="view_selection"),
-    ])
+    first, special, second = backend.generate(
+        [
+            Request(text="q", stage="view_selection"),
+            Request(text="q", stage="affordance", images=(image,), request_id="special"),
+            Request(text="q", stage="view_selection"),
+        ]
+    )
     assert (first.text, second.text, special.text) == ('{"ID": 1}', '{"ID": 2}', "[(10, 20)]")
     assert special.original_sizes == (ImageSize(480, 640),)
     assert special.resized_sizes == (ImageSize(476, 644),)  # Qwen2.5-VL factor 28 on 480 x 640
@@ -39,9 +43,13 @@ def test_answers_by_stage_order_and_request_id(tmp_path):
 
 
 def test_recorded_resized_sizes_win(tmp_path):
-    answers = _write(tmp_path / "a.jsonl", [{"stage": "affordance", "text": "x", "resized_sizes": [[320, 448]]}])
+    answers = _write(
+        tmp_path / "a.jsonl", [{"stage": "affordance", "text": "x", "resized_sizes": [[320, 448]]}]
+    )
     backend = create_backend("replay", BackendConfig(answers=answers))
-    generation = backend.generate_one(Request(text="q", stage="affordance", images=(np.zeros((640, 480, 3), np.uint8),)))
+    generation = backend.generate_one(
+        Request(text="q", stage="affordance", images=(np.zeros((640, 480, 3), np.uint8),))
+    )
     assert generation.resized_sizes == (ImageSize(320, 448),)
 
 

@@ -14,7 +14,9 @@ from unilm_nav.engine.types import Request, SamplingParams
 
 @pytest.fixture(scope="module")
 def backend(tiny_qwen3_vl):
-    served = create_backend("transformers", BackendConfig(model=tiny_qwen3_vl, device="cpu", max_batch_size=8))
+    served = create_backend(
+        "transformers", BackendConfig(model=tiny_qwen3_vl, device="cpu", max_batch_size=8)
+    )
     yield served
     served.close()
 
@@ -25,8 +27,14 @@ def _image(seed: int, size=(96, 64)) -> np.ndarray:
 
 def _request(seed: int, text: str = "Where is the red cup?") -> Request:
     fmt = get_format("qwen3-vl")
-    return Request(text=text + " " + fmt.instruction(), images=(_image(seed),), stage="affordance",
-                   sampling=SamplingParams(max_new_tokens=12), grammar=fmt.grammar(), request_id=str(seed))
+    return Request(
+        text=text + " " + fmt.instruction(),
+        images=(_image(seed),),
+        stage="affordance",
+        sampling=SamplingParams(max_new_tokens=12),
+        grammar=fmt.grammar(),
+        request_id=str(seed),
+    )
 
 
 def test_the_token_count_before_batching_is_what_the_processor_makes(backend):
@@ -34,8 +42,9 @@ def test_the_token_count_before_batching_is_what_the_processor_makes(backend):
         request = Request(text="Describe this.", images=(_image(seed, size), _image(seed + 9, (64, 64))))
         encoded = backend.encode(request)
         inputs = backend.model_inputs([encoded.prompt], [encoded.images])
-        assert prompt_token_count(backend.tokenizer, backend.processor.image_processor, encoded) == \
-            int(inputs["input_ids"].shape[1])
+        assert prompt_token_count(backend.tokenizer, backend.processor.image_processor, encoded) == int(
+            inputs["input_ids"].shape[1]
+        )
 
 
 def test_a_prompt_longer_than_the_context_fails_alone_and_the_batch_keeps_its_answers(backend):
@@ -78,11 +87,15 @@ def test_the_pipeline_fails_only_the_episode_whose_request_could_not_be_served(b
 
     context = context_length(backend.model.config)
     good = make_episode()
-    long_name = " ".join(["mug"] * 48)  # within the name limit (200 characters); too long for the context below
+    long_name = " ".join(
+        ["mug"] * 48
+    )  # within the name limit (200 characters); too long for the context below
     bad = make_episode()
     bad = type(bad)(**{**vars(bad), "task": Task("pick", long_name, "table"), "episode_id": "too-long"})
     small = create_backend("transformers", BackendConfig(model=backend.config.model, device="cpu"))
-    small.model.config.text_config.max_position_embeddings = 620  # the good prompt (~600 with its answer) fits, the long name does not
+    small.model.config.text_config.max_position_embeddings = (
+        620  # the good prompt (~600 with its answer) fits, the long name does not
+    )
     try:
         results = Pipeline(small, get_preset("no_view_selection")).run_batch([good, bad])
     finally:

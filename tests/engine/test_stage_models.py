@@ -11,8 +11,14 @@ from hypothesis import strategies as st
 from unilm_nav.engine.episode import save_episode
 from unilm_nav.engine.pipeline_config import STAGES, get_preset
 from unilm_nav.engine.run_command import RunConfig, run
-from unilm_nav.engine.stage_models import (StageModelError, backend_key, expand_stage_models, parse_stage_model,
-                                           stage_model_names, with_stage_models)
+from unilm_nav.engine.stage_models import (
+    StageModelError,
+    backend_key,
+    expand_stage_models,
+    parse_stage_model,
+    stage_model_names,
+    with_stage_models,
+)
 from unilm_nav.engine.synthetic_episode import make_episode
 
 
@@ -35,9 +41,15 @@ def test_any_text_parses_to_a_known_stage_or_raises_the_typed_error(text):
 
 def test_affordance_brings_its_second_looks_unless_they_are_named():
     assert expand_stage_models([("affordance", "g")]) == (
-        ("affordance", "g"), ("affordance_zoom", "g"), ("refinement", "g"))
+        ("affordance", "g"),
+        ("affordance_zoom", "g"),
+        ("refinement", "g"),
+    )
     assert expand_stage_models([("affordance_zoom", "z"), ("affordance", "g")]) == (
-        ("affordance", "g"), ("affordance_zoom", "z"), ("refinement", "g"))
+        ("affordance", "g"),
+        ("affordance_zoom", "z"),
+        ("refinement", "g"),
+    )
     assert expand_stage_models([("base_pose", "p")]) == (("base_pose", "p"),)
     with pytest.raises(StageModelError, match="two models"):
         expand_stage_models([("base_pose", "p"), ("base_pose", "q")])
@@ -46,12 +58,19 @@ def test_affordance_brings_its_second_looks_unless_they_are_named():
 
 def test_a_named_stage_replaces_the_presets_assignment():
     preset = with_stage_models(get_preset("thinking_base_pose"), [("base_pose", "p")])
-    assert preset.backend_key("base_pose") == backend_key("p") and preset.backend_key("view_selection") == "default"
+    assert (
+        preset.backend_key("base_pose") == backend_key("p")
+        and preset.backend_key("view_selection") == "default"
+    )
     assert with_stage_models(get_preset("default"), []) == get_preset("default")
 
 
 def _stage_records(out) -> dict:
-    return {s["name"]: s for s in json.loads((out / "result.json").read_text())["stages"] if s["status"] != "skipped"}
+    return {
+        s["name"]: s
+        for s in json.loads((out / "result.json").read_text())["stages"]
+        if s["status"] != "skipped"
+    }
 
 
 def test_the_affordance_stage_runs_on_the_other_checkpoint(tmp_path):
@@ -59,15 +78,36 @@ def test_the_affordance_stage_runs_on_the_other_checkpoint(tmp_path):
     stage-to-model map with the other model as default: every answer is the same, so each stage
     really ran on the model it was given."""
     save_episode(make_episode("stretch", "pick"), tmp_path / "episode")
-    common = dict(episode_dir=str(tmp_path / "episode"), device="cpu", backend="transformers-pointer",
-                  preset="affordance_zoom", picture=False)
-    run(RunConfig(model="unilm-nav-tiny", out=str(tmp_path / "a"),
-                  stage_models=(("affordance", "unilm-nav-tiny-base"),), **common))
-    run(RunConfig(model="unilm-nav-tiny-base", out=str(tmp_path / "b"),
-                  stage_models=(("view_selection", "unilm-nav-tiny"), ("base_pose", "unilm-nav-tiny")), **common))
+    common = dict(
+        episode_dir=str(tmp_path / "episode"),
+        device="cpu",
+        backend="transformers-pointer",
+        preset="affordance_zoom",
+        picture=False,
+    )
+    run(
+        RunConfig(
+            model="unilm-nav-tiny",
+            out=str(tmp_path / "a"),
+            stage_models=(("affordance", "unilm-nav-tiny-base"),),
+            **common,
+        )
+    )
+    run(
+        RunConfig(
+            model="unilm-nav-tiny-base",
+            out=str(tmp_path / "b"),
+            stage_models=(("view_selection", "unilm-nav-tiny"), ("base_pose", "unilm-nav-tiny")),
+            **common,
+        )
+    )
     first, second = _stage_records(tmp_path / "a"), _stage_records(tmp_path / "b")
     assert first["view_selection"]["backend"] == "default" and first["base_pose"]["backend"] == "default"
-    assert first["affordance"]["backend"] == first["affordance_zoom"]["backend"] == backend_key("unilm-nav-tiny-base")
+    assert (
+        first["affordance"]["backend"]
+        == first["affordance_zoom"]["backend"]
+        == backend_key("unilm-nav-tiny-base")
+    )
     assert second["affordance"]["backend"] == "default"
     for stage in ("view_selection", "affordance", "affordance_zoom", "base_pose"):
         assert first[stage]["raw_texts"] == second[stage]["raw_texts"], stage
@@ -75,7 +115,9 @@ def test_the_affordance_stage_runs_on_the_other_checkpoint(tmp_path):
     run(RunConfig(model="unilm-nav-tiny-base", out=str(tmp_path / "c"), **common))
     alone = _stage_records(tmp_path / "c")
     assert (alone["view_selection"]["raw_texts"], alone["base_pose"]["raw_texts"]) != (
-        first["view_selection"]["raw_texts"], first["base_pose"]["raw_texts"])
+        first["view_selection"]["raw_texts"],
+        first["base_pose"]["raw_texts"],
+    )
 
 
 def test_the_benchmark_names_stage_models_and_refuses_them_where_they_cannot_run():
@@ -83,8 +125,19 @@ def test_the_benchmark_names_stage_models_and_refuses_them_where_they_cannot_run
     from unilm_nav.eval.cli import eval_config
     from unilm_nav.eval.methods import MethodConfig
 
-    args = build_parser().parse_args(["eval", "--model", "unilm-nav-tiny", "--backend", "transformers-pointer", "--out", "x",
-                                      "--stage-model", "affordance=runs/grounder/model/"])
+    args = build_parser().parse_args(
+        [
+            "eval",
+            "--model",
+            "unilm-nav-tiny",
+            "--backend",
+            "transformers-pointer",
+            "--out",
+            "x",
+            "--stage-model",
+            "affordance=runs/grounder/model/",
+        ]
+    )
     method = eval_config(args).method
     assert method.stage_models == (("affordance", "runs/grounder/model/"),)
     assert method.name == "default/unilm-nav-tiny+pointer+affordance=model"

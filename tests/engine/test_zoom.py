@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from unilm_nav.engine.zoom import zoom_window, zoomed_crop
 
 
@@ -34,7 +33,9 @@ def test_the_enlarged_crop_shows_the_window():
     assert 300 < len(rows) < 500  # the square, twice as large on each side
 
 
-@pytest.mark.parametrize("bad", [dict(zoom=0.5), dict(zoom=float("nan")), dict(u=float("inf")), dict(width=0)])
+@pytest.mark.parametrize(
+    "bad", [dict(zoom=0.5), dict(zoom=float("nan")), dict(u=float("inf")), dict(width=0)]
+)
 def test_bad_arguments_are_refused_by_name(bad):
     args = dict(width=320, height=240, u=10.0, v=10.0, zoom=2.0) | bad
     with pytest.raises(ValueError, match="zoom_window"):
@@ -42,8 +43,15 @@ def test_bad_arguments_are_refused_by_name(bad):
 
 
 @settings(max_examples=300, deadline=None)
-@given(width=st.integers(1, 2000), height=st.integers(1, 2000), u=st.floats(-50, 2050), v=st.floats(-50, 2050),
-       zoom=st.floats(1.0, 20.0), fu=st.floats(0, 1), fv=st.floats(0, 1))
+@given(
+    width=st.integers(1, 2000),
+    height=st.integers(1, 2000),
+    u=st.floats(-50, 2050),
+    v=st.floats(-50, 2050),
+    zoom=st.floats(1.0, 20.0),
+    fu=st.floats(0, 1),
+    fv=st.floats(0, 1),
+)
 def test_windows_stay_inside_and_map_back_monotonically(width, height, u, v, zoom, fu, fv):
     window = zoom_window(width, height, u, v, zoom)
     assert 0 <= window.left and window.left + window.width <= width
@@ -52,4 +60,6 @@ def test_windows_stay_inside_and_map_back_monotonically(width, height, u, v, zoo
     ou, ov = window.to_original(fu * window.enlarged_width, fv * window.enlarged_height)
     assert window.left <= ou <= window.left + window.width and window.top <= ov <= window.top + window.height
     if 0 <= u <= width and 0 <= v <= height:  # a point in the view is in its window, pushed or not
-        assert window.left <= u <= window.left + window.width and window.top <= v <= window.top + window.height
+        assert (
+            window.left <= u <= window.left + window.width and window.top <= v <= window.top + window.height
+        )

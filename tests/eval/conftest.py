@@ -18,7 +18,11 @@ def settings():
 def stretch_specs():
     from unilm_nav.eval.splits import get_split
 
-    return {spec.kind + ("-rel" if spec.relational else ""): spec for spec in get_split("smoke") if spec.robot == "stretch"}
+    return {
+        spec.kind + ("-rel" if spec.relational else ""): spec
+        for spec in get_split("smoke")
+        if spec.robot == "stretch"
+    }
 
 
 @pytest.fixture(scope="session")

@@ -22,9 +22,12 @@ def test_oracle_succeeds_on_every_stretch_smoke_cell(smoke_episodes):
         assert outcome.failure_stage is None
         rows = outcome.legs
         assert all(r["view_correct"] and r["affordance_hit"] and r["pose_feasible"] for r in rows), rows
-        assert all(r["affordance_pixel_error"] == 0.0 and r["pose_distance_to_feasible"] < 2e-3 for r in rows)  # poses_world is rounded to 1 mm
-    chained = score_episode(smoke_episodes["pick_and_place"], oracle.goals(list(smoke_episodes["pick_and_place"].legs)),
-                            "oracle")
+        assert all(
+            r["affordance_pixel_error"] == 0.0 and r["pose_distance_to_feasible"] < 2e-3 for r in rows
+        )  # poses_world is rounded to 1 mm
+    chained = score_episode(
+        smoke_episodes["pick_and_place"], oracle.goals(list(smoke_episodes["pick_and_place"].legs)), "oracle"
+    )
     assert (chained.find_obj, chained.pick, chained.find_rec, chained.place) == (True, True, True, True)
 
 
@@ -71,11 +74,15 @@ def test_place_point_off_the_edge_falls_and_is_an_affordance_error(smoke_episode
     point = np.asarray(goal.target_world)
     toward = np.asarray(goal.pose_world[:2]) - point[:2]
     toward /= np.linalg.norm(toward)
-    t = next(t for t in np.arange(0.0, 1.0, 0.005) if not surface.rect.contains((point[:2] + t * toward)[None])[0])
+    t = next(
+        t for t in np.arange(0.0, 1.0, 0.005) if not surface.rect.contains((point[:2] + t * toward)[None])[0]
+    )
     shift = (t + held_radius + 0.02) * toward
     off = (*(point[:2] + shift), float(surface.height))
     pose = (*(np.asarray(goal.pose_world[:2]) + shift), goal.pose_world[2])
-    execution = _fails(leg, dataclasses.replace(goal, target_world=off, pose_world=pose), "affordance", "valid region")
+    execution = _fails(
+        leg, dataclasses.replace(goal, target_world=off, pose_world=pose), "affordance", "valid region"
+    )
     assert execution.reached and execution.details.get("placed"), execution.reason
     assert "fell off" in execution.reason
 
@@ -99,8 +106,12 @@ def test_chained_place_leg_carries_the_picked_object(smoke_episodes):
     pick, place = smoke_episodes["pick_and_place"].legs
     assert place.object_name == pick.object_name and place.receptacle_name != pick.receptacle_name
     carried = place.scene.info.entity(pick.object_name)
-    assert carried.support is None and carried.position[0] > place.scene.info.room.x_max  # parked, off its table
-    assert place.episode.task.kind == "place" and pick.episode.task.object_name in place.episode.task.object_name
+    assert (
+        carried.support is None and carried.position[0] > place.scene.info.room.x_max
+    )  # parked, off its table
+    assert (
+        place.episode.task.kind == "place" and pick.episode.task.object_name in place.episode.task.object_name
+    )
     assert place.rendered.approach.start == pytest.approx(pick.labels.base_pose.pose_world[:2])
 
 

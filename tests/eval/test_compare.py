@@ -14,8 +14,18 @@ import pytest
 from unilm_nav.eval.statistics import mcnemar_exact, wilson_interval
 
 SCALE = 0.5
-PREVIOUS_KEYS = {"episodes", "success_rates", "chained", "diagnostics", "failure_breakdown", "latency_s", "method",
-                 "split", "split_version", "unavailable"}
+PREVIOUS_KEYS = {
+    "episodes",
+    "success_rates",
+    "chained",
+    "diagnostics",
+    "failure_breakdown",
+    "latency_s",
+    "method",
+    "split",
+    "split_version",
+    "unavailable",
+}
 
 
 @pytest.fixture(scope="module")
@@ -25,9 +35,22 @@ def runs(tmp_path_factory):
     from unilm_nav.eval.runner import EvalConfig, run
 
     root = tmp_path_factory.mktemp("compare")
-    for name, baseline, episodes in (("oracle", "oracle", 4), ("heuristic", "heuristic", 4), ("oracle2", "oracle", 2)):
-        run(EvalConfig(method=MethodConfig(baseline=baseline), out=str(root / name), split="smoke", episodes=episodes,
-                       batch=4, settings=EpisodeSettings(image_scale=SCALE), progress=False))
+    for name, baseline, episodes in (
+        ("oracle", "oracle", 4),
+        ("heuristic", "heuristic", 4),
+        ("oracle2", "oracle", 2),
+    ):
+        run(
+            EvalConfig(
+                method=MethodConfig(baseline=baseline),
+                out=str(root / name),
+                split="smoke",
+                episodes=episodes,
+                batch=4,
+                settings=EpisodeSettings(image_scale=SCALE),
+                progress=False,
+            )
+        )
     return root
 
 
@@ -45,10 +68,14 @@ def test_metrics_json_keeps_its_keys_and_gains_a_count_and_interval_per_rate(run
     rows = _rows(runs / "heuristic")
     assert metrics["episode_keys"] == [r["key"] for r in rows]
     chained = [r for r in rows if r["kind"] == "pick_and_place"]
-    expected = {("success_rates", "all"): (sum(r["success"] for r in rows), len(rows)),
-                ("chained", "overall"): (sum(r["success"] for r in chained), len(chained)),
-                ("success_rates", "place"): (sum(r["success"] for r in rows if r["kind"] == "place"),
-                                             sum(r["kind"] == "place" for r in rows))}
+    expected = {
+        ("success_rates", "all"): (sum(r["success"] for r in rows), len(rows)),
+        ("chained", "overall"): (sum(r["success"] for r in chained), len(chained)),
+        ("success_rates", "place"): (
+            sum(r["success"] for r in rows if r["kind"] == "place"),
+            sum(r["kind"] == "place" for r in rows),
+        ),
+    }
     for (group, key), (k, n) in expected.items():
         count = metrics["intervals"][group][key]
         assert (count["successes"], count["n"]) == (k, n), (group, key)
@@ -61,7 +88,10 @@ def test_metrics_json_keeps_its_keys_and_gains_a_count_and_interval_per_rate(run
     assert "average" not in metrics["intervals"]["chained"]  # a mean of nested rates, not a proportion
     report = (runs / "heuristic" / "report.md").read_text()
     overall = _cell(metrics["chained"]["overall"], metrics["intervals"]["chained"]["overall"])
-    assert f"| heuristic | {_cell(metrics['chained']['find_obj'], metrics['intervals']['chained']['find_obj'])} |" in report
+    assert (
+        f"| heuristic | {_cell(metrics['chained']['find_obj'], metrics['intervals']['chained']['find_obj'])} |"
+        in report
+    )
     assert f" {overall} |" in report
 
 
@@ -69,7 +99,10 @@ def test_compare_pairs_every_run_with_the_baseline_on_the_same_episodes(runs, ca
     from unilm_nav.engine.cli import main
 
     oracle, heuristic = _rows(runs / "oracle"), _rows(runs / "heuristic")
-    assert main(["eval", "compare", str(runs / "oracle"), str(runs / "heuristic"), "--out", str(runs / "cmp")]) == 0
+    assert (
+        main(["eval", "compare", str(runs / "oracle"), str(runs / "heuristic"), "--out", str(runs / "cmp")])
+        == 0
+    )
     table = capsys.readouterr().out
     assert "WARNING" not in table and "## Paired comparison" in table
     b = sum(o["success"] and not h["success"] for o, h in zip(oracle, heuristic))
@@ -77,17 +110,39 @@ def test_compare_pairs_every_run_with_the_baseline_on_the_same_episodes(runs, ca
     both = sum(o["success"] and h["success"] for o, h in zip(oracle, heuristic))
     row = f"| oracle | heuristic | Success (all episodes) | {len(oracle)} | {both} | {b} | {c} | {len(oracle) - both - b - c} |"
     assert row + f" {mcnemar_exact(b, c):.3g} |" in table
-    pick_legs = [(o_leg["success"] is True, h_leg["success"] is True) for o, h in zip(oracle, heuristic)
-                 for o_leg, h_leg in zip(o["legs"], h["legs"]) if o_leg["kind"] == "pick"]
+    pick_legs = [
+        (o_leg["success"] is True, h_leg["success"] is True)
+        for o, h in zip(oracle, heuristic)
+        for o_leg, h_leg in zip(o["legs"], h["legs"])
+        if o_leg["kind"] == "pick"
+    ]
     b = sum(x and not y for x, y in pick_legs)
     c = sum(y and not x for x, y in pick_legs)
     assert f"| oracle | heuristic | Pick legs | {len(pick_legs)} |" in table
     assert f"| {b} | {c} |" in table.split("| Pick legs |")[1].splitlines()[0]
     heuristic_metrics = json.loads((runs / "heuristic" / "metrics.json").read_text())
-    assert _cell(heuristic_metrics["success_rates"]["place"], heuristic_metrics["intervals"]["success_rates"]["place"]) in table
+    assert (
+        _cell(
+            heuristic_metrics["success_rates"]["place"],
+            heuristic_metrics["intervals"]["success_rates"]["place"],
+        )
+        in table
+    )
     assert "## Paired comparison" in (runs / "cmp" / "compare.md").read_text()
     # --baseline swaps the roles: the oracle's wins become the run's
-    assert main(["eval", "compare", str(runs / "oracle"), str(runs / "heuristic"), "--baseline", str(runs / "heuristic")]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "compare",
+                str(runs / "oracle"),
+                str(runs / "heuristic"),
+                "--baseline",
+                str(runs / "heuristic"),
+            ]
+        )
+        == 0
+    )
     swapped = capsys.readouterr().out
     assert "| heuristic | oracle | Pick legs |" in swapped
     assert f"| {c} | {b} |" in swapped.split("| Pick legs |")[1].splitlines()[0]
@@ -101,12 +156,20 @@ def test_compare_refuses_runs_over_different_episodes_in_one_line(runs, capsys):
     assert code == 2 and captured.out == "" and "Traceback" not in captured.err
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1
-    assert f"{runs / 'oracle'} and {runs / 'oracle2'} were scored over different episodes: 2 of 4 differ" in lines[0]
+    assert (
+        f"{runs / 'oracle'} and {runs / 'oracle2'} were scored over different episodes: 2 of 4 differ"
+        in lines[0]
+    )
     assert "--allow-different-episodes" in lines[0]
-    assert main(["eval", "compare", str(runs / "oracle"), str(runs / "oracle2"), "--allow-different-episodes"]) == 0
+    assert (
+        main(["eval", "compare", str(runs / "oracle"), str(runs / "oracle2"), "--allow-different-episodes"])
+        == 0
+    )
     table = capsys.readouterr().out
     assert table.startswith("> **WARNING: these runs were scored over DIFFERENT EPISODES")
-    assert "| oracle | oracle (oracle2) | Success (all episodes) | 2 | 2 | 0 | 0 | 0 | 1 |" in table  # the 2 shared episodes
+    assert (
+        "| oracle | oracle (oracle2) | Success (all episodes) | 2 | 2 | 0 | 0 | 0 | 1 |" in table
+    )  # the 2 shared episodes
 
 
 def test_compare_refuses_another_split_version_or_other_episode_settings(runs, capsys):
@@ -129,4 +192,7 @@ def test_compare_refuses_another_split_version_or_other_episode_settings(runs, c
     assert main(["eval", "compare", str(runs / "oracle"), str(rescaled)]) == 2
     assert f"4 of 4 differ (episode settings.image_scale {SCALE} vs 1.0" in capsys.readouterr().err
     assert main(["eval", "compare", str(runs / "oracle"), str(older), "--allow-different-episodes"]) == 0
-    assert "| oracle | heuristic | not paired: different episodes under the same ids |" in capsys.readouterr().out
+    assert (
+        "| oracle | heuristic | not paired: different episodes under the same ids |"
+        in capsys.readouterr().out
+    )

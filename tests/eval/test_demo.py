@@ -16,7 +16,9 @@ STAGES = ("view_selection", "affordance", "base_pose")
 @pytest.fixture(scope="module")
 def tiny_demo(tiny_qwen3_vl, tmp_path_factory):
     """One demo run of the tiny checkpoint on smoke episode 0 (Stretch pick), shared by the tests."""
-    return run(DemoConfig(model=tiny_qwen3_vl, out=str(tmp_path_factory.mktemp("demo") / "tiny"), image_scale=SCALE))
+    return run(
+        DemoConfig(model=tiny_qwen3_vl, out=str(tmp_path_factory.mktemp("demo") / "tiny"), image_scale=SCALE)
+    )
 
 
 def _check_consistent(record: dict) -> None:
@@ -50,7 +52,10 @@ def test_tiny_checkpoint_demo_writes_consistent_result_json(tiny_demo, tiny_qwen
     assert set(leg["stage_latency_s"]) >= set(STAGES) and set(leg["raw"]) >= set(STAGES)
     assert set(record["seconds"]) >= {"load_method", "regenerate", "method", "execute_and_score", "total"}
     if not record["success"]:
-        assert leg["failed_stage"] == record["failed_stage"] and leg["failure_reason"] == record["failure_reason"]
+        assert (
+            leg["failed_stage"] == record["failed_stage"]
+            and leg["failure_reason"] == record["failure_reason"]
+        )
     assert not list(tiny_demo.result_json.parent.glob("*.tmp"))  # written atomically: no temporary left
 
 
@@ -85,8 +90,9 @@ def test_cli_demo_prints_one_line_and_matches_run(tiny_demo, tiny_qwen3_vl, tmp_
     record = json.loads((out / "result.json").read_text())
     assert (out / "result.png").exists()
     chosen = ("selected_view", "pixel", "target_world", "pose_world", "success", "failure_reason")
-    assert [{k: leg[k] for k in chosen} for leg in record["legs"]] == \
-        [{k: leg[k] for k in chosen} for leg in tiny_demo.record["legs"]]  # greedy decoding: the same run
+    assert [{k: leg[k] for k in chosen} for leg in record["legs"]] == [
+        {k: leg[k] for k in chosen} for leg in tiny_demo.record["legs"]
+    ]  # greedy decoding: the same run
 
 
 def test_oracle_succeeds_on_a_pick_and_place_episode(tmp_path):
@@ -96,7 +102,9 @@ def test_oracle_succeeds_on_a_pick_and_place_episode(tmp_path):
     assert record["success"] is True and record["failed_stage"] is None and record["failure_reason"] is None
     _check_consistent(record)
     assert [leg["kind"] for leg in record["legs"]] == ["pick", "place"]
-    assert all(leg["diagnostics"]["view_correct"] and leg["diagnostics"]["affordance_hit"] for leg in record["legs"])
+    assert all(
+        leg["diagnostics"]["view_correct"] and leg["diagnostics"]["affordance_hit"] for leg in record["legs"]
+    )
     assert "SUCCESS (pick: view " in result.summary and "; place: view " in result.summary
     assert result.result_png.exists()
 
@@ -135,13 +143,26 @@ def test_demo_runs_the_embedded_default_model(tmp_path):
     assert result.result_png.exists()
 
 
-def test_cli_demo_pointer_backend_reaches_the_method_and_a_model_without_a_head_exits_with_the_message(tmp_path, tiny_qwen3_vl):
+def test_cli_demo_pointer_backend_reaches_the_method_and_a_model_without_a_head_exits_with_the_message(
+    tmp_path, tiny_qwen3_vl
+):
     from unilm_nav.engine.cli import main
 
     assert DemoConfig(backend="transformers-pointer").method_config().backend == "transformers-pointer"
     with pytest.raises(SystemExit, match="pointer head"):
-        main(["demo", "--model", tiny_qwen3_vl, "--backend", "transformers-pointer", "--image-scale", str(SCALE),
-              "--out", str(tmp_path / "d")])
+        main(
+            [
+                "demo",
+                "--model",
+                tiny_qwen3_vl,
+                "--backend",
+                "transformers-pointer",
+                "--image-scale",
+                str(SCALE),
+                "--out",
+                str(tmp_path / "d"),
+            ]
+        )
 
 
 def test_demo_takes_the_backend_the_checkpoint_recommends_as_it_takes_the_preset(tiny_qwen3_vl):

@@ -24,8 +24,12 @@ def replay_server(answers: str):
     from unilm_nav.engine.serve.server import start_in_thread
 
     backend = create_backend("replay", BackendConfig(answers=answers))
-    running = start_in_thread(create_app(backend, ServeConfig(backend="replay", answers=answers,
-                                                              served_model_name="replayed", batch_window_ms=20)))
+    running = start_in_thread(
+        create_app(
+            backend,
+            ServeConfig(backend="replay", answers=answers, served_model_name="replayed", batch_window_ms=20),
+        )
+    )
     try:
         yield running
     finally:
@@ -38,8 +42,13 @@ def label_answers(tmp_path_factory):
     from unilm_nav.eval.episodes import EpisodeSettings
     from unilm_nav.eval.splits import get_split
 
-    return str(write_answers(tmp_path_factory.mktemp("answers") / "answers.jsonl", get_split("smoke")[:EPISODES],
-                             EpisodeSettings(image_scale=float(SCALE))))
+    return str(
+        write_answers(
+            tmp_path_factory.mktemp("answers") / "answers.jsonl",
+            get_split("smoke")[:EPISODES],
+            EpisodeSettings(image_scale=float(SCALE)),
+        )
+    )
 
 
 @pytest.fixture(scope="module")
@@ -50,8 +59,21 @@ def in_process(label_answers, tmp_path_factory):
 
 
 def _eval_args(out, *extra) -> list[str]:
-    return ["eval", "--split", "smoke", "--episodes", str(EPISODES), "--image-scale", SCALE, "--batch", "1",
-            "--no-progress", "--out", str(out), *extra]
+    return [
+        "eval",
+        "--split",
+        "smoke",
+        "--episodes",
+        str(EPISODES),
+        "--image-scale",
+        SCALE,
+        "--batch",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+        *extra,
+    ]
 
 
 def _scored(folder) -> dict:
@@ -82,7 +104,10 @@ def _same_as_in_process(served, in_process) -> None:
 def test_eval_as_a_client_of_a_server_scores_like_in_process(label_answers, in_process, tmp_path):
     with replay_server(label_answers) as server:
         out = tmp_path / "served"
-        assert main(_eval_args(out, "--backend", "openai", "--base-url", server.url, "--max-in-flight", "4")) == 0
+        assert (
+            main(_eval_args(out, "--backend", "openai", "--base-url", server.url, "--max-in-flight", "4"))
+            == 0
+        )
     _same_as_in_process(out, in_process)
     config = json.loads((out / "config.json").read_text())
     assert config["run"]["base_url"] == server.url and "base_url" not in json.dumps(config["resolved"])
@@ -93,7 +118,9 @@ def test_two_workers_are_two_clients_of_one_server(label_answers, in_process, tm
     with replay_server(label_answers) as server:
         out = tmp_path / "served"
         assert main(_eval_args(out, "--backend", "openai", "--base-url", server.url, "--workers", "2")) == 0
-        served_requests = json.loads(__import__("httpx").get(server.url + "/metrics?format=json", timeout=10).text)
+        served_requests = json.loads(
+            __import__("httpx").get(server.url + "/metrics?format=json", timeout=10).text
+        )
     _same_as_in_process(out, in_process)
     assert json.loads((out / "timing.json").read_text())["workers"] == 2
     assert "/v1/chat/completions" in json.dumps(served_requests)
@@ -106,8 +133,19 @@ def test_a_server_that_is_not_there_fails_the_workers_by_name(tmp_path, capsys):
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
     url = f"http://127.0.0.1:{port}"
-    code = main(_eval_args(tmp_path / "none", "--backend", "openai", "--base-url", url, "--max-retries", "0",
-                           "--workers", "2"))
+    code = main(
+        _eval_args(
+            tmp_path / "none",
+            "--backend",
+            "openai",
+            "--base-url",
+            url,
+            "--max-retries",
+            "0",
+            "--workers",
+            "2",
+        )
+    )
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1
     assert "an eval worker could not build 'default/openai'" in err and f"{url}/v1/models: no answer" in err
@@ -116,8 +154,22 @@ def test_a_server_that_is_not_there_fails_the_workers_by_name(tmp_path, capsys):
 def test_demo_as_a_client_of_a_server(label_answers, tmp_path, capsys):
     """``unilm-nav demo --backend openai``: the server's model answers; nothing is read from a local checkpoint."""
     with replay_server(label_answers) as server:
-        assert main(["demo", "--backend", "openai", "--base-url", server.url, "--image-scale", SCALE,
-                     "--out", str(tmp_path / "demo")]) == 0
+        assert (
+            main(
+                [
+                    "demo",
+                    "--backend",
+                    "openai",
+                    "--base-url",
+                    server.url,
+                    "--image-scale",
+                    SCALE,
+                    "--out",
+                    str(tmp_path / "demo"),
+                ]
+            )
+            == 0
+        )
     record = json.loads((tmp_path / "demo" / "result.json").read_text())
     assert record["success"] is True and record["model"]["method"] == "default/openai"
     assert record["config"]["client"]["base_url"] == server.url and record["model"]["recommended_by"] is None

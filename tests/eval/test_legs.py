@@ -14,8 +14,17 @@ def test_counts_of_an_oracle_run_agree_with_its_predictions(tmp_path):
     from unilm_nav.eval.episodes import EpisodeSettings
 
     out = tmp_path / "oracle"
-    run(EvalConfig(method=MethodConfig(baseline="oracle"), out=str(out), split="smoke", episodes=4, batch=2,
-                   settings=EpisodeSettings(image_scale=0.5), progress=False))
+    run(
+        EvalConfig(
+            method=MethodConfig(baseline="oracle"),
+            out=str(out),
+            split="smoke",
+            episodes=4,
+            batch=2,
+            settings=EpisodeSettings(image_scale=0.5),
+            progress=False,
+        )
+    )
     rows = [json.loads(line) for line in (out / "predictions.jsonl").read_text().splitlines()]
     per_leg, per_chain = count_legs(out)
     assert sum(c.legs for c in per_leg) == sum(len(r["legs"]) for r in rows)
@@ -25,7 +34,8 @@ def test_counts_of_an_oracle_run_agree_with_its_predictions(tmp_path):
         assert c.view_ok == c.hit == c.pose_ok == c.legs
     chained = [r for r in rows if r["kind"] == "pick_and_place" and r["legs"]]
     assert [(c.robot, c.episodes, c.both) for c in per_chain] == (
-        [("stretch", len(chained), sum(r["success"] for r in chained))] if chained else [])
+        [("stretch", len(chained), sum(r["success"] for r in chained))] if chained else []
+    )
     table = legs_table([out])
     assert "| oracle | stretch | pick |" in table and "pick-and-place episodes" in table
 

@@ -26,11 +26,18 @@ def _object_on_receptacle(scene):
 def _free_surface_point(scene, receptacle, clearance=0.12):
     surface = receptacle.surface
     (cx, cy), (hx, hy), yaw = surface.rect.centre, surface.rect.half_size, surface.rect.yaw
-    others = [np.array(o.position[:2]) for o in scene.info.objects + scene.info.anchors if o.support == receptacle.name]
+    others = [
+        np.array(o.position[:2])
+        for o in scene.info.objects + scene.info.anchors
+        if o.support == receptacle.name
+    ]
     for fx in np.linspace(-0.5, 0.5, 5):
         for fy in np.linspace(-0.5, 0.5, 5):
             local = np.array([fx * hx, fy * hy])
-            point = np.array([cx, cy]) + np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]) @ local
+            point = (
+                np.array([cx, cy])
+                + np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]) @ local
+            )
             if all(np.linalg.norm(point - o) > clearance for o in others):
                 return np.array([point[0], point[1], surface.height]), (hx, hy, yaw)
     pytest.skip("no free spot on the receptacle")

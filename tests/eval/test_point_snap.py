@@ -11,8 +11,9 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings as hsettings, strategies as st
-
+from hypothesis import given
+from hypothesis import settings as hsettings
+from hypothesis import strategies as st
 from unilm_nav.engine.geometry import CameraIntrinsics
 from unilm_nav.engine.geometry.point_snap import SnapConfig, snap_point
 from unilm_nav.eval.attribution import place_point_valid
@@ -55,7 +56,11 @@ def test_pick_point_beside_the_object_moves_onto_it(smoke_episodes):
 def test_place_point_on_the_rim_moves_to_a_valid_spot(smoke_episodes):
     from unilm_nav.data_gen.labels.affordance import distance_inside
 
-    legs = [leg for leg in _legs(smoke_episodes, "place") if leg.labels.relation is None or leg.labels.relation.kind == "on"]
+    legs = [
+        leg
+        for leg in _legs(smoke_episodes, "place")
+        if leg.labels.relation is None or leg.labels.relation.kind == "on"
+    ]
     assert legs
     for leg in legs:
         view = leg.labels.view.best_view
@@ -65,7 +70,9 @@ def test_place_point_on_the_rim_moves_to_a_valid_spot(smoke_episodes):
         obs = leg.episode.observations[view]
         heights = [lift(leg, view, (c + 0.5, r + 0.5))[2] for r, c in rim[:: max(1, len(rim) // 40)]]
         surface = info.entity(leg.receptacle_name).surface.height
-        r, c = next((r, c) for (r, c), h in zip(rim[:: max(1, len(rim) // 40)], heights) if abs(h - surface) < 0.01)
+        r, c = next(
+            (r, c) for (r, c), h in zip(rim[:: max(1, len(rim) // 40)], heights) if abs(h - surface) < 0.01
+        )
         u, v = c + 0.5, r + 0.5
         assert not place_point_valid(leg, lift(leg, view, (u, v)))  # on the rim: no margin
         snap = snap_point("place", u, v, obs.depth, obs.intrinsics, obs.T_world_cam)
@@ -101,11 +108,17 @@ _depth_values = st.one_of(st.floats(0.05, 6.0), st.sampled_from([0.0, float("nan
 
 
 @hsettings(max_examples=60, deadline=None)
-@given(height=st.integers(3, 24), width=st.integers(3, 24), data=st.data(), kind=st.sampled_from(["pick", "place"]),
-       pitch=st.floats(0.0, 1.5))
+@given(
+    height=st.integers(3, 24),
+    width=st.integers(3, 24),
+    data=st.data(),
+    kind=st.sampled_from(["pick", "place"]),
+    pitch=st.floats(0.0, 1.5),
+)
 def test_fuzz_any_depth_gives_a_pixel_in_the_view(height, width, data, kind, pitch):
-    depth = np.array(data.draw(st.lists(_depth_values, min_size=height * width, max_size=height * width)),
-                     dtype=np.float32).reshape(height, width)
+    depth = np.array(
+        data.draw(st.lists(_depth_values, min_size=height * width, max_size=height * width)), dtype=np.float32
+    ).reshape(height, width)
     u = data.draw(st.floats(0, width, exclude_max=True))
     v = data.draw(st.floats(0, height, exclude_max=True))
     K = CameraIntrinsics(fx=width, fy=width, cx=width / 2, cy=height / 2, width=width, height=height)
@@ -132,9 +145,15 @@ def test_pipeline_preset_snaps_the_grounded_point(tmp_path, smoke_episodes):
     u, v = _beside(target, entities == info.entity_index(leg.receptacle_name), gap=4)
     height, width = target.shape
     point = [round(u / width * 1000), round(v / height * 1000)]
-    rows = [{"_meta": {"grammar": "qwen3-vl"}}, {"stage": "view_selection", "text": json.dumps({"ID": view})},
-            {"stage": "affordance", "text": json.dumps([{"point_2d": point, "label": "target"}])},
-            {"stage": "base_pose", "text": json.dumps({"x": 0.3, "y": 0.0, "theta": 0.0, "arm_reach": 0.4, "arm_lift": 0.9})}]
+    rows = [
+        {"_meta": {"grammar": "qwen3-vl"}},
+        {"stage": "view_selection", "text": json.dumps({"ID": view})},
+        {"stage": "affordance", "text": json.dumps([{"point_2d": point, "label": "target"}])},
+        {
+            "stage": "base_pose",
+            "text": json.dumps({"x": 0.3, "y": 0.0, "theta": 0.0, "arm_reach": 0.4, "arm_lift": 0.9}),
+        },
+    ]
     answers = tmp_path / "answers.jsonl"
     answers.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     results = {}
@@ -148,4 +167,6 @@ def test_pipeline_preset_snaps_the_grounded_point(tmp_path, smoke_episodes):
     assert record.parsed["moved"] and record.parsed["from"] == pytest.approx(list(raw))
     assert "affordance_snap" not in [r.name for r in results["default"].stages]
     saved = json.loads(results["affordance_snap"].write_json(tmp_path / "result.json").read_text())
-    assert next(r for r in saved["stages"] if r["name"] == "affordance_snap")["parsed"] == json.loads(json.dumps(record.parsed))
+    assert next(r for r in saved["stages"] if r["name"] == "affordance_snap")["parsed"] == json.loads(
+        json.dumps(record.parsed)
+    )

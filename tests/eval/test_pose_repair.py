@@ -8,8 +8,9 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings as hsettings, strategies as st
-
+from hypothesis import given
+from hypothesis import settings as hsettings
+from hypothesis import strategies as st
 from unilm_nav.engine.geometry import world_to_base
 from unilm_nav.engine.geometry.frames import base_pose_to_matrix
 from unilm_nav.engine.pose_check import OccupancyGrid, footprint_collides, grid_from_depth, pose_problems
@@ -54,12 +55,16 @@ def test_an_obstacle_on_the_models_side_turns_the_pose_around_the_target():
     first = repair_pose(robot, EMPTY, (-0.9, 0.0, 0.0), TARGET).pose_world
     occupied = np.zeros((80, 80), dtype=bool)
     row, col = EMPTY.cell_of(first[0], first[1])
-    occupied[row - 6: row + 7, col - 6: col + 7] = True  # a 65 cm block where the straight repair would stand
+    occupied[row - 6 : row + 7, col - 6 : col + 7] = (
+        True  # a 65 cm block where the straight repair would stand
+    )
     grid = OccupancyGrid(occupied, EMPTY.origin, EMPTY.resolution)
     result = repair_pose(robot, grid, (-0.9, 0.0, 0.0), TARGET)
     assert result.repaired and result.turn_deg != 0.0
     assert not footprint_collides(grid, result.pose_world, robot.footprint_length, robot.footprint_width, 0.1)
-    assert _reach(robot, result.pose_world, TARGET) == pytest.approx(result.fraction * robot.arm.max_reach, abs=1e-6)
+    assert _reach(robot, result.pose_world, TARGET) == pytest.approx(
+        result.fraction * robot.arm.max_reach, abs=1e-6
+    )
 
 
 def test_nowhere_to_stand_keeps_the_models_pose_and_its_problems():
@@ -67,7 +72,11 @@ def test_nowhere_to_stand_keeps_the_models_pose_and_its_problems():
     walled = OccupancyGrid(np.ones((80, 80), dtype=bool), EMPTY.origin, EMPTY.resolution)
     result = repair_pose(robot, walled, (-0.9, 0.0, 0.0), TARGET)
     assert not result.repaired and result.pose_world == (-0.9, 0.0, 0.0)
-    assert [p.split(" ")[1] for p in result.problems] == ["robot's", "target", "base"]  # footprint, reach, disc
+    assert [p.split(" ")[1] for p in result.problems] == [
+        "robot's",
+        "target",
+        "base",
+    ]  # footprint, reach, disc
 
 
 def test_clearance_beyond_a_depth_map_is_free_and_beyond_a_scene_map_is_not():
@@ -79,7 +88,9 @@ def test_clearance_beyond_a_depth_map_is_free_and_beyond_a_scene_map_is_not():
     occupied[10, 10] = True
     grid = OccupancyGrid(occupied, (0.0, 0.0), 0.05)
     scene, depth = clearance_map(grid), clearance_map(grid, outside_occupied=False)
-    assert scene[0, 0] == pytest.approx(0.025) and scene[10, 10] == depth[10, 10] == 0.0  # half a cell to the edge
+    assert (
+        scene[0, 0] == pytest.approx(0.025) and scene[10, 10] == depth[10, 10] == 0.0
+    )  # half a cell to the edge
     assert depth[0, 0] == pytest.approx(0.05 * (math.hypot(10, 10) - 0.5), abs=1e-3)  # to the one obstacle
     assert depth[10, 12] == scene[10, 12] == pytest.approx(0.075, abs=1e-6)
 
@@ -92,8 +103,12 @@ def test_bad_input_is_refused_by_name():
 
 
 @hsettings(max_examples=40, deadline=None)
-@given(x=st.floats(-1.9, 1.9), y=st.floats(-1.9, 1.9), theta=st.floats(-3.2, 3.2),
-       robot_name=st.sampled_from(["stretch", "b2z1"]))
+@given(
+    x=st.floats(-1.9, 1.9),
+    y=st.floats(-1.9, 1.9),
+    theta=st.floats(-3.2, 3.2),
+    robot_name=st.sampled_from(["stretch", "b2z1"]),
+)
 def test_fuzz_the_result_passes_the_checks_or_is_the_models_pose(x, y, theta, robot_name):
     robot = get_robot(robot_name)
     result = repair_pose(robot, EMPTY, (x, y, theta), TARGET)
@@ -114,8 +129,9 @@ def test_repaired_poses_pass_the_benchmarks_check(smoke_episodes, settings):
     from unilm_nav.eval.goal import Goal
     from unilm_nav.eval.splits import get_split
 
-    episodes = list(smoke_episodes.values()) + [regenerate(spec, settings) for spec in get_split("smoke")
-                                                if spec.robot == "b2z1"]
+    episodes = list(smoke_episodes.values()) + [
+        regenerate(spec, settings) for spec in get_split("smoke") if spec.robot == "b2z1"
+    ]
     outcomes = []
     for leg in [leg for episode in episodes for leg in episode.legs]:
         target = np.asarray(leg.labels.target_world)
@@ -140,9 +156,15 @@ def test_pipeline_preset_repairs_a_pose_out_of_reach(tmp_path):
     from unilm_nav.engine.pipeline_config import get_preset
     from unilm_nav.engine.synthetic_episode import make_episode
 
-    rows = [{"_meta": {"grammar": "qwen3-vl"}}, {"stage": "view_selection", "text": '{"ID": 2}'},
-            {"stage": "affordance", "text": '[{"point_2d": [500, 700], "label": "cup"}]'},
-            {"stage": "base_pose", "text": json.dumps({"x": -1.5, "y": 0.0, "theta": 0.0, "arm_reach": 0.4, "arm_lift": 0.9})}]
+    rows = [
+        {"_meta": {"grammar": "qwen3-vl"}},
+        {"stage": "view_selection", "text": '{"ID": 2}'},
+        {"stage": "affordance", "text": '[{"point_2d": [500, 700], "label": "cup"}]'},
+        {
+            "stage": "base_pose",
+            "text": json.dumps({"x": -1.5, "y": 0.0, "theta": 0.0, "arm_reach": 0.4, "arm_lift": 0.9}),
+        },
+    ]
     answers = tmp_path / "answers.jsonl"
     answers.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     results = {}
@@ -157,7 +179,11 @@ def test_pipeline_preset_repairs_a_pose_out_of_reach(tmp_path):
     assert _reach(robot, repaired.world_pose, target) == pytest.approx(0.75 * robot.arm.max_reach, abs=1e-6)
     assert repaired.arm_reach == pytest.approx(0.75 * robot.arm.max_reach, abs=1e-6)
     record = next(r for r in repaired.stages if r.name == "pose_repair")
-    assert record.parsed["repaired"] and record.parsed["from"] == pytest.approx(list(results["default"].world_pose))
+    assert record.parsed["repaired"] and record.parsed["from"] == pytest.approx(
+        list(results["default"].world_pose)
+    )
     assert repaired.pose_problems == []
     saved = json.loads(results["pose_repair"].write_json(tmp_path / "result.json").read_text())
-    assert next(r for r in saved["stages"] if r["name"] == "pose_repair")["parsed"] == json.loads(json.dumps(record.parsed))
+    assert next(r for r in saved["stages"] if r["name"] == "pose_repair")["parsed"] == json.loads(
+        json.dumps(record.parsed)
+    )

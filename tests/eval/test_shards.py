@@ -16,8 +16,23 @@ EPISODES = "3"  # odd: shard 0/2 owns episodes 0 and 2, shard 1/2 episode 1
 
 
 def _eval(out, *extra) -> None:
-    code = main(["eval", "--split", "smoke", "--episodes", EPISODES, "--image-scale", SCALE, "--batch", "2",
-                 "--no-progress", "--out", str(out), *extra])
+    code = main(
+        [
+            "eval",
+            "--split",
+            "smoke",
+            "--episodes",
+            EPISODES,
+            "--image-scale",
+            SCALE,
+            "--batch",
+            "2",
+            "--no-progress",
+            "--out",
+            str(out),
+            *extra,
+        ]
+    )
     assert code == 0
 
 
@@ -56,8 +71,11 @@ def oracle_shards(tmp_path_factory):
 
 @pytest.mark.parametrize("baseline", ["oracle", "heuristic"])
 def test_two_shards_merged_equal_one_run(baseline, oracle_shards, tmp_path_factory):
-    one, merged = oracle_shards if baseline == "oracle" else _one_and_merged(tmp_path_factory.mktemp(baseline),
-                                                                            "--baseline", baseline)
+    one, merged = (
+        oracle_shards
+        if baseline == "oracle"
+        else _one_and_merged(tmp_path_factory.mktemp(baseline), "--baseline", baseline)
+    )
     shard0 = [row["key"] for row in _rows(one.parent / "s0")]
     shard1 = [row["key"] for row in _rows(one.parent / "s1")]
     keys = [row["key"] for row in _rows(one)]
@@ -66,10 +84,15 @@ def test_two_shards_merged_equal_one_run(baseline, oracle_shards, tmp_path_facto
     assert _rows(merged) == _rows(one)  # the same rows, in the split's order
     # no latencies for a baseline: the report is the single run's, byte for byte
     assert (merged / "report.md").read_text() == (one / "report.md").read_text()
-    assert json.loads((merged / "config.json").read_text())["resolved"] == json.loads((one / "config.json").read_text())["resolved"]
+    assert (
+        json.loads((merged / "config.json").read_text())["resolved"]
+        == json.loads((one / "config.json").read_text())["resolved"]
+    )
     assert json.loads((one.parent / "s1" / "config.json").read_text())["resolved"]["shard"] == [1, 2]
     if baseline == "heuristic":  # its failures have cards; the merged gallery finds them
-        assert sorted(p.name for p in (merged / "cards").iterdir()) == sorted(p.name for p in (one / "cards").iterdir())
+        assert sorted(p.name for p in (merged / "cards").iterdir()) == sorted(
+            p.name for p in (one / "cards").iterdir()
+        )
         assert (merged / "failure_gallery.png").exists()
 
 
@@ -79,8 +102,11 @@ def test_replay_shards_merged_equal_one_run(tmp_path):
     from unilm_nav.eval.episodes import EpisodeSettings
     from unilm_nav.eval.splits import get_split
 
-    answers = write_answers(tmp_path / "answers.jsonl", get_split("smoke")[: int(EPISODES)],
-                            EpisodeSettings(image_scale=float(SCALE)))
+    answers = write_answers(
+        tmp_path / "answers.jsonl",
+        get_split("smoke")[: int(EPISODES)],
+        EpisodeSettings(image_scale=float(SCALE)),
+    )
     one, merged = _one_and_merged(tmp_path, "--backend", "replay", "--answers", str(answers))
     assert _metrics(one)["method"] == "default/replay" and _metrics(one)["episodes"] == 3
     assert _metrics(merged) == _metrics(one)
@@ -101,8 +127,11 @@ def test_merge_refuses_shards_that_are_not_one_run(oracle_shards, tmp_path, caps
         merge_runs([s0, s0, s1], tmp_path / "m")
     # shard 1/2 of another split
     _eval(tmp_path / "val1", "--baseline", "oracle", "--split", "val", "--episodes", "2", "--shard", "1/2")
-    with pytest.raises(MergeError, match=r"val1 is not a shard of the same run as .*s0: split is 'val' there and "
-                                         r"'smoke' here"):
+    with pytest.raises(
+        MergeError,
+        match=r"val1 is not a shard of the same run as .*s0: split is 'val' there and "
+        r"'smoke' here",
+    ):
         merge_runs([s0, tmp_path / "val1"], tmp_path / "m")
     # an unsharded run is shard 0/1: it is not half of a 2-way run
     with pytest.raises(MergeError, match=r"one is shard 0/1 but .*s0 is 0/2"):
@@ -112,8 +141,11 @@ def test_merge_refuses_shards_that_are_not_one_run(oracle_shards, tmp_path, caps
     shutil.copytree(s0, killed)
     lines = (killed / "predictions.jsonl").read_text().splitlines(keepends=True)
     (killed / "predictions.jsonl").write_text(lines[0])
-    with pytest.raises(MergeError, match=r"killed \(shard 0/2\) is not finished: 1 of its 2 episodes have no "
-                                         r"prediction \(first: smoke/"):
+    with pytest.raises(
+        MergeError,
+        match=r"killed \(shard 0/2\) is not finished: 1 of its 2 episodes have no "
+        r"prediction \(first: smoke/",
+    ):
         merge_runs([killed, s1], tmp_path / "m")
     # another method in the folder merged into
     with pytest.raises(MergeError, match=r"is one of the shards"):

@@ -18,8 +18,13 @@ from unilm_nav.eval.statistics import (
 
 # Newcombe (1998), "Two-sided confidence intervals for the single proportion", Table I, method 3
 # (Wilson score, no continuity correction), to 4 decimals; 4/44 is issue 24's Overall on test.
-PUBLISHED = [((81, 263), (0.2553, 0.3662)), ((15, 148), (0.0624, 0.1605)), ((0, 20), (0.0, 0.1611)),
-             ((1, 29), (0.0061, 0.1718)), ((4, 44), (0.0359, 0.2116))]
+PUBLISHED = [
+    ((81, 263), (0.2553, 0.3662)),
+    ((15, 148), (0.0624, 0.1605)),
+    ((0, 20), (0.0, 0.1611)),
+    ((1, 29), (0.0061, 0.1718)),
+    ((4, 44), (0.0359, 0.2116)),
+]
 
 
 @pytest.mark.parametrize(("counts", "expected"), PUBLISHED)
@@ -35,11 +40,20 @@ def test_wilson_edges_are_exact_and_mirror(n):
     for k in range(n + 1):
         low, high = wilson_interval(k, n)
         mirror_low, mirror_high = wilson_interval(n - k, n)
-        assert low == pytest.approx(1 - mirror_high, abs=1e-12) and high == pytest.approx(1 - mirror_low, abs=1e-12)
+        assert low == pytest.approx(1 - mirror_high, abs=1e-12) and high == pytest.approx(
+            1 - mirror_low, abs=1e-12
+        )
 
 
-@pytest.mark.parametrize(("args", "message"), [((1, 0), "n must be >= 1"), ((5, 4), "successes must be in 0..n=4"),
-                                               ((-1, 4), "successes must be in"), ((1, 4, 0.0), "z must be > 0")])
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ((1, 0), "n must be >= 1"),
+        ((5, 4), "successes must be in 0..n=4"),
+        ((-1, 4), "successes must be in"),
+        ((1, 4, 0.0), "z must be > 0"),
+    ],
+)
 def test_wilson_rejects_impossible_counts(args, message):
     with pytest.raises(ValueError, match=message):
         wilson_interval(*args)
@@ -47,8 +61,7 @@ def test_wilson_rejects_impossible_counts(args, message):
         wilson_interval(True, 4)
 
 
-@given(st.integers(1, 5000).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))),
-       st.floats(0.1, 4.0))
+@given(st.integers(1, 5000).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))), st.floats(0.1, 4.0))
 def test_wilson_contains_the_rate_inside_the_unit_interval(counts, z):
     k, n = counts
     low, high = wilson_interval(k, n, z)
@@ -71,13 +84,18 @@ def _binom_test_by_definition(k: int, n: int) -> float:
     return float(min(Fraction(1), sum(p for p in prob if p <= prob[k])))
 
 
-@pytest.mark.parametrize(("b", "c", "expected"), [
-    (0, 7, 1 / 64),  # 2 * 0.5**7
-    (1, 9, 22 / 1024),  # binom.test(1, 10): 0.02148
-    (2, 10, 158 / 4096),  # binom.test(2, 12): 0.03857
-    (3, 3, 1.0), (0, 0, 1.0), (0, 1, 1.0),
-    (4, 3, 1.0),  # issue 24's 4-vs-3: nothing to read
-])
+@pytest.mark.parametrize(
+    ("b", "c", "expected"),
+    [
+        (0, 7, 1 / 64),  # 2 * 0.5**7
+        (1, 9, 22 / 1024),  # binom.test(1, 10): 0.02148
+        (2, 10, 158 / 4096),  # binom.test(2, 12): 0.03857
+        (3, 3, 1.0),
+        (0, 0, 1.0),
+        (0, 1, 1.0),
+        (4, 3, 1.0),  # issue 24's 4-vs-3: nothing to read
+    ],
+)
 def test_mcnemar_exact_on_known_tables(b, c, expected):
     assert mcnemar_exact(b, c) == pytest.approx(expected, rel=1e-12)
     assert mcnemar_exact(c, b) == mcnemar_exact(b, c)

@@ -18,8 +18,12 @@ def affordance_records(tmp_path_factory) -> str:
     """4 train affordance records (4 different objects), 2 val records."""
     from unilm_nav.finetune.synthetic import SyntheticConfig, write_synthetic_records
 
-    return str(write_synthetic_records(tmp_path_factory.mktemp("records") / "affordance",
-                                       SyntheticConfig(train=4, val=2, stages=("affordance",))))
+    return str(
+        write_synthetic_records(
+            tmp_path_factory.mktemp("records") / "affordance",
+            SyntheticConfig(train=4, val=2, stages=("affordance",)),
+        )
+    )
 
 
 @pytest.fixture(scope="session")
@@ -38,8 +42,12 @@ def mixed_records(tmp_path_factory) -> str:
     from unilm_nav.finetune.synthetic import SyntheticConfig, write_synthetic_records
 
     stages = ("affordance", "view_selection", "base_pose")
-    return str(write_synthetic_records(tmp_path_factory.mktemp("records") / "mixed",
-                                       SyntheticConfig(train=6, val=3, stages=stages, seed=1)))
+    return str(
+        write_synthetic_records(
+            tmp_path_factory.mktemp("records") / "mixed",
+            SyntheticConfig(train=6, val=3, stages=stages, seed=1),
+        )
+    )
 
 
 @pytest.fixture(scope="session")

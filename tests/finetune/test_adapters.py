@@ -82,15 +82,21 @@ def test_a_rank_that_disagrees_with_r_names_the_tensor(broken):
 
 def test_a_3d_tensor_is_rejected(broken):
     _edit_tensors(broken, lambda t: t.__setitem__(Q_PROJ_A, t[Q_PROJ_A].reshape(2, 2, -1)))
-    with pytest.raises(AdapterError, match=r"q_proj.lora_A.weight: has shape \(2, 2, 64\); LoRA tensors are 2-D"):
+    with pytest.raises(
+        AdapterError, match=r"q_proj.lora_A.weight: has shape \(2, 2, 64\); LoRA tensors are 2-D"
+    ):
         validate_adapter(broken)
 
 
 def test_text_only_keys_without_language_model_are_rejected(broken, tiny_qwen3_vl):
-    _edit_tensors(broken, lambda t: [t.__setitem__(k.replace("language_model.", ""), t.pop(k)) for k in list(t)])
+    _edit_tensors(
+        broken, lambda t: [t.__setitem__(k.replace("language_model.", ""), t.pop(k)) for k in list(t)]
+    )
     with pytest.raises(AdapterError, match="trained on a text-only class") as error:
         validate_adapter(broken, _base(tiny_qwen3_vl))
-    assert "language_model" not in error.value.where and error.value.where.startswith("base_model.model.model.layers")
+    assert "language_model" not in error.value.where and error.value.where.startswith(
+        "base_model.model.model.layers"
+    )
 
 
 def test_shape_mismatch_missing_partner_and_unknown_module(broken, tiny_qwen3_vl):
@@ -101,8 +107,12 @@ def test_shape_mismatch_missing_partner_and_unknown_module(broken, tiny_qwen3_vl
     _edit_tensors(broken, lambda t: t.pop(Q_PROJ_A))
     with pytest.raises(AdapterError, match="q_proj.lora_A: is missing"):
         validate_adapter(broken, model)
-    _edit_tensors(broken, lambda t: t.__setitem__(Q_PROJ_A.replace("layers.0", "layers.9"), torch.zeros(4, 64)))
-    with pytest.raises(AdapterError, match="layers.9.self_attn.q_proj', which Qwen3VLForConditionalGeneration"):
+    _edit_tensors(
+        broken, lambda t: t.__setitem__(Q_PROJ_A.replace("layers.0", "layers.9"), torch.zeros(4, 64))
+    )
+    with pytest.raises(
+        AdapterError, match="layers.9.self_attn.q_proj', which Qwen3VLForConditionalGeneration"
+    ):
         validate_adapter(broken, model)
 
 

@@ -14,7 +14,14 @@ LENGTHS = list(np.random.default_rng(0).integers(100, 2000, len(STAGES)))
 
 
 def _plan(**kwargs) -> BatchPlan:
-    args = {"stages": STAGES, "lengths": LENGTHS, "batch_size": 4, "stage_weights": {}, "seed": 0, "group_size": 3}
+    args = {
+        "stages": STAGES,
+        "lengths": LENGTHS,
+        "batch_size": 4,
+        "stage_weights": {},
+        "seed": 0,
+        "group_size": 3,
+    }
     args.update(kwargs)
     return BatchPlan(**args)
 
@@ -23,7 +30,9 @@ def test_epochs_are_a_pure_function_of_seed_and_epoch():
     assert _plan().epoch(3) == _plan().epoch(3)
     assert _plan().epoch(3) != _plan().epoch(4)
     assert _plan(seed=1).epoch(0) != _plan().epoch(0)
-    assert sorted(itertools.chain(*_plan().epoch(0))) == list(range(len(STAGES))), "weight 1: each record once"
+    assert sorted(itertools.chain(*_plan().epoch(0))) == list(range(len(STAGES))), (
+        "weight 1: each record once"
+    )
 
 
 def test_stage_weights_are_repeat_factors():

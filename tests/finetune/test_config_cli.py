@@ -29,7 +29,9 @@ def test_every_preset_resolves_round_trips_and_targets_the_language_model(name):
         assert vision, "tune_vision presets must reach the vision blocks"
     else:
         assert not vision, "Qwen2.5-VL's vision MLP stays frozen"
-    assert not re.fullmatch(regex, "model.layers.3.self_attn.q_proj"), "text-only class keys are never produced"
+    assert not re.fullmatch(regex, "model.layers.3.self_attn.q_proj"), (
+        "text-only class keys are never produced"
+    )
 
 
 def test_a_preset_typo_suggests_the_name_and_unknown_fields_are_named():
@@ -50,8 +52,25 @@ def test_vision_tuning_extends_the_regex_to_vision_blocks():
 
 
 def test_cli_options_override_only_what_is_given():
-    args = build_parser().parse_args(["tune", "--data", "d", "--model", "m", "--out", "o", "--preset", "lora-tiny",
-                                      "--lora-r", "8", "--max-steps", "3", "--stage-weight", "affordance=2"])
+    args = build_parser().parse_args(
+        [
+            "tune",
+            "--data",
+            "d",
+            "--model",
+            "m",
+            "--out",
+            "o",
+            "--preset",
+            "lora-tiny",
+            "--lora-r",
+            "8",
+            "--max-steps",
+            "3",
+            "--stage-weight",
+            "affordance=2",
+        ]
+    )
     config = resolve_config(args.preset, overrides_from_args(args))
     assert (config.adapter.r, config.adapter.alpha, config.loop.max_steps) == (8, 64.0, 3)
     assert config.data.weights()["affordance"] == 2.0 and config.model == "m" and not config.resume
@@ -61,8 +80,12 @@ def test_cli_options_override_only_what_is_given():
 
 def test_freeze_vision_overrides_a_preset_that_tunes_the_vision_tower():
     base = ["tune", "--data", "d", "--model", "m", "--out", "o", "--preset", "scratch-tiny"]
-    assert resolve_config("scratch-tiny", overrides_from_args(build_parser().parse_args(base))).adapter.tune_vision
-    frozen = resolve_config("scratch-tiny", overrides_from_args(build_parser().parse_args(base + ["--freeze-vision"])))
+    assert resolve_config(
+        "scratch-tiny", overrides_from_args(build_parser().parse_args(base))
+    ).adapter.tune_vision
+    frozen = resolve_config(
+        "scratch-tiny", overrides_from_args(build_parser().parse_args(base + ["--freeze-vision"]))
+    )
     assert (frozen.adapter.tune_vision, frozen.adapter.tune_merger) == (False, False)
     with pytest.raises(SystemExit, match="contradicts"):
         overrides_from_args(build_parser().parse_args(base + ["--freeze-vision", "--tune-merger"]))
@@ -94,8 +117,24 @@ def test_the_reader_finds_split_shards_and_names_what_is_missing(affordance_reco
 
 def test_unilm_nav_tune_runs_from_the_command_line(tiny_qwen3_vl, affordance_records, tmp_path, capsys):
     out = tmp_path / "cli"
-    argv = ["tune", "--data", affordance_records, "--model", tiny_qwen3_vl, "--out", str(out), "--preset",
-            "lora-tiny", "--max-steps", "2", "--lora-r", "4", "--no-progress", "--eval-records", "1"]
+    argv = [
+        "tune",
+        "--data",
+        affordance_records,
+        "--model",
+        tiny_qwen3_vl,
+        "--out",
+        str(out),
+        "--preset",
+        "lora-tiny",
+        "--max-steps",
+        "2",
+        "--lora-r",
+        "4",
+        "--no-progress",
+        "--eval-records",
+        "1",
+    ]
     assert main(argv) == 0
     assert "tune: step 2/2" in capsys.readouterr().out
     assert json.loads((out / "config.json").read_text())["adapter"]["r"] == 4
@@ -103,7 +142,8 @@ def test_unilm_nav_tune_runs_from_the_command_line(tiny_qwen3_vl, affordance_rec
     capsys.readouterr()
     assert main(argv) == 2  # a TuneError is a UserError: one line, exit status 2
     assert capsys.readouterr().err.strip().splitlines() == [
-        f"unilm-nav tune: {out} already holds checkpoints; pass --resume to continue or choose another --out"]
+        f"unilm-nav tune: {out} already holds checkpoints; pass --resume to continue or choose another --out"
+    ]
     assert main(["tune", "--list-presets"]) == 0
     assert "lora-robobrain25-4b" in capsys.readouterr().out
 
@@ -112,8 +152,13 @@ def test_pointer_target_option_reaches_the_config_and_a_typo_is_an_argparse_erro
     args = build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--pointer-target", "region"])
     cfg = resolve_config("lora-default", overrides_from_args(args))
     assert cfg.pointer.target == "region" and cfg.pointer.weight == get_preset("lora-default").pointer.weight
-    assert resolve_config("lora-default", overrides_from_args(
-        build_parser().parse_args(["tune", "--data", "d", "--out", "o"]))).pointer.target == "pixel"
+    assert (
+        resolve_config(
+            "lora-default",
+            overrides_from_args(build_parser().parse_args(["tune", "--data", "d", "--out", "o"])),
+        ).pointer.target
+        == "pixel"
+    )
     with pytest.raises(SystemExit):
         build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--pointer-target", "mask"])
 
@@ -121,8 +166,13 @@ def test_pointer_target_option_reaches_the_config_and_a_typo_is_an_argparse_erro
 def test_base_pose_label_option_reaches_the_data_config_and_a_typo_is_an_argparse_error():
     args = build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--base-pose-label", "nearest"])
     assert resolve_config("lora-default", overrides_from_args(args)).data.base_pose_label == "nearest"
-    assert resolve_config("lora-default", overrides_from_args(
-        build_parser().parse_args(["tune", "--data", "d", "--out", "o"]))).data.base_pose_label == "labelled"
+    assert (
+        resolve_config(
+            "lora-default",
+            overrides_from_args(build_parser().parse_args(["tune", "--data", "d", "--out", "o"])),
+        ).data.base_pose_label
+        == "labelled"
+    )
     with pytest.raises(SystemExit):
         build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--base-pose-label", "closest"])
 
@@ -135,7 +185,9 @@ def test_language_layers_option_parses_lists_and_negatives_and_a_word_is_an_argp
     assert layers() is None
     assert layers("--language-layers", "-1") == (-1,)
     assert layers("--language-layers", "2,3") == (2, 3)
-    args = build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--freeze", r"layers\.2\.self_attn"])
+    args = build_parser().parse_args(
+        ["tune", "--data", "d", "--out", "o", "--freeze", r"layers\.2\.self_attn"]
+    )
     assert resolve_config("scratch-tiny", overrides_from_args(args)).adapter.freeze == r"layers\.2\.self_attn"
     with pytest.raises(SystemExit):
         layers("--language-layers", "top")

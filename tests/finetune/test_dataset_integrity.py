@@ -47,6 +47,7 @@ def _edit_manifest(manifest: Path, edit) -> None:
 
 def _restamp(manifest: Path, parquet: Path, split: str = "train") -> None:
     """Make the manifest agree with the file's current bytes and rows (as a careless hand edit would)."""
+
     def edit(doc):
         doc["files"][split]["sha256"] = hashlib.sha256(parquet.read_bytes()).hexdigest()
         doc["files"][split]["rows"] = pq.read_metadata(parquet).num_rows
@@ -80,7 +81,8 @@ def test_the_writer_records_version_schema_rows_and_sha256(scene_records):
             assert entry["rows"] == pq.read_metadata(path).num_rows > 0
     assert len(load_split(folder, "train")) == sum(
         json.loads(m.read_text())["files"].get("train", {}).get("rows", 0)
-        for m in (folder / "manifests").glob("shard-*.json"))
+        for m in (folder / "manifests").glob("shard-*.json")
+    )
 
 
 @pytest.mark.parametrize("where", ["../../../outside/x.parquet", "../outside.parquet", "ABSOLUTE"])
@@ -116,14 +118,18 @@ def test_a_truncated_shard_is_refused_by_its_sha256(dataset):
 def test_a_truncated_shard_with_a_matching_manifest_is_refused_as_unreadable(dataset):
     manifest, parquet = _shard(dataset)
     parquet.write_bytes(parquet.read_bytes()[: parquet.stat().st_size // 2])
-    _edit_manifest(manifest, lambda d: d["files"]["train"].update(
-        sha256=hashlib.sha256(parquet.read_bytes()).hexdigest()))
+    _edit_manifest(
+        manifest,
+        lambda d: d["files"]["train"].update(sha256=hashlib.sha256(parquet.read_bytes()).hexdigest()),
+    )
     assert str(_refused(dataset)).startswith(f"{parquet}: file: is not a readable Parquet file")
 
 
 def test_a_shard_swapped_under_a_stale_manifest_is_refused(dataset):
     manifests = sorted((dataset / "manifests").glob("shard-*.json"))
-    files = [dataset / entry["path"] for m in manifests for entry in json.loads(m.read_text())["files"].values()]
+    files = [
+        dataset / entry["path"] for m in manifests for entry in json.loads(m.read_text())["files"].values()
+    ]
     assert len(files) >= 2
     shutil.copy(files[1], files[0])  # a real record shard, just not the one the manifest describes
     split = files[0].parent.name
@@ -136,13 +142,22 @@ def test_a_wrong_row_count_is_refused(dataset):
     assert str(_refused(dataset)).startswith(f"{parquet}: rows: holds ")
 
 
-@pytest.mark.parametrize("change, field, words", [
-    (lambda t: t.drop_columns(["answer"]), "schema", "missing ['answer']"),
-    (lambda t: t.append_column("secret", pa.array(["x"] * len(t))), "schema", "unexpected ['secret']"),
-    (lambda t: t.set_column(t.schema.get_field_index("scene_seed"), "scene_seed",
-                            pa.array([str(v) for v in t["scene_seed"].to_pylist()])), "schema",
-     "column 'scene_seed' is string, expected int64"),
-])
+@pytest.mark.parametrize(
+    "change, field, words",
+    [
+        (lambda t: t.drop_columns(["answer"]), "schema", "missing ['answer']"),
+        (lambda t: t.append_column("secret", pa.array(["x"] * len(t))), "schema", "unexpected ['secret']"),
+        (
+            lambda t: t.set_column(
+                t.schema.get_field_index("scene_seed"),
+                "scene_seed",
+                pa.array([str(v) for v in t["scene_seed"].to_pylist()]),
+            ),
+            "schema",
+            "column 'scene_seed' is string, expected int64",
+        ),
+    ],
+)
 def test_a_wrong_schema_shard_is_refused_naming_the_column(dataset, change, field, words):
     manifest, parquet = _shard(dataset)
     pq.write_table(change(pq.read_table(parquet)), parquet)
@@ -167,12 +182,15 @@ def _image_by_path(rows):
     rows[1]["images"][0] = {"bytes": None, "path": "/etc/passwd"}
 
 
-@pytest.mark.parametrize("edit, field, words", [
-    (_no_images, "images", "row 1 (episode_id "),
-    (_empty_answer, "answer", "row 0 (episode_id "),
-    (_unknown_stage, "stage", "has stage 'pointing'"),
-    (_image_by_path, "images", "without bytes (a path only"),
-])
+@pytest.mark.parametrize(
+    "edit, field, words",
+    [
+        (_no_images, "images", "row 1 (episode_id "),
+        (_empty_answer, "answer", "row 0 (episode_id "),
+        (_unknown_stage, "stage", "has stage 'pointing'"),
+        (_image_by_path, "images", "without bytes (a path only"),
+    ],
+)
 def test_rows_that_are_not_records_are_refused_naming_the_shard_and_row(dataset, edit, field, words):
     manifest, parquet = _shard(dataset)
     _rewrite_rows(parquet, edit)
@@ -184,7 +202,9 @@ def test_rows_that_are_not_records_are_refused_naming_the_shard_and_row(dataset,
 def test_a_manifest_of_another_schema_or_a_newer_version_is_refused(dataset):
     manifest, _ = _shard(dataset)
     _edit_manifest(manifest, lambda d: d["record_schema"].update(answer="large_string"))
-    assert str(_refused(dataset)).startswith(f"{manifest}: record_schema: differs from this version's in ['answer']")
+    assert str(_refused(dataset)).startswith(
+        f"{manifest}: record_schema: differs from this version's in ['answer']"
+    )
     _edit_manifest(manifest, lambda d: d.update(manifest_version=MANIFEST_VERSION + 1))
     assert "manifest_version: 3 is not readable here" in str(_refused(dataset))
 
@@ -205,12 +225,15 @@ def test_a_version_1_manifest_is_still_read_with_its_sha256_and_rows_checked(dat
     assert "files.train.sha256: must be the file's 64-digit hex sha256" in str(_refused(dataset))
 
 
-@pytest.mark.parametrize("text, words", [
-    ("{not json", "not valid JSON"),
-    ("[" * 50_000 + "]" * 50_000, "nests too deep"),
-    ('{"files": "x"}', "files: must be an object"),
-    ('{"files": {"train": {"path": 7}}}', "files.train.path: must be a file path"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("{not json", "not valid JSON"),
+        ("[" * 50_000 + "]" * 50_000, "nests too deep"),
+        ('{"files": "x"}', "files: must be an object"),
+        ('{"files": {"train": {"path": 7}}}', "files.train.path: must be a file path"),
+    ],
+)
 def test_an_unreadable_manifest_is_refused_by_name(dataset, text, words):
     manifest, _ = _shard(dataset)
     manifest.write_text(text)
@@ -234,8 +257,12 @@ def test_record_files_verifies_before_handing_out_paths(dataset):
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(where=st.one_of(st.text(st.characters(codec="utf-8"), max_size=40),
-                       st.lists(st.sampled_from(["..", ".", "data", "train", "x\0", "/", "~"]), max_size=6).map("/".join)))
+@given(
+    where=st.one_of(
+        st.text(st.characters(codec="utf-8"), max_size=40),
+        st.lists(st.sampled_from(["..", ".", "data", "train", "x\0", "/", "~"]), max_size=6).map("/".join),
+    )
+)
 def test_any_manifest_path_is_read_or_refused_as_a_data_error(dataset, where):
     manifest, parquet = _shard(dataset)
     original = manifest.read_text()
@@ -243,7 +270,9 @@ def test_any_manifest_path_is_read_or_refused_as_a_data_error(dataset, where):
     try:
         files = split_files(dataset, "train")
     except DataError as error:
-        assert str(error).startswith((f"{manifest}: files.train.path: ", f"{dataset}: a shard manifest lists"))
+        assert str(error).startswith(
+            (f"{manifest}: files.train.path: ", f"{dataset}: a shard manifest lists")
+        )
     else:  # read only if it names a file inside the folder
         assert all(f.resolve().is_relative_to(dataset.resolve()) for f in files)
     finally:
@@ -266,16 +295,21 @@ def test_a_plain_layout_shard_linked_from_outside_is_refused(plain, tmp_path):
     shard = plain / "train-00000.parquet"
     shutil.move(shard, tmp_path / "train-00000.parquet")
     shard.symlink_to(tmp_path / "train-00000.parquet")
-    with pytest.raises(DataError, match=r"train-00000\.parquet: file: resolves to .*outside the dataset directory"):
+    with pytest.raises(
+        DataError, match=r"train-00000\.parquet: file: resolves to .*outside the dataset directory"
+    ):
         split_files(plain, "train")
 
 
-@pytest.mark.parametrize("breaker, words", [
-    (lambda p: p.write_bytes(p.read_bytes()[:300]), "file: is not a readable Parquet file"),
-    (lambda p: pq.write_table(pq.read_table(p).drop_columns(["images"]), p), "schema: columns"),
-    (lambda p: _rewrite_rows(p, _empty_answer), "answer: row 0"),
-    (lambda p: _rewrite_rows(p, _no_images), "images: row 1"),
-])
+@pytest.mark.parametrize(
+    "breaker, words",
+    [
+        (lambda p: p.write_bytes(p.read_bytes()[:300]), "file: is not a readable Parquet file"),
+        (lambda p: pq.write_table(pq.read_table(p).drop_columns(["images"]), p), "schema: columns"),
+        (lambda p: _rewrite_rows(p, _empty_answer), "answer: row 0"),
+        (lambda p: _rewrite_rows(p, _no_images), "images: row 1"),
+    ],
+)
 def test_a_bad_plain_layout_shard_is_refused_naming_it(plain, breaker, words):
     shard = plain / "train-00000.parquet"
     breaker(shard)

@@ -39,9 +39,28 @@ def test_an_fsdp_config_that_accelerate_cannot_apply_is_refused(tmp_path, tiny_q
     config = tmp_path / "fsdp_cpu.yaml"
     config.write_text(FSDP_CPU_CONFIG)
     result = subprocess.run(
-        [_tool("accelerate"), "launch", "--config_file", str(config), _tool("unilm-nav"), "tune", "--data", str(data),
-         "--model", tiny_qwen3_vl, "--preset", "full-tiny", "--max-steps", "2", "--out", str(tmp_path / "out")],
-        capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"},
+        [
+            _tool("accelerate"),
+            "launch",
+            "--config_file",
+            str(config),
+            _tool("unilm-nav"),
+            "tune",
+            "--data",
+            str(data),
+            "--model",
+            tiny_qwen3_vl,
+            "--preset",
+            "full-tiny",
+            "--max-steps",
+            "2",
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
     )
     assert result.returncode != 0
     assert "asks for FSDP, but accelerate set up MULTI_CPU" in result.stderr, result.stderr[-3000:]

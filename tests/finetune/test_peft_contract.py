@@ -29,7 +29,9 @@ def _logits(model, batch):
 def trained(qwen3_view, batch, tmp_path_factory):
     """A LoRA model after 3 AdamW steps, its state before, and its saved adapter folder."""
     torch.manual_seed(0)
-    model = prepare_for_tuning(load_base_model(qwen3_view.checkpoint), AdapterConfig(r=8, alpha=16, dropout=0.0))
+    model = prepare_for_tuning(
+        load_base_model(qwen3_view.checkpoint), AdapterConfig(r=8, alpha=16, dropout=0.0)
+    )
     before = {k: v.clone() for k, v in model.state_dict().items()}
     optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-2)
     model.train()
@@ -47,8 +49,10 @@ def test_lora_wraps_only_the_language_model_of_the_engine_class(qwen3_view, tiny
     from transformers import Qwen2_5_VLForConditionalGeneration, Qwen3VLForConditionalGeneration
     from unilm_nav.checkpoints.resolve import resolve_checkpoint
 
-    for checkpoint, cls in ((qwen3_view.checkpoint, Qwen3VLForConditionalGeneration),
-                            (resolve_checkpoint(tiny_qwen2_5_vl), Qwen2_5_VLForConditionalGeneration)):
+    for checkpoint, cls in (
+        (qwen3_view.checkpoint, Qwen3VLForConditionalGeneration),
+        (resolve_checkpoint(tiny_qwen2_5_vl), Qwen2_5_VLForConditionalGeneration),
+    ):
         model = prepare_for_tuning(load_base_model(checkpoint), AdapterConfig(r=4))
         assert type(model.get_base_model()) is cls
         wrapped = [n for n, m in model.named_modules() if isinstance(m, LoraLayer)]
@@ -88,8 +92,11 @@ def test_disabling_the_adapter_restores_the_base(trained, qwen3_view, batch):
 def test_gradient_checkpointing_gives_the_same_gradients(qwen3_view, batch):
     def lora_gradients(checkpointing):
         torch.manual_seed(0)
-        model = prepare_for_tuning(load_base_model(qwen3_view.checkpoint), AdapterConfig(r=4, dropout=0.0),
-                                   gradient_checkpointing=checkpointing)
+        model = prepare_for_tuning(
+            load_base_model(qwen3_view.checkpoint),
+            AdapterConfig(r=4, dropout=0.0),
+            gradient_checkpointing=checkpointing,
+        )
         for name, parameter in model.named_parameters():
             if "lora_B" in name:
                 torch.nn.init.normal_(parameter, std=0.02)  # non-zero B, so lora_A gets a gradient too

@@ -57,7 +57,9 @@ def test_view_selection_target_is_every_token_of_the_labelled_view(encoder, mixe
     start = sum(per_image[:best])
     expected = image_positions[start : start + per_image[best]].tolist()
     assert sample["pointer_mask"].nonzero()[:, 0].tolist() == expected
-    assert encoder.tokenizer.decode([int(sample["labels"][sample["pointer_queries"][0] + 1])]).strip() == str(best)
+    assert encoder.tokenizer.decode([int(sample["labels"][sample["pointer_queries"][0] + 1])]).strip() == str(
+        best
+    )
 
 
 def test_base_pose_records_get_no_targets(encoder, mixed_rows):
@@ -78,7 +80,10 @@ def test_collate_keeps_targets_and_queries_on_the_same_tokens(encoder, mixed_row
     for i, sample in enumerate(samples):
         n = len(sample["input_ids"])
         shift = 0 if side == "right" else batch["input_ids"].shape[1] - n
-        assert batch["pointer_mask"][i].nonzero()[:, 0].tolist() == (sample["pointer_mask"].nonzero()[:, 0] + shift).tolist()
+        assert (
+            batch["pointer_mask"][i].nonzero()[:, 0].tolist()
+            == (sample["pointer_mask"].nonzero()[:, 0] + shift).tolist()
+        )
         queries = batch["pointer_queries"][i]
         assert (queries[queries >= 0] == sample["pointer_queries"] + shift).all()
         assert batch["input_ids"][i, shift : shift + n].equal(sample["input_ids"])
@@ -103,8 +108,12 @@ def test_loss_is_minus_log_attention_mass_and_accuracy_the_argmax():
 
 def test_a_batch_without_targets_gives_a_zero_loss_with_a_gradient():
     weights = torch.rand(2, 2, 5, 5, requires_grad=True)
-    loss, accuracy = pointer_loss((weights,), torch.zeros(2, 5, dtype=torch.bool), torch.full((2, 1), -1),
-                                  PointerConfig(weight=1.0, layer=0))
+    loss, accuracy = pointer_loss(
+        (weights,),
+        torch.zeros(2, 5, dtype=torch.bool),
+        torch.full((2, 1), -1),
+        PointerConfig(weight=1.0, layer=0),
+    )
     loss.backward()
     assert float(loss.detach()) == 0.0 and accuracy is None and weights.grad is not None
 
@@ -118,15 +127,28 @@ def test_config_refuses_a_negative_weight_or_no_queries(weight, queries):
         PointerConfig(weight=1.0, max_queries=queries)
 
 
-def test_a_run_with_pointer_supervision_logs_and_lowers_the_pointer_loss(tiny_qwen3_vl, mixed_records, tmp_path):
+def test_a_run_with_pointer_supervision_logs_and_lowers_the_pointer_loss(
+    tiny_qwen3_vl, mixed_records, tmp_path
+):
     """A real tuning run on the tiny checkpoint (eager attention): the pointer loss is logged and falls."""
     from unilm_nav.finetune.presets import resolve_config
     from unilm_nav.finetune.train import run
 
-    cfg = resolve_config("full-tiny", {"model": tiny_qwen3_vl, "data_dir": mixed_records, "out": str(tmp_path / "run"),
-                                       "loop.max_steps": 30, "loop.log_every": 5, "loop.eval_records": 0,
-                                       "loop.progress": False, "adapter.tune_vision": True,
-                                       "adapter.tune_merger": True, "pointer.weight": 1.0})
+    cfg = resolve_config(
+        "full-tiny",
+        {
+            "model": tiny_qwen3_vl,
+            "data_dir": mixed_records,
+            "out": str(tmp_path / "run"),
+            "loop.max_steps": 30,
+            "loop.log_every": 5,
+            "loop.eval_records": 0,
+            "loop.progress": False,
+            "adapter.tune_vision": True,
+            "adapter.tune_merger": True,
+            "pointer.weight": 1.0,
+        },
+    )
     result = run(cfg)
     assert result.finished
     lines = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
@@ -151,8 +173,13 @@ def _region_tokens_expected(box, size, rows, cols, first=0):
 
 
 @settings(max_examples=200, deadline=None)
-@given(rows=st.integers(1, 12), cols=st.integers(1, 12), width=st.integers(16, 400), height=st.integers(16, 400),
-       data=st.data())
+@given(
+    rows=st.integers(1, 12),
+    cols=st.integers(1, 12),
+    width=st.integers(16, 400),
+    height=st.integers(16, 400),
+    data=st.data(),
+)
 def test_region_target_is_every_token_the_box_meets_plus_the_pixel_token(rows, cols, width, height, data):
     """``PointerConfig.target = "region"``: the tokens of the label's region box, whatever the grid and
     image size; the pixel's token is always one of them; the pixel target ignores the box."""
@@ -168,7 +195,9 @@ def test_region_target_is_every_token_the_box_meets_plus_the_pixel_token(rows, c
     (only,) = _target_tokens("affordance", label, (width, height), spans, "pixel")
     region = _target_tokens("affordance", label, (width, height), spans, "region")
     assert only in region and region == sorted(set(region))
-    assert set(region) - {only} == set(_region_tokens_expected((x0, y0, x1, y1), (width, height), rows, cols, 7)) - {only}
+    assert set(region) - {only} == set(
+        _region_tokens_expected((x0, y0, x1, y1), (width, height), rows, cols, 7)
+    ) - {only}
     assert _target_tokens("affordance", {"pixel": list(pixel)}, (width, height), spans, "region") == [only]
 
 
@@ -179,15 +208,27 @@ def test_region_target_on_a_real_encoded_sample_covers_the_box(qwen3_view, mixed
     label = json.loads(row["label"])
     u, v = label["pixel"]
     height, width = record_text(row).images[0].shape[:2]
-    label["region_bbox"] = [max(0, int(u) - 20), max(0, int(v) - 20), min(width - 1, int(u) + 20),
-                            min(height - 1, int(v) + 20)]
+    label["region_bbox"] = [
+        max(0, int(u) - 20),
+        max(0, int(v) - 20),
+        min(width - 1, int(u) + 20),
+        min(height - 1, int(v) + 20),
+    ]
     row["label"] = json.dumps(label)
-    region = SampleEncoder(qwen3_view, pointer=PointerConfig(weight=1.0, target="region")).encode(record_text(row))
+    region = SampleEncoder(qwen3_view, pointer=PointerConfig(weight=1.0, target="region")).encode(
+        record_text(row)
+    )
     pixel = SampleEncoder(qwen3_view, pointer=POINTER).encode(record_text(row))
     _, h, w = region["image_grid_thw"][0].tolist()
-    image_positions = (region["input_ids"] == qwen3_view.processor.tokenizer.convert_tokens_to_ids("<|image_pad|>")
-                       ).nonzero()[:, 0].tolist()
-    expected = {image_positions[i] for i in _region_tokens_expected(label["region_bbox"], (width, height), h // 2, w // 2)}
+    image_positions = (
+        (region["input_ids"] == qwen3_view.processor.tokenizer.convert_tokens_to_ids("<|image_pad|>"))
+        .nonzero()[:, 0]
+        .tolist()
+    )
+    expected = {
+        image_positions[i]
+        for i in _region_tokens_expected(label["region_bbox"], (width, height), h // 2, w // 2)
+    }
     assert set(region["pointer_mask"].nonzero()[:, 0].tolist()) == expected and len(expected) > 1
     assert set(pixel["pointer_mask"].nonzero()[:, 0].tolist()) < expected
     assert torch.equal(region["pointer_queries"], pixel["pointer_queries"])

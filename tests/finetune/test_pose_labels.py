@@ -18,8 +18,12 @@ pytest.importorskip("mujoco")
 def base_pose_rows(scene_records):
     from unilm_nav.finetune.data import load_split
 
-    rows = [row for split in ("train", "val", "test") for row in load_split(scene_records, split, required=False) or []
-            if row["stage"] == "base_pose"]
+    rows = [
+        row
+        for split in ("train", "val", "test")
+        for row in load_split(scene_records, split, required=False) or []
+        if row["stage"] == "base_pose"
+    ]
     assert rows, "the generated scenes hold no base-pose records"
     return rows
 
@@ -38,10 +42,16 @@ def test_nearest_is_a_reachable_pose_on_the_labels_ring_and_none_is_nearer(base_
         assert (after.arm_reach, after.arm_lift) == (before.arm_reach, before.arm_lift)
         poses, reachable = label["feasible"]["poses_local"], label["feasible"]["reachable"]
         chosen = (after.x, after.y, after.theta)
-        assert any(ok and math.dist(chosen, p) < 1e-3 for p, ok in zip(poses, reachable)), "not a reachable feasible pose"
+        assert any(ok and math.dist(chosen, p) < 1e-3 for p, ok in zip(poses, reachable)), (
+            "not a reachable feasible pose"
+        )
         ring = _ring(label, label["pose_local"])
         assert abs(_ring(label, chosen) - ring) <= 0.011
-        nearest = min(math.hypot(p[0], p[1]) for p, ok in zip(poses, reachable) if ok and abs(_ring(label, p) - ring) <= 0.01)
+        nearest = min(
+            math.hypot(p[0], p[1])
+            for p, ok in zip(poses, reachable)
+            if ok and abs(_ring(label, p) - ring) <= 0.01
+        )
         assert math.hypot(after.x, after.y) == pytest.approx(nearest, abs=1e-3)
         assert math.hypot(after.x, after.y) <= math.hypot(before.x, before.y) + 1e-3
         assert relabel_base_pose(record, "labelled") is record
@@ -49,10 +59,14 @@ def test_nearest_is_a_reachable_pose_on_the_labels_ring_and_none_is_nearer(base_
 
 def test_other_stages_and_records_without_a_feasible_set_are_left_alone(base_pose_rows):
     record = record_text(base_pose_rows[0])
-    bare = RecordText(stage="base_pose", prompt=record.prompt, answer=record.answer, images=record.images, label={})
+    bare = RecordText(
+        stage="base_pose", prompt=record.prompt, answer=record.answer, images=record.images, label={}
+    )
     assert relabel_base_pose(bare, "nearest") is bare
     assert nearest_feasible_pose({"feasible": {"poses_local": []}}) is None
-    other = RecordText(stage="affordance", prompt="p", answer='[{"point_2d": [1, 2]}]', images=(), label=record.label)
+    other = RecordText(
+        stage="affordance", prompt="p", answer='[{"point_2d": [1, 2]}]', images=(), label=record.label
+    )
     assert relabel_base_pose(other, "nearest") is other
     with pytest.raises(ValueError, match="base pose label"):
         relabel_base_pose(record, "closest")
@@ -77,8 +91,12 @@ def test_a_tuning_runs_data_relabels_through_its_data_config(scene_records, qwen
     from unilm_nav.finetune.run_data import build_run_data
 
     split = next(s for s in ("train", "val", "test") if load_split(scene_records, s, required=False))
-    data = build_run_data(scene_records, DataConfig(base_pose_label="nearest", train_split=split, val_split=split),
-                          LoopConfig(batch_size=2), qwen3_view)
+    data = build_run_data(
+        scene_records,
+        DataConfig(base_pose_label="nearest", train_split=split, val_split=split),
+        LoopConfig(batch_size=2),
+        qwen3_view,
+    )
     assert data.train_samples.encoder.base_pose_label == "nearest"
     rows = [i for i in range(len(data.train)) if data.train[i]["stage"] == "base_pose"]
     assert rows, f"split {split!r} has no base-pose record"

@@ -19,12 +19,27 @@ from unilm_nav.finetune.train import run
 
 
 @pytest.mark.parametrize("name", ["Qwen3-VL-4B-Instruct", "Qwen2.5-VL-7B-Instruct"])
-def test_lora_preset_tunes_and_the_engine_serves_the_adapter(name, realistic_checkpoints, affordance_records, tmp_path):
+def test_lora_preset_tunes_and_the_engine_serves_the_adapter(
+    name, realistic_checkpoints, affordance_records, tmp_path
+):
     model = realistic_checkpoints[name]
-    cfg = resolve_config("lora-qwen3vl-4b", {
-        "model": model, "data_dir": affordance_records, "out": str(tmp_path / "lora"), "loop.progress": False,
-        "loop.max_steps": 3, "loop.batch_size": 2, "loop.grad_accum": 1, "loop.precision": "fp32",
-        "loop.gradient_checkpointing": False, "loop.eval_records": 0, "data.num_workers": 0, "optim.lr": 5e-2})
+    cfg = resolve_config(
+        "lora-qwen3vl-4b",
+        {
+            "model": model,
+            "data_dir": affordance_records,
+            "out": str(tmp_path / "lora"),
+            "loop.progress": False,
+            "loop.max_steps": 3,
+            "loop.batch_size": 2,
+            "loop.grad_accum": 1,
+            "loop.precision": "fp32",
+            "loop.gradient_checkpointing": False,
+            "loop.eval_records": 0,
+            "data.num_workers": 0,
+            "optim.lr": 5e-2,
+        },
+    )
     result = run(cfg)
     adapter = Path(result.export_dir)
     tensors = load_file(str(adapter / "adapter_model.safetensors"))
@@ -36,10 +51,18 @@ def test_lora_preset_tunes_and_the_engine_serves_the_adapter(name, realistic_che
     requests = []
     for row in rows:
         images = record_text(row).images
-        height, width = images[0].shape[:2]  # bounded as the pipeline bounds it (absolute pixels: the resized image)
+        height, width = images[0].shape[
+            :2
+        ]  # bounded as the pipeline bounds it (absolute pixels: the resized image)
         geometry = ImageGeometry.from_sizes(ImageSize(width, height), tuned.resized_size(width, height))
-        requests.append(Request(text=row["prompt"], images=images, grammar=fmt.grammar(geometry=geometry),
-                                sampling=SamplingParams(max_new_tokens=40)))
+        requests.append(
+            Request(
+                text=row["prompt"],
+                images=images,
+                grammar=fmt.grammar(geometry=geometry),
+                sampling=SamplingParams(max_new_tokens=40),
+            )
+        )
     for generation in tuned.generate(requests):
         geometry = ImageGeometry.from_sizes(generation.original_sizes[0], generation.resized_sizes[0])
         assert fmt.parse(generation.text, geometry).points
@@ -49,4 +72,6 @@ def test_lora_preset_tunes_and_the_engine_serves_the_adapter(name, realistic_che
         before = base.model(**inputs).logits[0, -1]
         after = tuned.model(**inputs).logits[0, -1]
     torch.set_grad_enabled(True)  # the backend turned autograd off process-wide
-    assert before.shape[-1] >= 151_643 and not torch.allclose(before, after), "the served adapter changes nothing"
+    assert before.shape[-1] >= 151_643 and not torch.allclose(before, after), (
+        "the served adapter changes nothing"
+    )

@@ -23,8 +23,13 @@ from pathlib import Path
 
 import pytest
 
-OVERRIDES = {"loop.max_steps": 4, "loop.batch_size": 1, "adapter.dropout": 0.1, "loop.eval_records": 0,
-             "loop.progress": False}
+OVERRIDES = {
+    "loop.max_steps": 4,
+    "loop.batch_size": 1,
+    "adapter.dropout": 0.1,
+    "loop.eval_records": 0,
+    "loop.progress": False,
+}
 WRAPPED = ("Qwen3VLTextDecoderLayer", "Qwen3VLVisionBlock")  # docs/finetune.md's fsdp.yaml
 STEP = "step-0000002"
 
@@ -47,21 +52,35 @@ class FsdpRun:
 
         torch.set_num_threads(1)
         self.accelerator = Accelerator(cpu=True)  # forms the gloo process group; the model is sharded below
-        self.cfg = cfg = resolve_config("lora-tiny", {"model": model, "data_dir": data, "out": str(out), **OVERRIDES})
+        self.cfg = cfg = resolve_config(
+            "lora-tiny", {"model": model, "data_dir": data, "out": str(out), **OVERRIDES}
+        )
         self.out = out
         set_seed(cfg.loop.seed)
         checkpoint = resolve_checkpoint(model)
         rank, world = self.accelerator.process_index, self.accelerator.num_processes
-        self.data = build_run_data(data, cfg.data, cfg.loop, EngineView(checkpoint, load_processor(checkpoint)),
-                                   rank, world, pointer=cfg.pointer)
+        self.data = build_run_data(
+            data,
+            cfg.data,
+            cfg.loop,
+            EngineView(checkpoint, load_processor(checkpoint)),
+            rank,
+            world,
+            pointer=cfg.pointer,
+        )
         self.model = prepare_for_tuning(load_base_model(checkpoint, "float32", "sdpa"), cfg.adapter)
         _fully_shard(self.model, world)
         trainable = [p for p in self.model.parameters() if p.requires_grad]
-        self.optimizer = torch.optim.AdamW(trainable, lr=cfg.optim.lr, betas=cfg.optim.betas,
-                                           weight_decay=cfg.optim.weight_decay)
+        self.optimizer = torch.optim.AdamW(
+            trainable, lr=cfg.optim.lr, betas=cfg.optim.betas, weight_decay=cfg.optim.weight_decay
+        )
         total = cfg.loop.max_steps
-        self.scheduler = get_scheduler(cfg.optim.schedule, self.optimizer, num_warmup_steps=cfg.optim.warmup(total),
-                                       num_training_steps=total)
+        self.scheduler = get_scheduler(
+            cfg.optim.schedule,
+            self.optimizer,
+            num_warmup_steps=cfg.optim.warmup(total),
+            num_training_steps=total,
+        )
         self.progress = TrainingProgress()
 
     def resume(self) -> None:
@@ -94,10 +113,13 @@ class FsdpRun:
                 self.progress.step += 1
                 mean = loss.detach().clone()
                 dist.all_reduce(mean)
-                self.progress.losses.append((self.progress.step, float(mean) / plan.world_size,
-                                             self.scheduler.get_last_lr()[0]))
+                self.progress.losses.append(
+                    (self.progress.step, float(mean) / plan.world_size, self.scheduler.get_last_lr()[0])
+                )
         if stop_at < self.cfg.loop.max_steps:
-            save_checkpoint(self.accelerator, self.out, self.model, self.optimizer, self.scheduler, self.progress)
+            save_checkpoint(
+                self.accelerator, self.out, self.model, self.optimizer, self.scheduler, self.progress
+            )
 
     def state(self):
         """The whole trainable tensors and optimizer state as written to a checkpoint (main process)."""
@@ -131,16 +153,28 @@ def _same_state(a, b) -> list[str]:
     """What differs between two ``ResumeTensors`` (empty when they are equal bit for bit)."""
     import torch
 
-    wrong = [k for k in sorted(set(a.model) | set(b.model))
-             if k not in a.model or k not in b.model or not torch.equal(a.model[k], b.model[k])]
+    wrong = [
+        k
+        for k in sorted(set(a.model) | set(b.model))
+        if k not in a.model or k not in b.model or not torch.equal(a.model[k], b.model[k])
+    ]
     sa, sb = a.optimizer["state"], b.optimizer["state"]
     for index in sorted(set(sa) | set(sb)):
         a_values, b_values = sa.get(index, {}), sb.get(index, {})
-        wrong += [f"optimizer {index}.{n}" for n in sorted(set(a_values) | set(b_values))
-                  if n not in a_values or n not in b_values
-                  or not torch.equal(torch.as_tensor(a_values[n]), torch.as_tensor(b_values[n]))]
-    groups = [[{k: list(v) if isinstance(v, tuple) else v for k, v in group.items()}
-               for group in state.optimizer["param_groups"]] for state in (a, b)]
+        wrong += [
+            f"optimizer {index}.{n}"
+            for n in sorted(set(a_values) | set(b_values))
+            if n not in a_values
+            or n not in b_values
+            or not torch.equal(torch.as_tensor(a_values[n]), torch.as_tensor(b_values[n]))
+        ]
+    groups = [
+        [
+            {k: list(v) if isinstance(v, tuple) else v for k, v in group.items()}
+            for group in state.optimizer["param_groups"]
+        ]
+        for state in (a, b)
+    ]
     wrong += ["param_groups"] if groups[0] != groups[1] else []
     return wrong + (["param_names"] if a.param_names != b.param_names else [])
 
@@ -184,7 +218,11 @@ def _shrink_exp_avg(folder: Path) -> None:
     save_file(tensors, str(folder / "optimizer.safetensors"))
 
 
-TAMPERINGS = {"renamed-weight": _rename_a_weight, "rank-1-rng": _rank_1_rng_step, "optimizer-shape": _shrink_exp_avg}
+TAMPERINGS = {
+    "renamed-weight": _rename_a_weight,
+    "rank-1-rng": _rank_1_rng_step,
+    "optimizer-shape": _shrink_exp_avg,
+}
 
 
 def _round_trip(model: str, data: str, out: Path) -> dict:
@@ -220,7 +258,9 @@ def _worker(argv: list[str]) -> None:
     parser.add_argument("phase", choices=["round-trip", "straight-and-stop", "resume"])
     parser.add_argument("--model", required=True)
     parser.add_argument("--data", required=True)
-    parser.add_argument("--out", type=Path, required=True, help="the stopped run's; the straight run's beside it")
+    parser.add_argument(
+        "--out", type=Path, required=True, help="the stopped run's; the straight run's beside it"
+    )
     args = parser.parse_args(argv)
     if args.phase == "round-trip":
         report = _round_trip(args.model, args.data, args.out)
@@ -243,9 +283,25 @@ def _torchrun(phase: str, model: str, data: str, out: Path) -> None:
     torchrun = shutil.which("torchrun", path=os.path.dirname(sys.executable))
     if torchrun is None:
         pytest.skip("torchrun is not installed beside this interpreter")
-    result = subprocess.run([torchrun, "--nproc_per_node", "2", __file__, phase, "--model", model, "--data", data,
-                             "--out", str(out)], capture_output=True, text=True, timeout=900,
-                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+    result = subprocess.run(
+        [
+            torchrun,
+            "--nproc_per_node",
+            "2",
+            __file__,
+            phase,
+            "--model",
+            model,
+            "--data",
+            data,
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     assert result.returncode == 0, result.stderr[-4000:]
 
 
@@ -258,7 +314,10 @@ def test_fsdp_stop_and_resume_equals_training_straight_through(tiny_qwen3_vl, mi
 
     _torchrun("straight-and-stop", tiny_qwen3_vl, mixed_records, tmp_path / "stopped")
     assert not (tmp_path / "stopped" / "adapter.safetensors").exists()
-    assert json.loads((tmp_path / "stopped" / "checkpoints" / STEP / "resume_state.json").read_text())["step"] == 2
+    assert (
+        json.loads((tmp_path / "stopped" / "checkpoints" / STEP / "resume_state.json").read_text())["step"]
+        == 2
+    )
     _torchrun("resume", tiny_qwen3_vl, mixed_records, tmp_path / "stopped")
     straight = load_file(str(tmp_path / "straight" / "adapter.safetensors"))
     resumed = load_file(str(tmp_path / "stopped" / "adapter.safetensors"))
@@ -270,18 +329,26 @@ def test_fsdp_stop_and_resume_equals_training_straight_through(tiny_qwen3_vl, mi
 
 
 def test_fsdp_state_round_trips_exactly_and_a_tampered_checkpoint_is_refused_on_every_rank(
-        tiny_qwen3_vl, mixed_records, tmp_path):
+    tiny_qwen3_vl, mixed_records, tmp_path
+):
     _torchrun("round-trip", tiny_qwen3_vl, mixed_records, tmp_path / "run")
     folder = tmp_path / "run" / "checkpoints" / STEP
-    assert sorted(p.name for p in folder.iterdir()) == ["model.safetensors", "optimizer.safetensors",
-                                                        "resume_state.json", "rng-0.json", "rng-1.json"]
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "model.safetensors",
+        "optimizer.safetensors",
+        "resume_state.json",
+        "rng-0.json",
+        "rng-1.json",
+    ]
     state = json.loads((folder / "resume_state.json").read_text())
     assert state["world_size"] == 2 and state["step"] == 2
     reports = [json.loads((tmp_path / f"report-{rank}.json").read_text()) for rank in (0, 1)]
     assert reports[0]["differences"] == [] and reports[0]["step"] == reports[1]["step"] == 2
-    expected = {"renamed-weight": r"model\.safetensors lacks .*lora_A.* \(1 missing, 1 extra\)",
-                "rank-1-rng": "rng-1.json is for step 3, the checkpoint for step 2",
-                "optimizer-shape": r"optimizer\.safetensors: 0\.exp_avg is \(1, 64\), its parameter \(32, 64\)"}
+    expected = {
+        "renamed-weight": r"model\.safetensors lacks .*lora_A.* \(1 missing, 1 extra\)",
+        "rank-1-rng": "rng-1.json is for step 3, the checkpoint for step 2",
+        "optimizer-shape": r"optimizer\.safetensors: 0\.exp_avg is \(1, 64\), its parameter \(32, 64\)",
+    }
     for rank, report in enumerate(reports):
         for name, message in expected.items():
             refusal = report["refusals"][name]
@@ -305,7 +372,9 @@ fsdp_config:
 
 
 @pytest.mark.gpu
-def test_tune_under_fsdp2_on_two_gpus_stops_and_resumes_to_the_same_adapter(tiny_qwen3_vl, mixed_records, tmp_path):
+def test_tune_under_fsdp2_on_two_gpus_stops_and_resumes_to_the_same_adapter(
+    tiny_qwen3_vl, mixed_records, tmp_path
+):
     """``unilm-nav tune`` itself, as a user runs it. GPU kernels (cuBLAS, SDPA) need not repeat bit
     for bit from run to run, so the adapters are compared to 1e-5; not yet run (no GPU here), so
     that tolerance is a guess to check on the first GPU run."""
@@ -323,16 +392,44 @@ def test_tune_under_fsdp2_on_two_gpus_stops_and_resumes_to_the_same_adapter(tiny
 
     def tune(out, *extra):
         result = subprocess.run(
-            [accelerate, "launch", "--config_file", str(config), unilm_nav, "tune", "--data", mixed_records,
-             "--model", tiny_qwen3_vl, "--preset", "lora-tiny", "--max-steps", "4", "--batch-size", "1",
-             "--lora-dropout", "0.1", "--eval-records", "0", "--no-progress", "--out", str(out), *extra],
-            capture_output=True, text=True, timeout=900)
+            [
+                accelerate,
+                "launch",
+                "--config_file",
+                str(config),
+                unilm_nav,
+                "tune",
+                "--data",
+                mixed_records,
+                "--model",
+                tiny_qwen3_vl,
+                "--preset",
+                "lora-tiny",
+                "--max-steps",
+                "4",
+                "--batch-size",
+                "1",
+                "--lora-dropout",
+                "0.1",
+                "--eval-records",
+                "0",
+                "--no-progress",
+                "--out",
+                str(out),
+                *extra,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
         assert result.returncode == 0, result.stderr[-3000:]
         return result.stdout + result.stderr
 
     assert "(FSDP)" in tune(tmp_path / "a", "--stop-after-steps", "2")
-    assert sorted(p.name for p in (tmp_path / "a" / "checkpoints" / STEP).glob("rng-*.json")) == ["rng-0.json",
-                                                                                                  "rng-1.json"]
+    assert sorted(p.name for p in (tmp_path / "a" / "checkpoints" / STEP).glob("rng-*.json")) == [
+        "rng-0.json",
+        "rng-1.json",
+    ]
     tune(tmp_path / "a", "--resume")
     tune(tmp_path / "b")
     a = load_file(str(tmp_path / "a" / "adapter" / "adapter_model.safetensors"))

@@ -103,7 +103,9 @@ def test_batched_loss_equals_per_sample_losses(tiny_qwen3_vl, qwen3_view, mixed_
         for i, sample in enumerate(samples):
             alone = model(**collate([sample], 0)).loss
             labels = collate(samples, 0)["labels"][i]
-            in_batch = torch.nn.functional.cross_entropy(logits[i, :-1], labels[1:], ignore_index=IGNORE_INDEX)
+            in_batch = torch.nn.functional.cross_entropy(
+                logits[i, :-1], labels[1:], ignore_index=IGNORE_INDEX
+            )
             assert torch.allclose(alone, in_batch, atol=1e-4)
 
 

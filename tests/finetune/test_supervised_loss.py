@@ -14,8 +14,12 @@ def mixed_large(tmp_path_factory) -> str:
     batch is right-padded."""
     from unilm_nav.finetune.synthetic import SyntheticConfig, write_synthetic_records
 
-    return str(write_synthetic_records(tmp_path_factory.mktemp("records") / "mixed_large", SyntheticConfig(
-        train=6, val=3, stages=("affordance", "view_selection", "base_pose"), seed=2)))
+    return str(
+        write_synthetic_records(
+            tmp_path_factory.mktemp("records") / "mixed_large",
+            SyntheticConfig(train=6, val=3, stages=("affordance", "view_selection", "base_pose"), seed=2),
+        )
+    )
 
 
 def _batch(checkpoint_dir: str, data_dir: str, pointer):
@@ -27,8 +31,13 @@ def _batch(checkpoint_dir: str, data_dir: str, pointer):
     from unilm_nav.finetune.run_data import build_run_data
 
     checkpoint = resolve_checkpoint(checkpoint_dir)
-    data = build_run_data(data_dir, DataConfig(), LoopConfig(batch_size=3),
-                          EngineView(checkpoint, load_processor(checkpoint)), pointer=pointer)
+    data = build_run_data(
+        data_dir,
+        DataConfig(),
+        LoopConfig(batch_size=3),
+        EngineView(checkpoint, load_processor(checkpoint)),
+        pointer=pointer,
+    )
     stages = data.train["stage"]
     picked = [stages.index(s) for s in ("affordance", "view_selection", "base_pose")]
     batch = collate([data.train_samples[i] for i in picked], data.pad_token_id)
@@ -37,8 +46,11 @@ def _batch(checkpoint_dir: str, data_dir: str, pointer):
 
 
 def _gradients(model) -> dict[str, torch.Tensor]:
-    grads = {name: p.grad.detach().clone() for name, p in model.named_parameters()
-             if p.requires_grad and p.grad is not None}
+    grads = {
+        name: p.grad.detach().clone()
+        for name, p in model.named_parameters()
+        if p.requires_grad and p.grad is not None
+    }
     model.zero_grad(set_to_none=True)
     return grads
 
@@ -61,18 +73,26 @@ def test_lora_with_pointer_loss_matches_the_full_logits_loss(realistic_checkpoin
     checkpoint, batch, targets = _batch(realistic_checkpoints["Qwen3-VL-4B-Instruct"], mixed_large, pointer)
     assert (batch["attention_mask"] == 0).any(), "the batch should be padded"
     torch.manual_seed(0)
-    model = prepare_for_tuning(load_base_model(checkpoint, "float32", "eager"),
-                               AdapterConfig(method="lora", r=8, alpha=16.0, dropout=0.0))
+    model = prepare_for_tuning(
+        load_base_model(checkpoint, "float32", "eager"),
+        AdapterConfig(method="lora", r=8, alpha=16.0, dropout=0.0),
+    )
     for name, parameter in model.named_parameters():  # LoRA B starts at zero: give every adapter weight a say
         if parameter.requires_grad:
             torch.nn.init.normal_(parameter, std=0.05)
     assert model.get_output_embeddings().weight.shape[0] == 151936
 
     full = model(**batch, output_attentions=True)
-    (full.loss + pointer_loss(full.attentions, targets["pointer_mask"], targets["pointer_queries"], pointer)[0]).backward()
+    (
+        full.loss
+        + pointer_loss(full.attentions, targets["pointer_mask"], targets["pointer_queries"], pointer)[0]
+    ).backward()
     reference = _gradients(model)
     output, loss = supervised_forward(model, batch, output_attentions=True)
-    (loss + pointer_loss(output.attentions, targets["pointer_mask"], targets["pointer_queries"], pointer)[0]).backward()
+    (
+        loss
+        + pointer_loss(output.attentions, targets["pointer_mask"], targets["pointer_queries"], pointer)[0]
+    ).backward()
     ours = _gradients(model)
 
     positions = supervised_positions(batch["labels"])

@@ -22,7 +22,9 @@ def test_distractors_are_other_colours_and_leave_the_target_pixel_alone(tmp_path
         u, v = (int(c) for c in json.loads(row["label"])["pixel"])
         target = next(name for name in colours if name in row["prompt"])
         assert (image[v, u] == colours[target]).all()
-        painted = {tuple(c) for c in image.reshape(-1, 3).tolist()} & {tuple(c.tolist()) for c in colours.values()}
+        painted = {tuple(c) for c in image.reshape(-1, 3).tolist()} & {
+            tuple(c.tolist()) for c in colours.values()
+        }
         extra.append(len(painted) - 1)
     assert max(extra) >= 1 and sum(extra) >= len(rows)  # distractors are drawn, in other colours
 
@@ -40,8 +42,9 @@ def test_scene_nouns_rename_the_target_and_keep_the_images_and_its_colour_word(t
     assert "mug" in nouns and "cereal box" in nouns and len(set(nouns)) == len(nouns)
     cfg = SyntheticConfig(train=24, val=0, image_size=(160, 112), distractors=(1, 3), size_range=(0.05, 0.12))
     plain = load_split(write_synthetic_records(tmp_path / "a", cfg), "train")
-    renamed = load_split(write_synthetic_records(tmp_path / "b", SyntheticConfig(**{**cfg.__dict__, "nouns": nouns})),
-                         "train")
+    renamed = load_split(
+        write_synthetic_records(tmp_path / "b", SyntheticConfig(**{**cfg.__dict__, "nouns": nouns})), "train"
+    )
     used = set()
     for i in range(len(plain)):
         assert (record_text(plain[i]).images[0] == record_text(renamed[i]).images[0]).all()
@@ -55,7 +58,7 @@ def test_scene_nouns_rename_the_target_and_keep_the_images_and_its_colour_word(t
 
 @pytest.mark.parametrize("robot", ["stretch", "b2z1"])
 def test_arm_pose_rule_stands_where_the_arm_reaches_the_target_at_75_percent(tmp_path, robot):
-    """"arm" answers as data_gen labels a last-mile record: the target on the arm's line at 75 % of
+    """ "arm" answers as data_gen labels a last-mile record: the target on the arm's line at 75 % of
     its maximum reach from the shoulder; "front" (the shipped models' data) keeps 75 % from the base
     centre, facing it with the front. The targets drawn are the same under both rules."""
     from unilm_nav.engine.geometry import world_to_base
@@ -64,8 +67,10 @@ def test_arm_pose_rule_stands_where_the_arm_reaches_the_target_at_75_percent(tmp
 
     cfg = SyntheticConfig(train=12, val=0, stages=("base_pose",), robot=robot, image_size=(96, 64))
     front = load_split(write_synthetic_records(tmp_path / "front", cfg), "train")
-    arm = load_split(write_synthetic_records(tmp_path / "arm", SyntheticConfig(**{**cfg.__dict__, "pose_rule": "arm"})),
-                     "train")
+    arm = load_split(
+        write_synthetic_records(tmp_path / "arm", SyntheticConfig(**{**cfg.__dict__, "pose_rule": "arm"})),
+        "train",
+    )
     spec = get_robot(robot)
     for a, f in zip(arm, front):
         la, lf = json.loads(a["label"]), json.loads(f["label"])
@@ -84,15 +89,38 @@ def test_arm_pose_rule_stands_where_the_arm_reaches_the_target_at_75_percent(tmp
 
 def test_unknown_pose_rule_names_the_field(tmp_path):
     with pytest.raises(ValueError, match=r"SyntheticConfig.pose_rule must be one of \('front', 'arm'\)"):
-        write_synthetic_records(tmp_path / "x", SyntheticConfig(train=3, val=0, stages=("base_pose",), pose_rule="side"))
+        write_synthetic_records(
+            tmp_path / "x", SyntheticConfig(train=3, val=0, stages=("base_pose",), pose_rule="side")
+        )
 
 
 def test_cli_writes_base_pose_records_for_the_robot_and_rule_it_is_given(tmp_path):
     from unilm_nav.engine.robots import get_robot
     from unilm_nav.finetune.synthetic import main
 
-    assert main(["--out", str(tmp_path / "d"), "--train", "4", "--val", "0", "--stages", "base_pose", "--width", "96",
-                 "--height", "64", "--robot", "b2z1", "--pose-rule", "arm"]) == 0
+    assert (
+        main(
+            [
+                "--out",
+                str(tmp_path / "d"),
+                "--train",
+                "4",
+                "--val",
+                "0",
+                "--stages",
+                "base_pose",
+                "--width",
+                "96",
+                "--height",
+                "64",
+                "--robot",
+                "b2z1",
+                "--pose-rule",
+                "arm",
+            ]
+        )
+        == 0
+    )
     rows = load_split(str(tmp_path / "d"), "train")
     assert len(rows) == 4 and {row["robot"] for row in rows} == {"b2z1"}
     reach = 0.75 * get_robot("b2z1").arm.max_reach

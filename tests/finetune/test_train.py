@@ -29,8 +29,10 @@ def _engine_answers(backend_config, data_dir):
     """Greedy answers of the engine backend to the train records, with each record."""
     backend = create_backend("transformers", backend_config)
     rows = list(load_split(data_dir, "train"))
-    requests = [Request(text=r["prompt"], images=record_text(r).images, sampling=SamplingParams(max_new_tokens=48))
-                for r in rows]
+    requests = [
+        Request(text=r["prompt"], images=record_text(r).images, sampling=SamplingParams(max_new_tokens=48))
+        for r in rows
+    ]
     generations = backend.generate(requests)
     torch.set_grad_enabled(True)  # the backend turned autograd off process-wide
     return list(zip(rows, generations))
@@ -59,7 +61,9 @@ def test_full_tuning_loss_falls_and_the_engine_answers_exactly(full_run, memoris
     assert final["point_accuracy"] == 1.0 and final["answers"]["affordance"]["parsed"] == 4
     model_dir = Path(full_run.export_dir)
     assert (model_dir / "unilm_nav.json").exists() and (model_dir / "tokenizer.json").exists()
-    _assert_exact_and_parsed(_engine_answers(BackendConfig(model=str(model_dir), device="cpu"), memorise_records))
+    _assert_exact_and_parsed(
+        _engine_answers(BackendConfig(model=str(model_dir), device="cpu"), memorise_records)
+    )
 
 
 def test_run_outputs_config_manifest_curve_and_checkpoint(full_run, memorise_records):
@@ -67,7 +71,10 @@ def test_run_outputs_config_manifest_curve_and_checkpoint(full_run, memorise_rec
     config = json.loads((out / "config.json").read_text())
     assert config["preset"] == "full-tiny" and config["loop"]["max_steps"] == 100
     manifest = json.loads((out / "data_manifest.json").read_text())
-    assert manifest["splits"]["train"]["records"] == 4 and len(manifest["splits"]["train"]["files"][0]["sha256"]) == 64
+    assert (
+        manifest["splits"]["train"]["records"] == 4
+        and len(manifest["splits"]["train"]["files"][0]["sha256"]) == 64
+    )
     assert (out / "loss_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "checkpoints" / "latest").read_text().strip() == "step-0000100"
     tune = json.loads((Path(full_run.export_dir) / "tune_config.json").read_text())
@@ -77,18 +84,31 @@ def test_run_outputs_config_manifest_curve_and_checkpoint(full_run, memorise_rec
 def test_lora_adapter_and_its_merge_serve_the_memorised_answers(tiny_qwen3_vl, affordance_records, tmp_path):
     from unilm_nav.engine.cli import main
 
-    result = run(_config("lora-tiny", tiny_qwen3_vl, affordance_records, tmp_path / "lora",
-                         **{"loop.max_steps": 150, "loop.eval_records": 0}))
+    result = run(
+        _config(
+            "lora-tiny",
+            tiny_qwen3_vl,
+            affordance_records,
+            tmp_path / "lora",
+            **{"loop.max_steps": 150, "loop.eval_records": 0},
+        )
+    )
     adapter = Path(result.export_dir)
-    assert {"adapter_config.json", "adapter_model.safetensors", "tune_config.json"} <= {p.name for p in adapter.iterdir()}
+    assert {"adapter_config.json", "adapter_model.safetensors", "tune_config.json"} <= {
+        p.name for p in adapter.iterdir()
+    }
     assert all("language_model" in k for k in load_file(str(adapter / "adapter_model.safetensors")))
-    _assert_exact_and_parsed(_engine_answers(BackendConfig(model=tiny_qwen3_vl, adapter=str(adapter), device="cpu"),
-                                             affordance_records))
+    _assert_exact_and_parsed(
+        _engine_answers(
+            BackendConfig(model=tiny_qwen3_vl, adapter=str(adapter), device="cpu"), affordance_records
+        )
+    )
     assert main(["tune", "merge", str(adapter), "--out", str(tmp_path / "merged")]) == 0
     merged = json.loads((tmp_path / "merged" / "unilm_nav.json").read_text())
     assert merged["grammar"] == "qwen3-vl" and merged["tuned_from"]["method"] == "lora-merged"
-    _assert_exact_and_parsed(_engine_answers(BackendConfig(model=str(tmp_path / "merged"), device="cpu"),
-                                             affordance_records))
+    _assert_exact_and_parsed(
+        _engine_answers(BackendConfig(model=str(tmp_path / "merged"), device="cpu"), affordance_records)
+    )
 
 
 def _adapter_tensors(out):
@@ -97,18 +117,35 @@ def _adapter_tensors(out):
 
 def test_stop_and_resume_equals_training_straight_through(tiny_qwen3_vl, mixed_records, tmp_path):
     """Dropout on, 3 stages, batches crossing epochs: 4 steps, stop, resume to 8 == 8 straight."""
-    overrides = {"loop.max_steps": 8, "loop.batch_size": 2, "loop.log_every": 1, "adapter.dropout": 0.1, "loop.eval_records": 0,
-                 "data.stage_weights": (("view_selection", 2.0),)}
-    stopped = run(_config("lora-tiny", tiny_qwen3_vl, mixed_records, tmp_path / "a",
-                          **overrides, **{"loop.stop_after_steps": 4}))
+    overrides = {
+        "loop.max_steps": 8,
+        "loop.batch_size": 2,
+        "loop.log_every": 1,
+        "adapter.dropout": 0.1,
+        "loop.eval_records": 0,
+        "data.stage_weights": (("view_selection", 2.0),),
+    }
+    stopped = run(
+        _config(
+            "lora-tiny",
+            tiny_qwen3_vl,
+            mixed_records,
+            tmp_path / "a",
+            **overrides,
+            **{"loop.stop_after_steps": 4},
+        )
+    )
     assert not stopped.finished and stopped.step == 4 and stopped.export_dir is None
-    resumed = run(_config("lora-tiny", tiny_qwen3_vl, mixed_records, tmp_path / "a", resume=True, **overrides))
+    resumed = run(
+        _config("lora-tiny", tiny_qwen3_vl, mixed_records, tmp_path / "a", resume=True, **overrides)
+    )
     straight = run(_config("lora-tiny", tiny_qwen3_vl, mixed_records, tmp_path / "b", **overrides))
     assert resumed.finished and resumed.step == straight.step == 8
     a, b = _adapter_tensors(tmp_path / "a"), _adapter_tensors(tmp_path / "b")
     assert a.keys() == b.keys()
     for key in a:
         assert torch.equal(a[key], b[key]), key  # bit for bit: the resume state is the exact tensors
+
     def losses(out):
         entries = [json.loads(line) for line in (Path(out) / "metrics.jsonl").read_text().splitlines()]
         return [(e["step"], e["loss"]) for e in entries if "loss" in e]
@@ -119,10 +156,17 @@ def test_stop_and_resume_equals_training_straight_through(tiny_qwen3_vl, mixed_r
     assert not [p.name for p in checkpoint.iterdir() if p.suffix not in (".json", ".safetensors")]
 
 
-def test_resume_refuses_a_changed_config_and_a_fresh_run_refuses_old_checkpoints(full_run, tiny_qwen3_vl,
-                                                                                  memorise_records):
-    changed = _config("full-tiny", tiny_qwen3_vl, memorise_records, full_run.out, resume=True,
-                      **{"loop.max_steps": 100, "optim.lr": 1e-4})
+def test_resume_refuses_a_changed_config_and_a_fresh_run_refuses_old_checkpoints(
+    full_run, tiny_qwen3_vl, memorise_records
+):
+    changed = _config(
+        "full-tiny",
+        tiny_qwen3_vl,
+        memorise_records,
+        full_run.out,
+        resume=True,
+        **{"loop.max_steps": 100, "optim.lr": 1e-4},
+    )
     with pytest.raises(TuneError, match=r"optim.lr: 0.002 -> 0.0001"):
         run(changed)
     with pytest.raises(TuneError, match="already holds checkpoints; pass --resume"):
@@ -135,16 +179,29 @@ def test_bf16_lora_on_qwen2_5_vl_trains_and_serves(tiny_qwen2_5_vl, tmp_path):
     from unilm_nav.engine.adapters import validate_adapter
     from unilm_nav.finetune.synthetic import SyntheticConfig, write_synthetic_records
 
-    data = write_synthetic_records(tmp_path / "records", SyntheticConfig(train=4, val=2, grounding_format="qwen2.5-vl",
-                                                                         stages=("affordance", "view_selection")))
-    result = run(_config("lora-tiny", tiny_qwen2_5_vl, str(data), tmp_path / "bf16",
-                         **{"loop.max_steps": 3, "loop.precision": "bf16", "loop.eval_records": 2}))
+    data = write_synthetic_records(
+        tmp_path / "records",
+        SyntheticConfig(
+            train=4, val=2, grounding_format="qwen2.5-vl", stages=("affordance", "view_selection")
+        ),
+    )
+    result = run(
+        _config(
+            "lora-tiny",
+            tiny_qwen2_5_vl,
+            str(data),
+            tmp_path / "bf16",
+            **{"loop.max_steps": 3, "loop.precision": "bf16", "loop.eval_records": 2},
+        )
+    )
     assert result.finished and math.isfinite(result.last_loss)
     assert result.evals[-1][1]["answers"]["affordance"]["n"] == 1
     model = Qwen2_5_VLForConditionalGeneration.from_pretrained(tiny_qwen2_5_vl)
     report = validate_adapter(result.export_dir, model)
     assert report.language_modules and not report.vision_modules
-    backend = create_backend("transformers", BackendConfig(model=tiny_qwen2_5_vl, adapter=result.export_dir, device="cpu"))
+    backend = create_backend(
+        "transformers", BackendConfig(model=tiny_qwen2_5_vl, adapter=result.export_dir, device="cpu")
+    )
     torch.set_grad_enabled(True)
     assert backend.coordinate_format == "qwen2.5-vl"
 
@@ -160,31 +217,64 @@ def test_a_full_run_without_the_pointer_loss_keeps_its_bases_pointer_head(tmp_pa
     base = tmp_path / "base"
     shutil.copytree(resolve_checkpoint("unilm-nav-tiny").path, base)
     assert pointer_head_in(base) == PointerHead(-2, 0)
-    off = run(_config("scratch-tiny", str(base), memorise_records, tmp_path / "off",
-                      **{"loop.max_steps": 1, "pointer.weight": 0.0}))
+    off = run(
+        _config(
+            "scratch-tiny",
+            str(base),
+            memorise_records,
+            tmp_path / "off",
+            **{"loop.max_steps": 1, "pointer.weight": 0.0},
+        )
+    )
     assert pointer_head_in(off.export_dir) == PointerHead(-2, 0)
     create_backend("transformers-pointer", BackendConfig(model=off.export_dir, device="cpu")).close()
-    own = run(_config("scratch-tiny", str(base), memorise_records, tmp_path / "own",
-                      **{"loop.max_steps": 1, "pointer.weight": 1.0, "pointer.head": 1}))
+    own = run(
+        _config(
+            "scratch-tiny",
+            str(base),
+            memorise_records,
+            tmp_path / "own",
+            **{"loop.max_steps": 1, "pointer.weight": 1.0, "pointer.head": 1},
+        )
+    )
     assert pointer_head_in(own.export_dir) == PointerHead(-2, 1)
-    plain = run(_config("full-tiny", str(tmp_path / "off" / "model"), memorise_records, tmp_path / "plain",
-                        **{"loop.max_steps": 1, "pointer.weight": 0.0}))
+    plain = run(
+        _config(
+            "full-tiny",
+            str(tmp_path / "off" / "model"),
+            memorise_records,
+            tmp_path / "plain",
+            **{"loop.max_steps": 1, "pointer.weight": 0.0},
+        )
+    )
     assert pointer_head_in(plain.export_dir) == PointerHead(-2, 0)
 
 
 def _text_weights(model_dir) -> dict:
-    return {k: v for k, v in load_file(str(Path(model_dir) / "model.safetensors")).items() if ".visual." not in f".{k}"}
+    return {
+        k: v
+        for k, v in load_file(str(Path(model_dir) / "model.safetensors")).items()
+        if ".visual." not in f".{k}"
+    }
 
 
-def test_language_layers_train_the_top_layer_only_and_lower_layers_stay_bit_for_bit(tiny_qwen3_vl, memorise_records,
-                                                                                     tmp_path):
+def test_language_layers_train_the_top_layer_only_and_lower_layers_stay_bit_for_bit(
+    tiny_qwen3_vl, memorise_records, tmp_path
+):
     """``--language-layers -1``: a full run changes the last decoder layer and the final norm, while
     the embeddings and every lower layer leave the export byte-identical to the base; a LoRA run
     wraps the last layer's linears alone."""
     import re
 
-    out = run(_config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "top",
-                      **{"loop.max_steps": 5, "adapter.language_layers": (-1,)}))
+    out = run(
+        _config(
+            "full-tiny",
+            tiny_qwen3_vl,
+            memorise_records,
+            tmp_path / "top",
+            **{"loop.max_steps": 5, "adapter.language_layers": (-1,)},
+        )
+    )
     before, after = _text_weights(tiny_qwen3_vl), _text_weights(out.export_dir)
     layer = re.compile(r"language_model\.layers\.(\d+)\.")
     last = max(int(m.group(1)) for k in before if (m := layer.search(k)))
@@ -197,43 +287,98 @@ def test_language_layers_train_the_top_layer_only_and_lower_layers_stay_bit_for_
     assert any(f"layers.{last}.mlp" in k for k in changed)
     assert not any("embed_tokens" in k for k in changed)
 
-    lora = run(_config("lora-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "lora-top",
-                       **{"loop.max_steps": 1, "loop.eval_records": 0, "adapter.language_layers": (last,)}))
+    lora = run(
+        _config(
+            "lora-tiny",
+            tiny_qwen3_vl,
+            memorise_records,
+            tmp_path / "lora-top",
+            **{"loop.max_steps": 1, "loop.eval_records": 0, "adapter.language_layers": (last,)},
+        )
+    )
     keys = _adapter_tensors(lora.out)
     assert keys and all(f"layers.{last}." in k for k in keys), sorted(keys)[:3]
 
 
 def test_language_layers_refuse_a_layer_that_does_not_exist_and_a_pointer_loss_they_cannot_lower(
-        tiny_qwen3_vl, memorise_records, tmp_path):
+    tiny_qwen3_vl, memorise_records, tmp_path
+):
     with pytest.raises(TuneError, match="layer 9 does not exist"):
-        run(_config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "nine",
-                    **{"loop.max_steps": 1, "adapter.language_layers": (9,)}))
+        run(
+            _config(
+                "full-tiny",
+                tiny_qwen3_vl,
+                memorise_records,
+                tmp_path / "nine",
+                **{"loop.max_steps": 1, "adapter.language_layers": (9,)},
+            )
+        )
     with pytest.raises(TuneError, match="pointer loss .* supervises text layer 0"):
-        run(_config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "pointer",
-                    **{"loop.max_steps": 1, "adapter.language_layers": (-1,), "pointer.weight": 1.0,
-                       "pointer.layer": 0}))
+        run(
+            _config(
+                "full-tiny",
+                tiny_qwen3_vl,
+                memorise_records,
+                tmp_path / "pointer",
+                **{
+                    "loop.max_steps": 1,
+                    "adapter.language_layers": (-1,),
+                    "pointer.weight": 1.0,
+                    "pointer.layer": 0,
+                },
+            )
+        )
     with pytest.raises(ValueError, match="language_layers is empty"):
-        _config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "empty", **{"adapter.language_layers": ()})
+        _config(
+            "full-tiny",
+            tiny_qwen3_vl,
+            memorise_records,
+            tmp_path / "empty",
+            **{"adapter.language_layers": ()},
+        )
 
 
-def test_freeze_keeps_the_matched_parameters_and_a_pattern_matching_nothing_is_refused(tiny_qwen3_vl,
-                                                                                     memorise_records, tmp_path):
+def test_freeze_keeps_the_matched_parameters_and_a_pattern_matching_nothing_is_refused(
+    tiny_qwen3_vl, memorise_records, tmp_path
+):
     """``--freeze``: with the last layer's attention scores frozen (q/k and their norms, the input
     norm) its values and MLP still train, and the matched tensors leave the export unchanged."""
     import re
 
     pattern = r"layers\.1\.(input_layernorm|self_attn\.(q|k)_)"
-    out = run(_config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "frozen",
-                      **{"loop.max_steps": 5, "adapter.language_layers": (1,), "adapter.freeze": pattern}))
+    out = run(
+        _config(
+            "full-tiny",
+            tiny_qwen3_vl,
+            memorise_records,
+            tmp_path / "frozen",
+            **{"loop.max_steps": 5, "adapter.language_layers": (1,), "adapter.freeze": pattern},
+        )
+    )
     before, after = _text_weights(tiny_qwen3_vl), _text_weights(out.export_dir)
     matched = [k for k in before if re.search(pattern, k)]
-    assert {k.split("layers.1.")[1] for k in matched} >= {"input_layernorm.weight", "self_attn.q_proj.weight",
-                                                         "self_attn.k_proj.weight", "self_attn.q_norm.weight"}
+    assert {k.split("layers.1.")[1] for k in matched} >= {
+        "input_layernorm.weight",
+        "self_attn.q_proj.weight",
+        "self_attn.k_proj.weight",
+        "self_attn.q_norm.weight",
+    }
     assert all(torch.equal(before[k], after[k]) for k in matched)
-    assert not torch.equal(before["model.language_model.layers.1.self_attn.v_proj.weight"],
-                           after["model.language_model.layers.1.self_attn.v_proj.weight"])
+    assert not torch.equal(
+        before["model.language_model.layers.1.self_attn.v_proj.weight"],
+        after["model.language_model.layers.1.self_attn.v_proj.weight"],
+    )
     with pytest.raises(TuneError, match="matches no trainable parameter"):
-        run(_config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "nothing",
-                    **{"loop.max_steps": 1, "adapter.freeze": r"layers\.0\.mlp", "adapter.language_layers": (1,)}))
+        run(
+            _config(
+                "full-tiny",
+                tiny_qwen3_vl,
+                memorise_records,
+                tmp_path / "nothing",
+                **{"loop.max_steps": 1, "adapter.freeze": r"layers\.0\.mlp", "adapter.language_layers": (1,)},
+            )
+        )
     with pytest.raises(ValueError, match="is not a regular expression"):
-        _config("full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "bad", **{"adapter.freeze": "layers.("})
+        _config(
+            "full-tiny", tiny_qwen3_vl, memorise_records, tmp_path / "bad", **{"adapter.freeze": "layers.("}
+        )

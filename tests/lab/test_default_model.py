@@ -50,9 +50,18 @@ def test_default_model_answers_every_stage_through_the_pipelines_grammar_and_sto
     point, view, pose = get_format("qwen3-vl"), get_format("view-id"), get_format("base-pose")
     pose_prompt = prompts.base_pose_prompt(episode.task, robot, (1.2, -0.3, 0.8), pose)
     requests = [
-        Request(prompts.view_selection_prompt(episode.task, 5, view), tuple(o.rgb for o in episode.observations),
-                stage="view_selection", grammar=view.grammar(num_views=5)),
-        Request(prompts.affordance_prompt(episode.task, point), (rgb,), stage="affordance", grammar=point.grammar()),
+        Request(
+            prompts.view_selection_prompt(episode.task, 5, view),
+            tuple(o.rgb for o in episode.observations),
+            stage="view_selection",
+            grammar=view.grammar(num_views=5),
+        ),
+        Request(
+            prompts.affordance_prompt(episode.task, point),
+            (rgb,),
+            stage="affordance",
+            grammar=point.grammar(),
+        ),
         Request(pose_prompt, (rgb,), stage="base_pose", grammar=pose.grammar()),
         Request(pose_prompt, (rgb,), stage="base_pose"),
     ]
@@ -76,18 +85,35 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
     frozen, the merge; a second run skips or resumes every step."""
     from lab.default_model import RecipeConfig, run
 
-    cfg = RecipeConfig(work=str(tmp_path / "recipe"), base_scenes=6, tune_scenes=(("stretch", 6),),
-                       base_steps=2, tune_steps=2, vision_pretrain_steps=2, workers=1, image_scale=0.25,
-                       synthetic_sets=(("square", (96, 64), 1, 12, 2),), vision_objective="digits",
-                       base_stage_weights=(("affordance", 2.0),), tune_stage_weights=(("affordance", 3.0),),
-                       synthetic_scene_nouns=True, vision_on_synthetic=True, vision_palette_scale=1.0,
-                       readout_steps=2, readout_sets=(("one", (96, 64), 5, 6, 2),), tune_pointer_target="region",
-                       tune_preset="lora-default", drill_steps=0)
+    cfg = RecipeConfig(
+        work=str(tmp_path / "recipe"),
+        base_scenes=6,
+        tune_scenes=(("stretch", 6),),
+        base_steps=2,
+        tune_steps=2,
+        vision_pretrain_steps=2,
+        workers=1,
+        image_scale=0.25,
+        synthetic_sets=(("square", (96, 64), 1, 12, 2),),
+        vision_objective="digits",
+        base_stage_weights=(("affordance", 2.0),),
+        tune_stage_weights=(("affordance", 3.0),),
+        synthetic_scene_nouns=True,
+        vision_on_synthetic=True,
+        vision_palette_scale=1.0,
+        readout_steps=2,
+        readout_sets=(("one", (96, 64), 5, 6, 2),),
+        tune_pointer_target="region",
+        tune_preset="lora-default",
+        drill_steps=0,
+    )
     report = run(cfg)
     work = tmp_path / "recipe"
     # the one-square phase runs on the frozen pretrained tower, and the base starts from it
     readout_config = json.loads((work / "readout" / "config.json").read_text())
-    assert readout_config["model"] == str(work / "vision") and readout_config["data_dir"] == str(work / "readout-squares")
+    assert readout_config["model"] == str(work / "vision") and readout_config["data_dir"] == str(
+        work / "readout-squares"
+    )
     assert json.loads((work / "base" / "config.json").read_text())["model"] == str(work / "readout" / "model")
     # the recipe's options reach the steps they configure
     vision_report = json.loads((tmp_path / "recipe" / "vision" / "vision_pretrain.json").read_text())
@@ -97,7 +123,10 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
     base_config = json.loads((tmp_path / "recipe" / "base" / "config.json").read_text())
     assert base_config["data"]["stage_weights"] == [["affordance", 2.0]]
     tuned_config = json.loads((tmp_path / "recipe" / "tuned" / "config.json").read_text())
-    assert tuned_config["data"]["stage_weights"] == [["affordance", 3.0]] and tuned_config["pointer"]["target"] == "region"
+    assert (
+        tuned_config["data"]["stage_weights"] == [["affordance", 3.0]]
+        and tuned_config["pointer"]["target"] == "region"
+    )
     assert json.loads((work / "base" / "config.json").read_text())["pointer"]["target"] == "pixel"
     from unilm_nav.finetune.data import load_split
     from unilm_nav.finetune.synthetic import SHAPES
@@ -109,11 +138,15 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
     assert len(squares) == 6 and {row["stage"] for row in squares} == {"affordance"}
     from safetensors.torch import load_file
 
-    init, pretrained = (load_file(str(tmp_path / "recipe" / d / "model.safetensors")) for d in ("init", "vision"))
+    init, pretrained = (
+        load_file(str(tmp_path / "recipe" / d / "model.safetensors")) for d in ("init", "vision")
+    )
     base = load_file(str(Path(report["base"]) / "model.safetensors"))
     merged_weights = load_file(str(tmp_path / "recipe" / "merged" / "model.safetensors"))
     vision = [k for k in init if ".visual." in f".{k}"]
-    assert vision and any(not (init[k] == pretrained[k]).all() for k in vision), "vision pretraining moved nothing"
+    assert vision and any(not (init[k] == pretrained[k]).all() for k in vision), (
+        "vision pretraining moved nothing"
+    )
     for k in vision:  # frozen in both tuning steps: base and default keep the pretrained vision tower
         assert (base[k] == pretrained[k]).all() and (merged_weights[k] == pretrained[k]).all(), k
     assert any(not (base[k] == pretrained[k]).all() for k in base if k not in vision)
@@ -146,15 +179,33 @@ def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
 
     from lab.default_model import RecipeConfig, run
 
-    cfg = RecipeConfig(work=str(tmp_path / "full"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
-                       tune_steps=3, vision_pretrain_steps=1, workers=1, image_scale=0.25,
-                       synthetic_sets=(("square", (96, 64), 1, 8, 2),), tune_preset="scratch-tiny",
-                       tune_base_pose_label="nearest", synthetic_pose_rule="arm", readout_steps=0, drill_steps=0)
+    cfg = RecipeConfig(
+        work=str(tmp_path / "full"),
+        base_scenes=4,
+        tune_scenes=(("stretch", 4),),
+        base_steps=1,
+        tune_steps=3,
+        vision_pretrain_steps=1,
+        workers=1,
+        image_scale=0.25,
+        synthetic_sets=(("square", (96, 64), 1, 8, 2),),
+        tune_preset="scratch-tiny",
+        tune_base_pose_label="nearest",
+        synthetic_pose_rule="arm",
+        readout_steps=0,
+        drill_steps=0,
+    )
     report = run(cfg)
     work = tmp_path / "full"
-    poses = [json.loads(r["label"]) for r in load_split(str(work / "synthetic"), "train") if r["stage"] == "base_pose"]
+    poses = [
+        json.loads(r["label"])
+        for r in load_split(str(work / "synthetic"), "train")
+        if r["stage"] == "base_pose"
+    ]
     stretch = get_robot("stretch")
-    for label in poses:  # the base's pose answers stand where data_gen's labels do: 75 % reach from the shoulder
+    for (
+        label
+    ) in poses:  # the base's pose answers stand where data_gen's labels do: 75 % reach from the shoulder
         in_base = world_to_base(base_pose_to_matrix(*label["pose"]), np.asarray(label["target_base"]))
         assert stretch.reach_of(in_base) == pytest.approx(0.75 * stretch.arm.max_reach, abs=0.005)
     assert poses
@@ -170,12 +221,22 @@ def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
     with pytest.raises(ValueError, match="tune_preset"):
         run(RecipeConfig(**{**cfg.__dict__, "tune_preset": "full-tiny", "work": str(tmp_path / "bad")}))
     with pytest.raises(ValueError, match="tune_base_pose_label"):
-        run(RecipeConfig(**{**cfg.__dict__, "tune_base_pose_label": "closest", "work": str(tmp_path / "bad")}))
+        run(
+            RecipeConfig(**{**cfg.__dict__, "tune_base_pose_label": "closest", "work": str(tmp_path / "bad")})
+        )
     with pytest.raises(ValueError, match="synthetic_pose_rule"):
         run(RecipeConfig(**{**cfg.__dict__, "synthetic_pose_rule": "side", "work": str(tmp_path / "bad")}))
     with pytest.raises(ValueError, match="unknown robot 'spot'"):
-        run(RecipeConfig(**{**cfg.__dict__, "drill_steps": 2, "drill_sets": (("spot", 3, 4, 2),),
-                            "work": str(tmp_path / "bad")}))
+        run(
+            RecipeConfig(
+                **{
+                    **cfg.__dict__,
+                    "drill_steps": 2,
+                    "drill_sets": (("spot", 3, 4, 2),),
+                    "work": str(tmp_path / "bad"),
+                }
+            )
+        )
     with pytest.raises(ValueError, match="drill_steps"):
         run(RecipeConfig(**{**cfg.__dict__, "drill_steps": -1, "work": str(tmp_path / "bad")}))
     assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())  # refused before any step
@@ -194,26 +255,44 @@ def test_recipe_pose_drill_continues_the_tuned_model_on_arm_rule_records(tmp_pat
 
     from lab.default_model import RecipeConfig, run
 
-    cfg = RecipeConfig(work=str(tmp_path / "drill"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
-                       tune_steps=1, vision_pretrain_steps=1, workers=1, image_scale=0.25, readout_steps=0,
-                       synthetic_sets=(("square", (96, 64), 1, 8, 2),), drill_steps=2,
-                       drill_sets=(("b2z1", 3, 6, 2),))
+    cfg = RecipeConfig(
+        work=str(tmp_path / "drill"),
+        base_scenes=4,
+        tune_scenes=(("stretch", 4),),
+        base_steps=1,
+        tune_steps=1,
+        vision_pretrain_steps=1,
+        workers=1,
+        image_scale=0.25,
+        readout_steps=0,
+        synthetic_sets=(("square", (96, 64), 1, 8, 2),),
+        drill_steps=2,
+        drill_sets=(("b2z1", 3, 6, 2),),
+    )
     report = run(cfg)
     work = tmp_path / "drill"
-    assert report["merged"] == str(work / "drilled" / "model") and report["drilled_from"] == str(work / "tuned" / "model")
+    assert report["merged"] == str(work / "drilled" / "model") and report["drilled_from"] == str(
+        work / "tuned" / "model"
+    )
     drilled = json.loads((work / "drilled" / "config.json").read_text())
     assert drilled["model"] == str(work / "tuned" / "model") and drilled["data_dir"] == str(work / "drill")
     assert drilled["loop"]["max_steps"] == 2 and drilled["adapter"]["method"] == "full"
     assert drilled["pointer"]["weight"] == 0.0
     assert pointer_head_in(report["merged"]) == pointer_head_in(report["drilled_from"]) is not None
     drill = load_split(str(work / "drill"), "train")
-    assert len(drill) == 6 and {row["stage"] for row in drill} == {"base_pose"} and {row["robot"] for row in drill} == {"b2z1"}
+    assert (
+        len(drill) == 6
+        and {row["stage"] for row in drill} == {"base_pose"}
+        and {row["robot"] for row in drill} == {"b2z1"}
+    )
     b2z1 = get_robot("b2z1")
     for row in drill:  # arm-rule answers: the target at 75 % reach from the shoulder
         label = json.loads(row["label"])
         in_base = world_to_base(base_pose_to_matrix(*label["pose"]), np.asarray(label["target_base"]))
         assert b2z1.reach_of(in_base) == pytest.approx(0.75 * b2z1.arm.max_reach, abs=0.005)
-    tuned, final = (load_file(str(Path(d) / "model.safetensors")) for d in (report["drilled_from"], report["merged"]))
+    tuned, final = (
+        load_file(str(Path(d) / "model.safetensors")) for d in (report["drilled_from"], report["merged"])
+    )
     vision = [k for k in tuned if ".visual." in f".{k}"]
     assert vision and all((tuned[k] == final[k]).all() for k in vision)
     assert any(not (tuned[k] == final[k]).all() for k in tuned if k not in vision)
@@ -232,46 +311,72 @@ def test_recipe_drill_and_format_step_on_the_top_layer_with_last_mile_records_mi
 
     from lab.default_model import RecipeConfig, run
 
-    cfg = RecipeConfig(work=str(tmp_path / "top"), base_scenes=4, tune_scenes=(("stretch", 4),), base_steps=1,
-                       tune_steps=1, vision_pretrain_steps=1, workers=1, image_scale=0.25, readout_steps=0,
-                       synthetic_sets=(("square", (96, 64), 1, 8, 2),), drill_steps=2,
-                       drill_sets=(("stretch", 3, 6, 2),), drill_layers=(-1,),
-                       drill_mix_weights=(("view_selection", 1.0), ("affordance", 0.0)), format_steps=3,
-                       format_weights=(("affordance", 1.0), ("base_pose", 0.5)))
-    for bad, match in (({"drill_layers": (7,)}, "layer 7 does not exist"),
-                       ({"format_layers": (-5,)}, "layer -5 does not exist"),
-                       ({"drill_mix_weights": (("pose", 1.0),)}, "unknown stage 'pose'"),
-                       ({"format_weights": (("affordance", -1.0),)}, "must be >= 0"),
-                       ({"format_steps": -1}, "format_steps")):
+    cfg = RecipeConfig(
+        work=str(tmp_path / "top"),
+        base_scenes=4,
+        tune_scenes=(("stretch", 4),),
+        base_steps=1,
+        tune_steps=1,
+        vision_pretrain_steps=1,
+        workers=1,
+        image_scale=0.25,
+        readout_steps=0,
+        synthetic_sets=(("square", (96, 64), 1, 8, 2),),
+        drill_steps=2,
+        drill_sets=(("stretch", 3, 6, 2),),
+        drill_layers=(-1,),
+        drill_mix_weights=(("view_selection", 1.0), ("affordance", 0.0)),
+        format_steps=3,
+        format_weights=(("affordance", 1.0), ("base_pose", 0.5)),
+    )
+    for bad, match in (
+        ({"drill_layers": (7,)}, "layer 7 does not exist"),
+        ({"format_layers": (-5,)}, "layer -5 does not exist"),
+        ({"drill_mix_weights": (("pose", 1.0),)}, "unknown stage 'pose'"),
+        ({"format_weights": (("affordance", -1.0),)}, "must be >= 0"),
+        ({"format_steps": -1}, "format_steps"),
+    ):
         with pytest.raises(ValueError, match=match):
             run(RecipeConfig(**{**cfg.__dict__, **bad, "work": str(tmp_path / "bad")}))
     assert not (tmp_path / "bad").exists()
     report = run(cfg)
     work = tmp_path / "top"
     assert report["drilled_from"] == str(work / "tuned" / "model")
-    assert report["formatted_from"] == str(work / "drilled" / "model") and report["merged"] == str(work / "formatted" / "model")
+    assert report["formatted_from"] == str(work / "drilled" / "model") and report["merged"] == str(
+        work / "formatted" / "model"
+    )
     drilled = json.loads((work / "drilled" / "config.json").read_text())
     assert drilled["data_dir"] == str(work / "drill-mix") and drilled["adapter"]["language_layers"] == [-1]
     assert drilled["data"]["stage_weights"] == [["view_selection", 1.0], ["affordance", 0.0]]
     formatted = json.loads((work / "formatted" / "config.json").read_text())
-    assert formatted["model"] == str(work / "drilled" / "model") and formatted["data_dir"] == str(work / "drill-mix")
+    assert formatted["model"] == str(work / "drilled" / "model") and formatted["data_dir"] == str(
+        work / "drill-mix"
+    )
     assert formatted["adapter"]["language_layers"] == [-1] and formatted["loop"]["max_steps"] == 3
     assert formatted["data"]["stage_weights"] == [["affordance", 1.0], ["base_pose", 0.5]]
-    assert formatted["data"]["base_pose_label"] == cfg.tune_base_pose_label and formatted["pointer"]["weight"] == 0.0
+    assert (
+        formatted["data"]["base_pose_label"] == cfg.tune_base_pose_label
+        and formatted["pointer"]["weight"] == 0.0
+    )
     mixed = load_split(str(work / "drill-mix"), "train")
     last_mile = load_split(str(work / "data"), "train")
     assert {row["stage"] for row in mixed} == {"base_pose", "view_selection", "affordance"}
     assert len(mixed) == 6 + len(last_mile)
-    tuned, drill, final = (load_file(str(Path(d) / "model.safetensors"))
-                           for d in (report["drilled_from"], report["formatted_from"], report["merged"]))
+    tuned, drill, final = (
+        load_file(str(Path(d) / "model.safetensors"))
+        for d in (report["drilled_from"], report["formatted_from"], report["merged"])
+    )
     top = max(int(k.split("layers.")[1].split(".")[0]) for k in tuned if "language_model.layers." in k)
     for before, after in ((tuned, drill), (drill, final)):
         changed = {k for k in before if not (before[k] == after[k]).all()}
-        assert changed and all(f"language_model.layers.{top}." in k or k.endswith("language_model.norm.weight")
-                               for k in changed), sorted(changed)
+        assert changed and all(
+            f"language_model.layers.{top}." in k or k.endswith("language_model.norm.weight") for k in changed
+        ), sorted(changed)
 
 
-def test_install_writes_the_recommended_demo_settings_and_a_reinstall_without_drops_them(tmp_path, tiny_qwen3_vl):
+def test_install_writes_the_recommended_demo_settings_and_a_reinstall_without_drops_them(
+    tmp_path, tiny_qwen3_vl
+):
     from unilm_nav.engine.recommended import recommended_settings
 
     from lab.default_model import RecipeConfig, install, run

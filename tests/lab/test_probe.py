@@ -36,10 +36,20 @@ def test_probe_of_the_tiny_checkpoint(tiny_qwen3_vl, tmp_path):
     out = tmp_path / "probe.json"
     report = run(ProbeConfig(model=tiny_qwen3_vl, data=str(data), split="val", records=8, out=str(out)))
     assert report.records == 8
-    for value in (report.attention_mass, report.attention_mass_rolled, report.probe_target_hidden,
-                  report.probe_target_hidden_raw, report.probe_target_value, report.probe_head_output, report.digit_accuracy,
-                  report.digit_accuracy_rolled, report.first_digit_majority, report.first_digit_accuracy,
-                  report.first_digit_accuracy_rolled, report.attention_on_colour):
+    for value in (
+        report.attention_mass,
+        report.attention_mass_rolled,
+        report.probe_target_hidden,
+        report.probe_target_hidden_raw,
+        report.probe_target_value,
+        report.probe_head_output,
+        report.digit_accuracy,
+        report.digit_accuracy_rolled,
+        report.first_digit_majority,
+        report.first_digit_accuracy,
+        report.first_digit_accuracy_rolled,
+        report.attention_on_colour,
+    ):
         assert 0.0 <= value <= 1.0
     assert json.loads(out.read_text())["records"] == 8
     assert len(report.lines()) == 8 and report.target_hidden_spread >= 1.0
@@ -49,13 +59,20 @@ def test_probe_of_the_tiny_checkpoint(tiny_qwen3_vl, tmp_path):
 
 
 def test_probe_measures_the_attention_on_the_label_region(tiny_qwen3_vl, tmp_path, region_boxed):
-
     """On records with region boxes, the probe reports the head's attention on the box's tokens: at
     least its attention on the pixel's token (a subset), and a larger box a larger share of the image."""
     data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=4, val=6, image_size=(128, 96)))
-    reports = {half: run(ProbeConfig(model=tiny_qwen3_vl, split="val", records=6,
-                                     data=str(region_boxed(data, tmp_path / f"box{half}", "val", half))))
-               for half in (8, 40, 400)}
+    reports = {
+        half: run(
+            ProbeConfig(
+                model=tiny_qwen3_vl,
+                split="val",
+                records=6,
+                data=str(region_boxed(data, tmp_path / f"box{half}", "val", half)),
+            )
+        )
+        for half in (8, 40, 400)
+    }
     for report in reports.values():
         assert report.region_records == 6 and 0.0 < report.region_token_share <= 1.0
         assert report.attention_mass - 1e-6 <= report.attention_on_region <= 1.0 + 1e-6
@@ -75,8 +92,10 @@ def test_the_named_colour_mask_holds_the_target_and_not_the_distractors(tmp_path
     from lab.probe import named_colour_mask
     from lab.vision_pretrain import palette_names, token_palette
 
-    data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=2, val=10, image_size=(128, 96),
-                                                                   distractors=(2, 2), size_range=(0.15, 0.2)))
+    data = write_synthetic_records(
+        tmp_path / "d",
+        SyntheticConfig(train=2, val=10, image_size=(128, 96), distractors=(2, 2), size_range=(0.15, 0.2)),
+    )
     for row in load_split(str(data), "val"):
         image = np.asarray(record_text(row).images[0])
         mask = named_colour_mask(row, image, 3, 4)
@@ -86,10 +105,14 @@ def test_the_named_colour_mask_holds_the_target_and_not_the_distractors(tmp_path
         word = row["prompt"].split("pick up the ")[1].split()[0]
         share = token_palette(image, 3, 4)[:, palette_names().index(word)] ** 2
         assert (mask == (share >= 0.1 - 1e-6)).all() and mask.sum() < 12, (word, share)
-    assert named_colour_mask({"stage": "view_selection", "task_kind": "pick", "prompt": ""}, image, 3, 4) is None
+    assert (
+        named_colour_mask({"stage": "view_selection", "task_kind": "pick", "prompt": ""}, image, 3, 4) is None
+    )
 
 
 def test_probe_refuses_a_split_without_affordance_records(tiny_qwen3_vl, tmp_path):
-    data = write_synthetic_records(tmp_path / "v", SyntheticConfig(train=4, val=4, stages=("view_selection",)))
+    data = write_synthetic_records(
+        tmp_path / "v", SyntheticConfig(train=4, val=4, stages=("view_selection",))
+    )
     with pytest.raises(ValueError, match="affordance records"):
         run(ProbeConfig(model=tiny_qwen3_vl, data=str(data), split="val"))

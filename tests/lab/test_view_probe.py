@@ -25,12 +25,19 @@ def test_the_probe_counts_what_the_engine_answers(scene_records, tiny_qwen3_vl, 
     from unilm_nav.finetune.data import load_split
     from unilm_nav.finetune.samples import record_text
 
-    split = next(s for s in ("val", "train")
-                 if any(r["stage"] == "view_selection" for r in load_split(scene_records, s, required=False) or []))
+    split = next(
+        s
+        for s in ("val", "train")
+        if any(r["stage"] == "view_selection" for r in load_split(scene_records, s, required=False) or [])
+    )
     report = run("unilm-nav-tiny", scene_records, split=split, records=3)
     assert report.records >= 1 and report.pointer_acceptable is not None
-    for value in (report.digit_acceptable, report.pointer_acceptable, report.last_view_acceptable,
-                  report.random_acceptable):
+    for value in (
+        report.digit_acceptable,
+        report.pointer_acceptable,
+        report.last_view_acceptable,
+        report.random_acceptable,
+    ):
         assert 0.0 <= value <= 1.0
     # the digit figure is the plain engine's answers scored by the rule (same records: seed 0's order)
     import random
@@ -40,15 +47,40 @@ def test_the_probe_counts_what_the_engine_answers(scene_records, tiny_qwen3_vl, 
     texts = [record_text(r) for r in rows[:3]]
     fmt = get_format("view-id")
     backend = create_backend("transformers", BackendConfig(model="unilm-nav-tiny", device="cpu"))
-    answers = backend.generate([Request(text=t.prompt, images=tuple(t.images), stage="view_selection",
-                                        grammar=fmt.grammar(len(t.images)), sampling=SamplingParams(max_new_tokens=16))
-                                for t in texts])
-    expected = sum(acceptable(t.label, fmt.parse(a.text, None, len(t.images)).view_id)
-                   for t, a in zip(texts, answers)) / len(texts)
+    answers = backend.generate(
+        [
+            Request(
+                text=t.prompt,
+                images=tuple(t.images),
+                stage="view_selection",
+                grammar=fmt.grammar(len(t.images)),
+                sampling=SamplingParams(max_new_tokens=16),
+            )
+            for t in texts
+        ]
+    )
+    expected = sum(
+        acceptable(t.label, fmt.parse(a.text, None, len(t.images)).view_id) for t, a in zip(texts, answers)
+    ) / len(texts)
     assert report.digit_acceptable == pytest.approx(expected)
     assert run(tiny_qwen3_vl, scene_records, split=split, records=2).pointer_acceptable is None  # no head
     assert "no pointer head" in lines(run(tiny_qwen3_vl, scene_records, split=split, records=1))[1]
     out = tmp_path / "view.json"
-    assert main(["--model", "unilm-nav-tiny", "--data", scene_records, "--split", split, "--records", "2",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "--model",
+                "unilm-nav-tiny",
+                "--data",
+                scene_records,
+                "--split",
+                split,
+                "--records",
+                "2",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert json.loads(out.read_text())["records"] >= 1

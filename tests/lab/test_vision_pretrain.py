@@ -104,7 +104,9 @@ def test_palette_code_puts_the_histogram_where_the_colour_class_was():
     assert code[0, 2 * CODE_GRID + 3] == 2.0
     assert code_width("palette") == 2 * CODE_GRID + len(palette_names()) + 12
     quiet = code_targets(torch.tensor([[1, 2, 0]]), width=96, scale=4.0, palette=palette, palette_scale=1.0)
-    assert quiet[0, 2 * CODE_GRID + 3] == 0.5 and quiet[0, 1] == quiet[0, CODE_GRID + 2] == 4.0  # position as loud
+    assert (
+        quiet[0, 2 * CODE_GRID + 3] == 0.5 and quiet[0, 1] == quiet[0, CODE_GRID + 2] == 4.0
+    )  # position as loud
 
 
 @pytest.mark.parametrize("cells", [3, 7, 8, 10, 13])
@@ -127,13 +129,20 @@ def test_digits_code_puts_the_tenths_where_the_grid_one_hots_were():
 
     positions = token_digit_positions(2, 7)  # raster order: y shares, then x shares
     assert positions.shape == (14, 2, DIGIT_BINS)
-    assert np.allclose(positions[8, 0], digit_shares(2)[1]) and np.allclose(positions[8, 1], digit_shares(7)[1])
+    assert np.allclose(positions[8, 0], digit_shares(2)[1]) and np.allclose(
+        positions[8, 1], digit_shares(7)[1]
+    )
     palette = np.zeros((14, len(palette_names())), np.float32)
-    code = code_targets(torch.zeros(14, 3, dtype=torch.long), width=96, scale=4.0, palette=palette,
-                        positions=positions)
+    code = code_targets(
+        torch.zeros(14, 3, dtype=torch.long), width=96, scale=4.0, palette=palette, positions=positions
+    )
     assert torch.allclose(code[8, :DIGIT_BINS], 4.0 * torch.as_tensor(digit_shares(2)[1]))
-    assert torch.allclose(code[8, CODE_GRID:CODE_GRID + DIGIT_BINS], 4.0 * torch.as_tensor(digit_shares(7)[1]))
-    assert not code[:, DIGIT_BINS:CODE_GRID].any() and not code[:, CODE_GRID + DIGIT_BINS:2 * CODE_GRID].any()
+    assert torch.allclose(
+        code[8, CODE_GRID : CODE_GRID + DIGIT_BINS], 4.0 * torch.as_tensor(digit_shares(7)[1])
+    )
+    assert (
+        not code[:, DIGIT_BINS:CODE_GRID].any() and not code[:, CODE_GRID + DIGIT_BINS : 2 * CODE_GRID].any()
+    )
     assert code_width("digits") == code_width("palette")
 
 
@@ -141,12 +150,17 @@ def test_digits_code_puts_the_tenths_where_the_grid_one_hots_were():
 def test_code_objective_refuses_tokens_too_narrow_for_the_code(tmp_path, objective):
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 
-    narrow = make_tiny_checkpoint(tmp_path / "narrow", TinyConfig(arch="qwen3_vl", text_hidden=32, text_heads=1,
-                                                                  vision_hidden=32, vision_heads=1))
+    narrow = make_tiny_checkpoint(
+        tmp_path / "narrow",
+        TinyConfig(arch="qwen3_vl", text_hidden=32, text_heads=1, vision_hidden=32, vision_heads=1),
+    )
     data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=2, val=1, image_size=(64, 64)))
     with pytest.raises(ValueError, match=f"at least {code_width(objective)} wide"):
-        run(VisionPretrainConfig(model=str(narrow), data=str(data), out=str(tmp_path / "o"), steps=1,
-                                 objective=objective))
+        run(
+            VisionPretrainConfig(
+                model=str(narrow), data=str(data), out=str(tmp_path / "o"), steps=1, objective=objective
+            )
+        )
 
 
 @pytest.mark.parametrize("objective", ["code", "palette", "digits"])
@@ -155,11 +169,22 @@ def test_code_objective_writes_the_code_into_the_tokens(tiny_qwen3_vl, tmp_path,
 
     model = tiny_qwen3_vl
     if objective != "code":  # the palette code is wider than the fixture's 64-wide tokens
-        model = str(make_tiny_checkpoint(tmp_path / "wide", TinyConfig(arch="qwen3_vl", text_hidden=96, text_heads=3)))
+        model = str(
+            make_tiny_checkpoint(tmp_path / "wide", TinyConfig(arch="qwen3_vl", text_hidden=96, text_heads=3))
+        )
     data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=16, val=2, image_size=(128, 96)))
     # the tenths are learned more slowly than the one-hot grid (0.29 / 0.33 after 40 steps, 1.0 after 120)
-    last = run(VisionPretrainConfig(model=model, data=str(data), out=str(tmp_path / "pre"),
-                                    steps=120 if objective == "digits" else 40, batch_size=8, lr=3e-3, objective=objective))
+    last = run(
+        VisionPretrainConfig(
+            model=model,
+            data=str(data),
+            out=str(tmp_path / "pre"),
+            steps=120 if objective == "digits" else 40,
+            batch_size=8,
+            lr=3e-3,
+            objective=objective,
+        )
+    )
     assert last["loss"] < 0.6 * last["first"]["loss"]
     for head in ("row_accuracy", "col_accuracy"):  # argmax of the token's own row / column block
         assert last[head] > last["first"][head] + 0.1, (head, last)
@@ -170,7 +195,11 @@ def test_pretraining_moves_only_the_vision_weights_and_learns_positions(tiny_qwe
 
     data = write_synthetic_records(tmp_path / "d", SyntheticConfig(train=16, val=2, image_size=(128, 96)))
     out = tmp_path / "pre"
-    last = run(VisionPretrainConfig(model=tiny_qwen3_vl, data=str(data), out=str(out), steps=40, batch_size=8, lr=3e-3))
+    last = run(
+        VisionPretrainConfig(
+            model=tiny_qwen3_vl, data=str(data), out=str(out), steps=40, batch_size=8, lr=3e-3
+        )
+    )
     assert last["step"] == 40 and last["loss"] < 0.8 * last["first"]["loss"]
     for head in ("row_accuracy", "col_accuracy"):
         assert last[head] > last["first"][head] + 0.1, (head, last)

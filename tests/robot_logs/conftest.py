@@ -35,8 +35,12 @@ def robot_bags(tmp_path_factory, mujoco_leg):
     from unilm_nav.engine.robot_logs.synthetic_bag import BagSpec, write_robot_bag
 
     root = tmp_path_factory.mktemp("bags")
-    return {storage: write_robot_bag(mujoco_leg.episode, bag_path(root, storage), BagSpec(storage=storage, **streams))
-            for storage, streams in STORAGE_STREAMS.items()}
+    return {
+        storage: write_robot_bag(
+            mujoco_leg.episode, bag_path(root, storage), BagSpec(storage=storage, **streams)
+        )
+        for storage, streams in STORAGE_STREAMS.items()
+    }
 
 
 @pytest.fixture
@@ -45,8 +49,11 @@ def write_bag(tmp_path, mujoco_leg):
     from unilm_nav.engine.robot_logs.synthetic_bag import BagSpec, write_robot_bag
 
     def write(storage: str = "sqlite3", **fields):
-        return write_robot_bag(mujoco_leg.episode, bag_path(tmp_path, storage, f"bag{len(list(tmp_path.iterdir()))}"),
-                               BagSpec(storage=storage, **fields))
+        return write_robot_bag(
+            mujoco_leg.episode,
+            bag_path(tmp_path, storage, f"bag{len(list(tmp_path.iterdir()))}"),
+            BagSpec(storage=storage, **fields),
+        )
 
     return write
 
@@ -57,11 +64,22 @@ def replay_answers():
 
     def write(path: Path, labels) -> str:
         pose = labels.base_pose
-        rows = [{"_meta": {"grammar": labels.point_format}},
-                {"stage": "view_selection", "text": json.dumps({"ID": labels.view.best_view})},
-                {"stage": "affordance", "text": labels.answer_text},
-                {"stage": "base_pose", "text": json.dumps({"x": pose.pose_local[0], "y": pose.pose_local[1],
-                                                           "arm_reach": pose.arm_reach, "arm_lift": pose.arm_lift})}]
+        rows = [
+            {"_meta": {"grammar": labels.point_format}},
+            {"stage": "view_selection", "text": json.dumps({"ID": labels.view.best_view})},
+            {"stage": "affordance", "text": labels.answer_text},
+            {
+                "stage": "base_pose",
+                "text": json.dumps(
+                    {
+                        "x": pose.pose_local[0],
+                        "y": pose.pose_local[1],
+                        "arm_reach": pose.arm_reach,
+                        "arm_lift": pose.arm_lift,
+                    }
+                ),
+            },
+        ]
         path.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
         return str(path)
 

@@ -27,9 +27,13 @@ def _header(stamp=(1_700_000_000, 123_456_789), frame="camera_color_optical_fram
 def _image(encoding: str, pixels: np.ndarray, pad: int = 0, bigendian: bool = False):
     """An ``Image`` through a CDR round trip, rows padded by ``pad`` bytes as some drivers align them."""
     height, width = pixels.shape[:2]
-    rows = pixels.astype(pixels.dtype.newbyteorder(">" if bigendian else "<")).reshape(height, -1).view(np.uint8)
+    rows = (
+        pixels.astype(pixels.dtype.newbyteorder(">" if bigendian else "<")).reshape(height, -1).view(np.uint8)
+    )
     data = np.concatenate([rows, np.zeros((height, pad), np.uint8)], axis=1).reshape(-1)
-    msg = ROS2.types[IMAGE_TYPE](_header(), height, width, encoding, int(bigendian), rows.shape[1] + pad, data)
+    msg = ROS2.types[IMAGE_TYPE](
+        _header(), height, width, encoding, int(bigendian), rows.shape[1] + pad, data
+    )
     return ROS2.deserialize_cdr(ROS2.serialize_cdr(msg, IMAGE_TYPE), IMAGE_TYPE)
 
 
@@ -38,18 +42,27 @@ def _compressed(fmt: str, data: bytes):
     return ROS2.deserialize_cdr(ROS2.serialize_cdr(msg, COMPRESSED_TYPE), COMPRESSED_TYPE)
 
 
-@pytest.mark.parametrize("encoding, pixels", [
-    ("rgb8", RGB), ("bgr8", RGB[:, :, ::-1]), ("rgba8", np.dstack([RGB, np.full(RGB.shape[:2], 9, np.uint8)])),
-    ("bgra8", np.dstack([RGB[:, :, ::-1], np.full(RGB.shape[:2], 9, np.uint8)])),
-])
+@pytest.mark.parametrize(
+    "encoding, pixels",
+    [
+        ("rgb8", RGB),
+        ("bgr8", RGB[:, :, ::-1]),
+        ("rgba8", np.dstack([RGB, np.full(RGB.shape[:2], 9, np.uint8)])),
+        ("bgra8", np.dstack([RGB[:, :, ::-1], np.full(RGB.shape[:2], 9, np.uint8)])),
+    ],
+)
 @pytest.mark.parametrize("pad", [0, 3])
 def test_raw_rgb_encodings_decode_to_rgb(encoding, pixels, pad):
-    assert np.array_equal(decode_rgb(_image(encoding, np.ascontiguousarray(pixels), pad), IMAGE_TYPE, "b", "/rgb"), RGB)
+    assert np.array_equal(
+        decode_rgb(_image(encoding, np.ascontiguousarray(pixels), pad), IMAGE_TYPE, "b", "/rgb"), RGB
+    )
 
 
 def test_mono8_becomes_grey_rgb():
     grey = RGB[:, :, 0]
-    assert np.array_equal(decode_rgb(_image("mono8", grey[:, :, None]), IMAGE_TYPE, "b", "/rgb"), np.dstack([grey] * 3))
+    assert np.array_equal(
+        decode_rgb(_image("mono8", grey[:, :, None]), IMAGE_TYPE, "b", "/rgb"), np.dstack([grey] * 3)
+    )
 
 
 @pytest.mark.parametrize("bigendian", [False, True])
@@ -63,7 +76,9 @@ def test_depth_16uc1_is_millimetres_and_32fc1_metres(bigendian):
     assert np.array_equal(got, metres, equal_nan=True)
 
 
-@pytest.mark.parametrize("ext, fmt", [(".png", "rgb8; png compressed bgr8"), (".png", "png"), (".jpg", "jpeg")])
+@pytest.mark.parametrize(
+    "ext, fmt", [(".png", "rgb8; png compressed bgr8"), (".png", "png"), (".jpg", "jpeg")]
+)
 def test_compressed_rgb_decodes_from_opencvs_bgr(ext, fmt):
     smooth = cv2.resize(RGB, (40, 48), interpolation=cv2.INTER_LINEAR)
     data = cv2.imencode(ext, smooth[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 100])[1].tobytes()
@@ -87,20 +102,36 @@ def test_compressed_depth_png_in_both_encodings():
     depth = RNG.uniform(0.5, 5.0, (5, 6))
     inverse = np.round(a / depth + b).astype(np.uint16)
     inverse[0, 0] = 0  # no reading
-    got = decode_depth(_compressed_depth("32FC1", inverse, (a, b)), COMPRESSED_TYPE, "b", "/d/compressedDepth")
+    got = decode_depth(
+        _compressed_depth("32FC1", inverse, (a, b)), COMPRESSED_TYPE, "b", "/d/compressedDepth"
+    )
     assert np.isnan(got[0, 0])
     assert np.nanmax(np.abs(got - depth)[1:]) < depth.max() ** 2 / a  # one quantisation step at that depth
 
 
-@pytest.mark.parametrize("message, decoder, text", [
-    (lambda: _image("yuv422", RGB[:, :, :2].copy()), decode_rgb, "'yuv422' is not an RGB encoding"),
-    (lambda: _image("mono16", np.zeros((2, 2, 1), np.uint16)), decode_depth, "'mono16' is not a depth encoding"),
-    (lambda: _compressed("h264", b"\x00\x00\x01"), decode_rgb, "compressed format 'h264' is not decoded"),
-    (lambda: _compressed("jpeg", b"not a jpeg"), decode_rgb, "10 bytes of format 'jpeg' do not decode"),
-    (lambda: _compressed_depth("16UC1", np.zeros((2, 2), np.uint16), codec="rvl"), decode_depth,
-     "compressedDepth codec 'rvl' in '16UC1; compressedDepth rvl' is not decoded"),
-    (lambda: _compressed_depth("16UC1", np.zeros((2, 2), np.uint16)), decode_rgb, "pass this topic as --depth-topic"),
-])
+@pytest.mark.parametrize(
+    "message, decoder, text",
+    [
+        (lambda: _image("yuv422", RGB[:, :, :2].copy()), decode_rgb, "'yuv422' is not an RGB encoding"),
+        (
+            lambda: _image("mono16", np.zeros((2, 2, 1), np.uint16)),
+            decode_depth,
+            "'mono16' is not a depth encoding",
+        ),
+        (lambda: _compressed("h264", b"\x00\x00\x01"), decode_rgb, "compressed format 'h264' is not decoded"),
+        (lambda: _compressed("jpeg", b"not a jpeg"), decode_rgb, "10 bytes of format 'jpeg' do not decode"),
+        (
+            lambda: _compressed_depth("16UC1", np.zeros((2, 2), np.uint16), codec="rvl"),
+            decode_depth,
+            "compressedDepth codec 'rvl' in '16UC1; compressedDepth rvl' is not decoded",
+        ),
+        (
+            lambda: _compressed_depth("16UC1", np.zeros((2, 2), np.uint16)),
+            decode_rgb,
+            "pass this topic as --depth-topic",
+        ),
+    ],
+)
 def test_what_is_not_decoded_is_refused_by_name(message, decoder, text):
     msg = message()
     with pytest.raises(ImageEncodingError, match=text) as caught:
@@ -111,7 +142,9 @@ def test_what_is_not_decoded_is_refused_by_name(message, decoder, text):
 def test_a_truncated_image_is_refused_with_its_sizes():
     msg = _image("rgb8", RGB)
     msg.data = msg.data[:-1]
-    with pytest.raises(ImageEncodingError, match="rgb8 image of 5x6 with step 15 holds 89 bytes; expected at least 90"):
+    with pytest.raises(
+        ImageEncodingError, match="rgb8 image of 5x6 with step 15 holds 89 bytes; expected at least 90"
+    ):
         decode_rgb(msg, IMAGE_TYPE, "b", "/rgb")
 
 
@@ -120,6 +153,9 @@ def test_a_truncated_image_is_refused_with_its_sizes():
 def test_the_header_peek_reads_what_rosbags_serialised(store, little_endian, frame):
     header = _header((1_699_999_999, 999_999_999), frame, store)
     msg = store.types[COMPRESSED_TYPE](header, "jpeg", np.zeros(3, np.uint8))
-    raw = bytes(store.serialize_ros1(msg, COMPRESSED_TYPE) if store is ROS1
-                else store.serialize_cdr(msg, COMPRESSED_TYPE, little_endian=little_endian))
+    raw = bytes(
+        store.serialize_ros1(msg, COMPRESSED_TYPE)
+        if store is ROS1
+        else store.serialize_cdr(msg, COMPRESSED_TYPE, little_endian=little_endian)
+    )
     assert peek_header(raw, ros1=store is ROS1) == (1_699_999_999_999_999_999, frame)

@@ -66,8 +66,11 @@ def test_the_nearest_sample_serves_a_stamp_just_outside_the_samples_and_no_furth
     after = 6 * NS + NS // 20  # 50 ms after the last sample
     assert np.allclose(tree.lookup("odom", "base_link", after), _driving(1.0))
     assert np.allclose(tree.lookup("odom", "base_link", 5 * NS - NS // 20), _driving(0.0))
-    with pytest.raises(TfLookupError, match=r"tf odom -> base_link .* no sample within 0.1 s of stamp 6\.300000000; "
-                                            r"its 11 samples span 5\.000000000 to 6\.000000000"):
+    with pytest.raises(
+        TfLookupError,
+        match=r"tf odom -> base_link .* no sample within 0.1 s of stamp 6\.300000000; "
+        r"its 11 samples span 5\.000000000 to 6\.000000000",
+    ):
         tree.lookup("odom", "camera_optical", 6 * NS + 3 * NS // 10)
 
 
@@ -81,11 +84,16 @@ def test_a_gap_in_the_samples_is_not_bridged():
 
 def test_unknown_frames_disconnected_trees_and_two_parents_are_refused():
     tree = _tree()
-    with pytest.raises(TfLookupError, match=r"frame 'map': is in no transform .* frames there: base_link, "
-                                            r"camera_optical, odom"):
+    with pytest.raises(
+        TfLookupError,
+        match=r"frame 'map': is in no transform .* frames there: base_link, "
+        r"camera_optical, odom",
+    ):
         tree.lookup("map", "base_link", 5 * NS)
     _add(tree, "map", "marker", 0, np.eye(4), static=True)
-    with pytest.raises(TfLookupError, match="no path: 'marker' hangs under 'map' and 'base_link' under 'odom'"):
+    with pytest.raises(
+        TfLookupError, match="no path: 'marker' hangs under 'map' and 'base_link' under 'odom'"
+    ):
         tree.lookup("marker", "base_link", 5 * NS)
     with pytest.raises(TfLookupError, match="frame 'base_link' has two parents, 'odom' and 'map'"):
         _add(tree, "map", "base_link", 5 * NS, np.eye(4))

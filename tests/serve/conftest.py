@@ -38,8 +38,16 @@ def _serve(model: str, token: str | None = None, **settings):
 def served(tiny_qwen2_5_vl):
     token = secrets.token_hex(16)
     os.environ[TOKEN_ENV] = token
-    running, backend = _serve(tiny_qwen2_5_vl, token, batch_window_ms=300, max_batch_size=8, max_queue=32,
-                              max_request_bytes=8 << 20, max_image_pixels=1_000_000, max_images=8)
+    running, backend = _serve(
+        tiny_qwen2_5_vl,
+        token,
+        batch_window_ms=300,
+        max_batch_size=8,
+        max_queue=32,
+        max_request_bytes=8 << 20,
+        max_image_pixels=1_000_000,
+        max_images=8,
+    )
     running.token = token
     yield running
     running.stop()
@@ -59,7 +67,9 @@ def client(served):
     """The openai backend against ``served``, with its token."""
     from unilm_nav.engine.backends import BackendConfig, create_backend
 
-    backend = create_backend("openai", BackendConfig(base_url=served.url, api_key_env=TOKEN_ENV, request_timeout_s=60))
+    backend = create_backend(
+        "openai", BackendConfig(base_url=served.url, api_key_env=TOKEN_ENV, request_timeout_s=60)
+    )
     yield backend
     backend.close()
 
@@ -76,9 +86,18 @@ def stage_requests(reference):
     rng = np.random.default_rng(7)
     views = tuple(rng.integers(0, 256, (250, 333, 3), dtype=np.uint8) for _ in range(3))  # off the 28-px grid
     geometry = ImageGeometry.from_sizes(ImageSize(333, 250), reference.resized_size(333, 250))
-    view = Request(text="Which view shows the mug best? Answer with its ID.", images=views, stage="view_selection",
-                   grammar=get_format("view-id").grammar(num_views=3), sampling=SamplingParams(max_new_tokens=16))
-    point = Request(text="Point at the mug's handle.", images=views[:1], stage="affordance",
-                    grammar=get_format("qwen2.5-vl").grammar(geometry=geometry),
-                    sampling=SamplingParams(max_new_tokens=24))
+    view = Request(
+        text="Which view shows the mug best? Answer with its ID.",
+        images=views,
+        stage="view_selection",
+        grammar=get_format("view-id").grammar(num_views=3),
+        sampling=SamplingParams(max_new_tokens=16),
+    )
+    point = Request(
+        text="Point at the mug's handle.",
+        images=views[:1],
+        stage="affordance",
+        grammar=get_format("qwen2.5-vl").grammar(geometry=geometry),
+        sampling=SamplingParams(max_new_tokens=24),
+    )
     return {"view_selection": view, "affordance": point}

@@ -24,9 +24,17 @@ from unilm_nav.engine.formats import get_format
 from unilm_nav.engine.serve.protocol import Limits, RequestProblem, chat_request
 
 
-@pytest.mark.parametrize("version, field", [("0.8.5", GUIDED_GRAMMAR), ("0.10.1.1", GUIDED_GRAMMAR),
-                                            ("0.10.2", STRUCTURED_OUTPUTS), ("0.11.0rc2", STRUCTURED_OUTPUTS),
-                                            ("0.12.0+cu128", STRUCTURED_OUTPUTS), ("1.0.0", STRUCTURED_OUTPUTS)])
+@pytest.mark.parametrize(
+    "version, field",
+    [
+        ("0.8.5", GUIDED_GRAMMAR),
+        ("0.10.1.1", GUIDED_GRAMMAR),
+        ("0.10.2", STRUCTURED_OUTPUTS),
+        ("0.11.0rc2", STRUCTURED_OUTPUTS),
+        ("0.12.0+cu128", STRUCTURED_OUTPUTS),
+        ("1.0.0", STRUCTURED_OUTPUTS),
+    ],
+)
 def test_grammar_field_follows_vllm_versions(version, field):
     assert grammar_field_for_version(version) == field
     assert parse_version("0.11.0rc2") == (0, 11, 0) and parse_version("dev") == ()
@@ -35,14 +43,17 @@ def test_grammar_field_follows_vllm_versions(version, field):
 VIEW_EBNF = grammar_to_ebnf(get_format("view-id").grammar(num_views=3))
 
 
-@pytest.mark.parametrize("text, complete, allowed", [
-    ('{"ID": 2}', True, True),
-    ('{"ID": 7}', True, False),  # out of range: the grammar allows views 0-2
-    ('{"ID":2}', True, False),  # our separators, not a free JSON writer's
-    ('The answer is {"ID": 2}', True, False),  # free text: a server that ignored the grammar
-    ('{"ID": ', False, True),  # cut off by max_tokens: a prefix is fine
-    ('{"ID": ', True, False),
-])
+@pytest.mark.parametrize(
+    "text, complete, allowed",
+    [
+        ('{"ID": 2}', True, True),
+        ('{"ID": 7}', True, False),  # out of range: the grammar allows views 0-2
+        ('{"ID":2}', True, False),  # our separators, not a free JSON writer's
+        ('The answer is {"ID": 2}', True, False),  # free text: a server that ignored the grammar
+        ('{"ID": ', False, True),  # cut off by max_tokens: a prefix is fine
+        ('{"ID": ', True, False),
+    ],
+)
 def test_answer_check_catches_an_ignored_grammar(text, complete, allowed):
     assert grammar_allows(VIEW_EBNF, text, complete) is allowed
 

@@ -22,13 +22,37 @@ def test_serve_is_a_command_with_safe_defaults():
 
 def test_serve_command_starts_answers_and_stops(tmp_path):
     answers = tmp_path / "answers.jsonl"
-    answers.write_text(json.dumps({"_meta": {"grammar": "qwen3-vl", "arch": "qwen3_vl"}}) + "\n"
-                       + json.dumps({"stage": "generic", "text": '{"ID": 1}'}) + "\n")
+    answers.write_text(
+        json.dumps({"_meta": {"grammar": "qwen3-vl", "arch": "qwen3_vl"}})
+        + "\n"
+        + json.dumps({"stage": "generic", "text": '{"ID": 1}'})
+        + "\n"
+    )
     env = dict(os.environ, UNILM_NAV_SERVE_TEST_TOKEN="s3cret")
     process = subprocess.Popen(
-        [sys.executable, "-m", "unilm_nav.engine.cli", "serve", "--backend", "replay", "--answers", str(answers),
-         "--model", "", "--served-model-name", "replayed", "--port", "0", "--token-env", "UNILM_NAV_SERVE_TEST_TOKEN"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        [
+            sys.executable,
+            "-m",
+            "unilm_nav.engine.cli",
+            "serve",
+            "--backend",
+            "replay",
+            "--answers",
+            str(answers),
+            "--model",
+            "",
+            "--served-model-name",
+            "replayed",
+            "--port",
+            "0",
+            "--token-env",
+            "UNILM_NAV_SERVE_TEST_TOKEN",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     try:
         line = process.stdout.readline()  # the first line names the URL; bounded by the subprocess' own start
         match = re.search(r"on (http://127\.0\.0\.1:\d+)", line)
@@ -45,7 +69,11 @@ def test_serve_command_starts_answers_and_stops(tmp_path):
             time.sleep(0.05)
         listed = httpx.get(url + "/v1/models", headers=auth, timeout=5).json()["data"][0]
         assert listed["id"] == "replayed" and listed["unilm_nav"]["arch"] == "qwen3_vl"
-        body = {"model": "replayed", "messages": [{"role": "user", "content": "which view?"}], "max_tokens": 8}
+        body = {
+            "model": "replayed",
+            "messages": [{"role": "user", "content": "which view?"}],
+            "max_tokens": 8,
+        }
         answer = httpx.post(url + "/v1/chat/completions", json=body, headers=auth, timeout=10).json()
         assert answer["choices"][0]["message"]["content"] == '{"ID": 1}'
         text = httpx.get(url + "/metrics", headers=auth, timeout=5).text

@@ -21,7 +21,9 @@ def _auth(server) -> dict:
 
 
 def _metrics(server) -> dict:
-    return httpx.get(server.url + "/metrics", params={"format": "json"}, headers=_auth(server), timeout=10).json()
+    return httpx.get(
+        server.url + "/metrics", params={"format": "json"}, headers=_auth(server), timeout=10
+    ).json()
 
 
 def _body(client, request) -> dict:
@@ -35,8 +37,9 @@ def _post_all(server, bodies, timeout=60.0) -> list[int]:
 
     def send(i):
         barrier.wait(10)
-        statuses[i] = httpx.post(server.url + "/v1/chat/completions", json=bodies[i], headers=_auth(server),
-                                 timeout=timeout).status_code
+        statuses[i] = httpx.post(
+            server.url + "/v1/chat/completions", json=bodies[i], headers=_auth(server), timeout=timeout
+        ).status_code
 
     threads = [threading.Thread(target=send, args=(i,)) for i in range(len(bodies))]
     for t in threads:
@@ -69,26 +72,38 @@ def test_token_required_everywhere_but_health(served, client, stage_requests):
 def test_oversize_body_and_image_get_413(served, client, stage_requests):
     declared = 9 << 20  # over the 8 MiB limit: refused from the header, before a byte of the body is read
     with socket.create_connection(("127.0.0.1", int(served.url.rsplit(":", 1)[1])), timeout=10) as sock:
-        sock.sendall(f"POST /v1/chat/completions HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {served.token}\r\n"
-                     f"Content-Type: application/json\r\nContent-Length: {declared}\r\n\r\n".encode())
+        sock.sendall(
+            f"POST /v1/chat/completions HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {served.token}\r\n"
+            f"Content-Type: application/json\r\nContent-Length: {declared}\r\n\r\n".encode()
+        )
         head = sock.recv(4096).decode()
     assert head.startswith("HTTP/1.1 413")
     buffer = io.BytesIO()
     Image.new("RGB", (1100, 1000)).save(buffer, format="PNG")  # 1.1 Mpx, a few kB: over the 1 Mpx image limit
     body = _body(client, stage_requests["view_selection"])
-    body["messages"][0]["content"][0]["image_url"]["url"] = "data:image/png;base64," + base64.b64encode(
-        buffer.getvalue()).decode()
+    body["messages"][0]["content"][0]["image_url"]["url"] = (
+        "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode()
+    )
     response = httpx.post(served.url + "/v1/chat/completions", json=body, headers=_auth(served), timeout=30)
     assert response.status_code == 413 and "1100x1000" in response.json()["error"]["message"]
 
 
-@pytest.mark.parametrize("change, words", [
-    (lambda b: b.update(n=2), "n=1"),
-    (lambda b: b.update(stream=True), "stream"),
-    (lambda b: b["messages"][0]["content"][0]["image_url"].update(url="http://example.invalid/a.png"), "fetches nothing"),
-    (lambda b: b.update(structured_outputs={"grammar": "root ::= [", "regex": "a"}), "one output constraint"),
-    (lambda b: b.update(model="another-model"), "not served here"),
-])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (lambda b: b.update(n=2), "n=1"),
+        (lambda b: b.update(stream=True), "stream"),
+        (
+            lambda b: b["messages"][0]["content"][0]["image_url"].update(url="http://example.invalid/a.png"),
+            "fetches nothing",
+        ),
+        (
+            lambda b: b.update(structured_outputs={"grammar": "root ::= [", "regex": "a"}),
+            "one output constraint",
+        ),
+        (lambda b: b.update(model="another-model"), "not served here"),
+    ],
+)
 def test_malformed_chat_requests_are_refused_by_field(served, client, stage_requests, change, words):
     body = _body(client, stage_requests["view_selection"])
     change(body)
@@ -108,8 +123,12 @@ def test_full_queue_answers_429_and_the_admitted_all_answer(queue_server, client
     assert sorted(statuses) == [200, 200, 200, 429, 429], statuses
     refused = httpx.Client(timeout=30)
     try:
-        holders = [threading.Thread(target=refused.post, args=(queue_server.url + "/v1/chat/completions",),
-                                    kwargs={"json": body}) for _ in range(3)]
+        holders = [
+            threading.Thread(
+                target=refused.post, args=(queue_server.url + "/v1/chat/completions",), kwargs={"json": body}
+            )
+            for _ in range(3)
+        ]
         for t in holders:
             t.start()
         _wait_until(lambda: httpx.get(queue_server.url + "/health", timeout=5).json()["queue_depth"] == 3)
@@ -118,8 +137,10 @@ def test_full_queue_answers_429_and_the_admitted_all_answer(queue_server, client
             no_retry.generate([stage_requests["view_selection"]])
         assert caught.value.status == 429 and caught.value.url.endswith("/v1/chat/completions")
         assert isinstance(caught.value, BackendError)
-        patient = create_backend("openai", BackendConfig(base_url=queue_server.url, max_retries=6,
-                                                         extra=(("retry_backoff_s", 0.2),)))
+        patient = create_backend(
+            "openai",
+            BackendConfig(base_url=queue_server.url, max_retries=6, extra=(("retry_backoff_s", 0.2),)),
+        )
         before = _metrics(queue_server)["requests"]["/v1/chat/completions"].get("429", 0)
         answer = patient.generate([stage_requests["view_selection"]])[0]  # waits out the queue with backoff
         assert answer.text
@@ -136,14 +157,20 @@ def test_a_client_that_hangs_up_costs_nobody_their_answer(queue_server, client, 
     before = _metrics(queue_server)
     with pytest.raises(httpx.ReadTimeout):  # hangs up while its request waits in the 1.5 s window
         httpx.post(queue_server.url + "/v1/chat/completions", json=body, timeout=httpx.Timeout(10, read=0.3))
-    _wait_until(lambda: _metrics(queue_server)["disconnected"].get("/v1/chat/completions", 0)
-                == before["disconnected"].get("/v1/chat/completions", 0) + 1)
+    _wait_until(
+        lambda: (
+            _metrics(queue_server)["disconnected"].get("/v1/chat/completions", 0)
+            == before["disconnected"].get("/v1/chat/completions", 0) + 1
+        )
+    )
     others = create_backend("openai", BackendConfig(base_url=queue_server.url, max_retries=0))
     answers = others.generate([request] * 3)  # a queue of 3: the slot of the one that left is free again
     expected = reference.generate([request])[0].text
     assert [a.text for a in answers] == [expected] * 3
     after = _metrics(queue_server)
-    ran = sum(int(size) * (n - before["batch_sizes"].get(size, 0)) for size, n in after["batch_sizes"].items())
+    ran = sum(
+        int(size) * (n - before["batch_sizes"].get(size, 0)) for size, n in after["batch_sizes"].items()
+    )
     assert ran == 3  # the request of the client that left never reached the model
 
 
@@ -153,8 +180,12 @@ def test_no_server_is_a_typed_error_naming_the_url(stage_requests):
         port = sock.getsockname()[1]  # closed again: nothing listens there
     url = f"http://127.0.0.1:{port}"
     with pytest.raises(ServerRequestError) as caught:
-        create_backend("openai", BackendConfig(base_url=url, max_retries=2, extra=(("retry_backoff_s", 0.01),)))
-    assert caught.value.status is None and caught.value.attempts == 3 and caught.value.url == url + "/v1/models"
+        create_backend(
+            "openai", BackendConfig(base_url=url, max_retries=2, extra=(("retry_backoff_s", 0.01),))
+        )
+    assert (
+        caught.value.status is None and caught.value.attempts == 3 and caught.value.url == url + "/v1/models"
+    )
     assert "ConnectError" in str(caught.value)
 
 
@@ -163,4 +194,6 @@ def test_missing_settings_are_backend_errors(monkeypatch):
         create_backend("openai", BackendConfig())
     monkeypatch.delenv("UNILM_NAV_UNSET_TOKEN", raising=False)
     with pytest.raises(BackendError, match="UNILM_NAV_UNSET_TOKEN"):
-        create_backend("openai", BackendConfig(base_url="http://127.0.0.1:9", api_key_env="UNILM_NAV_UNSET_TOKEN"))
+        create_backend(
+            "openai", BackendConfig(base_url="http://127.0.0.1:9", api_key_env="UNILM_NAV_UNSET_TOKEN")
+        )

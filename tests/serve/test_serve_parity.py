@@ -15,8 +15,12 @@ from unilm_nav.engine.synthetic_episode import make_episode
 
 
 def _metrics(server) -> dict:
-    response = httpx.get(server.url + "/metrics", params={"format": "json"},
-                         headers={"Authorization": f"Bearer {getattr(server, 'token', '')}"}, timeout=10)
+    response = httpx.get(
+        server.url + "/metrics",
+        params={"format": "json"},
+        headers={"Authorization": f"Bearer {getattr(server, 'token', '')}"},
+        timeout=10,
+    )
     response.raise_for_status()
     return response.json()
 
@@ -34,12 +38,17 @@ def test_greedy_answer_equals_in_process(client, reference, stage_requests, stag
     local, remote = reference.generate([request])[0], client.generate([request])[0]
     assert remote.text == local.text
     assert (remote.prompt_tokens, remote.completion_tokens, remote.finish_reason) == (
-        local.prompt_tokens, local.completion_tokens, local.finish_reason)
+        local.prompt_tokens,
+        local.completion_tokens,
+        local.finish_reason,
+    )
     assert remote.original_sizes == local.original_sizes and remote.resized_sizes == local.resized_sizes
     assert remote.sampling == local.sampling
     if stage == "affordance":  # absolute pixels of the resized image map back to the same original pixel
         fmt = get_format("qwen2.5-vl")
-        geometry = [ImageGeometry.from_sizes(g.original_sizes[0], g.resized_sizes[0]) for g in (local, remote)]
+        geometry = [
+            ImageGeometry.from_sizes(g.original_sizes[0], g.resized_sizes[0]) for g in (local, remote)
+        ]
         assert fmt.parse(remote.text, geometry[1]).points == fmt.parse(local.text, geometry[0]).points
     else:
         assert get_format("view-id").parse(remote.text, num_views=3).view_id in range(3)
@@ -60,10 +69,14 @@ def test_pipeline_through_the_server_equals_in_process(client, reference):
     episode = make_episode("stretch", "pick", num_views=3, episode_id="parity")
     preset = get_preset("default")
     local, remote = Pipeline(reference, preset).run(episode), Pipeline(client, preset).run(episode)
-    assert [(s.name, s.status, s.raw_texts) for s in remote.stages] == [(s.name, s.status, s.raw_texts)
-                                                                         for s in local.stages]
-    assert (remote.status, remote.selected_view, remote.world_pose) == (local.status, local.selected_view,
-                                                                        local.world_pose)
+    assert [(s.name, s.status, s.raw_texts) for s in remote.stages] == [
+        (s.name, s.status, s.raw_texts) for s in local.stages
+    ]
+    assert (remote.status, remote.selected_view, remote.world_pose) == (
+        local.status,
+        local.selected_view,
+        local.world_pose,
+    )
 
 
 def test_last_mile_returns_the_stamped_goal_of_the_in_process_run(served, reference):
@@ -73,12 +86,19 @@ def test_last_mile_returns_the_stamped_goal_of_the_in_process_run(served, refere
     body = encode_episode(episode, depth="png")
     body["world_frame"] = "odom"
     body["views"] = [dict(v, stamp=[1700000000 + k, 250_000_000]) for k, v in enumerate(body["views"])]
-    response = httpx.post(served.url + "/v1/last-mile", json=body, timeout=120,
-                          headers={"Authorization": f"Bearer {served.token}"})
+    response = httpx.post(
+        served.url + "/v1/last-mile",
+        json=body,
+        timeout=120,
+        headers={"Authorization": f"Bearer {served.token}"},
+    )
     assert response.status_code == 200, response.text
     result = response.json()
-    expected = Navigator(Pipeline(reference, get_preset("default"))).run(
-        last_mile_episode(json.loads(json.dumps(body)), Limits(10**7, 16))).to_dict()
+    expected = (
+        Navigator(Pipeline(reference, get_preset("default")))
+        .run(last_mile_episode(json.loads(json.dumps(body)), Limits(10**7, 16)))
+        .to_dict()
+    )
     assert result["status"] == "ok", result["failure"]
     goal = result["nav_goal"]["pose_stamped"]
     assert goal["header"] == {"frame_id": "odom", "stamp": {"sec": 1700000002, "nanosec": 250_000_000}}
@@ -90,7 +110,11 @@ def test_last_mile_returns_the_stamped_goal_of_the_in_process_run(served, refere
 def test_last_mile_refuses_a_broken_episode_naming_the_field(served):
     body = encode_episode(make_episode("stretch", "pick", num_views=1), depth="png")
     body["views"][0]["T_world_cam"][0][3] += 3.0  # the camera 3 m from where the base pose and mount put it
-    response = httpx.post(served.url + "/v1/last-mile", json=body, timeout=30,
-                          headers={"Authorization": f"Bearer {served.token}"})
+    response = httpx.post(
+        served.url + "/v1/last-mile",
+        json=body,
+        timeout=30,
+        headers={"Authorization": f"Bearer {served.token}"},
+    )
     assert response.status_code == 400
     assert "views[0].T_world_cam" in response.json()["error"]["message"]

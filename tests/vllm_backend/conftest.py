@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import pytest
 
+
 def _tiny(tmp_path_factory, name: str, **fields) -> str:
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 

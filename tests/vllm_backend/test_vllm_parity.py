@@ -220,8 +220,16 @@ def test_realistic_checkpoints_match_transformers(name, realistic_checkpoints, h
     model = realistic_checkpoints[name]
     point = get_format("qwen2.5-vl" if "2.5" in name else "qwen3-vl").grammar()
     s = SamplingParams(max_new_tokens=48, thinking_budget=12)
-    requests = free_requests(12) + [Request(text=f"Point to object {i}.", images=_images(1, 30 + i), sampling=s,
-                                            grammar=point, stage="affordance") for i in range(3)]
+    requests = free_requests(12) + [
+        Request(
+            text=f"Point to object {i}.",
+            images=_images(1, 30 + i),
+            sampling=s,
+            grammar=point,
+            stage="affordance",
+        )
+        for i in range(3)
+    ]
     ours, reference = _pair(hf_engines, vllm_engines, model, requests)
     assert_same_generations(ours, reference)
     assert [g.sampling for g in ours] == [g.sampling for g in reference]
