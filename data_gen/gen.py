@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .config import GenConfig, check_same
+from .config import GenConfig, GenConfigError, check_same
 from .shards import (
     CONFIG_FILE,
     DATASET_FILE,
@@ -68,7 +68,7 @@ def prepare_folder(cfg: GenConfig) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     path = out / CONFIG_FILE
     if path.is_file():
-        check_same(json.loads(path.read_text())["dataset"], cfg.dataset, str(path))
+        check_same(_saved_dataset(path), cfg.dataset, str(path))
     else:
         atomic_write_json(
             path,
@@ -79,6 +79,23 @@ def prepare_folder(cfg: GenConfig) -> Path:
             },
         )
     return out
+
+
+def _saved_dataset(path: Path) -> dict:
+    """The ``dataset`` object of a folder's ``config.json``, or a ``GenConfigError`` naming the file:
+    a torn or foreign file there means the folder is not a dataset this command can resume."""
+    fix = "; use another --out, or remove it to start the dataset afresh"
+    try:
+        saved = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as error:
+        raise GenConfigError(f"{path}: not UTF-8 text (offset {error.start}){fix}") from None
+    except (json.JSONDecodeError, RecursionError) as error:
+        raise GenConfigError(f"{path}: not valid JSON ({error}){fix}") from None
+    except OSError as error:
+        raise GenConfigError(f"{path}: cannot be read ({error.strerror or error})") from None
+    if not isinstance(saved, dict) or not isinstance(saved.get("dataset"), dict):
+        raise GenConfigError(f'{path}: no "dataset" object, so not written by unilm-nav gen{fix}')
+    return saved["dataset"]
 
 
 def _results(cfg: GenConfig, jobs):

@@ -71,8 +71,14 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args([a for a in argv if a != "--debug"])
     try:
         result = args.handler(args)
+        sys.stdout.flush()  # here, so a closed pipe is caught below and not at interpreter exit
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # The reader went away (`unilm-nav ... | head`): stop quietly, as a killed-by-SIGPIPE command
+        # would (128 + 13); stdout goes to devnull so the interpreter's last flush cannot fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except UserError as error:
         if debug:
             raise

@@ -74,6 +74,13 @@ def load_schema(path: str):
         raise CommandInputError(
             f"--schema {path}: a JSON schema is a JSON object, got a {type(schema).__name__}"
         )
+    from .grammar_ops import GrammarError, check_grammar
+    from .types import Grammar
+
+    try:  # compiled without a tokenizer, so a bad schema is named before any model loads
+        check_grammar(Grammar("json_schema", schema))
+    except GrammarError as error:
+        raise CommandInputError(f"--schema {path}: not a JSON schema xgrammar accepts ({error})") from None
     return schema
 
 

@@ -16,7 +16,7 @@ import torch
 from transformers import LogitsProcessor
 
 from .grammar_cache import compiled_grammar, tokenizer_info
-from .grammar_ops import grammar_source
+from .grammar_ops import GrammarError, grammar_error_reason, grammar_source
 from .types import Grammar
 
 
@@ -32,7 +32,9 @@ class GrammarCompiler:
         try:
             return compiled_grammar(self._key, self._info, grammar.kind, value)
         except Exception as error:  # noqa: BLE001 - xgrammar raises several types; name the grammar
-            raise ValueError(f"cannot compile {grammar.kind} constraint {value[:200]!r}: {error}") from error
+            raise GrammarError(
+                f"cannot compile {grammar.kind} constraint {value[:200]!r}: {grammar_error_reason(error)}"
+            ) from error
 
 
 SPARSE_WORDS = 64

@@ -12,9 +12,36 @@ xgrammar concatenates the parsed grammars and prints the result as EBNF."""
 from __future__ import annotations
 
 import json
+import re
 from typing import Sequence
 
+from unilm_nav.errors import UserError
+
 from .types import Grammar
+
+# xgrammar's C++ messages open with "[hh:mm:ss] /project/cpp/<file>.cc:<line>: "; the reason follows.
+_XGRAMMAR_PREFIX = re.compile(r"^\[[\d:]+\]\s+\S+\.cc:\d+:\s*")
+
+
+class GrammarError(UserError, ValueError):
+    """A constraint (JSON schema, regex, EBNF) xgrammar cannot compile; a ValueError for older callers."""
+
+
+def grammar_error_reason(error: BaseException) -> str:
+    """xgrammar's reason for refusing a grammar, without its C++ source location, on one line."""
+    text = " ".join(str(error).split())
+    return _XGRAMMAR_PREFIX.sub("", text)[:400] or type(error).__name__
+
+
+def check_grammar(grammar: Grammar) -> None:
+    """Raise ``GrammarError`` (xgrammar's reason) unless ``grammar`` compiles: needs no tokenizer, so
+    a bad ``--schema`` is refused before any model loads."""
+    try:
+        _to_xgrammar(grammar)
+    except Exception as error:  # noqa: BLE001 - xgrammar raises RuntimeError and ValueError; name the reason
+        raise GrammarError(
+            f"{grammar.kind} constraint does not compile: {grammar_error_reason(error)}"
+        ) from None
 
 
 def grammar_source(grammar: Grammar) -> str:

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import argparse
 
+from unilm_nav.engine.cli_types import positive_int
+
 
 def _scale(text: str) -> float:
     value = float(text)
@@ -29,19 +31,19 @@ def eval_config(args: argparse.Namespace):
     from unilm_nav.engine.backend_flags import OPENAI, client_settings_from_args
 
     from .episodes import EpisodeSettings
-    from .methods import MethodConfig
+    from .methods import MethodConfig, MethodConfigError
     from .runner import EvalConfig
 
     # a baseline's server flags are refused by MethodConfig, which says it runs no model
     client = client_settings_from_args(args, args.backend, check=not args.baseline)
     served = args.backend == OPENAI and not args.baseline  # the model is the server's: --model is optional
     if bool(args.baseline) == bool(args.model or args.answers or served):
-        raise SystemExit(
-            "unilm-nav eval: give either --baseline NAME or --model M (or --backend replay --answers FILE, "
+        raise MethodConfigError(
+            "give either --baseline NAME or --model M (or --backend replay --answers FILE, "
             "or --backend openai --base-url URL)"
         )
     if not args.out:
-        raise SystemExit("unilm-nav eval: --out DIR is required")
+        raise MethodConfigError("--out DIR is required (the run folder; rerun the same command to resume)")
     method = MethodConfig(
         baseline=args.baseline,
         model=args.model or "",
@@ -82,23 +84,16 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    import sys
+    from .compare import compare_runs
 
-    from .compare import CompareError, EpisodeSetError, compare_runs
-
-    try:
-        table = compare_runs(
-            args.run_dirs,
-            args.out,
-            folder_names=args.names_from_folders,
-            baseline=args.baseline_run,
-            allow_different_episodes=args.allow_different_episodes,
-        )
-    except EpisodeSetError as error:  # refused: exit status 2, one line, no traceback
-        print(f"unilm-nav eval compare: {error}", file=sys.stderr)
-        return 2
-    except CompareError as error:
-        raise SystemExit(f"unilm-nav eval compare: {error}") from None
+    # CompareError (EpisodeSetError among them) is a UserError: one line, exit status 2
+    table = compare_runs(
+        args.run_dirs,
+        args.out,
+        folder_names=args.names_from_folders,
+        baseline=args.baseline_run,
+        allow_different_episodes=args.allow_different_episodes,
+    )
     print(table, end="")
     if args.out:
         print(f"-> {args.out}/compare.md, compare_stage_rates.png")
@@ -116,12 +111,9 @@ def _merge(args: argparse.Namespace) -> int:
 
 
 def _legs(args: argparse.Namespace) -> int:
-    from .legs import LegsError, legs_table
+    from .legs import legs_table
 
-    try:
-        print(legs_table(args.run_dirs), end="")
-    except LegsError as error:
-        raise SystemExit(f"unilm-nav eval legs: {error}") from None
+    print(legs_table(args.run_dirs), end="")  # LegsError: one line, exit status 2
     return 0
 
 
@@ -160,10 +152,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help=STAGE_MODEL_HELP,
     )
     parser.add_argument("--split", default="smoke", choices=["smoke", "val", "test"])
-    parser.add_argument("--episodes", type=int, help="only the first N episodes of the split")
+    parser.add_argument("--episodes", type=positive_int, help="only the first N episodes of the split")
     parser.add_argument(
         "--workers",
-        type=int,
+        type=positive_int,
         default=1,
         help="worker processes (each loads its own backend; with --backend openai, each a client of the server)",
     )
@@ -175,7 +167,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="i/n: score only episodes k with k %% n == i (of the first --episodes); join the n run "
         "folders with `unilm-nav eval merge`",
     )
-    parser.add_argument("--batch", type=int, default=4, help="episodes per batched pipeline call")
+    parser.add_argument("--batch", type=positive_int, default=4, help="episodes per batched pipeline call")
     parser.add_argument("--out", help="run folder (rerun the same command to resume)")
     parser.add_argument(
         "--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]"

@@ -16,12 +16,18 @@ from pathlib import Path
 
 from unilm_nav.engine.backend_flags import OPENAI, ClientSettings
 
+from unilm_nav.errors import UserError
+
 from .baselines import BASELINES, Method, get_baseline
 from .goal import Goal, goal_from_pipeline
 
 # Backends whose answers differ from the model's text get a tag in the run's name, so two runs of one
 # model read differently never share a row name (the names earlier runs were written under).
 BACKEND_TAGS = {"transformers-pointer": "+pointer", "transformers-pointer-views": "+pointer+views"}
+
+
+class MethodConfigError(UserError, ValueError):
+    """The method flags of ``unilm-nav eval`` do not make one method (a ValueError for older callers)."""
 
 
 @dataclass(frozen=True)
@@ -54,14 +60,16 @@ class MethodConfig:
         if self.baseline is not None:
             get_baseline(self.baseline)  # raises with the valid names
             if self.stage_models:
-                raise ValueError(f"MethodConfig: baseline {self.baseline!r} takes no stage models")
+                raise MethodConfigError(
+                    f"--stage-model: baseline {self.baseline!r} runs no model, so no stage models"
+                )
             if self.client.given():
                 from unilm_nav.engine.backend_flags import FLAGS, BackendFlagError
 
                 shown = ", ".join(FLAGS[k] for k in self.client.given())
                 raise BackendFlagError(f"--baseline {self.baseline} runs no model: drop {shown}")
         elif not (self.model or self.answers or self.backend == OPENAI):
-            raise ValueError("MethodConfig needs a baseline, a model, or (replay backend) an answers file")
+            raise MethodConfigError("give --baseline NAME, --model M, or (--backend replay) --answers FILE")
         else:
             from unilm_nav.engine.pipeline_config import get_preset
             from unilm_nav.engine.stage_models import expand_stage_models
@@ -70,8 +78,8 @@ class MethodConfig:
             self.client.check(self.backend)
             expand_stage_models(self.stage_models)  # unknown stage, a stage twice: StageModelError
             if self.stage_models and self.backend == "replay":
-                raise ValueError(
-                    "MethodConfig.stage_models: the replay backend answers every stage from its file; "
+                raise MethodConfigError(
+                    "--stage-model: the replay backend answers every stage from its --answers file; "
                     "stage models need --backend transformers, vllm or openai"
                 )
 
@@ -177,4 +185,4 @@ def create_method(cfg: MethodConfig, settings) -> Method:
     return PipelineMethod(cfg, settings)
 
 
-__all__ = ["BASELINES", "MethodConfig", "PipelineMethod", "create_method", "observe"]
+__all__ = ["BASELINES", "MethodConfig", "MethodConfigError", "PipelineMethod", "create_method", "observe"]

@@ -50,7 +50,12 @@ def parse_layers(text: str) -> tuple[int, ...]:
 def overrides_from_args(args: argparse.Namespace) -> dict:
     """CLI options → ``resolve_config`` overrides (``None`` = keep the preset's value)."""
     if args.freeze_vision and (args.tune_vision or args.tune_merger):
-        raise SystemExit("unilm-nav tune: --freeze-vision contradicts --tune-vision / --tune-merger")
+        from .train import TuneError
+
+        given = " and ".join(
+            f for f, on in (("--tune-vision", args.tune_vision), ("--tune-merger", args.tune_merger)) if on
+        )
+        raise TuneError(f"--freeze-vision contradicts {given}: give one or the other")
     frozen = False if args.freeze_vision else None
     return {
         "model": args.model,
@@ -137,8 +142,10 @@ def _run_merge(args: argparse.Namespace) -> int:
 
     try:
         run_merge(MergeConfig(adapter=args.adapter, out=args.out, base=args.base, dtype=args.dtype))
-    except (AdapterError, ValueError) as error:
-        raise SystemExit(f"unilm-nav tune merge: {error}") from None
+    except (AdapterError, ValueError) as error:  # a UserError: one line, exit status 2
+        from .train import TuneError
+
+        raise TuneError(f"merge: {error}") from None
     return 0
 
 

@@ -48,8 +48,9 @@ def test_a_missing_or_torn_predictions_file_is_named(tmp_path):
         count_legs(tmp_path)
 
 
-def test_the_cli_names_a_folder_without_predictions(tmp_path):
+def test_the_cli_names_a_folder_without_predictions(tmp_path, capsys):
     from unilm_nav.engine.cli import main
 
-    with pytest.raises(SystemExit, match="unilm-nav eval legs"):
-        main(["eval", "legs", str(tmp_path)])
+    assert main(["eval", "legs", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"unilm-nav eval: {tmp_path}/predictions.jsonl is missing")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 
 import pytest
 from unilm_nav.eval.methods import MethodConfig
@@ -75,7 +76,11 @@ def test_replay_backend_drives_the_pipeline_like_the_oracle(tmp_path):
     assert all(leg["raw"].get("view_selection") for r in rows for leg in r["legs"])
     # every setting the pipeline ran with is saved beside the resolved config: snap and repair too
     saved = json.loads((tmp_path / "replay" / "config.json").read_text())
-    assert saved["pipeline"]["name"] == "default" and saved["pipeline"]["repair"]["fractions"] == [0.75, 0.65, 0.85]
+    assert saved["pipeline"]["name"] == "default" and saved["pipeline"]["repair"]["fractions"] == [
+        0.75,
+        0.65,
+        0.85,
+    ]
     assert json.loads((tmp_path / "oracle" / "config.json").read_text())["pipeline"] is None
 
 
@@ -110,19 +115,21 @@ def test_cli_eval_and_compare(tmp_path, capsys):
     failed = json.loads((tmp_path / "random" / "predictions.jsonl").read_text().splitlines()[0])
     assert not failed["success"] and failed["failure_stage"] in ("view_selection", "affordance", "base_pose")
     assert (tmp_path / "random" / "failure_gallery.png").exists()
-    with pytest.raises(SystemExit):
-        main(["eval", "--split", "smoke", "--out", str(tmp_path / "none")])
-    # a folder without a finished run (here: the run's metrics.json removed) is named, with no traceback
+    # neither --baseline nor --model, and a folder without a finished run: one line each, exit status 2
+    assert main(["eval", "--split", "smoke", "--out", str(tmp_path / "none")]) == 2
+    assert "unilm-nav eval: give either --baseline NAME or --model M" in capsys.readouterr().err
+    assert main(["eval", "--baseline", "random", *common]) == 2
+    assert "--out DIR is required" in capsys.readouterr().err
     unfinished = tmp_path / "unfinished"
     unfinished.mkdir()
     (unfinished / "predictions.jsonl").write_text((tmp_path / "random" / "predictions.jsonl").read_text())
-    with pytest.raises(
-        SystemExit, match=r"unfinished/metrics.json does not exist.*not a finished evaluation run"
-    ):
-        main(["eval", "compare", str(tmp_path / "random"), str(unfinished)])
+    assert main(["eval", "compare", str(tmp_path / "random"), str(unfinished)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert re.search(r"unfinished/metrics.json does not exist.*not a finished evaluation run", err)
     (unfinished / "metrics.json").write_text("{")
-    with pytest.raises(SystemExit, match=r"unfinished/metrics.json is not valid JSON"):
-        main(["eval", "compare", str(tmp_path / "random"), str(unfinished)])
+    assert main(["eval", "compare", str(tmp_path / "random"), str(unfinished)]) == 2
+    assert "unfinished/metrics.json is not valid JSON" in capsys.readouterr().err
 
 
 @pytest.mark.slow

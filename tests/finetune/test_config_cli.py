@@ -87,7 +87,9 @@ def test_freeze_vision_overrides_a_preset_that_tunes_the_vision_tower():
         "scratch-tiny", overrides_from_args(build_parser().parse_args(base + ["--freeze-vision"]))
     )
     assert (frozen.adapter.tune_vision, frozen.adapter.tune_merger) == (False, False)
-    with pytest.raises(SystemExit, match="contradicts"):
+    from unilm_nav.errors import UserError
+
+    with pytest.raises(UserError, match="--freeze-vision contradicts --tune-merger"):
         overrides_from_args(build_parser().parse_args(base + ["--freeze-vision", "--tune-merger"]))
 
 
