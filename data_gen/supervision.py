@@ -91,7 +91,9 @@ def episode_records(labelled: LabelledEpisode, extra: dict | None = None) -> lis
     base_pose = SupervisionRecord(
         stage="base_pose",
         images=(draw_red_dot(rgb, *labels.pixel),),
-        prompt=prompts.base_pose_prompt(task, robot, labels.target_base, pose_format),
+        prompt=prompts.base_pose_prompt(
+            task, robot, labels.target_base, pose_format, view=episode.observations[best]
+        ),
         answer=pose_format.format_answer(answer),
         answer_format=pose_format.name,
         label={

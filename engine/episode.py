@@ -3,6 +3,8 @@
 Folder layout (DESIGN "Episode"), views numbered ``k = 0 .. K-1`` oldest first::
 
     episode.json    format_version, task, robot, num_views, per-view intrinsics/T_world_cam/base_pose
+    robot/          only for a robot from a file: ``robot`` is then that file's path relative to the
+                    folder (``robot/my_robot.toml``, copied there by ``save_episode``), resolved inside it
     rgb_k.png       H x W RGB, 8 bit
     depth_k.npy     H x W float32 z-depth in metres (0, NaN, inf = invalid), or instead
     depth_k.png     H x W 16-bit z-depth in millimetres (0 = invalid)
@@ -55,7 +57,8 @@ from .input_limits import (
     short_repr,
     text_problem,
 )
-from .robots import UnknownRobotError, get_robot
+from .robot_file import RobotFileError, copy_robot_file_into, robot_file_in_episode
+from .robots import UnknownRobotError, get_robot, is_robot_file
 
 FORMAT_VERSION = 1
 TASK_KINDS = ("pick", "place")
@@ -243,7 +246,8 @@ class Observation:
 
 @dataclass(frozen=True)
 class Episode:
-    """A task, the robot's registry name and K observations oldest first; ``extras`` is free JSON."""
+    """A task, the robot (a registry name or a robot file's path) and K observations oldest first;
+    ``extras`` is free JSON."""
 
     task: Task
     robot: str
@@ -254,7 +258,7 @@ class Episode:
     def __post_init__(self) -> None:
         try:
             get_robot(self.robot)
-        except UnknownRobotError as exc:
+        except (UnknownRobotError, RobotFileError) as exc:
             raise EpisodeError("Episode", "robot", str(exc)) from None
         object.__setattr__(self, "observations", tuple(self.observations))
         if not self.observations or not all(isinstance(o, Observation) for o in self.observations):
@@ -313,7 +317,8 @@ def save_episode(
             "receptacle_name": episode.task.receptacle_name,
             "instruction": episode.task.instruction,
         },
-        "robot": episode.robot,
+        # a file robot is copied into the folder (robot/) and named relative to it
+        "robot": copy_robot_file_into(episode.robot, out) if is_robot_file(episode.robot) else episode.robot,
         "num_views": episode.num_views,
         "views": views,
         "extras": extras,
@@ -378,8 +383,10 @@ def load_episode(directory: str | Path, *, expected_views: int | None = None) ->
         raise EpisodeError(mpath, f"task.{exc.field}", exc.problem) from None
     robot = manifest.get("robot")
     try:
+        if is_robot_file(robot):  # a robot file, relative to the folder and inside it
+            robot = robot_file_in_episode(robot, root)
         get_robot(robot)
-    except UnknownRobotError as exc:
+    except (UnknownRobotError, RobotFileError) as exc:
         raise EpisodeError(mpath, "robot", str(exc)) from None
     views, k_declared = manifest.get("views"), manifest.get("num_views")
     if isinstance(k_declared, bool) or not isinstance(k_declared, int) or not 1 <= k_declared <= MAX_VIEWS:

@@ -5,15 +5,19 @@ footprint), IK (``engine.geometry.ik``) and evaluation, so a robot is described 
 Frames: base frame REP-103 (origin on the floor under the base centre, x forward, y left, z up);
 cameras OpenCV optical. Metres and radians throughout.
 
-Registry: :func:`get_robot` by name (a typo lists the valid names); :func:`robot_names`. Every
-entry is covered by the registry-wide contract test in ``tests/engine/test_robots.py``.
+Registry: :func:`get_robot` by name (a typo lists the valid names) or by the path of a robot file
+(``engine.robot_file``: a user's robot, no code); :func:`robot_names`. The registered robots are
+such files too (``robot_files/stretch.toml``, ``robot_files/b2z1.toml``). Every entry is covered by
+the registry-wide contract test in ``tests/engine/test_robots.py``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -21,7 +25,8 @@ from unilm_nav.registry import UnknownNameError, lookup
 
 from .geometry.camera import CameraIntrinsics
 from .geometry.frames import optical_rotation, pose_matrix
-from .geometry.serial_arm import RevoluteJoint, SerialArm, shoulder_position
+from .geometry.serial_arm import SerialArm
+from .robot_file import load_robot_file
 
 
 def _num(value: float) -> str:
@@ -263,94 +268,56 @@ class RobotConfig:
         )
         return text
 
+    def with_camera_of_view(
+        self,
+        intrinsics: CameraIntrinsics,
+        T_base_cam: np.ndarray,
+        *,
+        position_tol_m: float = 0.005,
+        angle_tol_rad: float = 0.005,
+    ) -> RobotConfig:
+        """This robot with the camera a view was actually taken with, for the prompt's description.
+
+        From the view's ``intrinsics`` (image size, vertical field of view) and ``T_base_cam`` (4x4
+        OpenCV camera in the base frame: position, yaw and tilt of the optical axis). Each quantity
+        within ``position_tol_m`` (metres) or ``angle_tol_rad`` (radians) of the mount keeps the
+        mount's value, so calibration noise leaves the text as it was; the image size is exact.
+        """
+        c, T = self.camera, np.asarray(T_base_cam, dtype=np.float64)
+        axis = T[:3, 2]  # the optical axis (camera +z) in the base frame
+        yaw = math.atan2(axis[1], axis[0]) if math.hypot(axis[0], axis[1]) > 1e-9 else c.yaw
+        tilt = math.atan2(axis[2], math.hypot(axis[0], axis[1]))
+        fovy = 2.0 * math.atan(intrinsics.height / (2.0 * intrinsics.fy))
+        position = tuple(
+            mount if abs(seen - mount) <= position_tol_m else float(seen)
+            for seen, mount in zip(T[:3, 3], c.position)
+        )
+
+        def near(seen: float, mount: float) -> float:
+            return mount if abs(seen - mount) <= angle_tol_rad else seen
+
+        # a size change alone keeps the field of view; the focal length then follows the new size
+        same_fov = abs(fovy - c.fovy) <= angle_tol_rad
+        camera = CameraMount(
+            position=position,
+            yaw=near(yaw, c.yaw),
+            tilt=near(tilt, c.tilt),
+            width=int(intrinsics.width),
+            height=int(intrinsics.height),
+            fovy=c.fovy if same_fov else fovy,
+        )
+        return self if camera == c else dataclasses.replace(self, camera=camera)
+
     def to_dict(self) -> dict:
         """JSON-ready resolved config (saved beside datasets and reports)."""
         return dataclasses.asdict(self)
 
 
-_STRETCH_FOVX = math.radians(42.0)
-STRETCH = RobotConfig(
-    name="stretch",
-    title="Hello Robot Stretch as in HomeRobot OVMM, a differential-drive base with a lift and a "
-    "telescoping arm",
-    footprint_length=0.34,
-    footprint_width=0.33,
-    agent_radius=0.3,  # OVMM's navmesh agent radius
-    body_height=0.25,
-    # The head camera pans to the arm side to manipulate; the remembered navigation views look
-    # forward, which is the mount we model. 480 x 640 portrait, 42 deg horizontal FOV.
-    camera=CameraMount(
-        position=(0.0, 0.0, 1.31),
-        yaw=0.0,
-        tilt=-math.pi / 6,
-        width=480,
-        height=640,
-        fovy=2.0 * math.atan(640 / 480 * math.tan(_STRETCH_FOVX / 2)),  # ~0.946 rad = 54.2 deg
-    ),
-    # The arm line passes over the base origin (x = 0), so facing a target with heading_to_face
-    # from the base origin puts it on the arm line. The retracted arm ends ~0.15 m right of the
-    # base centre (HomeRobot's RETRACTED_ARM_APPROX_LENGTH); 0.52 m of telescoping travel plus the
-    # 0.235 m standoff to the grasp centre (STRETCH_STANDOFF_DISTANCE) gives 0.235-0.755 m reach.
-    # We put the grasp centre at the lift height (offset 0 m); a real Stretch differs by a few cm.
-    arm=ArmConfig(
-        kind="telescoping",
-        mount_angle=-math.pi / 2,
-        shoulder=(0.0, -0.15, 0.0),
-        min_reach=0.235,
-        max_reach=0.52 + 0.235,
-        gripper_offset=0.235,
-        lift_range=(0.0, 1.1),
-        extension_range=(0.0, 0.52),
-    ),
-)
-
-# Unitree Z1 joints as in MuJoCo Menagerie's unitree_z1/z1.xml (origins in metres, limits in rad).
-_Z1_JOINTS = (
-    RevoluteJoint("joint1", (0.0, 0.0, 0.0585), (0.0, 0.0, 1.0), -2.61799, 2.61799),
-    RevoluteJoint("joint2", (0.0, 0.0, 0.045), (0.0, 1.0, 0.0), 0.0, 2.96706),
-    RevoluteJoint("joint3", (-0.35, 0.0, 0.0), (0.0, 1.0, 0.0), -2.87979, 0.0),
-    RevoluteJoint("joint4", (0.218, 0.0, 0.057), (0.0, 1.0, 0.0), -1.51844, 1.51844),
-    RevoluteJoint("joint5", (0.07, 0.0, 0.0), (0.0, 0.0, 1.0), -1.3439, 1.3439),
-    RevoluteJoint("joint6", (0.0492, 0.0, 0.0), (1.0, 0.0, 0.0), -2.79253, 2.79253),
-)
-# Mounted on the body's top (0.60 m) 0.20 m ahead of the centre; the grasp centre is 0.14 m past
-# joint6 (Menagerie's gripper jaw pivots 0.10 m past it, the fingers' middle ~4 cm further).
-_Z1 = SerialArm(joints=_Z1_JOINTS, mount_xyz=(0.20, 0.0, 0.60), mount_yaw=0.0, tool_offset=(0.14, 0.0, 0.0))
-
-B2Z1 = RobotConfig(
-    name="b2z1",
-    title="A Unitree B2 quadruped treated as a planar base at its standing height, carrying a "
-    "6-joint Unitree Z1 arm on its back",
-    footprint_length=1.10,  # B2 standing: ~1.10 x 0.45 x 0.65 m
-    footprint_width=0.45,
-    agent_radius=0.6,  # half the body diagonal (0.59 m), rounded up: it can turn in place
-    body_height=0.60,
-    # A RealSense-D435-like RGB-D on a short bracket at the front of the body, 640 x 480, 69 deg
-    # horizontal FOV, tilted 20 deg down so tabletops 0.5-1.5 m ahead are in view.
-    camera=CameraMount(
-        position=(0.50, 0.0, 0.70),
-        yaw=0.0,
-        tilt=-math.radians(20.0),
-        width=640,
-        height=480,
-        fovy=2.0 * math.atan(480 / 640 * math.tan(math.radians(69.0) / 2)),  # ~0.953 rad
-    ),
-    # Max reach 0.83 m: upper arm 0.35 + forearm 0.225 + wrist 0.119 + grasp offset 0.14 with
-    # the arm straight (checked against FK in the tests). Min reach 0.25 m is practical (closer,
-    # the gripper meets its own upper arm and the body), not a kinematic bound.
-    arm=ArmConfig(
-        kind="serial",
-        mount_angle=0.0,
-        shoulder=tuple(float(v) for v in shoulder_position(_Z1)),
-        min_reach=0.25,
-        max_reach=0.83,
-        gripper_offset=0.14,
-        serial=_Z1,
-        home_q=(0.0, 0.785, -0.261, -0.523, 0.0, 0.0),  # Menagerie's "home" keyframe
-    ),
-)
-
-_REGISTRY: dict[str, RobotConfig] = {robot.name: robot for robot in (STRETCH, B2Z1)}
+# The shipped robots are files (robot_files/<name>.toml), read on first use: the same loader and
+# validation as a user's robot, so they are tested for free by every test that uses them.
+ROBOT_FILES = Path(__file__).parent / "robot_files"
+_REGISTRY: dict[str, str] = {"b2z1": "b2z1.toml", "stretch": "stretch.toml"}
+_LOADED: dict[tuple, RobotConfig] = {}
 
 
 def robot_names() -> tuple[str, ...]:
@@ -358,6 +325,29 @@ def robot_names() -> tuple[str, ...]:
     return tuple(sorted(_REGISTRY))
 
 
-def get_robot(name: str) -> RobotConfig:
-    """The registered robot called ``name``; an unknown name raises ``UnknownRobotError`` listing the valid ones."""
-    return lookup(name, _REGISTRY, "robot", error=UnknownRobotError)
+def is_robot_file(name_or_path: object) -> bool:
+    """Whether ``name_or_path`` names a robot file (a ``.toml`` path) rather than a registered robot."""
+    return isinstance(name_or_path, (str, os.PathLike)) and str(name_or_path).lower().endswith(".toml")
+
+
+def get_robot(name_or_path: str | os.PathLike) -> RobotConfig:
+    """The registered robot called ``name_or_path``, or the robot a ``.toml`` file at that path describes.
+
+    An unknown name raises ``UnknownRobotError`` listing the valid ones; a bad file ``RobotFileError``
+    naming the file and the field. A file is read again only when it changes (size or mtime).
+    """
+    if is_robot_file(name_or_path):
+        path = Path(name_or_path).expanduser()
+    else:
+        path = ROBOT_FILES / lookup(name_or_path, _REGISTRY, "robot", error=UnknownRobotError)
+    try:
+        stat = path.stat()
+        key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    except OSError:
+        key = None  # load_robot_file names the problem
+    if key is None or key not in _LOADED:
+        robot = load_robot_file(path)
+        if key is None:
+            return robot
+        _LOADED[key] = robot
+    return _LOADED[key]

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Sequence
 
 if TYPE_CHECKING:
-    from ..episode import Task
+    from ..episode import Observation, Task
     from ..formats.base import AnswerFormat
     from ..robots import RobotConfig
 
@@ -113,8 +113,17 @@ def base_pose_prompt(
     answer_format: "AnswerFormat",
     cot: bool = False,
     feedback: str = "",
+    view: "Observation | None" = None,
 ) -> str:
-    """The red-dot image + the lifted 3D target + the robot → where the base should stand."""
+    """The red-dot image + the lifted 3D target + the robot → where the base should stand.
+
+    ``view`` is the observation the red dot is drawn on: the robot's camera is then described as that
+    view's (its image size, and its height, offsets, tilt and field of view from its intrinsics and
+    ``T_base_cam``; ``RobotConfig.with_camera_of_view``), not as the robot's registered mount. A view
+    taken by the mounted camera gives the same text as ``view=None``.
+    """
+    if view is not None:
+        robot = robot.with_camera_of_view(view.intrinsics, view.T_base_cam)
     x, y, z = (float(v) for v in target_base)
     arm = robot.arm
     lo, hi = 0.7 * arm.max_reach, 0.8 * arm.max_reach
