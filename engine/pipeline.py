@@ -400,6 +400,7 @@ class Pipeline:
                 self.pose_format,
                 cot=cfg.cot,
                 feedback=feedback.get(id(s), ""),
+                view=s.selected,
             )
             questions.append(
                 Question(
