@@ -136,10 +136,11 @@ def _run_tune(args: argparse.Namespace) -> int:
 
 
 def _run_merge(args: argparse.Namespace) -> int:
-    from unilm_nav.engine.adapters import AdapterError
+    from unilm_nav.engine.adapters import AdapterError, validate_adapter
 
     from .export import MergeConfig, run_merge
 
+    validate_adapter(args.adapter)  # AdapterError naming the file, before the base model loads
     try:
         run_merge(MergeConfig(adapter=args.adapter, out=args.out, base=args.base, dtype=args.dtype))
     except (AdapterError, ValueError) as error:  # a UserError: one line, exit status 2
