@@ -539,10 +539,13 @@ class Pipeline:
         episodes: Sequence[Episode],
         reobserve: Reobserve | None = None,
         occupancy: Sequence[OccupancyGrid | None] | None = None,
+        progress: Callable[[str], None] | None = None,
     ) -> list[PipelineResult]:
-        """Run every episode; ``occupancy`` (per episode) replaces the depth-built map for verify_pose."""
+        """Run every episode; ``occupancy`` (per episode) replaces the depth-built map for verify_pose.
+        ``progress`` is called with each stage's name as the stage starts (the commands' feedback)."""
         start = time.perf_counter()
         cfg = self.config
+        step = progress or (lambda stage: None)
         states = [
             _State(
                 e,
@@ -559,21 +562,28 @@ class Pipeline:
         ]
         alive = lambda: [s for s in states if s.alive]  # noqa: E731
         if cfg.merged_view_affordance:
+            step("merged")
             self._merged(alive())
         else:
+            step("view_selection")
             self._select_views(alive())
+            step("affordance")
             self._ground_affordance(alive())
         if cfg.affordance_zoom > 1.0:
+            step("affordance_zoom")
             self._zoom_affordance([s for s in alive() if s.episode.task.kind in cfg.affordance_zoom_tasks])
         if cfg.affordance_snap:
+            step("affordance_snap")
             self._snap_affordance(alive())
         self._lift(alive())
         grids = self._grids(states, occupancy) if cfg.verify_pose or cfg.pose_repair else [None] * len(states)
         grid_of = {id(s): g for s, g in zip(states, grids)}
+        step("base_pose")
         self._base_pose(alive(), {})
         for s in alive():
             self._finish_pose(s)
         if cfg.verify_pose and cfg.last_mile and cfg.base_pose_reasoning:
+            step("verify_pose")
             rejected = self._verify(alive(), [grid_of[id(s)] for s in alive()])
             if rejected:
                 feedback = {id(s): prompts.pose_feedback(s.result.pose_problems) for s in rejected}
@@ -582,8 +592,10 @@ class Pipeline:
                     self._finish_pose(s)
                 self._verify([s for s in rejected if s.alive], [grid_of[id(s)] for s in rejected if s.alive])
         if cfg.pose_repair and cfg.last_mile:
+            step("pose_repair")
             self._repair(alive(), [grid_of[id(s)] for s in alive()])
         if cfg.affordance_refinement:
+            step("refinement")
             self._refine(alive(), reobserve)
         elapsed = time.perf_counter() - start
         for s in states:

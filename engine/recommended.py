@@ -1,11 +1,16 @@
-"""The settings a checkpoint recommends for ``unilm-nav demo``: ``unilm_nav.json``'s ``recommended``.
+"""The settings a checkpoint recommends: ``unilm_nav.json``'s ``recommended``, and the one rule by which
+``unilm-nav demo``, ``run`` and ``eval`` take it (``resolve_method_settings``).
 
 Why: the embedded model does best with a pipeline preset and backend that a real checkpoint does
-not want; a demo flag per finding would make every user type them, and a demo default for all
-checkpoints would change what a real checkpoint runs. So the checkpoint's own best choice (its
-figures: docs/results.md, section "The benchmark table") travels with it, as its pointer head
-does, and only the demo reads it; the benchmark's command lines stay explicit. The shipped
-checkpoint's block (``why`` is free text for the reader)::
+not want; a flag per finding would make every user type them, and one default for all checkpoints
+would change what a real checkpoint runs. So the checkpoint's own best choice (its figures:
+docs/results.md, section "The benchmark table") travels with it, as its pointer head does.
+
+The rule: an option the user gives wins; an option left out takes the checkpoint's recommendation,
+unless ``use_recommended`` is off (``--no-recommended``), and otherwise ``default`` / ``transformers``
+/ no stage models. Only a checkpoint that runs in this process recommends: a baseline, ``--backend
+replay`` (the answers come from a file) and ``--backend openai`` (the server holds the model) take
+nothing. The shipped checkpoint's block (``why`` is free text for the reader)::
 
     "recommended": {"preset": "zoom_snap_repair", "backend": "transformers-pointer",
                     "why": "its best measured preset on the benchmark's test split, ..."}
@@ -21,6 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from unilm_nav.checkpoints.resolve import CheckpointError
+
+from .backend_flags import OPENAI
 
 METADATA_FILE = "unilm_nav.json"
 
@@ -83,4 +90,98 @@ def recommended_settings(checkpoint_dir) -> RecommendedSettings:
     return RecommendedSettings(preset=preset, backend=backend, stage_models=pairs, source=str(file))
 
 
-__all__ = ["METADATA_FILE", "RecommendedSettings", "recommended_settings"]
+PLAIN_PRESET, PLAIN_BACKEND = "default", "transformers"  # what an option left out is without a recommendation
+NOT_RECOMMENDING_BACKENDS = ("replay", OPENAI)  # no checkpoint runs here, so none recommends
+
+
+@dataclass(frozen=True)
+class MethodSettings:
+    """The preset, backend and stage models a command runs, and which of them (``taken``, names among
+    ``preset``, ``backend``, ``stage_models``) came from the recommendation in ``source`` (the
+    ``unilm_nav.json``; empty when nothing was taken)."""
+
+    preset: str
+    backend: str
+    stage_models: tuple[tuple[str, str], ...]
+    source: str = ""
+    taken: tuple[str, ...] = ()
+
+    def record(self) -> dict:
+        """``{"recommended_by": file or None, "recommended_fields": [...]}``, as every run folder saves it."""
+        return {"recommended_by": self.source or None, "recommended_fields": list(self.taken)}
+
+
+def resolve_method_settings(
+    model: str,
+    preset: str | None = None,
+    backend: str | None = None,
+    stage_models: tuple[tuple[str, str], ...] | None = None,
+    use_recommended: bool = True,
+) -> MethodSettings:
+    """The one rule (module docstring) for ``model`` and the options the user gave (``None``: left
+    out; ``stage_models=()`` is given: none). ``model`` is located (``checkpoints.resolve.locate``)
+    only to read its recommendation: a name that is no checkpoint raises ``CheckpointError`` here,
+    before anything loads; a bad ``recommended`` block raises it naming the file and the field."""
+    recommended = RecommendedSettings()
+    if use_recommended and model and backend not in NOT_RECOMMENDING_BACKENDS:
+        from unilm_nav.checkpoints.resolve import locate
+
+        path, _entry = locate(model)
+        if path.is_dir():
+            recommended = recommended_settings(path)
+    taken = []
+    if preset is None and recommended.preset is not None:
+        preset = recommended.preset
+        taken.append("preset")
+    if backend is None and recommended.backend is not None:
+        backend = recommended.backend
+        taken.append("backend")
+    if stage_models is None and recommended.stage_models:
+        stage_models = recommended.stage_models
+        taken.append("stage_models")
+    return MethodSettings(
+        preset=preset or PLAIN_PRESET,
+        backend=backend or PLAIN_BACKEND,
+        stage_models=tuple(stage_models or ()),
+        source=recommended.source if taken else "",
+        taken=tuple(taken),
+    )
+
+
+def check_checkpoints(
+    backend: str,
+    model: str,
+    stage_models: tuple[tuple[str, str], ...] = (),
+    thinking_model: str | None = None,
+    adapter: str | None = None,
+) -> None:
+    """Read every checkpoint a method on ``backend`` will load (``checkpoints.resolve.resolve_checkpoint``:
+    found, its config.json, weights and tokenizer there) and its ``adapter`` (``adapters.validate_adapter``),
+    so a wrong name or an incomplete folder raises ``CheckpointError`` / ``AdapterError`` before the
+    model loads and before a run folder is written. No checkpoint loads here for ``replay`` and
+    ``openai``: nothing to check."""
+    if backend in NOT_RECOMMENDING_BACKENDS:
+        return
+    from unilm_nav.checkpoints.resolve import resolve_checkpoint
+
+    from .stage_models import expand_stage_models, stage_model_names
+
+    names = [model] if model else []
+    names += stage_model_names(expand_stage_models(stage_models))
+    names += [thinking_model] if thinking_model else []
+    for name in dict.fromkeys(names):
+        resolve_checkpoint(name)
+    if adapter:
+        from .adapters import validate_adapter
+
+        validate_adapter(adapter)
+
+
+__all__ = [
+    "METADATA_FILE",
+    "MethodSettings",
+    "check_checkpoints",
+    "RecommendedSettings",
+    "recommended_settings",
+    "resolve_method_settings",
+]

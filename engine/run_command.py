@@ -1,4 +1,10 @@
-"""``unilm-nav run EPISODE_DIR``: one episode through the pipeline; writes result.json and result.png."""
+"""``unilm-nav run EPISODE_DIR``: one episode through the pipeline; writes result.json and result.png.
+
+Everything that can be checked without running (the episode folder, the model names and folders,
+preset, backend, stage models) is checked before the model loads, and ``--out`` is written only once
+the episode ran. Progress lines (model load, each stage) go to stderr unless ``quiet``; stdout holds
+only the result line (or, with ``--print ros``, the goal message).
+"""
 
 from __future__ import annotations
 
@@ -6,27 +12,55 @@ import argparse
 import dataclasses
 import json
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from .backend_flags import OPENAI, ClientSettings
 
 
+def progress_printer(command: str, quiet: bool = False) -> Callable[[str], None]:
+    """A ``progress`` callback: ``"<command> [  1.2 s] <message>"`` lines on stderr, seconds since this
+    call; a no-op when ``quiet``."""
+    if quiet:
+        return lambda message: None
+    start = time.perf_counter()
+
+    def say(message: str) -> None:
+        print(f"{command} [{time.perf_counter() - start:5.1f} s] {message}", file=sys.stderr, flush=True)
+
+    return say
+
+
+def silence_loading_bars() -> None:
+    """``--quiet`` means no weight-loading bars either: transformers draws them on stderr (this
+    imports transformers, so call it only where a checkpoint loads in this process)."""
+    from transformers.utils import logging as transformers_logging
+
+    transformers_logging.disable_progress_bar()
+
+
 @dataclass(frozen=True)
 class RunConfig:
-    """Which episode, which model/backend, which preset, and where to write."""
+    """Which episode, which model/backend, which preset, and where to write.
+
+    ``preset``, ``backend`` and ``stage_models`` left ``None`` follow the rule of
+    ``engine.recommended.resolve_method_settings`` (the checkpoint's recommendation when
+    ``use_recommended``, else ``default`` / ``transformers`` / none), as ``demo`` and ``eval`` do;
+    ``settings()`` is what runs. ``quiet`` silences the progress lines on stderr."""
 
     episode_dir: str
     model: str = ""
-    backend: str = "transformers"
+    backend: str | None = None
     answers: str | None = None
-    preset: str = "default"
+    preset: str | None = None
     out: str = "runs/latest"
     adapter: str | None = None
     thinking_model: str | None = None
     device: str = "auto"
     picture: bool = True
-    stage_models: tuple[tuple[str, str], ...] = ()  # (stage, model): engine.stage_models
+    stage_models: tuple[tuple[str, str], ...] | None = None  # (stage, model): engine.stage_models
     print_as: str = (
         "summary"  # "summary": one line; "ros": the goal as PoseStamped YAML on stdout (PRINT_CHOICES)
     )
@@ -34,8 +68,22 @@ class RunConfig:
         default_factory=ClientSettings
     )  # --backend openai: the server (backend_flags)
 
+    use_recommended: bool = True
+    quiet: bool = False
+
     def __post_init__(self) -> None:
-        self.client.check(self.backend)
+        from .recommended import resolve_method_settings
+
+        # the checkpoint is located here: a name that is none fails now, not after the imports
+        settings = resolve_method_settings(
+            self.model, self.preset, self.backend, self.stage_models, self.use_recommended
+        )
+        object.__setattr__(self, "_settings", settings)
+        self.client.check(settings.backend)
+
+    def settings(self):
+        """The ``MethodSettings`` this run runs: preset, backend, stage models, and what was recommended."""
+        return self._settings  # set once by __post_init__
 
 
 PRINT_CHOICES = ("summary", "ros")
@@ -45,45 +93,63 @@ def build_backends(cfg: RunConfig):
     from .backends import BackendConfig, create_backend
     from .stage_models import create_stage_backends
 
+    kind, stage_models = cfg.settings().backend, cfg.settings().stage_models
     main = cfg.client.apply(
         BackendConfig(model=cfg.model, answers=cfg.answers, adapter=cfg.adapter, device=cfg.device)
     )
-    backends = {"default": create_backend(cfg.backend, main)}
+    backends = {"default": create_backend(kind, main)}
     if cfg.thinking_model:  # on the same server when the model is served, else in this process
-        thinking = OPENAI if cfg.backend == OPENAI else "transformers"
+        thinking = OPENAI if kind == OPENAI else "transformers"
         backends["thinking"] = create_backend(
             thinking, cfg.client.apply(BackendConfig(model=cfg.thinking_model, device=cfg.device))
         )
-    backends.update(create_stage_backends(cfg.backend, main, cfg.stage_models))
+    backends.update(create_stage_backends(kind, main, stage_models))
     return backends
 
 
 def run(cfg: RunConfig):
     from .api_inputs import goal_header
     from .episode import load_episode
-    from .pipeline import Pipeline
     from .pipeline_config import get_preset
-    from .visualize import draw_result
+    from .recommended import check_checkpoints
+    from .stage_models import with_stage_models
 
     if cfg.print_as not in PRINT_CHOICES:
         raise ValueError(f"RunConfig.print_as must be one of {PRINT_CHOICES}, got {cfg.print_as!r}")
+    say = progress_printer("run", cfg.quiet)
+    settings = cfg.settings()
     episode = load_episode(cfg.episode_dir)
     header = goal_header(
         episode
     )  # a bad world_frame / stamps in episode.json is refused before the model loads
-    from .stage_models import with_stage_models
+    preset = with_stage_models(get_preset(settings.preset), settings.stage_models)
+    check_checkpoints(settings.backend, cfg.model, settings.stage_models, cfg.thinking_model, cfg.adapter)
+    taken = f" (recommended by the checkpoint: {', '.join(settings.taken)})" if settings.taken else ""
+    say(f"loading {cfg.model or 'the served model'} on {settings.backend}, preset {settings.preset}{taken}")
+    from .pipeline import Pipeline
+    from .recommended import NOT_RECOMMENDING_BACKENDS
+    from .visualize import draw_result
 
-    preset = with_stage_models(get_preset(cfg.preset), cfg.stage_models)
+    if cfg.quiet and settings.backend not in NOT_RECOMMENDING_BACKENDS:
+        silence_loading_bars()
     backends = build_backends(cfg)
     if "thinking" not in backends and any(key == "thinking" for _, key in preset.stage_backends):
         backends["thinking"] = backends["default"]  # no Thinking checkpoint given: same model for every stage
-    result = Pipeline(backends, preset).run(episode)
+    say(f"episode {episode.episode_id}: {episode.robot} {episode.task.kind}, {episode.num_views} views")
+    result = Pipeline(backends, preset).run(episode, progress=lambda stage: say(f"stage {stage}"))
     result.world_frame, result.stamp = header.world_frame, header.stamp
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     result.write_json(out / "result.json")
+    ran = dataclasses.replace(
+        cfg, preset=settings.preset, backend=settings.backend, stage_models=settings.stage_models
+    )
     (out / "config.json").write_text(
-        json.dumps({"run": dataclasses.asdict(cfg), "pipeline": preset.to_dict()}, indent=2, default=str)
+        json.dumps(
+            {"run": {**dataclasses.asdict(ran), **settings.record()}, "pipeline": preset.to_dict()},
+            indent=2,
+            default=str,
+        )
     )
     if cfg.picture:
         draw_result(episode, result, out / "result.png")
@@ -109,6 +175,18 @@ def run(cfg: RunConfig):
     return result
 
 
+def add_recommended_flag(parser: argparse.ArgumentParser) -> None:
+    """``--recommended/--no-recommended``, the same flag for ``run``, ``eval`` and ``demo``."""
+    parser.add_argument(
+        "--recommended",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="take the preset, backend and stage models the checkpoint recommends (its unilm_nav.json) "
+        "where --preset / --backend / --stage-model are not given; --no-recommended: default, "
+        "transformers, none",
+    )
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("run", help="run the pipeline on one episode folder")
     parser.add_argument("episode_dir")
@@ -124,15 +202,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     parser.add_argument(
         "--backend",
-        default="transformers",
         choices=sorted(BACKENDS),
-        help="how the model runs (default transformers; transformers-pointer reads the embedded "
-        "model's pointer head, see docs/backends.md)",
+        help="how the model runs; default: the checkpoint's recommended backend (the embedded model's: "
+        "transformers-pointer, which reads its pointer head, docs/backends.md), else transformers",
     )
     parser.add_argument("--answers", help="recorded answers (replay backend)")
     parser.add_argument(
-        "--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection"
+        "--preset",
+        help="pipeline preset (an ablation), e.g. no_view_selection; default: the checkpoint's "
+        "recommended one, else default",
     )
+    add_recommended_flag(parser)
     parser.add_argument("--out", default="runs/latest")
     parser.add_argument("--adapter", help="LoRA adapter directory")
     parser.add_argument(
@@ -149,6 +229,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-picture", action="store_true")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     from .backend_flags import add_backend_flags, client_settings_from_args
 
     add_backend_flags(parser)
@@ -175,9 +256,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     thinking_model=a.thinking_model,
                     device=a.device,
                     picture=not a.no_picture,
-                    stage_models=tuple(a.stage_model or ()),
+                    stage_models=None if a.stage_model is None else tuple(a.stage_model),
+                    use_recommended=a.recommended,
+                    quiet=a.quiet,
                     print_as=a.print_as,
-                    client=client_settings_from_args(a, a.backend),
+                    client=client_settings_from_args(a, a.backend, check=False),  # RunConfig checks it
                 )
             ).ok
             else 3

@@ -44,18 +44,28 @@ def eval_config(args: argparse.Namespace):
         )
     if not args.out:
         raise MethodConfigError("--out DIR is required (the run folder; rerun the same command to resume)")
+    from unilm_nav.engine.recommended import resolve_method_settings
+
+    # demo's and run's rule: options given win, options left out take the checkpoint's recommendation
+    chosen = resolve_method_settings(
+        "" if args.baseline else (args.model or ""),
+        args.preset,
+        args.backend,
+        None if args.stage_model is None else tuple(args.stage_model),
+        args.recommended,
+    )
     method = MethodConfig(
         baseline=args.baseline,
         model=args.model or "",
-        backend=args.backend,
+        backend=chosen.backend,
         adapter=args.adapter,
         answers=args.answers,
-        preset=args.preset,
+        preset=chosen.preset,
         thinking_model=args.thinking_model,
         device=args.device,
         dtype=args.dtype,
         max_batch_size=max(args.batch, 1),
-        stage_models=tuple(args.stage_model or ()),
+        stage_models=chosen.stage_models,
         client=client,
     )
     settings = EpisodeSettings(image_scale=args.image_scale, point_format=args.format)
@@ -69,6 +79,7 @@ def eval_config(args: argparse.Namespace):
         settings=settings,
         progress=not args.no_progress,
         shard=args.shard,
+        recommended=chosen.record(),
     )
 
 
@@ -129,16 +140,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     parser.add_argument(
         "--backend",
-        default="transformers",
         choices=sorted(BACKENDS),
-        help="how the model runs (default transformers; transformers-pointer reads the embedded "
-        "model's pointer head, see docs/backends.md)",
+        help="how the model runs; default: the checkpoint's recommended backend (the embedded model's: "
+        "transformers-pointer, which reads its pointer head, docs/backends.md), else transformers",
     )
     parser.add_argument("--answers", help="recorded answers (replay backend)")
     parser.add_argument("--adapter", help="LoRA adapter directory")
     parser.add_argument(
-        "--preset", default="default", help="pipeline preset (an ablation), e.g. no_view_selection"
+        "--preset",
+        help="pipeline preset (an ablation), e.g. no_view_selection; default: the checkpoint's "
+        "recommended one, else default",
     )
+    from unilm_nav.engine.run_command import add_recommended_flag
+
+    add_recommended_flag(parser)
     parser.add_argument(
         "--thinking-model", help="checkpoint for stages assigned to 'thinking' (thinking_base_pose)"
     )

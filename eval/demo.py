@@ -38,14 +38,15 @@ class DemoConfig:
 
     ``baseline`` (oracle | heuristic | no_last_mile | random) replaces the model; ``image_scale``
     renders the robot camera smaller (as ``unilm-nav eval --image-scale``), for quick checks.
-    ``preset`` and ``stage_models`` (``(stage, model)`` pairs run on other checkpoints,
-    ``engine.stage_models``): ``None`` takes what the checkpoint recommends
-    (``engine.recommended``: the embedded default's measured best), else ``"default"`` and
-    none; ``use_recommended=False`` ignores the recommendation.
-    ``backend``: ``None`` takes the checkpoint's recommended backend the same way (the embedded
-    models recommend ``transformers-pointer``, which reads their pointer head), else ``transformers``.
+    ``preset``, ``backend`` and ``stage_models`` (``(stage, model)`` pairs run on other checkpoints,
+    ``engine.stage_models``): ``None`` follows the rule ``run`` and ``eval`` follow
+    (``engine.recommended.resolve_method_settings``): what the checkpoint recommends (the embedded
+    default's measured best: ``zoom_snap_repair`` on ``transformers-pointer``, which reads its
+    pointer head), else ``"default"``, ``transformers`` and none; ``use_recommended=False`` ignores
+    the recommendation.
     ``client``: the server of ``backend="openai"`` (``engine.backend_flags``); ``model`` is then the
-    served model's name (empty: the server's first) and nothing is recommended (the checkpoint is there)."""
+    served model's name (empty: the server's first) and nothing is recommended (the checkpoint is there).
+    ``quiet`` silences the progress lines on stderr."""
 
     model: str = DEFAULT_MODEL
     baseline: str | None = None
@@ -60,6 +61,7 @@ class DemoConfig:
     stage_models: tuple[tuple[str, str], ...] | None = None
     use_recommended: bool = True
     client: ClientSettings = field(default_factory=ClientSettings)
+    quiet: bool = False
 
     def __post_init__(self) -> None:
         from .splits import get_split
@@ -92,30 +94,32 @@ class DemoConfig:
             if self.stage_models:
                 raise DemoError("--stage-model needs a model, not --baseline")
             return MethodConfig(baseline=self.baseline)
-        recommended = self.recommendation()
-        stage_models = recommended.stage_models if self.stage_models is None else self.stage_models
+        settings = self.settings()
         return MethodConfig(
             model=self.model,
             adapter=self.adapter,
-            preset=self.preset or recommended.preset or "default",
+            preset=settings.preset,
             device=self.device,
-            backend=self.backend or recommended.backend or "transformers",
-            stage_models=stage_models,
+            backend=settings.backend,
+            stage_models=settings.stage_models,
             client=self.client,
         )
 
-    def recommendation(self):
-        """The checkpoint's ``RecommendedSettings`` (empty for a baseline, with ``use_recommended``
-        off, or when ``model`` is not a local folder)."""
-        from unilm_nav.checkpoints.resolve import CheckpointError, locate
-        from unilm_nav.engine.recommended import RecommendedSettings, recommended_settings
+    def settings(self):
+        """The ``MethodSettings`` the method runs (``engine.recommended``); a baseline's are the plain
+        ones, and it takes no recommendation."""
+        from unilm_nav.checkpoints.resolve import CheckpointError
+        from unilm_nav.engine.recommended import resolve_method_settings
 
-        if self.baseline is not None or not self.use_recommended or self.backend == OPENAI:
-            return RecommendedSettings()
-        path, _entry = locate(self.model)
         try:
-            return recommended_settings(path) if path.is_dir() else RecommendedSettings()
-        except CheckpointError as error:  # its unilm_nav.json: named
+            return resolve_method_settings(
+                "" if self.baseline is not None else self.model,
+                self.preset,
+                self.backend,
+                self.stage_models,
+                self.use_recommended,
+            )
+        except CheckpointError as error:  # no such checkpoint, or its unilm_nav.json: named
             raise DemoError(str(error)) from None
 
 
@@ -221,7 +225,7 @@ def _record(cfg: DemoConfig, method_cfg, model_path, episode, goals, outcome, se
             "preset": None if method_cfg.baseline else method_cfg.preset,
             "adapter": method_cfg.adapter,
             "stage_models": dict(method_cfg.stage_models),
-            "recommended_by": _recommended_by(cfg, method_cfg),
+            **cfg.settings().record(),  # recommended_by (the file) and recommended_fields
         },
         "success": bool(outcome.success),
         "failed_stage": None if outcome.success else outcome.failure_stage,
@@ -236,15 +240,6 @@ def _record(cfg: DemoConfig, method_cfg, model_path, episode, goals, outcome, se
         "seconds": seconds,
         "config": {**dataclasses.asdict(cfg), **({"model": None} if cfg.baseline else {})},
     }
-
-
-def _recommended_by(cfg: DemoConfig, method_cfg) -> str | None:
-    """The checkpoint file whose recommendation this run took (a preset or stage models), if any."""
-    recommended = cfg.recommendation()
-    took = (cfg.preset is None and recommended.preset is not None) or (
-        cfg.stage_models is None and bool(recommended.stage_models)
-    )
-    return recommended.source if took and method_cfg.baseline is None else None
 
 
 def _point(pixel) -> str:
@@ -342,21 +337,37 @@ def run(cfg: DemoConfig) -> DemoResult:
     from unilm_nav.engine.offscreen import prepare_offscreen_rendering
 
     prepare_offscreen_rendering()  # MUJOCO_GL=egl and Triton first, before data_gen imports mujoco
+    from unilm_nav.engine.recommended import check_checkpoints
+    from unilm_nav.engine.run_command import progress_printer, silence_loading_bars
+
     from .episodes import EpisodeSettings, regenerate
     from .methods import create_method
     from .predictions import write_json_atomic
     from .scoring import score_episode
 
+    say = progress_printer("demo", cfg.quiet)
     settings = EpisodeSettings(image_scale=cfg.image_scale)
     method_cfg = cfg.method_config()
+    if method_cfg.baseline is None:  # a wrong name or an incomplete folder: named before torch loads
+        check_checkpoints(method_cfg.backend, method_cfg.model, method_cfg.stage_models, adapter=cfg.adapter)
+        if cfg.quiet and method_cfg.backend != OPENAI:
+            silence_loading_bars()
     tic = time.perf_counter()
+    taken = cfg.settings().taken
+    say(
+        f"loading {method_cfg.name}"
+        + (f" (recommended by the checkpoint: {', '.join(taken)})" if taken else "")
+    )
     method = create_method(method_cfg, settings)  # first: a missing model fails before any rendering
     try:
         loaded = time.perf_counter()
+        say(f"regenerating episode {cfg.label} ({cfg.spec.robot} {cfg.spec.kind}) in MuJoCo")
         episode = regenerate(cfg.spec, settings)
         regenerated = time.perf_counter()
+        say(f"asking the method for {len(episode.legs)} leg(s)")
         goals = method.goals(list(episode.legs))
         answered = time.perf_counter()
+        say("executing and scoring the goal in MuJoCo")
         outcome = score_episode(episode, goals, method_cfg.name)
         scored = time.perf_counter()
     finally:
@@ -417,6 +428,7 @@ def _demo(args: argparse.Namespace) -> int:
             device=args.device,
             backend=args.backend,
             stage_models=None if args.stage_model is None else tuple(args.stage_model),
+            quiet=args.quiet,
         )
         result = run(cfg)
     except (
@@ -450,13 +462,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="pipeline preset (an ablation), e.g. no_view_selection; default: the "
         "checkpoint's recommended one (the embedded model's), else default",
     )
-    parser.add_argument(
-        "--recommended",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="take the preset, backend and stage models the checkpoint recommends (unilm_nav.json) "
-        "where --preset / --backend / --stage-model are not given; --no-recommended: the plain method",
-    )
+    from unilm_nav.engine.run_command import add_recommended_flag
+
+    add_recommended_flag(parser)
     parser.add_argument("--adapter", help="LoRA adapter directory")
     from unilm_nav.engine.stage_models import STAGE_MODEL_HELP, stage_model_argument
 
@@ -474,6 +482,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]"
     )
     parser.add_argument("--device", default="auto")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     from unilm_nav.engine.backends.base import BACKENDS
 
     parser.add_argument(

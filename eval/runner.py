@@ -2,10 +2,13 @@
 then metrics and the report.
 
 Outputs in ``out``: ``config.json`` (the resolved config; a rerun into the same folder must resolve
-the same method, split and episode settings), ``predictions.jsonl`` (one ``EpisodeOutcome`` per
-line, appended as batches finish: a killed run restarted skips the finished episodes),
-``metrics.json``, ``report.md`` and the PNGs (``report.write_run_report``), ``cards/`` (one per failed
-episode, for the gallery) and ``timing.json`` (episodes per second of this invocation).
+the same method, split and episode settings; ``recommended`` says which of the method's preset,
+backend and stage models came from the checkpoint's recommendation, ``engine.recommended``),
+``predictions.jsonl`` (one ``EpisodeOutcome`` per line, appended as batches finish: a killed run
+restarted skips the finished episodes), ``metrics.json``, ``report.md`` and the PNGs
+(``report.write_run_report``), ``cards/`` (one per failed episode, for the gallery) and
+``timing.json`` (episodes per second of this invocation). The folder is written only once the
+configuration has loaded and validated (``run``).
 
 Batches and workers. The split is cut into fixed batches of ``batch`` specs in split order (the same
 cut whatever the worker count, finished episodes dropped from their batch on resume); each batch is
@@ -58,6 +61,8 @@ class EvalConfig:
     progress: bool = True
     cards: bool = True
     shard: tuple[int, int] = (0, 1)  # (i, n): episode k of the split runs here when k % n == i
+    # MethodSettings.record(): which method settings the checkpoint recommended (not compared on resume)
+    recommended: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         from .splits import get_split
@@ -179,8 +184,9 @@ def _worker_batch(specs) -> list[dict]:
     return [o.to_dict() for o in evaluate_batch(_WORKER["cfg"], _WORKER["method"], specs)]
 
 
-def check_config(path: Path, resolved: dict) -> None:
-    """Refuse (``RunFolderError``) a folder whose ``config.json`` resolved another run than ``resolved``."""
+def check_config(path: Path, resolved: dict, hint: str = "") -> None:
+    """Refuse (``RunFolderError``) a folder whose ``config.json`` resolved another run than ``resolved``;
+    ``hint`` ends the message."""
     if not path.exists():
         return
     saved = json.loads(path.read_text()).get("resolved")
@@ -188,7 +194,41 @@ def check_config(path: Path, resolved: dict) -> None:
         raise RunFolderError(
             f"{path}: this folder holds a run of {saved and saved.get('method_name')!r} with other settings "
             f"than this one ({resolved['method_name']!r}); use another --out, or the same settings to resume"
+            + hint
         )
+
+
+def _recommended_hint(cfg: EvalConfig) -> str:
+    taken = cfg.recommended.get("recommended_fields") or []
+    if not taken:
+        return ""
+    return (
+        f" (this run's {', '.join(taken)} came from {cfg.recommended['recommended_by']}: "
+        "give --preset / --backend, or --no-recommended, to run the plain method)"
+    )
+
+
+def check_startable(cfg: EvalConfig) -> None:
+    """What can fail before any episode runs, checked before the run folder is written: the resume
+    check is the caller's; here every checkpoint and the adapter the method loads (found and complete,
+    ``engine.recommended.check_checkpoints``; preset, backend and stage models were checked by
+    ``MethodConfig``)."""
+    from unilm_nav.engine.recommended import check_checkpoints
+
+    m = cfg.method
+    if m.baseline is None:
+        check_checkpoints(m.backend, m.model, m.stage_models, m.thinking_model, m.adapter)
+
+
+def _undo_start(out: Path, created: bool) -> None:
+    """Remove what a start that scored no episode wrote into ``out``, a folder that held nothing before
+    it (the folder itself too when this start ``created`` it), so the corrected command finds it free."""
+    import shutil
+
+    for entry in out.iterdir():
+        shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
+    if created:
+        out.rmdir()
 
 
 def _batches(cfg: EvalConfig, done: set[str]) -> list:
@@ -198,20 +238,26 @@ def _batches(cfg: EvalConfig, done: set[str]) -> list:
 
 
 def run(cfg: EvalConfig) -> dict:
-    """Run (or resume) the benchmark of ``cfg`` and write every output; returns ``metrics.json``."""
-    from tqdm import tqdm
+    """Run (or resume) the benchmark of ``cfg`` and write every output; returns ``metrics.json``.
 
-    from .predictions import append_outcomes, read_outcomes, write_json_atomic
-    from .report import write_run_report
+    The folder is written only after everything checkable without running passed (the resume check,
+    ``check_startable``); a start that then fails before scoring an episode (the checkpoint does not
+    load, a worker cannot start) removes what it wrote into a folder that was empty, so the corrected
+    command starts afresh there; a folder holding outcomes stays as it was, ready to resume."""
+    from .predictions import read_outcomes, write_json_atomic
 
     out = Path(cfg.out)
+    check_config(out / "config.json", cfg.resolved(), _recommended_hint(cfg))
+    check_startable(cfg)  # nothing is written before this passes
+    created = not out.exists()
+    fresh = created or (out.is_dir() and not any(out.iterdir()))
     out.mkdir(parents=True, exist_ok=True)
-    check_config(out / "config.json", cfg.resolved())
     write_json_atomic(
         out / "config.json",
         {
             "resolved": cfg.resolved(),
             "pipeline": cfg.method.pipeline_config(),
+            "recommended": cfg.recommended,
             "run": {
                 "workers": cfg.workers,
                 "batch": cfg.batch,
@@ -220,6 +266,20 @@ def run(cfg: EvalConfig) -> dict:
             },
         },
     )
+    try:
+        return _run_in(cfg, out)
+    except BaseException:
+        if fresh and not read_outcomes(out / "predictions.jsonl"):
+            _undo_start(out, created)  # e.g. the checkpoint did not load: nothing to resume
+        raise
+
+
+def _run_in(cfg: EvalConfig, out: Path) -> dict:
+    from tqdm import tqdm
+
+    from .predictions import append_outcomes, read_outcomes, write_json_atomic
+    from .report import write_run_report
+
     predictions = out / "predictions.jsonl"
     keys = [s.key for s in specs_of(cfg)]
     done = {o.key for o in read_outcomes(predictions)} & set(keys)

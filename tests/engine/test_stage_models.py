@@ -132,6 +132,8 @@ def test_the_benchmark_names_stage_models_and_refuses_them_where_they_cannot_run
             "unilm-nav-tiny",
             "--backend",
             "transformers-pointer",
+            "--preset",
+            "default",
             "--out",
             "x",
             "--stage-model",
