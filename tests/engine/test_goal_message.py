@@ -213,7 +213,8 @@ def test_run_print_ros_prints_the_goal_in_the_episode_frame(tmp_path, mujoco_leg
     saved = json.loads((out / "result.json").read_text())
     assert saved["nav_goal"]["pose_stamped"] == message
     assert saved["nav_goal"]["arm_reach"] == pytest.approx(mujoco_leg.labels.base_pose.arm_reach)
-    assert captured.err.startswith(f"ok: view {mujoco_leg.labels.view.best_view},")
+    # stderr: the progress lines (model load, each stage), then the summary; stdout holds the message only
+    assert captured.err.splitlines()[-1].startswith(f"ok: view {mujoco_leg.labels.view.best_view},")
 
 
 def test_run_print_ros_prints_nothing_when_the_episode_fails(tmp_path, mujoco_leg, capsys):
@@ -242,4 +243,5 @@ def test_run_print_ros_prints_nothing_when_the_episode_fails(tmp_path, mujoco_le
     )
     captured = capsys.readouterr()
     assert code == 3 and captured.out == ""
-    assert captured.err.startswith("failed:") and "view_selection" in captured.err
+    summary = captured.err.splitlines()[-1]  # after the progress lines
+    assert summary.startswith("failed:") and "view_selection" in summary
