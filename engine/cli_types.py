@@ -42,6 +42,14 @@ def positive_int(text: str) -> int:
     return value
 
 
+def port_number(text: str) -> int:
+    """A TCP port, 0 to 65535 (0: the system picks a free one)."""
+    value = _integer(text)
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port from 0 to 65535, got {text!r}")
+    return value
+
+
 def non_negative_int(text: str) -> int:
     """An integer of 0 or more (0 usually means "off" or "at the end only": the flag's help says which)."""
     value = _integer(text)

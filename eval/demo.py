@@ -397,15 +397,12 @@ def run(cfg: DemoConfig) -> DemoResult:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from unilm_nav.checkpoints.resolve import CheckpointError
-    from unilm_nav.engine.adapters import AdapterError
-    from unilm_nav.engine.backends.base import BackendError
-    from unilm_nav.engine.stage_models import StageModelError
+    from unilm_nav.errors import UserError
 
     from .episodes import EpisodeUnavailable
 
     if args.baseline and args.model:
-        raise SystemExit("unilm-nav demo: give --model or --baseline, not both")
+        raise DemoError("give --model or --baseline, not both")
     # The demo's terminal output is its one summary line: no weight-loading progress bars (read by
     # huggingface_hub when first imported, which transformers follows).
     os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")
@@ -431,16 +428,10 @@ def _demo(args: argparse.Namespace) -> int:
             quiet=args.quiet,
         )
         result = run(cfg)
-    except (
-        DemoError,
-        KeyError,
-        CheckpointError,
-        AdapterError,
-        BackendError,
-        EpisodeUnavailable,
-        StageModelError,
-    ) as error:
-        raise SystemExit(f"unilm-nav demo: {error.args[0] if error.args else error}") from None
+    except UserError:
+        raise  # the console script prints it as one line, exit status 2
+    except (KeyError, EpisodeUnavailable) as error:  # a name the demo looked up, an episode it cannot build
+        raise DemoError(str(error.args[0] if error.args else error)) from None
     print(result.summary)
     return 0
 

@@ -189,7 +189,14 @@ def check_config(path: Path, resolved: dict, hint: str = "") -> None:
     ``hint`` ends the message."""
     if not path.exists():
         return
-    saved = json.loads(path.read_text()).get("resolved")
+    try:
+        saved = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as error:
+        raise RunFolderError(
+            f"{path} is not a run's config.json ({type(error).__name__}: {error}); "
+            "use another --out, or remove the file if the folder holds no run"
+        ) from None
+    saved = saved.get("resolved") if isinstance(saved, dict) else None
     if saved != json.loads(json.dumps(resolved)):
         raise RunFolderError(
             f"{path}: this folder holds a run of {saved and saved.get('method_name')!r} with other settings "

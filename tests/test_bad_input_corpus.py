@@ -863,30 +863,15 @@ WEIGHTS_AFTER_LOAD = (
     "the weights check runs after transformers has loaded the model: its progress bar (and, for missing "
     "tensors, its load report) come before the one line (checkpoints/weights_check.py, the transformers backend)"
 )
-DEMO_EXIT_1 = "eval/demo.py _demo turns DemoError and the other UserErrors into SystemExit: exit 1"
-SERVE_VALUE_ERROR = (
-    "engine/serve/command.py takes --port / --max-batch-size as plain int and ServeConfig raises a plain "
-    "ValueError: a traceback"
-)
 KNOWN = {
-    "run-answers-not-utf8": "engine/backends/replay.py reads --answers with read_text(): a UnicodeDecodeError traceback",
     "run-model-nan-weights": WEIGHTS_AFTER_LOAD,
     "run-model-half-weights": WEIGHTS_AFTER_LOAD,
     "tune-model-nan-weights": WEIGHTS_AFTER_LOAD,
     "generate-model-nan-weights": WEIGHTS_AFTER_LOAD,
     "run-model-unknown-grammar": "an unknown grammar in unilm_nav.json is not checked when the checkpoint is read: "
     "the model loads and the run fails at the affordance stage without naming the file",
-    "eval-out-config-broken": "eval/runner.py check_config reads --out's config.json with an unguarded json.loads: "
-    "a JSONDecodeError traceback",
-    "demo-baseline-and-model": DEMO_EXIT_1,
-    "demo-episode-out-of-range": DEMO_EXIT_1,
-    "demo-split-typo": DEMO_EXIT_1,
-    "demo-preset-typo": DEMO_EXIT_1,
-    "demo-model-missing": DEMO_EXIT_1,
     "generate-model-many-layers": "a config.json of 100,000 layers is not bounded: building the model runs for "
     "minutes (a hang here)",
-    "serve-port-out-of-range": SERVE_VALUE_ERROR,
-    "serve-max-batch-size-zero": SERVE_VALUE_ERROR,
 }
 # Known cases that load a model before refusing it (10-25 s each), and one that runs into TIMEOUT_S
 SLOW = {case for case, why in KNOWN.items() if why == WEIGHTS_AFTER_LOAD} | {

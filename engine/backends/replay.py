@@ -31,7 +31,13 @@ def _read_answers(path: Path) -> tuple[dict, list[dict]]:
         raise BackendError(f"replay answers file {path} does not exist")
     meta: dict = {}
     answers: list[dict] = []
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise BackendError(
+            f"{path}: not UTF-8 text (byte {error.start}); the answers file is JSON lines"
+        ) from None
+    for number, line in enumerate(text.splitlines(), start=1):
         if not line.strip():
             continue
         try:

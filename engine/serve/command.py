@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..cli_types import port_number, positive_int
 from .config import MiB, ServeConfig
 
 
@@ -62,13 +63,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--host", default=defaults.host, help="address to listen on (default 127.0.0.1: this machine only)"
     )
     parser.add_argument(
-        "--port", type=int, default=defaults.port, help="port (0: a free one, printed at start)"
+        "--port", type=port_number, default=defaults.port, help="port (0: a free one, printed at start)"
     )
     parser.add_argument(
         "--token-env", metavar="VAR", help="require 'Authorization: Bearer $VAR' on every route but /health"
     )
     parser.add_argument(
-        "--max-batch-size", type=int, default=defaults.max_batch_size, help="requests per backend call"
+        "--max-batch-size",
+        type=positive_int,
+        default=defaults.max_batch_size,
+        help="requests per backend call",
     )
     parser.add_argument(
         "--batch-window-ms",

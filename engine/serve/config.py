@@ -4,7 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from unilm_nav.errors import UserError
+
 MiB = 1 << 20
+
+
+class ServeConfigError(UserError, ValueError):
+    """A serve setting out of range; names the setting."""
 
 
 @dataclass(frozen=True)
@@ -40,8 +46,8 @@ class ServeConfig:
     def __post_init__(self) -> None:
         for name in ("max_batch_size", "max_queue", "max_request_bytes", "max_image_pixels", "max_images"):
             if getattr(self, name) < 1:
-                raise ValueError(f"ServeConfig.{name} must be >= 1, got {getattr(self, name)}")
+                raise ServeConfigError(f"ServeConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.batch_window_ms < 0:
-            raise ValueError(f"ServeConfig.batch_window_ms must be >= 0, got {self.batch_window_ms}")
+            raise ServeConfigError(f"ServeConfig.batch_window_ms must be >= 0, got {self.batch_window_ms}")
         if not 0 <= self.port < 65536:
-            raise ValueError(f"ServeConfig.port must be in [0, 65535], got {self.port}")
+            raise ServeConfigError(f"ServeConfig.port must be in [0, 65535], got {self.port}")
