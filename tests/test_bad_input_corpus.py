@@ -868,8 +868,6 @@ KNOWN = {
     "run-model-half-weights": WEIGHTS_AFTER_LOAD,
     "tune-model-nan-weights": WEIGHTS_AFTER_LOAD,
     "generate-model-nan-weights": WEIGHTS_AFTER_LOAD,
-    "run-model-unknown-grammar": "an unknown grammar in unilm_nav.json is not checked when the checkpoint is read: "
-    "the model loads and the run fails at the affordance stage without naming the file",
     "generate-model-many-layers": "a config.json of 100,000 layers is not bounded: building the model runs for "
     "minutes (a hang here)",
 }

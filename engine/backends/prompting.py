@@ -89,6 +89,21 @@ def failed_generation(encoded: EncodedRequest | None, prompt_tokens: int, why: s
     )
 
 
+def check_grammar(checkpoint) -> None:
+    """Refuse, before any weight loads, a checkpoint whose answer grammar (its ``unilm_nav.json``'s
+    ``grammar`` or its registry entry's) is no answer format: the run would otherwise load the model
+    and fail at its first grounding stage without naming the file."""
+    from unilm_nav.checkpoints.resolve import CheckpointError
+
+    from ..formats.errors import UnknownFormatError
+    from ..formats.registry import get_format
+
+    try:
+        get_format(checkpoint.grammar)
+    except UnknownFormatError as error:
+        raise CheckpointError(f"{checkpoint.path / 'unilm_nav.json'}: grammar: {error}") from None
+
+
 def pixel_budget(checkpoint, config, processor) -> PixelBudget:
     """The user's budget, else the checkpoint's (``ResolvedCheckpoint``: its ``unilm_nav.json``, its
     registry entry or its family's), else the processor's own ``size``."""

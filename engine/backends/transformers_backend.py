@@ -19,6 +19,7 @@ from ..types import Generation, ImageSize, Reading, Request, SamplingParams
 from .base import Backend, BackendConfig, BackendError
 from .prompting import (
     EncodedRequest,
+    check_grammar,
     context_length,
     effective_sampling,
     encode_request,
@@ -60,6 +61,7 @@ class TransformersBackend(Backend):
         self.device, self.torch_dtype = pick_device_and_dtype(config.device, config.dtype)
         path = str(self.checkpoint.path)
         check_preprocessor(self.checkpoint.path)
+        check_grammar(self.checkpoint)
         self.processor = AutoProcessor.from_pretrained(
             path, local_files_only=True, trust_remote_code=config.trust_remote_code
         )

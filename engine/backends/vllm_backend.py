@@ -29,6 +29,7 @@ from ..types import Generation, ImageSize, Request
 from .base import Backend, BackendConfig, BackendError
 from .prompting import (
     EncodedRequest,
+    check_grammar,
     effective_sampling,
     encode_request,
     failed_generation,
@@ -57,6 +58,7 @@ class VLLMBackend(Backend):
         self.checkpoint = resolve_checkpoint(config.model, config.allow_pickle_weights, grammar=grammar)
         path = str(self.checkpoint.path)
         check_preprocessor(self.checkpoint.path)
+        check_grammar(self.checkpoint)
         from unilm_nav.checkpoints.weights_check import check_weight_headers
 
         # a truncated download is named before vLLM's loader fails on it (reading every tensor for
