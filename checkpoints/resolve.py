@@ -143,6 +143,38 @@ def _read_json(path: Path) -> dict:
         raise CheckpointError(f"{path} is not valid JSON: {error}") from None
 
 
+# Far beyond any released vision-language model (Qwen3-VL-235B: 94 text layers, hidden 4,096,
+# vocabulary 151,936), so a real config passes; a corrupt or hostile one that would make the
+# loader build for minutes before failing is refused by name at once.
+CONFIG_SIZE_LIMITS = {
+    "num_hidden_layers": 1_000,
+    "depth": 1_000,
+    "hidden_size": 65_536,
+    "intermediate_size": 1_048_576,
+    "num_attention_heads": 4_096,
+    "vocab_size": 4_194_304,
+}
+
+
+def check_config_sizes(file: Path, config: dict) -> None:
+    """Refuse a ``config.json`` whose model sizes (top level, ``text_config``, ``vision_config``) are
+    not positive whole numbers within ``CONFIG_SIZE_LIMITS``."""
+    for section in (None, "text_config", "vision_config"):
+        values = config if section is None else config.get(section)
+        if not isinstance(values, dict):
+            continue
+        for key, limit in CONFIG_SIZE_LIMITS.items():
+            value = values.get(key)
+            if value is None:
+                continue
+            where = f"{section}.{key}" if section else key
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= limit:
+                raise CheckpointError(
+                    f"{file}: {where} is {value!r}; a model's must be a whole number from 1 "
+                    f"to {limit:,}: the file is corrupt or not a model config"
+                )
+
+
 def check_tokenizer(path: Path) -> None:
     """Refuse a checkpoint without tokenizer files.
 
@@ -249,6 +281,7 @@ def resolve_checkpoint(
     """Locate ``spec`` and read what it is; ``grammar`` overrides the answer grammar."""
     path, entry = locate(spec)
     config = _read_json(path / "config.json")
+    check_config_sizes(path / "config.json", config)
     arch = config.get("model_type", "")
     if arch not in SUPPORTED_ARCHES:
         raise CheckpointError(

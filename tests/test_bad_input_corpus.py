@@ -868,13 +868,10 @@ KNOWN = {
     "run-model-half-weights": WEIGHTS_AFTER_LOAD,
     "tune-model-nan-weights": WEIGHTS_AFTER_LOAD,
     "generate-model-nan-weights": WEIGHTS_AFTER_LOAD,
-    "generate-model-many-layers": "a config.json of 100,000 layers is not bounded: building the model runs for "
-    "minutes (a hang here)",
 }
 # Known cases that load a model before refusing it (10-25 s each), and one that runs into TIMEOUT_S
 SLOW = {case for case, why in KNOWN.items() if why == WEIGHTS_AFTER_LOAD} | {
     "run-model-unknown-grammar",
-    "generate-model-many-layers",
 }
 CASES = [dataclasses.replace(case, known=KNOWN.get(case.id, "")) for case in CASES]
 

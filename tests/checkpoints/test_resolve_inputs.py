@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -40,4 +41,21 @@ def test_a_checkpoint_without_its_tokenizer_is_refused_naming_the_file(copy):
 def test_a_config_that_is_not_json_text_is_named(copy, content, problem):
     (copy / "config.json").write_bytes(content)
     with pytest.raises(CheckpointError, match=rf"{copy / 'config.json'}.*{problem}"):
+        resolve_checkpoint(str(copy))
+
+
+@pytest.mark.parametrize(
+    "section, key, value",
+    [
+        ("text_config", "num_hidden_layers", 100_000),
+        ("vision_config", "depth", 0),
+        ("text_config", "hidden_size", "big"),
+        ("text_config", "vocab_size", True),
+    ],
+)
+def test_model_sizes_a_loader_would_build_for_minutes_are_refused_by_name(copy, section, key, value):
+    config = json.loads((copy / "config.json").read_text())
+    config.setdefault(section, {})[key] = value
+    (copy / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match=rf"{copy / 'config.json'}: {section}.{key} is "):
         resolve_checkpoint(str(copy))
