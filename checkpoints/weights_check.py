@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -208,3 +209,19 @@ def check_weight_files(
             f"re-export it, or {_ESCAPE}"
         )
     return WeightsReport(str(folder), tuple(missing), tuple(non_finite))
+
+
+@contextmanager
+def own_load_report():
+    """Silence transformers' own load report (its warnings about missing or unexpected keys) while a
+    checkpoint loads: ``check_loaded_weights`` then refuses the checkpoint in one line naming the first
+    bad tensor, or with ``allow_partial`` warns once in our words. The weight-loading progress bar,
+    feedback rather than a report, stays."""
+    from transformers.utils import logging
+
+    before = logging.get_verbosity()
+    logging.set_verbosity_error()
+    try:
+        yield
+    finally:
+        logging.set_verbosity(before)

@@ -44,18 +44,23 @@ def load_base_model(
     import warnings
 
     import torch
-    from unilm_nav.checkpoints.weights_check import check_loaded_weights, check_weight_headers
+    from unilm_nav.checkpoints.weights_check import (
+        check_loaded_weights,
+        check_weight_headers,
+        own_load_report,
+    )
 
     check_weight_headers(checkpoint.path, [f for f in checkpoint.weight_files if f.endswith(".safetensors")])
     cls = model_class_for(checkpoint.arch)
-    model, loading_info = cls.from_pretrained(
-        str(checkpoint.path),
-        dtype=getattr(torch, dtype),
-        local_files_only=True,
-        attn_implementation=attn_implementation,
-        use_safetensors=True,
-        output_loading_info=True,
-    )
+    with own_load_report():
+        model, loading_info = cls.from_pretrained(
+            str(checkpoint.path),
+            dtype=getattr(torch, dtype),
+            local_files_only=True,
+            attn_implementation=attn_implementation,
+            use_safetensors=True,
+            output_loading_info=True,
+        )
     report = check_loaded_weights(model, loading_info, checkpoint.path, allow_partial=allow_partial)
     if not report.complete:
         warnings.warn(f"--allow-partial: {report.describe()}", stacklevel=2)

@@ -858,19 +858,14 @@ CASES: list[Case] = [
 ]
 
 
-# Cases not clean yet, each with the file that owns the fix (outside this change's files); xfail(strict).
-WEIGHTS_AFTER_LOAD = (
-    "the weights check runs after transformers has loaded the model: its progress bar (and, for missing "
-    "tensors, its load report) come before the one line (checkpoints/weights_check.py, the transformers backend)"
-)
-KNOWN = {
-    "run-model-nan-weights": WEIGHTS_AFTER_LOAD,
-    "run-model-half-weights": WEIGHTS_AFTER_LOAD,
-    "tune-model-nan-weights": WEIGHTS_AFTER_LOAD,
-    "generate-model-nan-weights": WEIGHTS_AFTER_LOAD,
-}
-# Known cases that load a model before refusing it (10-25 s each), and one that runs into TIMEOUT_S
-SLOW = {case for case, why in KNOWN.items() if why == WEIGHTS_AFTER_LOAD} | {
+# Cases not clean yet, each with the file that owns the fix: an xfail(strict), so a fix shows. None now.
+KNOWN: dict[str, str] = {}
+# Cases that load a model before refusing it (10-25 s each)
+SLOW = {
+    "run-model-nan-weights",
+    "run-model-half-weights",
+    "tune-model-nan-weights",
+    "generate-model-nan-weights",
     "run-model-unknown-grammar",
 }
 CASES = [dataclasses.replace(case, known=KNOWN.get(case.id, "")) for case in CASES]
@@ -923,12 +918,19 @@ def run_case(
 _ARGPARSE_ERROR = re.compile(r"^unilm-nav[\w -]*: error: ")
 # a command's progress log (engine.run_command.progress_printer) on stderr ("run [  0.1 s] loading ..."): not part of an error
 _RUN_LOG = re.compile(r"^[\w-]+ \[\s*[\d.]+ s\] ")
+# a progress bar's frames (tqdm: "Loading weights:  55%|####  | 30/55 [00:00<00:00, 9.1it/s]", datasets'
+# "Generating train split: 12 examples [00:00, 98.4 examples/s]"): feedback, not the error
+_PROGRESS_BAR = re.compile(r"^[\w ]+:\s.*\[\d\d:\d\d.*/s\]$")
 
 
 def error_lines(stderr: str) -> list[str]:
-    """stderr's lines, argparse's usage block (the lines above its ``error:`` line) and ``run``'s
-    progress log left out."""
-    lines = [line for line in stderr.strip().splitlines() if not _RUN_LOG.match(line)]
+    """stderr's lines, argparse's usage block (the lines above its ``error:`` line), ``run``'s
+    progress log and progress-bar frames left out."""
+    lines = [
+        line
+        for line in stderr.strip().splitlines()
+        if line.strip() and not (_RUN_LOG.match(line) or _PROGRESS_BAR.match(line))
+    ]
     for index, line in enumerate(lines):
         if _ARGPARSE_ERROR.match(line):
             return lines[index:]

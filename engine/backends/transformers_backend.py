@@ -104,20 +104,25 @@ class TransformersBackend(Backend):
         with random init and warn only. ``BackendConfig.allow_partial`` loads it with a warning."""
         import warnings
 
-        from unilm_nav.checkpoints.weights_check import check_loaded_weights, check_weight_headers
+        from unilm_nav.checkpoints.weights_check import (
+            check_loaded_weights,
+            check_weight_headers,
+            own_load_report,
+        )
 
         check_weight_headers(
             self.checkpoint.path, [f for f in self.checkpoint.weight_files if f.endswith(".safetensors")]
         )
-        model, loading_info = model_class.from_pretrained(
-            path,
-            dtype=self.torch_dtype,
-            attn_implementation=self.attention_implementation(),
-            local_files_only=True,
-            trust_remote_code=self.config.trust_remote_code,
-            use_safetensors=not self.config.allow_pickle_weights or None,
-            output_loading_info=True,
-        )
+        with own_load_report():
+            model, loading_info = model_class.from_pretrained(
+                path,
+                dtype=self.torch_dtype,
+                attn_implementation=self.attention_implementation(),
+                local_files_only=True,
+                trust_remote_code=self.config.trust_remote_code,
+                use_safetensors=not self.config.allow_pickle_weights or None,
+                output_loading_info=True,
+            )
         report = check_loaded_weights(
             model, loading_info, self.checkpoint.path, allow_partial=self.config.allow_partial
         )
