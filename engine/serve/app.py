@@ -229,6 +229,10 @@ def create_app(backend: Backend, cfg: ServeConfig, token: str | None = None) -> 
             return failure(error)
         if generation is None:
             return JSONResponse({"error": {"message": "client disconnected"}}, status_code=DISCONNECTED)
+        if (
+            generation.error
+        ):  # the backend failed this request alone (Generation.error): its batch was answered
+            return problem_response(RequestProblem(400, generation.error, "backend_error"))
         return chat_response(generation, model_name)
 
     @app.post("/v1/last-mile")

@@ -115,15 +115,17 @@ def test_bad_episode_index_names_the_split_and_its_size(episode):
         DemoConfig(episode=episode)
 
 
-def test_cli_bad_episode_and_split_exit_with_the_message(tmp_path):
+def test_cli_bad_episode_and_split_exit_with_the_message(tmp_path, capsys):
     from unilm_nav.engine.cli import main
 
-    with pytest.raises(SystemExit, match=r"split 'val' has 64 episodes"):
-        main(["demo", "--baseline", "oracle", "--split", "val", "--episode", "64", "--out", str(tmp_path)])
-    with pytest.raises(SystemExit, match=r"unknown benchmark split 'smok'; did you mean 'smoke'"):
-        main(["demo", "--baseline", "oracle", "--split", "smok", "--out", str(tmp_path)])
-    with pytest.raises(SystemExit, match="not both"):
-        main(["demo", "--baseline", "oracle", "--model", "x", "--out", str(tmp_path)])
+    for argv, message in [
+        (["--split", "val", "--episode", "64"], "split 'val' has 64 episodes"),
+        (["--split", "smok"], "unknown benchmark split 'smok'; did you mean 'smoke'"),
+        (["--model", "x"], "not both"),
+    ]:
+        assert main(["demo", "--baseline", "oracle", *argv, "--out", str(tmp_path)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("unilm-nav demo: ") and message in err[0], err
     assert not list(tmp_path.iterdir())  # nothing ran
 
 
@@ -144,12 +146,12 @@ def test_demo_runs_the_embedded_default_model(tmp_path):
 
 
 def test_cli_demo_pointer_backend_reaches_the_method_and_a_model_without_a_head_exits_with_the_message(
-    tmp_path, tiny_qwen3_vl
+    tmp_path, tiny_qwen3_vl, capsys
 ):
     from unilm_nav.engine.cli import main
 
     assert DemoConfig(backend="transformers-pointer").method_config().backend == "transformers-pointer"
-    with pytest.raises(SystemExit, match="pointer head"):
+    assert (
         main(
             [
                 "demo",
@@ -163,6 +165,9 @@ def test_cli_demo_pointer_backend_reaches_the_method_and_a_model_without_a_head_
                 str(tmp_path / "d"),
             ]
         )
+        == 2
+    )
+    assert "pointer head" in capsys.readouterr().err
 
 
 def test_demo_takes_the_backend_the_checkpoint_recommends_as_it_takes_the_preset(tiny_qwen3_vl):
