@@ -365,6 +365,8 @@ def run(cfg: DemoConfig) -> DemoResult:
         episode = regenerate(cfg.spec, settings)
         regenerated = time.perf_counter()
         say(f"asking the method for {len(episode.legs)} leg(s)")
+        if hasattr(method, "stage_progress"):  # a pipeline method: a line per stage too
+            method.stage_progress = lambda stage: say(f"stage {stage}")
         goals = method.goals(list(episode.legs))
         answered = time.perf_counter()
         say("executing and scoring the goal in MuJoCo")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -131,6 +132,9 @@ def observe(leg, pose_world, settings):
 
 
 class PipelineMethod(Method):
+    # called with each stage's name as the stage starts (``unilm-nav demo``'s progress lines); None: quiet
+    stage_progress: Callable[[str], None] | None = None
+
     def __init__(self, cfg: MethodConfig, settings):
         from unilm_nav.engine.backends import BackendConfig, create_backend
         from unilm_nav.engine.pipeline import Pipeline
@@ -170,7 +174,9 @@ class PipelineMethod(Method):
         def reobserve(episode, pose_world):
             return observe(by_id[episode.episode_id], pose_world, self.settings)
 
-        results = self.pipeline.run_batch([leg.episode for leg in legs], reobserve=reobserve)
+        results = self.pipeline.run_batch(
+            [leg.episode for leg in legs], reobserve=reobserve, progress=self.stage_progress
+        )
         return [goal_from_pipeline(r) for r in results]
 
     def close(self) -> None:

@@ -129,11 +129,14 @@ def test_cli_bad_episode_and_split_exit_with_the_message(tmp_path, capsys):
     assert not list(tmp_path.iterdir())  # nothing ran
 
 
-def test_demo_runs_the_embedded_default_model(tmp_path):
+def test_demo_runs_the_embedded_default_model(tmp_path, capsys):
     """The README's first command: no --model, so the embedded checkpoint inside the package."""
     from unilm_nav.checkpoints.registry import EMBEDDED_ROOT
 
     result = run(DemoConfig(out=str(tmp_path / "default"), image_scale=SCALE))
+    progress = capsys.readouterr().err  # a line per phase and per pipeline stage as it starts
+    assert "regenerating episode smoke/0" in progress and "stage view_selection" in progress
+    assert progress.index("stage affordance_zoom") < progress.index("stage pose_repair")
     assert result.record["model"]["model"] == DEFAULT_MODEL
     assert result.record["model"]["method"].endswith("+pointer")  # its head is read by default
     # its measured best preset, recommended in its unilm_nav.json, and the record says where it came from
