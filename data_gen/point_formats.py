@@ -30,11 +30,11 @@ def grammar_of(name: str) -> str:
     except UnknownFormatError:
         fmt = None
     if fmt is None or fmt.kind != "grounding":
-        import difflib
+        from unilm_nav.registry import nearest
 
         valid = sorted(CLI_FORMATS) + ["qwen2.5-vl", "robobrain2.0"]
-        close = difflib.get_close_matches(str(name), valid, n=1)
-        hint = f" Did you mean {close[0]!r}?" if close else ""
+        close = nearest(name, valid)
+        hint = f" Did you mean {close!r}?" if close else ""
         raise ValueError(f"unknown point format {name!r}; valid: {', '.join(valid)}.{hint}")
     return fmt.name
 

@@ -128,7 +128,7 @@ def _check_pointer_layers(cfg: TuneConfig, model) -> None:
 def _pointer_head_note(cfg, checkpoint) -> dict:
     """``unilm_nav.json``'s ``pointer_head`` for a full export. Why: the engine's pointer readout
     reads the head a checkpoint names, and a run without the pointer loss (a base-pose drill, say)
-    would otherwise drop the head its base was trained with, so ``--pointer-readout`` would refuse
+    would otherwise drop the head its base was trained with, so ``--backend transformers-pointer`` would refuse
     the result. A run with the loss names its own head; one without it keeps the base's, if any."""
     from unilm_nav.engine.backends.pointer_readout import pointer_head_in
 

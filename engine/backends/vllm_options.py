@@ -15,8 +15,9 @@ a torch.compile warm-up that is slow on a few CPU cores and gains nothing on tin
 
 from __future__ import annotations
 
-import difflib
 from typing import Any
+
+from unilm_nav.registry import nearest
 
 from .base import BackendConfig, BackendError
 
@@ -48,8 +49,8 @@ def check_llm_kwargs(overrides: dict[str, Any], valid: frozenset[str]) -> None:
     """Reject ``LLM`` keywords the installed vLLM does not know, naming the closest one."""
     for key in overrides:
         if key not in valid:
-            close = difflib.get_close_matches(key, sorted(valid), n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
+            close = nearest(key, sorted(valid))
+            hint = f"; did you mean {close!r}?" if close else ""
             raise BackendError(f"BackendConfig.extra[{key!r}] is not an argument of vllm.LLM{hint}")
 
 
