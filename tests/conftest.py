@@ -16,6 +16,13 @@ os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 os.environ["UNILM_NAV_CACHE_DIR"] = tempfile.mkdtemp(prefix="unilm-nav-cache-")
 
 import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+# The suite gates every merge, so its fuzz tests draw the same examples on every run ("ci", the default);
+# HYPOTHESIS_PROFILE=explore draws fresh ones to hunt for new failures (docs/robustness.md).
+settings.register_profile("ci", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 @pytest.fixture(scope="session")

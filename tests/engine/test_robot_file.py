@@ -177,8 +177,12 @@ def _doc(base: str, camera: dict | None = None, arm: dict | None = None, **top) 
 def _toml_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, str):  # a TOML basic string: quote, backslash and control characters (DEL too) escaped
+        return (
+            '"'
+            + "".join(f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F or c in '"\\' else c for c in v)
+            + '"'
+        )
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, float) and not math.isfinite(v):
