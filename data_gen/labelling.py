@@ -32,6 +32,7 @@ from .approach import standing_poses
 from .arm_clearance import ArmClearanceConfig, ArmSceneChecker, place_carry_point
 from .episodes import RenderedEpisode
 from .evidence import relation_order, view_evidence
+from .grasp_surface import grasp_on_object
 from .labels.affordance import AffordanceConfig, AffordanceLabel, pick_affordance, place_affordance
 from .labels.base_pose import (
     BasePoseConfig,
@@ -141,16 +142,21 @@ def arm_clear_check(checker: ArmSceneChecker, robot, target, cfg: LabelConfig):
     return clear
 
 
+def _lift(obs, pixel, cfg: LabelConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``pixel`` lifted as the pipeline lifts it: ``(in the view's base frame, in the world)``."""
+    target_base = lift_pixel_to_base_frame(
+        *pixel, obs.depth, obs.intrinsics, obs.T_base_cam, window=cfg.depth_window
+    )
+    return target_base, transform_point(obs.T_world_base, target_base)
+
+
 def _base_pose_for(
     rendered, robot, obs, pixel, target, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear
 ):
     """Lift ``pixel`` as the pipeline does and label the base pose for it: ``(target_base,
     target_world, BasePoseLabel)``; ``from_view`` is the path-length field from the view's pose.
     Raises ``LabelError`` when no feasible pose is reachable."""
-    target_base = lift_pixel_to_base_frame(
-        *pixel, obs.depth, obs.intrinsics, obs.T_base_cam, window=cfg.depth_window
-    )
-    target_world = transform_point(obs.T_world_base, target_base)
+    target_base, target_world = _lift(obs, pixel, cfg)
     feasible = feasible_base_poses(
         robot, rendered.grid, rendered.clearance, target_world, rng, cfg.base_pose, arm_clear=arm_clear
     )
@@ -161,8 +167,19 @@ def _base_pose_for(
 
 
 def _label_pick(
-    rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear
+    rendered,
+    robot,
+    best,
+    fmt,
+    geometry,
+    rng,
+    cfg: LabelConfig,
+    from_view: np.ndarray,
+    arm_clear,
+    on_object=None,
 ):
+    """A pick label: a pixel on the target whose lifted point a snap grasp holds (``on_object``, the
+    scorer's rule, ``grasp_surface.grasp_on_object``; None skips it) and a base pose for it."""
     info, target, obs = rendered.info, rendered.approach.target, best.observation
     index = info.entity_index(target.entity)
     failure = LabelError("no_affordance", "no pick pixel survives quantisation")
@@ -172,16 +189,15 @@ def _label_pick(
         row, col = min(int(pixel[1]), obs.intrinsics.height - 1), min(int(pixel[0]), obs.intrinsics.width - 1)
         if best.entity_image[row, col] != index:
             continue
+        if on_object is not None and not on_object(_lift(obs, pixel, cfg)[1]):
+            failure = LabelError("grasp_off_object", "the lifted pick point lies outside the target")
+            continue
         try:
-            return (
-                None,
-                affordance,
-                text,
-                pixel,
-                _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg, from_view, arm_clear),
-            )
+            lifted = _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg, from_view, arm_clear)
         except LabelError as error:
             failure = error
+            continue
+        return None, affordance, text, pixel, lifted
     raise failure
 
 
@@ -269,10 +285,14 @@ def label_episode(
     from_view = navigation.path_length_field(
         rendered.grid, np.asarray(best.observation.base_pose[:2])[None], robot.agent_radius
     )
-    label = _label_pick if target.kind == "pick" else _label_place
-    relation, affordance, text, pixel, (target_base, target_world, pose) = label(
-        rendered, robot, best, fmt, geometry, rng, cfg, from_view, arm_clear
-    )
+    if target.kind == "pick":
+        on_object = None if scene is None else (lambda p: grasp_on_object(scene, target.entity, p)[0])
+        labelled = _label_pick(
+            rendered, robot, best, fmt, geometry, rng, cfg, from_view, arm_clear, on_object
+        )
+    else:
+        labelled = _label_place(rendered, robot, best, fmt, geometry, rng, cfg, from_view, arm_clear)
+    relation, affordance, text, pixel, (target_base, target_world, pose) = labelled
     instruction = (
         "" if relation is None else relation.instruction(target.object_words, target.receptacle_words)
     )

@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from .drive import drive_to_goal
-from .manipulation import check_pick, check_place_reach, simulate_place
+from .manipulation import ManipulationResult, check_pick, check_place_reach, simulate_place
 
 
 @dataclass(frozen=True)
@@ -61,10 +61,34 @@ def execute_leg(leg, goal, start_pose=None) -> LegExecution:
             details.update(result.details or {})
             result = simulate_place(leg.scene, leg.object_name, goal.target_world, leg.receptacle_name)
             details["placed"] = True
+            if result.success:
+                result = relation_at_rest(leg.labels.relation, result)
     details.update(result.details or {})
     stage = "" if result.success else (details.pop("stage", None) or "manipulation")
     details.pop("stage", None)
     return LegExecution(True, result.success, result.reason, stage, details)
+
+
+def relation_at_rest(relation, placed: ManipulationResult) -> ManipulationResult:
+    """A place that came to rest on the receptacle succeeds only if the instruction's relation holds
+    where the object rests (its centre's xy, ``details["rest_position"]``), not merely where it was
+    released: "in front of the plate" is judged by where the object ends up. ``relation`` None or
+    ``on`` (the plain instruction) holds anywhere on the surface."""
+    if relation is None or relation.kind == "on":
+        return placed
+    rest = placed.details["rest_position"]
+    if bool(relation.holds([rest[:2]])[0]):
+        return placed
+    if relation.kind == "corner":
+        where = f"at the {relation.corner} corner"
+    else:
+        where = f"{relation.kind.replace('_', ' ')} the {relation.anchor_words}"
+    return ManipulationResult(
+        False,
+        f"the object came to rest on the receptacle but not {where} "
+        f"(rest at x={rest[0]:.2f}, y={rest[1]:.2f} m)",
+        {**placed.details, "relation_holds": False, "stage": "affordance"},
+    )
 
 
 def scripted_navigation(leg, from_pose) -> LegExecution:

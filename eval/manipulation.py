@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from unilm_nav.data_gen.grasp_surface import GRASP_SURFACE_TOLERANCE, grasp_on_object
 from unilm_nav.engine.geometry import world_to_base
 from unilm_nav.engine.geometry.frames import base_pose_to_matrix
 
@@ -26,7 +27,7 @@ LINEAR_REST = 0.005  # m/s
 ANGULAR_REST = 0.05  # rad/s
 MIN_CONTACT_HEIGHT = 0.05  # m
 MAX_PENETRATION = 0.01  # m
-ON_TARGET_TOLERANCE = 0.03  # m
+RAY_END_SLACK = 0.03  # m: the sweep may meet other geoms this close to the grasp point
 
 
 @dataclass(frozen=True)
@@ -43,40 +44,6 @@ def _shoulder_world(robot, pose_world, point_world) -> np.ndarray:
     if robot.arm.kind == "telescoping":
         shoulder[2] = float(point_world[2])
     return (T @ np.append(shoulder, 1.0))[:3]
-
-
-def _point_to_geom(model, data, geom: int, point: np.ndarray) -> float:
-    """Distance (m) from a world point to one primitive geom's surface, 0 inside it (ellipsoids:
-    scaled-sphere approximation, exact on their axes)."""
-    import mujoco
-
-    p = data.geom_xmat[geom].reshape(3, 3).T @ (point - data.geom_xpos[geom])
-    size, kind = model.geom_size[geom], int(model.geom_type[geom])
-    if kind == mujoco.mjtGeom.mjGEOM_BOX:
-        return float(np.linalg.norm(np.maximum(np.abs(p) - size, 0.0)))
-    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-        return max(float(np.linalg.norm(p)) - size[0], 0.0)
-    if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
-        return float(np.hypot(max(np.hypot(p[0], p[1]) - size[0], 0.0), max(abs(p[2]) - size[1], 0.0)))
-    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
-        return max(float(np.hypot(np.hypot(p[0], p[1]), max(abs(p[2]) - size[1], 0.0))) - size[0], 0.0)
-    if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
-        scaled = float(np.linalg.norm(p / size))
-        return max(scaled - 1.0, 0.0) * float(size.min())
-    return float(np.linalg.norm(p))  # other types do not occur in generated scenes
-
-
-def distance_to_entity(scene, entity_name: str, point_world) -> float:
-    """How far (m) ``point_world`` lies from the entity's colliding geoms (0 on or inside one), at
-    their poses in ``scene.data``."""
-    model, data = scene.model, scene.data
-    point = np.asarray(point_world, dtype=np.float64)
-    geoms = [
-        g
-        for g in scene.info.entity(entity_name).geom_ids
-        if model.geom_contype[g] or model.geom_conaffinity[g]
-    ]
-    return min(_point_to_geom(model, data, g, point) for g in geoms)
 
 
 def _ray_hit(scene, start: np.ndarray, end: np.ndarray, exclude_body: int = -1):
@@ -111,16 +78,17 @@ def check_pick(scene, robot, pose_world, grasp_world, target_name: str) -> Manip
     """Whether the robot at ``pose_world`` can snap-grasp ``target_name`` at ``grasp_world`` (metres).
 
     Checked in order, each failure naming the stage it belongs to in ``details["stage"]``: the point
-    is on the target (within ``ON_TARGET_TOLERANCE`` of one of its geoms: affordance), IK reaches it
+    is on the target (within ``GRASP_SURFACE_TOLERANCE`` of its geoms, ``data_gen.grasp_surface``: affordance), IK reaches it
     (base_pose), and the shoulder-to-point sweep meets nothing but the target on the way
     (manipulation)."""
     target = scene.info.entity(target_name)
     grasp = np.asarray(grasp_world, dtype=np.float64)
-    off = distance_to_entity(scene, target_name, grasp)
-    if off > ON_TARGET_TOLERANCE:
+    on_object, off = grasp_on_object(scene, target_name, grasp)
+    if not on_object:
         return ManipulationResult(
             False,
-            f"the grasp point is not on the target ({100 * off:.0f} cm from {target.name})",
+            f"the grasp point is not on the target ({100 * off:.1f} cm outside {target.name}; "
+            f"a snap grasp needs it within {100 * GRASP_SURFACE_TOLERANCE:.0f} cm)",
             {"off_target_m": off, "stage": "affordance"},
         )
     ik = _reach(robot, pose_world, grasp, "grasp point")
@@ -128,7 +96,7 @@ def check_pick(scene, robot, pose_world, grasp_world, target_name: str) -> Manip
         return ik
     start = _shoulder_world(robot, pose_world, grasp)
     hit, hit_entity, distance = _ray_hit(scene, start, grasp)
-    if 0 <= hit < distance - ON_TARGET_TOLERANCE and (hit_entity is None or hit_entity.name != target.name):
+    if 0 <= hit < distance - RAY_END_SLACK and (hit_entity is None or hit_entity.name != target.name):
         name = hit_entity.name if hit_entity is not None else "the scene"
         return ManipulationResult(
             False,
