@@ -9,7 +9,10 @@ A spec's ``index`` is a slot: slot ``i`` regenerates from the first of the scene
 slots never share a scene and a scene the labeller rejects does not leave a hole in the split.
 
 Versions: 1 indexed scenes directly; 2 made the index a slot (``ATTEMPT_STRIDE`` scenes each) and
-gave B2+Z1 place cells only families with surfaces below its camera (``families_for``).
+gave B2+Z1 place cells only families with surfaces below its camera (``families_for``); 3 checked
+labels for arm-scene collision; 4 grew ``test`` to 240 pick-and-place episodes (its first 200 specs
+are version 3's) and came with the scorer's new rules (grasp on the object, relation at rest, one arm
+check, collisions along the motions), so no figure of version 3 compares with one of version 4.
 """
 
 from __future__ import annotations
@@ -20,9 +23,10 @@ from unilm_nav.data_gen.reserved_seeds import RESERVED_BASE_SEEDS
 
 from unilm_nav.registry import lookup
 
-SPLIT_VERSION = 3  # 3: labels check arm-scene collision (data_gen LABEL_VERSION 2)
+SPLIT_VERSION = 4  # 4: test grows to 390 episodes (240 pick-and-place); the scorer's rules tightened (issue 24)
 ATTEMPT_STRIDE = 16  # scenes per slot: slot i owns scene indices 16 i .. 16 i + 15
 FAMILIES = ("room", "kitchen", "living_room", "bedroom")
+ROBOTS = ("stretch", "b2z1")
 # The B2+Z1's camera is 0.7 m up and a place surface must lie 0.1 m below it (else no view shows the
 # top): kitchens hold only counters and cabinets (0.8-0.9 m) and under half the plain rooms have a
 # coffee table or sofa, so its place episodes use living rooms and bedrooms (~80 % have one).
@@ -54,26 +58,30 @@ class EpisodeSpec:
         return f"{self.split}/{self.robot}/{self.kind}{rel}/{self.family}/{self.index}"
 
 
-def _grid(split: str, per_cell: int) -> tuple[EpisodeSpec, ...]:
-    """Balanced over robot x task (pick, place, relational place, pick-and-place); families cycle."""
+def _grid(split: str, per_cell: int, chained_per_robot: int = 0) -> tuple[EpisodeSpec, ...]:
+    """Balanced over robot x task (pick, place, relational place, pick-and-place), ``per_cell`` each;
+    then ``chained_per_robot`` more pick-and-place episodes per robot, alternating robots. Families
+    cycle; every spec takes the next slot."""
     seed = RESERVED_BASE_SEEDS[split]
     cells = [("pick", False), ("place", False), ("place", True), ("pick_and_place", False)]
-    specs, index = [], 0
-    for i in range(per_cell):
-        for robot in ("stretch", "b2z1"):
-            for kind, relational in cells:
-                families = families_for(robot, kind)
-                specs.append(
-                    EpisodeSpec(split, robot, kind, relational, families[index % len(families)], seed, index)
-                )
-                index += 1
+    order = [(robot, cell) for _ in range(per_cell) for robot in ROBOTS for cell in cells]
+    order += [(robot, ("pick_and_place", False)) for _ in range(chained_per_robot) for robot in ROBOTS]
+    specs = []
+    for index, (robot, (kind, relational)) in enumerate(order):
+        families = families_for(robot, kind)
+        specs.append(
+            EpisodeSpec(split, robot, kind, relational, families[index % len(families)], seed, index)
+        )
     return tuple(specs)
 
 
+# Overall success rests on the pick-and-place episodes, so ``test`` carries many more of them: with
+# 25 + 95 per robot, about 120 Stretch and 90 B2+Z1 ones label (a B2+Z1 slot labels about 3 times in 4),
+# so Overall counts over 200 episodes and one episode moves it by half a point, not 2.3.
 SPLITS: dict[str, tuple[EpisodeSpec, ...]] = {
     "smoke": _grid("smoke", 1),  # 8 episodes: one per robot x task cell, for CI
     "val": _grid("val", 8),  # 64
-    "test": _grid("test", 25),  # 200
+    "test": _grid("test", 25, chained_per_robot=95),  # 390: 150 single-task, 240 pick-and-place
 }
 
 
