@@ -204,7 +204,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--backend",
         choices=sorted(BACKENDS),
         help="how the model runs; default: the checkpoint's recommended backend (the embedded model's: "
-        "transformers-pointer, which reads its pointer head, docs/backends.md), else transformers",
+        "transformers-pointer, which reads its pointer head, docs/usage.md), else transformers",
     )
     parser.add_argument("--answers", help="recorded answers (replay backend)")
     parser.add_argument(
