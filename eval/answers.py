@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     from unilm_nav.engine.offscreen import prepare_offscreen_rendering
 
     from .episodes import EpisodeSettings
-    from .splits import get_split
+    from .splits import get_split, stratified_subset
 
     parser = argparse.ArgumentParser(
         prog="python -m unilm_nav.eval.answers", description=__doc__.split("\n")[0]
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     prepare_offscreen_rendering()
-    specs = get_split(args.split)[: args.episodes]
+    specs = stratified_subset(get_split(args.split), args.episodes)
     path = write_answers(
         args.out, specs, EpisodeSettings(image_scale=args.image_scale, point_format=args.format)
     )

@@ -167,7 +167,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help=STAGE_MODEL_HELP,
     )
     parser.add_argument("--split", default="smoke", choices=["smoke", "val", "test"])
-    parser.add_argument("--episodes", type=positive_int, help="only the first N episodes of the split")
+    parser.add_argument(
+        "--episodes",
+        type=positive_int,
+        help="N episodes of the split, drawn round robin over its robot x task cells",
+    )
     parser.add_argument(
         "--workers",
         type=positive_int,
@@ -179,7 +183,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=_shard,
         default=(0, 1),
         metavar="i/n",
-        help="i/n: score only episodes k with k %% n == i (of the first --episodes); join the n run "
+        help="i/n: score only episodes k with k %% n == i (of the --episodes subset); join the n run "
         "folders with `unilm-nav eval merge`",
     )
     parser.add_argument("--batch", type=positive_int, default=4, help="episodes per batched pipeline call")

@@ -93,7 +93,7 @@ def first_difference(a, b, prefix: str = "") -> tuple[str, object, object] | Non
 def check_shards(shards: list[ShardRun]) -> list[str]:
     """Raise ``MergeError`` unless ``shards`` are every shard of one finished run; returns the episode
     keys of that run in split order."""
-    from .splits import SPLIT_VERSION, get_split
+    from .splits import SPLIT_VERSION, get_split, stratified_subset
 
     if not shards:
         raise MergeError("no run folders given")
@@ -140,7 +140,7 @@ def check_shards(shards: list[ShardRun]) -> list[str]:
         specs = get_split(split)
     except KeyError as error:
         raise MergeError(f"{first.folder}/config.json: {error.args[0]}") from None
-    keys = [spec.key for spec in (specs if first.episodes is None else specs[: first.episodes])]
+    keys = [spec.key for spec in stratified_subset(specs, first.episodes)]
     for i, shard in sorted(seen.items()):
         own = [key for k, key in enumerate(keys) if k % n == i]
         unscored = [key for key in own if key not in shard.outcomes]

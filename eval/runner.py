@@ -19,7 +19,7 @@ With ``--backend openai`` each worker is one client of the same server (its own 
 ``max_in_flight`` requests open), and the server batches what they send. A worker that cannot build
 its method (no model, no server) fails the run with its error instead of being restarted forever.
 
-Shards. ``shard=(i, n)`` runs episode ``k`` of the split (of its first ``episodes``) when
+Shards. ``shard=(i, n)`` runs episode ``k`` of the split (of its ``episodes`` subset) when
 ``k % n == i``, as ``unilm-nav gen --shard i/n`` writes shard numbers ``i`` modulo ``n``: every cell
 of the split spreads over the shards. Each shard is a normal run folder whose resolved config holds
 ``shard``; ``eval merge`` (``merge.py``) joins complete shards into the folder one run would write.
@@ -54,7 +54,7 @@ class EvalConfig:
     method: MethodConfig
     out: str
     split: str = "smoke"
-    episodes: int | None = None  # the first N specs of the split
+    episodes: int | None = None  # N specs of the split, stratified over its cells (splits.stratified_subset)
     workers: int = 1
     batch: int = 4
     settings: EpisodeSettings = field(default_factory=EpisodeSettings)
@@ -96,11 +96,10 @@ class EvalConfig:
 
 
 def specs_of(cfg: EvalConfig):
-    """The specs this run scores: the split (its first ``episodes``), then this shard's of them."""
-    from .splits import get_split
+    """The specs this run scores: the split (a stratified ``episodes`` of it), then this shard's of them."""
+    from .splits import get_split, stratified_subset
 
-    specs = get_split(cfg.split)
-    specs = specs[: cfg.episodes] if cfg.episodes is not None else specs
+    specs = stratified_subset(get_split(cfg.split), cfg.episodes)
     i, n = cfg.shard
     return [spec for k, spec in enumerate(specs) if k % n == i] if n > 1 else specs
 

@@ -23,7 +23,9 @@ from unilm_nav.data_gen.reserved_seeds import RESERVED_BASE_SEEDS
 
 from unilm_nav.registry import lookup
 
-SPLIT_VERSION = 4  # 4: test grows to 390 episodes (240 pick-and-place); the scorer's rules tightened (issue 24)
+SPLIT_VERSION = (
+    4  # 4: test grows to 390 episodes (240 pick-and-place); the scorer's rules tightened (issue 24)
+)
 ATTEMPT_STRIDE = 16  # scenes per slot: slot i owns scene indices 16 i .. 16 i + 15
 FAMILIES = ("room", "kitchen", "living_room", "bedroom")
 ROBOTS = ("stretch", "b2z1")
@@ -83,6 +85,26 @@ SPLITS: dict[str, tuple[EpisodeSpec, ...]] = {
     "val": _grid("val", 8),  # 64
     "test": _grid("test", 25, chained_per_robot=95),  # 390: 150 single-task, 240 pick-and-place
 }
+
+
+def stratified_subset(specs: tuple[EpisodeSpec, ...], n: int | None) -> tuple[EpisodeSpec, ...]:
+    """The ``n`` specs ``--episodes n`` scores: drawn round robin over the split's cells (task cell, then
+    robot: Stretch pick, B2+Z1 pick, Stretch place, ...), each cell's specs in split order, and returned
+    in split order. So ``--episodes 4`` is two robots x two cells, not four Stretch episodes; a cell runs
+    out and the others go on. ``n`` None (or at least the split's size) is the whole split."""
+    if n is None or n >= len(specs):
+        return tuple(specs)
+    cells: dict[tuple[str, bool], dict[str, list[EpisodeSpec]]] = {}
+    for spec in specs:
+        cells.setdefault((spec.kind, spec.relational), {}).setdefault(spec.robot, []).append(spec)
+    queues = [iter(by_robot[robot]) for by_robot in cells.values() for robot in by_robot]
+    chosen: set[str] = set()
+    while len(chosen) < n:
+        for queue in queues:
+            spec = next(queue, None)
+            if spec is not None and len(chosen) < n:
+                chosen.add(spec.key)
+    return tuple(spec for spec in specs if spec.key in chosen)
 
 
 def get_split(name: str) -> tuple[EpisodeSpec, ...]:

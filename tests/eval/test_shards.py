@@ -100,11 +100,11 @@ def test_replay_shards_merged_equal_one_run(tmp_path):
     """The pipeline on label answers (replay backend): shards and merge keep every stage's outcome."""
     from unilm_nav.eval.answers import write_answers
     from unilm_nav.eval.episodes import EpisodeSettings
-    from unilm_nav.eval.splits import get_split
+    from unilm_nav.eval.splits import get_split, stratified_subset
 
     answers = write_answers(
         tmp_path / "answers.jsonl",
-        get_split("smoke")[: int(EPISODES)],
+        stratified_subset(get_split("smoke"), int(EPISODES)),
         EpisodeSettings(image_scale=float(SCALE)),
     )
     one, merged = _one_and_merged(tmp_path, "--backend", "replay", "--answers", str(answers))
