@@ -25,6 +25,7 @@ from .geometry import (
     DepthUnavailableError,
     heading_to_face,
     lift_pixel_to_base_frame,
+    lift_pixel_to_base_frame_with_depth,
     lift_pixel_to_world,
     local_pose_to_world,
     transform_point,
@@ -364,16 +365,36 @@ class Pipeline:
     def _lift(self, states: list[_State]) -> None:
         for s in states:
             obs = s.selected
+            tic = time.perf_counter()
             try:
-                s.target_base = lift_pixel_to_base_frame(
+                lifted = lift_pixel_to_base_frame_with_depth(
                     *s.pixel, obs.depth, obs.intrinsics, obs.T_base_cam, window=self.config.depth_window
                 )
             except (DepthUnavailableError, ValueError) as error:
-                s.result.stages.append(StageRecord("lifting", status="failed", error=str(error)))
+                why = error.to_dict() if isinstance(error, DepthUnavailableError) else None
+                s.result.stages.append(
+                    StageRecord(
+                        "lifting",
+                        status="failed",
+                        parsed=why,
+                        error=str(error),
+                        latency_s=time.perf_counter() - tic,
+                    )
+                )
                 s.fail("lifting", str(error))
                 continue
+            s.target_base = lifted.point
             s.target_world = transform_point(obs.T_world_base, s.target_base)
-            s.result.stages.append(StageRecord("lifting", parsed=[float(v) for v in s.target_base]))
+            # How far the depth window widened (and over how many valid pixels) goes in the record:
+            # a target filled in from around a depth hole is visible in result.json.
+            depth = lifted.depth.to_dict() if lifted.depth is not None else {}
+            s.result.stages.append(
+                StageRecord(
+                    "lifting",
+                    parsed={"target_base": [float(v) for v in s.target_base], **depth},
+                    latency_s=time.perf_counter() - tic,
+                )
+            )
 
     def _face(self, s: _State, x: float, y: float) -> float:
         return heading_to_face((x, y), s.target_base[:2], s.robot.arm.mount_angle)

@@ -2,7 +2,8 @@
 
 - ``frames``: 4x4 poses, the MuJoCo <-> OpenCV camera conversion (the only one), rigidity checks.
 - ``camera``: ``CameraIntrinsics``, ``project_point``, ``unproject_pixel`` (pixel convention).
-- ``depth``: ``sample_depth`` (robust median) and ``DepthUnavailableError``.
+- ``depth``: ``sample_depth`` / ``measure_depth`` (robust median of the pixel's own surface, and
+  how far its window widened) and ``DepthUnavailableError`` (with the subclasses that say why).
 - ``lifting``: pixel + depth -> camera / base / world points; ``world_to_base``.
 - ``planar``: ``wrap_angle``, ``heading_to_face``, local <-> world base poses.
 - ``occupancy``: ``OccupancyGrid`` (the one floor grid type), vectorised footprint checks and
@@ -13,7 +14,15 @@
 """
 
 from .camera import CameraIntrinsics, project_point, unproject_pixel
-from .depth import DepthUnavailableError, sample_depth, valid_depth_mask
+from .depth import (
+    DepthDiscontinuityError,
+    DepthSample,
+    DepthUnavailableError,
+    InvalidDepthRegionError,
+    measure_depth,
+    sample_depth,
+    valid_depth_mask,
+)
 from .frames import (
     base_pose_to_matrix,
     invert_pose,
@@ -27,9 +36,11 @@ from .frames import (
     transform_point,
 )
 from .lifting import (
+    LiftedPixel,
     base_to_world,
     camera_in_base,
     lift_pixel_to_base_frame,
+    lift_pixel_to_base_frame_with_depth,
     lift_pixel_to_camera,
     lift_pixel_to_world,
     world_to_base,
@@ -46,7 +57,11 @@ from .planar import (
 
 __all__ = [
     "CameraIntrinsics",
+    "DepthDiscontinuityError",
+    "DepthSample",
     "DepthUnavailableError",
+    "InvalidDepthRegionError",
+    "LiftedPixel",
     "OccupancyGrid",
     "base_pose_from_matrix",
     "base_pose_to_matrix",
@@ -57,9 +72,11 @@ __all__ = [
     "heading_to_face",
     "invert_pose",
     "lift_pixel_to_base_frame",
+    "lift_pixel_to_base_frame_with_depth",
     "lift_pixel_to_camera",
     "lift_pixel_to_world",
     "local_pose_to_world",
+    "measure_depth",
     "mujoco_camera_pose_from_opencv",
     "mujoco_camera_rotation_to_opencv",
     "opencv_camera_rotation_to_mujoco",

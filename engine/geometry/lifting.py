@@ -8,19 +8,41 @@ because every local pose the model reasons about is in that frame. All distances
 from __future__ import annotations
 
 import numbers
+from dataclasses import dataclass
 
 import numpy as np
 
 from .camera import CameraIntrinsics, unproject_pixel
-from .depth import sample_depth
+from .depth import DepthSample, measure_depth
 from .frames import invert_pose, transform_point
 
 
-def _depth_at(depth: np.ndarray | float, u: float, v: float, window: int, max_window: int) -> float:
-    """A scalar z-depth is used as is; a depth image is sampled robustly around the pixel."""
+@dataclass(frozen=True, eq=False)
+class LiftedPixel:
+    """A lifted point (metres, shape (3,)) and the depth sample it came from (``None`` when a known
+    z-depth was given): the pipeline records the sample, so a result says how far the depth
+    window had to widen to find the surface."""
+
+    point: np.ndarray
+    depth: DepthSample | None
+
+
+def _sample(
+    depth: np.ndarray | float, u: float, v: float, intrinsics: CameraIntrinsics, window: int, max_window: int
+) -> tuple[float, DepthSample | None]:
+    """A scalar z-depth is used as is; a depth image (checked against the intrinsics) is sampled
+    robustly around the pixel (:func:`~.depth.measure_depth`, which may raise
+    ``DepthUnavailableError``)."""
     if isinstance(depth, numbers.Real):
-        return float(depth)
-    return sample_depth(np.asarray(depth), u, v, window=window, max_window=max_window)
+        return float(depth), None
+    shape = np.shape(depth)
+    if shape != (intrinsics.height, intrinsics.width):
+        raise ValueError(
+            f"depth image is {shape} (H, W) but the intrinsics describe a "
+            f"{intrinsics.width}x{intrinsics.height} (W x H) image; lift with the view's own intrinsics"
+        )
+    sample = measure_depth(np.asarray(depth), u, v, window=window, max_window=max_window)
+    return sample.depth_m, sample
 
 
 def lift_pixel_to_camera(
@@ -34,16 +56,9 @@ def lift_pixel_to_camera(
     """3D point (metres, OpenCV camera frame) at continuous pixel ``(u, v)``.
 
     ``depth`` is either the view's ``H x W`` z-depth image in metres (sampled with
-    :func:`~.depth.sample_depth`, which may raise ``DepthUnavailableError``) or a known z-depth.
+    :func:`~.depth.measure_depth`, which may raise ``DepthUnavailableError``) or a known z-depth.
     """
-    if not isinstance(depth, numbers.Real):
-        shape = np.shape(depth)
-        if shape != (intrinsics.height, intrinsics.width):
-            raise ValueError(
-                f"depth image is {shape} (H, W) but the intrinsics describe a "
-                f"{intrinsics.width}x{intrinsics.height} (W x H) image; lift with the view's own intrinsics"
-            )
-    z = _depth_at(depth, u, v, window, max_window)
+    z, _ = _sample(depth, u, v, intrinsics, window, max_window)
     return unproject_pixel(u, v, z, intrinsics)
 
 
@@ -61,8 +76,21 @@ def lift_pixel_to_base_frame(
     ``T_base_cam`` is the OpenCV camera pose in that base frame (4x4); for an episode view it is
     ``inv(T_world_base) @ T_world_cam``. Returns a float64 array of shape (3,).
     """
-    p_cam = lift_pixel_to_camera(u, v, depth, intrinsics, window, max_window)
-    return transform_point(T_base_cam, p_cam)
+    return lift_pixel_to_base_frame_with_depth(u, v, depth, intrinsics, T_base_cam, window, max_window).point
+
+
+def lift_pixel_to_base_frame_with_depth(
+    u: float,
+    v: float,
+    depth: np.ndarray | float,
+    intrinsics: CameraIntrinsics,
+    T_base_cam: np.ndarray,
+    window: int = 5,
+    max_window: int = 41,
+) -> LiftedPixel:
+    """:func:`lift_pixel_to_base_frame` with the depth sample it used (window, valid pixels)."""
+    z, sample = _sample(depth, u, v, intrinsics, window, max_window)
+    return LiftedPixel(transform_point(T_base_cam, unproject_pixel(u, v, z, intrinsics)), sample)
 
 
 def lift_pixel_to_world(

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from unilm_nav.engine.geometry import (
     CameraIntrinsics,
     DepthUnavailableError,
+    InvalidDepthRegionError,
     lift_pixel_to_camera,
     project_point,
     sample_depth,
@@ -107,14 +108,21 @@ def test_sample_depth_median_ignores_invalid_values():
 
 
 def test_sample_depth_widens_the_window_until_something_is_valid():
-    depth = np.zeros((50, 50), dtype=np.float32)
-    depth[10, 40] = 1.25  # the only valid pixel, 30 px away
-    assert sample_depth(depth, 10.5, 10.5, window=5, max_window=81) == pytest.approx(1.25)
+    depth = np.full((480, 640), 1.25, dtype=np.float32)
+    depth[233:248, 313:328] = 0.0  # a 15 x 15 px hole: its centre is 8 px from valid depth
+    assert sample_depth(depth, 320.5, 240.5, window=5, max_window=23) == pytest.approx(1.25)
     with pytest.raises(DepthUnavailableError) as info:
-        sample_depth(depth, 10.5, 10.5, window=5, max_window=41)
+        sample_depth(depth, 320.5, 240.5, window=5, max_window=11)
     message = str(info.value)
-    assert "u=10.5, v=10.5" in message and "41x41" in message
-    assert info.value.window == 41
+    assert "u=320.5, v=240.5" in message and "11x11" in message
+    assert info.value.window == 11
+
+
+def test_sample_depth_does_not_widen_off_an_object_without_depth():
+    depth = np.zeros((50, 50), dtype=np.float32)
+    depth[10, 40] = 1.25  # the only valid pixel, 30 px away: not the asked pixel's surface
+    with pytest.raises(InvalidDepthRegionError):
+        sample_depth(depth, 10.5, 10.5, window=5, max_window=81)
 
 
 def test_sample_depth_on_an_edge_returns_a_depth_that_exists():

@@ -198,6 +198,57 @@ def test_invalid_depth_is_a_typed_lifting_failure(tmp_path):
     assert result.failed_stage == "lifting" and "depth" in result.failure.lower()
 
 
+def _lift_episode(tmp_path, hole: int):
+    """The default method on a synthetic episode (a 2 m plane) whose selected view has a square of
+    ``hole`` px of NaN depth centred on the affordance pixel (240, 320); its ``result.json``."""
+    episode = make_episode()
+    if hole:
+        top, left = 320 - hole // 2, 240 - hole // 2
+        episode.observations[0].depth[top : top + hole, left : left + hole] = np.nan
+    backend = _replay(
+        tmp_path,
+        [
+            ("view_selection", '{"ID": 0}'),
+            ("affordance", '[{"point_2d": [500, 500]}]'),
+            ("base_pose", json.dumps(POSE)),
+        ],
+    )
+    result = Pipeline(backend).run(episode)
+    written = json.loads(result.write_json(tmp_path / "result.json").read_text())
+    return result, next(s for s in written["stages"] if s["name"] == "lifting")
+
+
+def test_the_lifting_record_says_how_far_the_depth_window_widened(tmp_path):
+    """result.json's lifting stage: the target, and the depth window it took (issue 24, item 5)."""
+    result, lifting = _lift_episode(tmp_path, hole=0)
+    assert result.ok and lifting["status"] == "ok"
+    assert lifting["parsed"]["target_base"] == pytest.approx(list(result.target_base))
+    assert lifting["parsed"]["depth_window_px"] == 5 and lifting["parsed"]["depth_valid_px"] == 25
+    assert lifting["parsed"]["pixel_depth_valid"] is True and lifting["parsed"]["depth_hole_px"] == 0
+
+    result, lifting = _lift_episode(tmp_path, hole=9)  # a hole in the plane: filled from its ring
+    assert result.ok, result.failure
+    assert result.target_base == pytest.approx(
+        tuple(expected_point_in_base("stretch", 240.0, 320.0)), abs=1e-6
+    )
+    assert lifting["parsed"]["depth_window_px"] == 11 and lifting["parsed"]["pixel_depth_valid"] is False
+    assert lifting["parsed"]["depth_hole_px"] == 81 and lifting["parsed"]["depth_valid_px"] == 40
+    assert lifting["parsed"]["depth_m"] == pytest.approx(2.0)
+
+
+def test_an_object_without_depth_is_a_failed_lifting_stage_not_the_background(tmp_path):
+    """A 40 x 40 px object reading NaN (glass): the run fails at lifting with the reason, where it
+    used to say ``ok`` with the target on the plane behind."""
+    result, lifting = _lift_episode(tmp_path, hole=40)
+    assert not result.ok and result.failed_stage == "lifting" and result.target_base is None
+    assert "region of invalid depth" in result.failure and "(u=240.0, v=320.0)" in result.failure
+    assert lifting["status"] == "failed" and lifting["error"] == result.failure
+    assert lifting["parsed"]["reason"] == "invalid_region" and lifting["parsed"]["depth_window_px"] == 16
+    assert (
+        result.nav_goal() is None and json.loads((tmp_path / "result.json").read_text())["nav_goal"] is None
+    )
+
+
 def test_absolute_pixel_backend_maps_back_through_the_resized_size(tmp_path):
     backend = _replay(
         tmp_path,
