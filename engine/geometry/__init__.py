@@ -4,6 +4,7 @@
 - ``camera``: ``CameraIntrinsics``, ``project_point``, ``unproject_pixel`` (pixel convention).
 - ``depth``: ``sample_depth`` / ``measure_depth`` (robust median of the pixel's own surface, and
   how far its window widened) and ``DepthUnavailableError`` (with the subclasses that say why).
+- ``depth_holes``: which invalid-depth regions are holes in one surface, and the plane that fills them.
 - ``lifting``: pixel + depth -> camera / base / world points; ``world_to_base``.
 - ``planar``: ``wrap_angle``, ``heading_to_face``, local <-> world base poses.
 - ``occupancy``: ``OccupancyGrid`` (the one floor grid type), vectorised footprint checks and
