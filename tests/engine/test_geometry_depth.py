@@ -58,8 +58,8 @@ def _true_point(depth: np.ndarray, u: float, v: float) -> np.ndarray:
 
 @pytest.mark.parametrize("pixel", [(320.5, 240.5), (300.5, 220.5), (339.5, 259.5), (300.5, 240.5)])
 def test_a_40px_object_without_depth_is_refused_not_lifted_onto_the_table(pixel):
-    """Centre, corners and rim of a 40 x 40 px NaN object: the old widening returned the table's
-    depth here (13 to 17 cm behind the object's front); now the typed failure."""
+    """Centre, corners and rim of a 40 x 40 px NaN object: the old widening returned the depth of
+    the table around it, as if the object were not there; now the typed failure."""
     depth = _table()
     depth[220:260, 300:340] = np.nan
     with pytest.raises(InvalidDepthRegionError) as info:
