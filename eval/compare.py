@@ -236,7 +236,14 @@ def compare_runs(
     from ``--model``, so two checkpoints passed as ``DIR/model`` (or one registry name that later
     pointed at another model) would read the same in a figure. Raises ``EpisodeSetError`` for runs
     over different episodes unless ``allow_different_episodes``."""
-    from .report import failure_table, markdown_table, plot_failure_breakdown, plot_stage_rates
+    from .report import (
+        failure_table,
+        latex_table,
+        markdown_table,
+        plot_failure_breakdown,
+        plot_stage_rates,
+        write_csv,
+    )
 
     dirs = list(run_dirs)
     if baseline is not None and not any(_same_folder(baseline, d) for d in dirs):
@@ -277,8 +284,14 @@ def compare_runs(
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "compare.md").write_text(
-            "# Benchmark comparison\n\n" + report + "\n![stage success rates](compare_stage_rates.png)\n"
+            "# Benchmark comparison\n\n"
+            + report
+            + "\n![stage success rates](compare_stage_rates.png)\n"
+            + "\n![failures by first wrong stage, % of episodes](compare_failure_breakdown.png)\n"
+            + "\nThe same rates as `compare.csv` (one row per run and metric) and `compare.tex` (booktabs).\n"
         )
         plot_stage_rates(runs, out / "compare_stage_rates.png")
         plot_failure_breakdown(runs, out / "compare_failure_breakdown.png")
+        write_csv(runs, out / "compare.csv")
+        (out / "compare.tex").write_text(latex_table(runs))
     return report

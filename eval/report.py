@@ -51,15 +51,128 @@ def markdown_table(runs: Mapping[str, dict]) -> str:
     return "\n".join([header, rule, *rows]) + "\n"
 
 
+FAILURE_STAGES = ("navigation", "view_selection", "affordance", "base_pose", "manipulation")
+
+
+def failure_shares(metrics: dict) -> dict[str, tuple[int, float | None]]:
+    """Per stage: ``(failed episodes whose first wrong stage it is, their share of the run's episodes)``.
+    Shares make runs of different sizes comparable; the counts say how much each share rests on."""
+    episodes = metrics.get("episodes") or 0
+    breakdown = metrics.get("failure_breakdown", {})
+    return {
+        stage: (breakdown.get(stage, 0), breakdown.get(stage, 0) / episodes if episodes else None)
+        for stage in FAILURE_STAGES
+    }
+
+
 def failure_table(runs: Mapping[str, dict]) -> str:
-    stages = ("navigation", "view_selection", "affordance", "base_pose", "manipulation")
-    header = "| Method | " + " | ".join(stages) + " |"
-    rule = "|" + "---|" * (len(stages) + 1)
-    rows = [
-        f"| {m} | " + " | ".join(str(r.get("failure_breakdown", {}).get(s, 0)) for s in stages) + " |"
-        for m, r in runs.items()
-    ]
+    """Failed episodes by first wrong stage, each cell ``count (% of the run's episodes)``."""
+    header = "| Method | " + " | ".join(FAILURE_STAGES) + " | Episodes |"
+    rule = "|" + "---|" * (len(FAILURE_STAGES) + 2)
+    rows = []
+    for method, metrics in runs.items():
+        shares = failure_shares(metrics)
+        cells = [
+            f"{count} ({_pct(share)} %)" if share is not None else str(count)
+            for count, share in shares.values()
+        ]
+        rows.append(f"| {method} | " + " | ".join(cells) + f" | {metrics.get('episodes', 0)} |")
     return "\n".join([header, rule, *rows]) + "\n"
+
+
+def rate_rows(runs: Mapping[str, dict]) -> list[dict]:
+    """Every rate of every run as one flat row (the CSV ``eval compare`` writes): method, column,
+    rate, successes, n, low, high (fractions; empty where the run has no count), then each failure
+    stage's count and share."""
+    rows = []
+    for method, metrics in runs.items():
+        for column, (group, key) in COLUMNS:
+            count = metrics.get("intervals", {}).get(group, {}).get(key) or {}
+            rows.append(
+                {
+                    "method": method,
+                    "metric": column,
+                    "rate": metrics.get(group, {}).get(key),
+                    "successes": count.get("successes"),
+                    "n": count.get("n"),
+                    "low": count.get("low"),
+                    "high": count.get("high"),
+                }
+            )
+        for stage, (failed, share) in failure_shares(metrics).items():
+            rows.append(
+                {
+                    "method": method,
+                    "metric": f"failed at {stage}",
+                    "rate": share,
+                    "successes": failed,
+                    "n": metrics.get("episodes", 0),
+                    "low": None,
+                    "high": None,
+                }
+            )
+    return rows
+
+
+def write_csv(runs: Mapping[str, dict], path: str | Path) -> Path:
+    import csv
+
+    rows = rate_rows(runs)
+    path = Path(path)
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]) if rows else ["method"])
+        writer.writeheader()
+        writer.writerows({k: "" if v is None else v for k, v in row.items()} for row in rows)
+    return path
+
+
+_LATEX_SPECIAL = {
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+}
+
+
+def latex_escape(text: str) -> str:
+    return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in str(text))
+
+
+def latex_table(runs: Mapping[str, dict]) -> str:
+    """A booktabs ``tabular`` of the rate table for a paper: each cell the rate in % over its
+    ``(successes/n, 95 % interval)`` in small type; needs ``\\usepackage{booktabs}``."""
+    columns = [(name, where) for name, where in COLUMNS if name != "Average"]
+    lines = [
+        r"\begin{tabular}{l" + "c" * len(columns) + "r}",
+        r"\toprule",
+        "Method & " + " & ".join(latex_escape(name) for name, _ in columns) + r" & Episodes \\",
+        r"\midrule",
+    ]
+    for method, metrics in runs.items():
+        cells = []
+        for _, (group, key) in columns:
+            value = metrics.get(group, {}).get(key)
+            count = metrics.get("intervals", {}).get(group, {}).get(key) or {}
+            if value is None:
+                cells.append("--")
+            elif count.get("low") is None:
+                cells.append(_pct(value))
+            else:
+                cells.append(
+                    rf"\shortstack{{{_pct(value)}\\\scriptsize ({count['successes']}/{count['n']}, "
+                    rf"{_pct(count['low'])}--{_pct(count['high'])})}}"
+                )
+        lines.append(
+            latex_escape(method) + " & " + " & ".join(cells) + f" & {metrics.get('episodes', 0)} " + r"\\"
+        )
+    lines += [r"\bottomrule", r"\end{tabular}"]
+    return "\n".join(lines) + "\n"
 
 
 def plot_stage_rates(runs: Mapping[str, dict], path: str | Path) -> Path:
@@ -119,20 +232,28 @@ def plot_stage_rates(runs: Mapping[str, dict], path: str | Path) -> Path:
 
 
 def plot_failure_breakdown(runs: Mapping[str, dict], path: str | Path) -> Path:
+    """Stacked bars: each run's failed episodes by first wrong stage, as % of its episodes (so runs
+    of different sizes compare), each bar labelled with its episode count."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    stages = ("navigation", "view_selection", "affordance", "base_pose", "manipulation")
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    bottoms = [0] * len(runs)
-    for stage in stages:
-        counts = [runs[m].get("failure_breakdown", {}).get(stage, 0) for m in runs]
-        ax.bar(list(runs), counts, bottom=bottoms, label=stage)
-        bottoms = [b + c for b, c in zip(bottoms, counts)]
-    ax.set_ylabel("failed episodes (first failing stage)")
-    ax.legend(fontsize=8)
+    fig, ax = plt.subplots(figsize=(max(7, 1.4 * len(runs) + 3), 3.8))
+    names = list(runs)
+    bottoms = [0.0] * len(runs)
+    for stage in FAILURE_STAGES:
+        shares = [100 * (failure_shares(runs[m])[stage][1] or 0.0) for m in names]
+        ax.bar(names, shares, bottom=bottoms, label=stage)
+        bottoms = [b + c for b, c in zip(bottoms, shares)]
+    for i, method in enumerate(names):
+        ax.annotate(
+            f"n={runs[method].get('episodes', 0)}", (i, bottoms[i]), ha="center", va="bottom", fontsize=8
+        )
+    ax.set_ylabel("% of episodes failed (first wrong stage)")
+    ax.set_ylim(0, 110)
+    ax.tick_params(axis="x", labelrotation=15)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=100)

@@ -1,7 +1,7 @@
 """Counts, intervals and ``eval compare``'s episode-set check and paired test, on real runs.
 
-The oracle and the heuristic run on the first four smoke episodes (Stretch: pick, place, relational
-place, pick-and-place) and the oracle once more on the first two, at half resolution, once per
+The oracle and the heuristic run on the eight smoke episodes (both robots: pick, place, relational
+place, pick-and-place) and the oracle once more on two of them, at half resolution, once per
 module; every expected number is derived from the runs' own ``predictions.jsonl``.
 """
 
@@ -36,8 +36,8 @@ def runs(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("compare")
     for name, baseline, episodes in (
-        ("oracle", "oracle", 4),
-        ("heuristic", "heuristic", 4),
+        ("oracle", "oracle", None),
+        ("heuristic", "heuristic", None),
         ("oracle2", "oracle", 2),
     ):
         run(
@@ -157,7 +157,7 @@ def test_compare_refuses_runs_over_different_episodes_in_one_line(runs, capsys):
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1
     assert (
-        f"{runs / 'oracle'} and {runs / 'oracle2'} were scored over different episodes: 2 of 4 differ"
+        f"{runs / 'oracle'} and {runs / 'oracle2'} were scored over different episodes: 6 of 8 differ"
         in lines[0]
     )
     assert "--allow-different-episodes" in lines[0]
@@ -188,11 +188,62 @@ def test_compare_refuses_another_split_version_or_other_episode_settings(runs, c
     (rescaled / "config.json").write_text(json.dumps(config))
     assert main(["eval", "compare", str(runs / "oracle"), str(older)]) == 2
     err = capsys.readouterr().err
-    assert f"4 of 4 differ (split smoke v{SPLIT_VERSION} vs smoke v{SPLIT_VERSION - 1}" in err
+    assert f"8 of 8 differ (split smoke v{SPLIT_VERSION} vs smoke v{SPLIT_VERSION - 1}" in err
     assert main(["eval", "compare", str(runs / "oracle"), str(rescaled)]) == 2
-    assert f"4 of 4 differ (episode settings.image_scale {SCALE} vs 1.0" in capsys.readouterr().err
+    assert f"8 of 8 differ (episode settings.image_scale {SCALE} vs 1.0" in capsys.readouterr().err
     assert main(["eval", "compare", str(runs / "oracle"), str(older), "--allow-different-episodes"]) == 0
     assert (
         "| oracle | heuristic | not paired: different episodes under the same ids |"
         in capsys.readouterr().out
     )
+
+
+def test_compare_writes_csv_latex_and_failure_shares_beside_the_markdown(runs, capsys):
+    """Issue 29 item 4: relative failure shares, the failure plot in compare.md, a CSV and a LaTeX table."""
+    import csv
+
+    from unilm_nav.engine.cli import main
+
+    out = runs / "cmp_files"
+    assert main(["eval", "compare", str(runs / "oracle"), str(runs / "heuristic"), "--out", str(out)]) == 0
+    capsys.readouterr()
+    metrics = {
+        name: json.loads((runs / name / "metrics.json").read_text()) for name in ("oracle", "heuristic")
+    }
+
+    rows = list(csv.DictReader((out / "compare.csv").open()))
+    assert {r["method"] for r in rows} == {"oracle", "heuristic"}
+    place = next(r for r in rows if r["method"] == "heuristic" and r["metric"] == "Place SR")
+    count = metrics["heuristic"]["intervals"]["success_rates"]["place"]
+    assert float(place["rate"]) == pytest.approx(metrics["heuristic"]["success_rates"]["place"])
+    assert (int(place["successes"]), int(place["n"])) == (count["successes"], count["n"])
+    assert float(place["low"]) == pytest.approx(count["low"]) and float(place["high"]) == pytest.approx(
+        count["high"]
+    )
+    episodes = metrics["heuristic"]["episodes"]
+    for stage, failed in metrics["heuristic"]["failure_breakdown"].items():
+        row = next(r for r in rows if r["method"] == "heuristic" and r["metric"] == f"failed at {stage}")
+        assert int(row["successes"]) == failed and float(row["rate"]) == pytest.approx(failed / episodes)
+
+    tex = (out / "compare.tex").read_text()
+    assert tex.startswith(r"\begin{tabular}") and tex.rstrip().endswith(r"\end{tabular}")
+    body = [line for line in tex.splitlines() if line.startswith(("oracle &", "heuristic &"))]
+    assert len(body) == 2 and all(line.count("&") == tex.splitlines()[2].count("&") for line in body)
+    assert f"({count['successes']}/{count['n']}," in tex
+
+    md = (out / "compare.md").read_text()
+    assert (
+        "](compare_failure_breakdown.png)" in md
+        and (out / "compare_failure_breakdown.png").stat().st_size > 0
+    )
+    heuristic_row = next(
+        line for line in md.splitlines() if line.startswith("| heuristic |") and "%)" in line
+    )
+    worst = max(metrics["heuristic"]["failure_breakdown"].items(), key=lambda kv: kv[1])
+    assert f"{worst[1]} ({100 * worst[1] / episodes:.1f} %)" in heuristic_row
+
+
+def test_latex_escapes_method_names():
+    from unilm_nav.eval.report import latex_escape
+
+    assert latex_escape("lora_4b & 50% #1") == r"lora\_4b \& 50\% \#1"

@@ -40,12 +40,12 @@ def replay_server(answers: str):
 def label_answers(tmp_path_factory):
     from unilm_nav.eval.answers import write_answers
     from unilm_nav.eval.episodes import EpisodeSettings
-    from unilm_nav.eval.splits import get_split
+    from unilm_nav.eval.splits import get_split, stratified_subset
 
     return str(
         write_answers(
             tmp_path_factory.mktemp("answers") / "answers.jsonl",
-            get_split("smoke")[:EPISODES],
+            stratified_subset(get_split("smoke"), EPISODES),
             EpisodeSettings(image_scale=float(SCALE)),
         )
     )
