@@ -10,12 +10,15 @@
    target; on the surface, inside the margin, in the relation) after quantisation and lifting.
 4. Lifting as the pipeline does (``lift_pixel_to_base_frame`` with its depth window), then the
    base pose (``labels.base_pose``) for that lifted point, reachable from the best view, with the
-   arm posed by IK clear of the scene (``arm_clearance``: pick may touch only the target; place is
-   checked at the release point above the surface). A draw whose point has no such pose is redrawn
-   (``draws`` times, then the next relation).
+   robot posed by IK clear of the scene (``arm_clearance``: pick may touch only the target; place is
+   checked at the release point above the surface, the held object too), and then held to the
+   scorer's own collision checks (``motion_check.LegChecks``, built from the target as the scorer
+   builds it): the drive from the leg's start (the last view's pose) swept in MuJoCo and the arm's
+   motion from stow, so the oracle succeeds on every labelled leg by construction. A draw whose point
+   has no such pose is redrawn (``draws`` times, then the next relation).
 
 Arrays and metadata in, frozen labels out; randomness only from the given generator. The one
-simulator query is the arm check, on a copy of the scene with the robot added (``scene`` argument).
+simulator query is the robot–scene check, on a copy of the scene with the robot added (``scene``).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from unilm_nav.engine.geometry import lift_pixel_to_base_frame, transform_point
 
 from . import navigation
 from .approach import standing_poses
-from .arm_clearance import ArmClearanceConfig, ArmSceneChecker, place_carry_point
+from .arm_clearance import ArmClearanceConfig
 from .episodes import RenderedEpisode
 from .evidence import relation_order, view_evidence
 from .grasp_surface import grasp_on_object
@@ -44,6 +47,7 @@ from .labels.errors import LabelError
 from .labels.reachability import quick_reachable
 from .labels.relations import PlacementRelation
 from .labels.view import ViewLabel, ViewLabelConfig, view_label
+from .motion_check import LegChecks
 from .point_formats import image_geometry
 
 
@@ -123,25 +127,6 @@ def _place_point_ok(rendered, relation, target, point_world, margin: float, cfg:
     return bool(on_surface and inside and relation.holds(p[None, :2])[0])
 
 
-def arm_clear_check(checker: ArmSceneChecker, robot, target, cfg: LabelConfig):
-    """``feasible_base_poses``'s ``arm_clear`` for ``target`` (``approach.Target``): IK for the point
-    the hand is at (pick: the target point, which only the target's own geoms may touch; place: the
-    release point above it), then ``checker.colliding`` on the ring's poses."""
-    from unilm_nav.engine.geometry.ik import solve_position_ik
-
-    pick = target.kind == "pick"
-    allowed = (target.entity,) if pick else ()
-
-    def clear(poses: np.ndarray, target_base: np.ndarray) -> list[str | None]:
-        hand = target_base if pick else place_carry_point(target_base, target.object_half_height, checker.cfg)
-        ik = solve_position_ik(robot, hand, tolerance_m=cfg.base_pose.ik_tolerance)
-        if not ik.success:
-            return ["(release point out of reach)"] * len(poses)
-        return checker.colliding(poses, ik.joint_names, ik.q, allowed)
-
-    return clear
-
-
 def _lift(obs, pixel, cfg: LabelConfig) -> tuple[np.ndarray, np.ndarray]:
     """``pixel`` lifted as the pipeline lifts it: ``(in the view's base frame, in the world)``."""
     target_base = lift_pixel_to_base_frame(
@@ -150,18 +135,32 @@ def _lift(obs, pixel, cfg: LabelConfig) -> tuple[np.ndarray, np.ndarray]:
     return target_base, transform_point(obs.T_world_base, target_base)
 
 
-def _base_pose_for(
-    rendered, robot, obs, pixel, target, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear
-):
+def _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg: LabelConfig, from_view: np.ndarray, checks):
     """Lift ``pixel`` as the pipeline does and label the base pose for it: ``(target_base,
-    target_world, BasePoseLabel)``; ``from_view`` is the path-length field from the view's pose.
-    Raises ``LabelError`` when no feasible pose is reachable."""
+    target_world, BasePoseLabel)``; ``from_view`` is the path-length field from the view's pose;
+    ``checks`` the leg's ``LegChecks`` (None: unchecked). Raises ``LabelError`` when no feasible
+    pose is reachable and passes the checks."""
     target_base, target_world = _lift(obs, pixel, cfg)
+    ring_clear, accept = None, None
+    if checks is not None:
+        ring_clear = checks.final_pose_clear
+        start, room = rendered.approach.view_poses[-1], rendered.info.room
+
+        def accept(pose):
+            return checks.refusal(rendered.grid, start, tuple(pose), target_world, room)
+
     feasible = feasible_base_poses(
-        robot, rendered.grid, rendered.clearance, target_world, rng, cfg.base_pose, arm_clear=arm_clear
+        robot, rendered.grid, rendered.clearance, target_world, rng, cfg.base_pose, arm_clear=ring_clear
     )
     pose = choose_base_pose(
-        robot, feasible, rendered.grid, from_view, obs.T_world_base, target.object_half_height, cfg.base_pose
+        robot,
+        feasible,
+        rendered.grid,
+        from_view,
+        obs.T_world_base,
+        target.object_half_height,
+        cfg.base_pose,
+        accept=accept,
     )
     return target_base, target_world, pose
 
@@ -175,7 +174,7 @@ def _label_pick(
     rng,
     cfg: LabelConfig,
     from_view: np.ndarray,
-    arm_clear,
+    checks,
     on_object=None,
 ):
     """A pick label: a pixel on the target whose lifted point a snap grasp holds (``on_object``, the
@@ -193,7 +192,7 @@ def _label_pick(
             failure = LabelError("grasp_off_object", "the lifted pick point lies outside the target")
             continue
         try:
-            lifted = _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg, from_view, arm_clear)
+            lifted = _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg, from_view, checks)
         except LabelError as error:
             failure = error
             continue
@@ -201,9 +200,7 @@ def _label_pick(
     raise failure
 
 
-def _label_place(
-    rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, from_view: np.ndarray, arm_clear
-):
+def _label_place(rendered, robot, best, fmt, geometry, rng, cfg: LabelConfig, from_view: np.ndarray, checks):
     info, target, obs = rendered.info, rendered.approach.target, best.observation
     receptacle = info.entity(target.receptacle)
     margin = max(cfg.affordance.place_margin, target.held_radius + 0.01)
@@ -240,7 +237,7 @@ def _label_place(
                 break
             text, pixel = _quantise(fmt, geometry, affordance.u, affordance.v, target.receptacle_words)
             try:
-                lifted = _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg, from_view, arm_clear)
+                lifted = _base_pose_for(rendered, robot, obs, pixel, target, rng, cfg, from_view, checks)
             except LabelError as error:
                 failure = error
                 continue
@@ -256,23 +253,19 @@ def label_episode(
     rng: np.random.Generator,
     cfg: LabelConfig = LabelConfig(),
     scene=None,
-    arm_checker: ArmSceneChecker | None = None,
 ) -> LabelledEpisode:
     """All labels of ``rendered`` (module docstring); raises ``LabelError`` when one cannot be met.
 
-    The arm check needs the ``scene`` that was rendered (or a prebuilt ``arm_checker`` for it, which
-    callers labelling several episodes of one scene reuse); ``cfg.arm_clearance=None`` skips it."""
+    The robot–scene checks need the ``scene`` that was rendered; ``cfg.arm_clearance=None`` skips them."""
     info, target = rendered.info, rendered.approach.target
-    arm_clear = None
+    checks = None
     if cfg.arm_clearance is not None:
-        if arm_checker is None:
-            if scene is None:
-                raise ValueError(
-                    "label_episode: the arm-scene check needs scene= (or arm_checker=); "
-                    "set LabelConfig.arm_clearance=None to label without it"
-                )
-            arm_checker = ArmSceneChecker(scene, robot, cfg.arm_clearance)
-        arm_clear = arm_clear_check(arm_checker, robot, target, cfg)
+        if scene is None:
+            raise ValueError(
+                "label_episode: the robot-scene checks need scene=; "
+                "set LabelConfig.arm_clearance=None to label without them"
+            )
+        checks = LegChecks.of_target(scene, robot, target)
     standing = standing_poses(robot, rendered.grid, rendered.clearance, target, rng, cfg.base_pose)
     if len(standing) == 0:
         raise LabelError("no_standing_pose", f"reference points of {target.entity}")
@@ -287,11 +280,9 @@ def label_episode(
     )
     if target.kind == "pick":
         on_object = None if scene is None else (lambda p: grasp_on_object(scene, target.entity, p)[0])
-        labelled = _label_pick(
-            rendered, robot, best, fmt, geometry, rng, cfg, from_view, arm_clear, on_object
-        )
+        labelled = _label_pick(rendered, robot, best, fmt, geometry, rng, cfg, from_view, checks, on_object)
     else:
-        labelled = _label_place(rendered, robot, best, fmt, geometry, rng, cfg, from_view, arm_clear)
+        labelled = _label_place(rendered, robot, best, fmt, geometry, rng, cfg, from_view, checks)
     relation, affordance, text, pixel, (target_base, target_world, pose) = labelled
     instruction = (
         "" if relation is None else relation.instruction(target.object_words, target.receptacle_words)

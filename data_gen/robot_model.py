@@ -1,9 +1,10 @@
 """The engine's robots (``engine.robots``) as MuJoCo bodies, built with ``MjSpec`` from the same config.
 
-Why a MuJoCo robot at all: the labels must know whether the arm, posed by IK at a candidate base
-pose, passes through the scene (a shelf above the target, a neighbouring bottle), and MuJoCo's
-collision detection on the real scene geoms answers that exactly. The kinematics come from the
-config, so the body tree is the engine's robot, not a second description of it:
+Why a MuJoCo robot at all: the labeller and the benchmark's scorer must know whether the robot
+passes through the scene (the arm, posed by IK or on its way there from stow, meeting a shelf above
+the target or a neighbouring bottle; the base scraping furniture along a drive), and MuJoCo's
+collision detection on the real scene geoms answers that exactly (``arm_clearance``,
+``motion_check``). The kinematics come from the config, so the body tree is the engine's robot, not a second description of it:
 
 - a planar base: slide x, slide y, hinge yaw (``<name>/base_x``, ``base_y``, ``base_yaw``), a box
   footprint ``footprint_length x footprint_width x body_height`` and the navigation camera
@@ -22,9 +23,16 @@ written in whatever unit the spec's compiler uses, so a spec in degrees and one 
 same model (tested). Site ``<name>/grasp_center`` is the point IK solves for; the tests check that
 MuJoCo's forward kinematics put it where ``solve_position_ik`` says.
 
-Collision: the arm's geoms (lift, segments, links, gripper) collide with the scene and never with
-each other (``contype`` 2, ``conaffinity`` 1 against the scene's 1/1); the base, mast and camera are
-visual (the footprint is checked on the occupancy grid). Geoms are in group 4, which robot views
+Stretch's wrist: the gripper hangs on a yaw hinge (``<name>/wrist_yaw``) at the arm's end. IK never
+moves it (0: the gripper along the arm, where the grasp centre is ``gripper_offset`` past the end);
+the stowed arm folds it back over the base (pi), as a real Stretch stows its gripper, so the
+stowed robot fits its footprint (``motion_check.stow_configuration``).
+
+Collision: every robot geom with a volume collides with the scene and never with another robot
+geom (``contype`` 2, ``conaffinity`` 1 against the scene's 1/1): the arm's geoms (lift, segments,
+links, gripper: ``arm_geoms``) and the base's (the footprint box from ``BASE_GROUND_CLEARANCE`` up
+to ``body_height``, and Stretch's mast: ``base_geoms``), so the base can be swept along a drive in
+MuJoCo (``motion_check``); the camera has no geom. Geoms are in group 4, which robot views
 (groups 0-3) and the isolation render (5) do not draw.
 """
 
@@ -43,14 +51,18 @@ from unilm_nav.engine.geometry.frames import opencv_camera_rotation_to_mujoco
 
 ROBOT_GROUP = 4
 ARM_CONTYPE, ARM_CONAFFINITY = 2, 1
+# m: the base's collision box starts this far above the floor, so standing on the floor plane is not
+# a contact (the floor is a scene geom the arm may still hit)
+BASE_GROUND_CLEARANCE = 0.01
 TELESCOPING_SEGMENTS = 4
 _RED, _GREY, _DARK = [0.8, 0.15, 0.1, 1.0], [0.6, 0.6, 0.62, 1.0], [0.15, 0.15, 0.17, 1.0]
 
 
 @dataclass(frozen=True)
 class RobotBodyNames:
-    """Names of what ``add_robot`` made: base joints (x, y, yaw), arm joints (in IK's joint order;
-    a telescoping ``extension`` maps to several segment joints), arm geoms, camera and grasp site."""
+    """Names of what ``add_robot`` made: base joints (x, y, yaw), arm joints (in IK's joint order, then
+    Stretch's ``wrist_yaw``; a telescoping ``extension`` maps to several segment joints), the
+    colliding arm and base geoms, camera and grasp site."""
 
     prefix: str
     base_joints: tuple[str, str, str]
@@ -58,6 +70,7 @@ class RobotBodyNames:
     arm_geoms: tuple[str, ...]
     camera: str
     grasp_site: str
+    base_geoms: tuple[str, ...] = ()
 
 
 def _quat_of_matrix(R: np.ndarray) -> list[float]:
@@ -80,24 +93,24 @@ def _hinge_range(spec: mujoco.MjSpec, lower: float, upper: float) -> list[float]
     return [math.degrees(lower), math.degrees(upper)] if spec.compiler.degree else [lower, upper]
 
 
-def _arm_geom(body, name: str, names: list[str], **kwargs) -> None:
+def _arm_geom(body, name: str, names: list[str], rgba=_RED, **kwargs) -> None:
+    """A colliding robot geom (arm or base: ``names`` is the list that says which part it is)."""
     body.add_geom(
         name=name,
         group=ROBOT_GROUP,
         contype=ARM_CONTYPE,
         conaffinity=ARM_CONAFFINITY,
         density=0.0,
-        rgba=_RED,
+        rgba=rgba,
         **kwargs,
     )
     names.append(name)
 
 
-def _visual_geom(body, name: str, **kwargs) -> None:
-    body.add_geom(name=name, group=ROBOT_GROUP, contype=0, conaffinity=0, density=0.0, **kwargs)
+_base_geom = _arm_geom  # the same collision classes; the base's names go to ``base_geoms``
 
 
-def _add_telescoping_arm(spec, base, robot, prefix: str, tip_clearance: float):
+def _add_telescoping_arm(spec, base, robot, prefix: str, tip_clearance: float, base_geoms: list[str]):
     arm = robot.arm
     geoms: list[str] = []
     lift = _body(base, f"{prefix}/lift_link", pos=list(arm.shoulder), quat=_yaw_quat(arm.mount_angle))
@@ -145,6 +158,13 @@ def _add_telescoping_arm(spec, base, robot, prefix: str, tip_clearance: float):
         segment_joints.append(joint)
         parent = body
     gripper = _body(parent, f"{prefix}/gripper_link")
+    gripper.add_joint(
+        name=f"{prefix}/wrist_yaw",
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=[0, 0, 1],
+        range=_hinge_range(spec, 0.0, math.pi),
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+    )
     length = arm.gripper_offset - tip_clearance
     _arm_geom(
         gripper,
@@ -155,15 +175,17 @@ def _add_telescoping_arm(spec, base, robot, prefix: str, tip_clearance: float):
         pos=[length / 2, 0, 0],
     )
     gripper.add_site(name=f"{prefix}/grasp_center", pos=[arm.gripper_offset, 0, 0], size=[0.01, 0, 0])
-    _visual_geom(
+    _base_geom(
         base,
         f"{prefix}/mast",
+        base_geoms,
         type=mujoco.mjtGeom.mjGEOM_BOX,
         rgba=_DARK,
         size=[0.03, 0.03, robot.camera.position[2] / 2],
         pos=[arm.shoulder[0] - 0.06, 0.0, robot.camera.position[2] / 2],
     )
-    return {"lift": (f"{prefix}/lift",), "extension": tuple(segment_joints)}, geoms
+    joints = {"lift": (f"{prefix}/lift",), "extension": tuple(segment_joints)}
+    return {**joints, "wrist_yaw": (f"{prefix}/wrist_yaw",)}, geoms
 
 
 def _add_serial_arm(spec, base, robot, prefix: str, tip_clearance: float):
@@ -214,13 +236,16 @@ def add_robot(
     base.add_joint(name=base_joints[0], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
     base.add_joint(name=base_joints[1], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0])
     base.add_joint(name=base_joints[2], type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
-    _visual_geom(
+    base_geoms: list[str] = []
+    half_height = max(robot.body_height - BASE_GROUND_CLEARANCE, 1e-3) / 2
+    _base_geom(
         base,
         f"{prefix}/footprint",
+        base_geoms,
         type=mujoco.mjtGeom.mjGEOM_BOX,
         rgba=_GREY,
-        size=[robot.footprint_length / 2, robot.footprint_width / 2, robot.body_height / 2],
-        pos=[0, 0, robot.body_height / 2],
+        size=[robot.footprint_length / 2, robot.footprint_width / 2, half_height],
+        pos=[0, 0, BASE_GROUND_CLEARANCE + half_height],
     )
     R_base_mjcam = opencv_camera_rotation_to_mujoco(robot.T_base_cam()[:3, :3])
     base.add_camera(
@@ -230,13 +255,19 @@ def add_robot(
         fovy=math.degrees(robot.camera.fovy),
     )
     if robot.arm.kind == "telescoping":
-        arm_joints, geoms = _add_telescoping_arm(spec, base, robot, prefix, tip_clearance)
+        arm_joints, geoms = _add_telescoping_arm(spec, base, robot, prefix, tip_clearance, base_geoms)
     elif robot.arm.kind == "serial":
         arm_joints, geoms = _add_serial_arm(spec, base, robot, prefix, tip_clearance)
     else:
         raise ValueError(f"robot {robot.name!r}: unknown arm kind {robot.arm.kind!r} (telescoping | serial)")
     return RobotBodyNames(
-        prefix, base_joints, arm_joints, tuple(geoms), f"{prefix}/nav_camera", f"{prefix}/grasp_center"
+        prefix,
+        base_joints,
+        arm_joints,
+        tuple(geoms),
+        f"{prefix}/nav_camera",
+        f"{prefix}/grasp_center",
+        tuple(base_geoms),
     )
 
 
@@ -256,17 +287,21 @@ def set_configuration(
     joint_names: tuple[str, ...],
     q: tuple[float, ...],
 ) -> None:
-    """Write a base pose ``(x, y, theta)`` (m, rad) and an IK solution (``IKResult.joint_names``/``q``;
+    """Write a base pose ``(x, y, theta)`` (m, rad) and an arm configuration (``IKResult.joint_names``/``q``;
     ``base_yaw`` adds to theta, a telescoping ``extension`` is shared equally by the segments) into
-    ``data.qpos``; the caller runs ``mj_kinematics`` (or ``mj_forward``)."""
+    ``data.qpos``; arm joints not named are 0 (Stretch's wrist: the gripper along the arm, where IK
+    puts the grasp centre). The caller runs ``mj_kinematics`` (or ``mj_forward``)."""
     x, y, theta = (float(v) for v in pose_world)
     values = dict(zip(joint_names, (float(v) for v in q)))
     theta += values.pop("base_yaw", 0.0)
+    unknown = sorted(set(values) - set(names.arm_joints))
+    if unknown:
+        raise KeyError(
+            f"joint {unknown[0]!r} is not one of this robot's arm joints {sorted(names.arm_joints)}"
+        )
     for joint, value in zip(names.base_joints, (x, y, theta)):
         data.qpos[model.jnt_qposadr[model.joint(joint).id]] = value
-    for name, value in values.items():
-        if name not in names.arm_joints:
-            raise KeyError(f"joint {name!r} is not one of this robot's arm joints {sorted(names.arm_joints)}")
-        parts = names.arm_joints[name]
+    for name, parts in names.arm_joints.items():
+        value = values.get(name, 0.0)
         for joint in parts:
             data.qpos[model.jnt_qposadr[model.joint(joint).id]] = value / len(parts)

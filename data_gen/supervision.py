@@ -26,7 +26,10 @@ from .labelling import LabelledEpisode
 from .records import SupervisionRecord
 
 GENERATOR_NAME = "unilm_nav.data_gen"
-LABEL_VERSION = 2  # 2: base poses checked for arm-scene collision. Bump when any label, record or episode a seed produces changes
+# Bump when any label, record or episode a seed produces changes. 2: base poses checked for arm-scene
+# collision; 3: labelled poses pass the scorer's collision checks (drive swept from the last view, the
+# arm's motion from stow, the held object, the base body: motion_check) and pick points the 1 cm rule
+LABEL_VERSION = 3
 
 
 def generator_version() -> str:

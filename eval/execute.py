@@ -3,11 +3,18 @@
 Per leg: the base drives from where the robot stands (``Leg.start_pose``: the end of object
 navigation, or for a chained place leg the end of the scripted drive to the receptacle) to the
 goal's world pose on the scene's true occupancy grid (``drive.drive_to_goal``: an unreachable or
-colliding goal fails with its reason); then
+colliding goal fails with its reason, and so does a drive whose swept robot touches the scene); then
 
-- pick: ``manipulation.check_pick`` at the goal's lifted target point (on the target, IK, arm sweep);
-- place: ``manipulation.check_place_reach`` (IK and sweep to the goal's placement point), then
-  ``manipulation.simulate_place`` (release and MuJoCo physics, OVMM's rest criteria).
+- pick: ``manipulation.check_pick`` at the goal's lifted target point (on the target, IK, the arm's
+  motion from stow);
+- place: ``manipulation.check_place_reach`` (IK and the arm's motion from stow to the release point,
+  the held object in hand), then ``manipulation.simulate_place`` (release and MuJoCo physics, OVMM's
+  rest criteria).
+
+The collision checks are the labeller's (``data_gen.motion_check.LegChecks``, built from the leg's
+target as the labeller builds it); the execution's details record them (``drive_collisions``,
+``arm_collisions``: steps checked, colliding steps, contacts, the first one's robot part, entity and
+depth).
 
 A chained pick-and-place runs its place leg only after a successful pick. Its scripted navigation
 (FindRec's first half) drives from the pick goal pose to the place leg's route: the path from the
@@ -46,17 +53,22 @@ def execute_leg(leg, goal, start_pose=None) -> LegExecution:
         return LegExecution(
             False, False, f"the method gave no goal ({goal.failed_stage}: {goal.failure})", stage
         )
+    from unilm_nav.data_gen.motion_check import LegChecks
+
     robot = get_robot(leg.episode.robot)
     rendered = leg.rendered
     start = leg.start_pose if start_pose is None else start_pose
-    drive = drive_to_goal(rendered.grid, robot, start, goal.pose_world, leg.scene.info.room)
-    details = {"path_length_m": drive.path_length_m}
+    checks = LegChecks.of_target(leg.scene, robot, rendered.approach.target)
+    drive = drive_to_goal(rendered.grid, robot, start, goal.pose_world, leg.scene.info.room, checks)
+    details = {"path_length_m": drive.path_length_m, "drive_collisions": drive.collisions}
     if not drive.success:
         return LegExecution(False, False, drive.reason, "base_pose", details)
     if leg.kind == "pick":
-        result = check_pick(leg.scene, robot, goal.pose_world, goal.target_world, leg.object_name)
+        result = check_pick(leg.scene, robot, goal.pose_world, goal.target_world, leg.object_name, checks)
     else:
-        result = check_place_reach(leg.scene, robot, goal.pose_world, goal.target_world, leg.object_name)
+        result = check_place_reach(
+            leg.scene, robot, goal.pose_world, goal.target_world, leg.object_name, checks
+        )
         if result.success:
             details.update(result.details or {})
             result = simulate_place(leg.scene, leg.object_name, goal.target_world, leg.receptacle_name)

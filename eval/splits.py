@@ -12,7 +12,8 @@ Versions: 1 indexed scenes directly; 2 made the index a slot (``ATTEMPT_STRIDE``
 gave B2+Z1 place cells only families with surfaces below its camera (``families_for``); 3 checked
 labels for arm-scene collision; 4 grew ``test`` to 240 pick-and-place episodes (its first 200 specs
 are version 3's) and came with the scorer's new rules (grasp on the object, relation at rest, one arm
-check, collisions along the motions), so no figure of version 3 compares with one of version 4.
+check, collisions along the motions: labels of data_gen ``LABEL_VERSION`` 3), so no figure of version
+3 compares with one of version 4.
 """
 
 from __future__ import annotations

@@ -17,7 +17,9 @@ arm posed there touches nothing it must not (``arm_clear``: the scene with the r
 Label: among feasible poses reachable by a collision-free path (for the robot's radius) from the
 selected view's pose, the smallest key ``(|f - 0.75| in ring steps, -clearance in 5 cm steps,
 path length)``: closest to 75 % reach, then the most free space around the base centre, then the
-shortest drive. ``arm_reach`` is the reach distance at that pose (``robot.reach_of``);
+shortest drive, that ``accept`` takes (the labeller's: the drive from the leg's start and the arm's
+motion from stow are collision-free, ``data_gen.motion_check``; poses it refuses are counted in the
+summary's ``motion_refused``). ``arm_reach`` is the reach distance at that pose (``robot.reach_of``);
 ``arm_lift`` follows the engine's prompt rule (``prompts.GRIPPER_HEIGHT_RULE``): target height plus
 half the object's height plus the gripper offset, so the answer matches what the prompt asks for.
 """
@@ -224,11 +226,13 @@ def choose_base_pose(
     T_world_base_view: np.ndarray,
     object_half_height: float,
     cfg: BasePoseConfig = BasePoseConfig(),
+    accept=None,
 ) -> BasePoseLabel:
     """The label among ``feasible`` (module docstring); ``path_field`` is
-    ``navigation.path_length_field`` from the selected view's pose. The label's ``feasible`` summary
-    lists the set in world and selected-view frames with a reachable flag per pose (for scoring a
-    predicted pose against it). Raises ``LabelError``."""
+    ``navigation.path_length_field`` from the selected view's pose; ``accept(pose_world)``, if given,
+    returns None for a pose it takes, else a short reason. The label's ``feasible`` summary lists the
+    set in world and selected-view frames with a reachable flag per pose (for scoring a predicted pose
+    against it). Raises ``LabelError``."""
     if len(feasible) == 0:
         raise LabelError("no_feasible_base_pose", f"counts {feasible.counts}")
     rows, cols = grid.cells_of(feasible.poses[:, :2])
@@ -252,7 +256,17 @@ def choose_base_pose(
         )
         for i in np.flatnonzero(reachable)
     ]
-    best = min(keys)[3]
+    best, refused = None, {}
+    for key in sorted(keys):
+        reason = None if accept is None else accept(feasible.poses[key[3]])
+        if reason is None:
+            best = key[3]
+            break
+        refused[reason] = refused.get(reason, 0) + 1
+    if best is None:
+        raise LabelError(
+            "base_pose_motion_blocked", f"{len(keys)} reachable feasible poses, every one refused: {refused}"
+        )
     x, y, theta = (float(v) for v in feasible.poses[best])
     local = world_pose_to_local(T_world_base_view, x, y, theta)
     names, q = feasible.ik[float(feasible.fraction[best])]
@@ -262,6 +276,7 @@ def choose_base_pose(
         [round(v, 3) for v in world_pose_to_local(T_world_base_view, *p)] for p in feasible.poses.tolist()
     ]
     summary["reachable"] = reachable.tolist()
+    summary["motion_refused"] = dict(sorted(refused.items()))
     return BasePoseLabel(
         pose_world=(x, y, theta),
         pose_local=tuple(float(v) for v in local),

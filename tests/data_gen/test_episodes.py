@@ -189,14 +189,14 @@ def test_labelled_arm_is_clear_of_the_scene(family_episodes, b2z1_episodes):
     """Checked on a scene rebuilt from the record's seed, independently of the labeller's checker:
     the arm, posed by IK at the labelled base pose, touches only the pick target (place: nothing, at
     the release point); and the feasible set's counts show the check ran."""
-    from unilm_nav.data_gen.arm_clearance import ArmSceneChecker, place_carry_point
+    from unilm_nav.data_gen.arm_clearance import RobotSceneChecker, place_carry_point
     from unilm_nav.data_gen.scenes import build_scene
 
     checked = 0
     for item in _all(family_episodes, b2z1_episodes):
         robot, info = get_robot(item.episode.robot), item.rendered.info
         target, labels = item.rendered.approach.target, item.labels
-        checker = ArmSceneChecker(build_scene(info.family, info.base_seed, info.index), robot)
+        checker = RobotSceneChecker(build_scene(info.family, info.base_seed, info.index), robot)
         pose = labels.base_pose.pose_world
         hand = np.array(labels.target_world)
         if target.kind == "place":

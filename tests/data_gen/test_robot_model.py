@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from unilm_nav.data_gen.arm_clearance import ArmSceneChecker, place_carry_point
+from unilm_nav.data_gen.arm_clearance import RobotSceneChecker, place_carry_point
 from unilm_nav.data_gen.robot_model import add_robot, robot_spec, set_configuration
 from unilm_nav.data_gen.scenes import build_scene
 from unilm_nav.engine.geometry import base_pose_to_matrix, heading_to_face
@@ -120,7 +120,7 @@ def test_the_arm_runs_into_the_target_unless_it_may_touch_it(scene, robot_name):
     """Reaching for an object from all around: without the pick's allowance the gripper's contact with
     the target counts; with it, some poses are clear (others meet walls or furniture)."""
     robot = get_robot(robot_name)
-    checker = ArmSceneChecker(scene, robot)
+    checker = RobotSceneChecker(scene, robot)
     reachable = []
     for entity in scene.info.objects:
         reach = robot.reach_point(0.75, float(entity.position[2]))
@@ -141,7 +141,7 @@ def test_the_arm_runs_into_the_target_unless_it_may_touch_it(scene, robot_name):
 
 def test_an_arm_inside_furniture_collides_and_above_it_does_not(scene):
     robot = get_robot("stretch")
-    checker = ArmSceneChecker(scene, robot)
+    checker = RobotSceneChecker(scene, robot)
     table = next(e for e in scene.info.receptacles if e.surface is not None and e.surface.height > 0.3)
     centre = np.array([*table.surface.centre[:2], table.surface.height])
     reach = robot.reach_point(0.75, float(centre[2]))
