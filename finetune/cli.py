@@ -1,7 +1,8 @@
 """``unilm-nav tune`` (train an adapter or a full model) and ``unilm-nav tune merge`` (fold an adapter in).
 
 Parsing only; the work is ``train.run(TuneConfig)`` and ``export.run_merge(MergeConfig)``. Options
-left out keep the preset's value (``resolve_config`` skips ``None``). Cheap to import: torch,
+left out keep the preset's value (``resolve_config`` skips ``None``); ``--preset`` left out is chosen
+by the model (``preset_choice``), and the choice is printed with its reason. Cheap to import: torch,
 transformers and peft load inside the handlers.
 """
 
@@ -17,11 +18,9 @@ from unilm_nav.engine.cli_types import (
     unit_interval_float,
 )
 
-from .config import LOSS_LOGITS  # a tuple of names: importing config loads no torch
+from .config import LOSS_LOGITS, REPORT_TO  # tuples of names: importing config loads no torch
 from .pointer import POINTER_TARGETS  # a tuple of names: importing it loads no torch
 from .pose_labels import POSE_LABELS  # the same: no torch
-
-DEFAULT_PRESET = "lora-qwen3vl-4b"
 
 
 def parse_stage_weight(text: str) -> tuple[str, float]:
@@ -97,6 +96,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict:
         "pointer.target": args.pointer_target,
         "loop.loss_logits": args.loss_logits,
         "loop.memory_budget_gb": args.memory_budget_gb,
+        "loop.report_to": args.report_to,
     }
 
 
@@ -108,7 +108,8 @@ def _run_tune(args: argparse.Namespace) -> int:
             preset = PRESETS[name]
             print(
                 f"{name:22s} {preset.adapter.method:4s} model={preset.model or '(give --model)'} "
-                f"r={preset.adapter.r} lr={preset.optim.lr:g} {preset.loop.precision}"
+                f"r={preset.adapter.r} lr={preset.optim.lr:g} batch={preset.loop.batch_size}x{preset.loop.grad_accum} "
+                f"{preset.loop.precision}"
             )
         return 0
     from .train import TuneError, run
@@ -116,8 +117,9 @@ def _run_tune(args: argparse.Namespace) -> int:
     missing = [flag for flag, value in (("--data", args.data), ("--out", args.out)) if not value]
     if missing:
         raise TuneError(f"{' and '.join(missing)} required (or --list-presets)")
+    preset = args.preset or _chosen_preset(args.model)
     try:
-        cfg = resolve_config(args.preset, overrides_from_args(args))
+        cfg = resolve_config(preset, overrides_from_args(args))
     except KeyError as error:
         raise TuneError(error.args[0] if error.args else str(error)) from None
     except ValueError as error:
@@ -131,8 +133,20 @@ def _run_tune(args: argparse.Namespace) -> int:
     where = (
         result.export_dir or f"{result.out}/checkpoints (stopped at step {result.step}; --resume to continue)"
     )
-    print(f"tune: step {result.step}/{result.total_steps}, last loss {result.last_loss} -> {where}")
+    print(f"tune: wrote {where}; how it went: {result.out}/summary.json, {result.out}/loss_curve.png")
     return 0
+
+
+def _chosen_preset(model: str | None) -> str:
+    """The preset for ``--model`` when ``--preset`` is left out, printed with why (``preset_choice``)."""
+    from .preset_choice import choose_preset
+    from .train import TuneError
+
+    if not model:
+        raise TuneError("--model required: without --preset the preset is chosen by the model's size")
+    choice = choose_preset(model)
+    print(f"unilm-nav tune: preset {choice.preset}: {choice.reason} (--preset to choose another)")
+    return choice.preset
 
 
 def _run_merge(args: argparse.Namespace) -> int:
@@ -161,8 +175,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--out", help="output directory (config, checkpoints, adapter/ or model/)")
     tune.add_argument(
         "--preset",
-        default=DEFAULT_PRESET,
-        help=f"named preset (default {DEFAULT_PRESET}); see --list-presets",
+        help="named preset (default: chosen by the model's size, tiny to 8B, and the choice printed); "
+        "see --list-presets",
     )
     tune.add_argument("--list-presets", action="store_true")
     tune.add_argument("--resume", action="store_true", help="continue from OUT/checkpoints/latest")
@@ -236,9 +250,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--max-records", type=positive_int)
     tune.add_argument("--train-split", help="split to train on (default train)")
     tune.add_argument(
-        "--val-split", help="split to evaluate on (default val; a missing split skips evaluation)"
+        "--val-split",
+        help="split to evaluate on (default val; a missing or empty one is carved from train's scenes, "
+        "and said; 'none': no evaluation)",
     )
-    tune.add_argument("--num-workers", type=non_negative_int)
+    tune.add_argument(
+        "--num-workers",
+        type=non_negative_int,
+        help="data-loader workers (default: from the CPUs, 0 when samples are cached; never more than the CPUs)",
+    )
     tune.add_argument(
         "--base-pose-label",
         choices=POSE_LABELS,
@@ -273,6 +293,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="print tokens per sample, the estimated peak memory and the budget, then stop "
         "(nothing loaded onto the device, nothing written)",
+    )
+    tune.add_argument(
+        "--report-to",
+        choices=REPORT_TO,
+        help="also log to TensorBoard (OUT/tensorboard) or Weights & Biases (default none; needs "
+        "tensorboard, the 'tracking' extra, or wandb installed)",
     )
     tune.add_argument("--no-progress", action="store_true")
     tune.set_defaults(handler=_run_tune)

@@ -25,6 +25,7 @@ VISION_LORA_MODULES = ("qkv", "proj", "linear_fc1", "linear_fc2", "gate_proj", "
 METHODS = ("lora", "full")
 PRECISIONS = ("fp32", "bf16")
 LOSS_LOGITS = ("supervised", "all")
+REPORT_TO = ("none", "tensorboard", "wandb")  # finetune.trackers
 SCHEDULES = ("cosine", "linear", "constant")
 SEED_LIMIT = 2**32  # numpy's seed range, which accelerate's set_seed also feeds
 
@@ -68,6 +69,9 @@ class DataConfig:
     random half; 0: left out); stages not named weigh 1. ``group_size`` batches per length group
     (longer groups waste less padding but shuffle less). ``cache`` keeps encoded samples in memory
     after their first use: right for small datasets, wrong for large images with many records.
+    ``num_workers`` ``None`` picks the data workers from the CPUs (``finetune.data_workers``).
+    ``val_split`` ``"none"`` evaluates nothing; a val split that is missing or empty is carved from
+    the train split's scenes (``finetune.val_split``), so evaluation is never skipped silently.
     """
 
     train_split: str = "train"
@@ -77,7 +81,7 @@ class DataConfig:
     max_length: int = 8192
     group_size: int = 16
     cache: bool = True
-    num_workers: int = 0
+    num_workers: int | None = None
     base_pose_label: str = "labelled"  # which feasible pose a base-pose record teaches (finetune.pose_labels)
 
     def __post_init__(self) -> None:
@@ -90,7 +94,7 @@ class DataConfig:
         check_number("DataConfig", "max_records", self.max_records, integer=True, minimum=1, optional=True)
         check_number("DataConfig", "max_length", self.max_length, integer=True, minimum=1)
         check_number("DataConfig", "group_size", self.group_size, integer=True, minimum=1)
-        check_number("DataConfig", "num_workers", self.num_workers, integer=True, minimum=0)
+        check_number("DataConfig", "num_workers", self.num_workers, integer=True, minimum=0, optional=True)
 
     def weights(self) -> dict[str, float]:
         weights = {stage: 1.0 for stage in RECORD_STAGES}
@@ -218,6 +222,7 @@ class LoopConfig:
     own ``labels=`` loss over every position: the same loss, the reference, at a memory cost that grows
     with prompt length times vocabulary. ``memory_budget_gb`` is the memory the run may use before it
     refuses to start (``finetune.memory_estimate``): ``None`` what the device reports free, 0 no check.
+    ``report_to`` also sends the logged metrics to TensorBoard or Weights & Biases (``finetune.trackers``).
     """
 
     batch_size: int = 4
@@ -241,8 +246,11 @@ class LoopConfig:
     progress: bool = True
     loss_logits: str = "supervised"
     memory_budget_gb: float | None = None
+    report_to: str = "none"
 
     def __post_init__(self) -> None:
+        if self.report_to not in REPORT_TO:
+            raise ValueError(f"LoopConfig.report_to must be one of {REPORT_TO}, got {self.report_to!r}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"LoopConfig.precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.loss_logits not in LOSS_LOGITS:
@@ -277,6 +285,7 @@ RESUMABLE_FIELDS = {
     "data.cache",
     "loop.loss_logits",
     "loop.memory_budget_gb",
+    "loop.report_to",
     "allow_partial",
 }
 

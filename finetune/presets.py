@@ -1,11 +1,16 @@
 """Named tuning presets, picked by name (a typo gets "did you mean"), then overridden field by field.
 
-The 4B presets follow the usual LoRA recipe for Qwen-VL grounding: rank 16, alpha 32, lr 1e-4 with
-cosine decay, bf16, gradient checkpointing, an effective batch of 16, vision tower frozen. The tiny
-presets exist for tests: a random tiny model memorises a handful of answers with a high learning rate
-(full tuning fastest; LoRA needs a high rank on such a small model). ``scratch-tiny`` trains a small
-model from random weights, all of it, with pointer supervision; the embedded default's recipe runs
-it (and ``lora-default``) with ``--freeze-vision`` after ``vision_pretrain --objective code``.
+The real-checkpoint presets follow the usual LoRA recipe for Qwen-VL grounding: rank 16, alpha 32,
+cosine decay, bf16, gradient checkpointing, an effective batch of 16, vision tower frozen; the
+sizes differ only in what memory and model size ask for (each preset's comment says why). RoboBrain
+2.5 is a Qwen3-VL of the same sizes, so its presets are the Qwen3-VL ones of its size with its own
+default model. ``finetune.preset_choice`` picks one by the model's size when ``--preset`` is left out.
+The tiny presets exist for tests: a random tiny model memorises a handful of answers with a high
+learning rate (full tuning fastest; LoRA needs a high rank on such a small model). ``scratch-tiny``
+trains a small model from random weights, all of it, with pointer supervision; the embedded
+default's recipe runs it (and ``lora-default``) with ``--freeze-vision`` after
+``vision_pretrain --objective code``. Data workers are left to ``finetune.data_workers`` (``None``:
+from the CPU count), never a fixed number.
 """
 
 from __future__ import annotations
@@ -18,27 +23,43 @@ from unilm_nav.registry import lookup
 from .config import AdapterConfig, DataConfig, LoopConfig, OptimConfig, TuneConfig
 from .pointer import PointerConfig
 
-_LORA_4B = {
-    "adapter": AdapterConfig(method="lora", r=16, alpha=32.0, dropout=0.05),
-    "optim": OptimConfig(lr=1e-4, schedule="cosine", warmup_ratio=0.03, weight_decay=0.0),
-    "loop": LoopConfig(
-        batch_size=4,
-        grad_accum=4,
-        epochs=2.0,
-        precision="bf16",
-        gradient_checkpointing=True,
-        eval_every=200,
-        eval_records=64,
-        save_every=500,
-        log_every=10,
-    ),
-    "data": DataConfig(cache=False, num_workers=4, group_size=16),
-}
+
+def _lora(lr: float, batch_size: int, grad_accum: int) -> dict:
+    """The real-checkpoint LoRA recipe at one size: effective batch ``batch_size * grad_accum``."""
+    return {
+        "adapter": AdapterConfig(method="lora", r=16, alpha=32.0, dropout=0.05),
+        "optim": OptimConfig(lr=lr, schedule="cosine", warmup_ratio=0.03, weight_decay=0.0),
+        "loop": LoopConfig(
+            batch_size=batch_size,
+            grad_accum=grad_accum,
+            epochs=2.0,
+            precision="bf16",
+            gradient_checkpointing=True,
+            eval_every=200,
+            eval_records=64,
+            save_every=500,
+            log_every=10,
+        ),
+        "data": DataConfig(cache=False, group_size=16),
+    }
+
+
+# 2B: a smaller model's LoRA moves its outputs less per step, so it takes the common LoRA rate of
+# 2e-4, and its activations are small enough for batch 8 x 2 on a 24 GB card (docs/finetune.md, memory).
+_LORA_2B = _lora(lr=2e-4, batch_size=8, grad_accum=2)
+# 4B: 1e-4, batch 4 x 4, the recipe the memory table was derived for.
+_LORA_4B = _lora(lr=1e-4, batch_size=4, grad_accum=4)
+# 8B: the same rate (a rank-16 LoRA's good rate barely moves between 4B and 8B); batch 2 x 8, because
+# at 8B a 24 GB card holds only a few of the longest samples even with checkpointing (the memory table).
+_LORA_8B = _lora(lr=1e-4, batch_size=2, grad_accum=8)
 _TINY_LOOP = LoopConfig(batch_size=4, epochs=60.0, precision="fp32", eval_records=8, log_every=10)
 
 PRESETS: dict[str, TuneConfig] = {
+    "lora-qwen3vl-2b": TuneConfig(model="qwen3-vl-2b-instruct", preset="lora-qwen3vl-2b", **_LORA_2B),
     "lora-qwen3vl-4b": TuneConfig(model="qwen3-vl-4b-instruct", preset="lora-qwen3vl-4b", **_LORA_4B),
+    "lora-qwen3vl-8b": TuneConfig(model="qwen3-vl-8b-instruct", preset="lora-qwen3vl-8b", **_LORA_8B),
     "lora-robobrain25-4b": TuneConfig(model="robobrain2.5-4b", preset="lora-robobrain25-4b", **_LORA_4B),
+    "lora-robobrain25-8b": TuneConfig(model="robobrain2.5-8b-nv", preset="lora-robobrain25-8b", **_LORA_8B),
     "full-tiny": TuneConfig(
         preset="full-tiny",
         adapter=AdapterConfig(method="full"),

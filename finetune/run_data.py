@@ -14,11 +14,15 @@ from .batches import BatchPlan, EncodedRecords, collate
 from .config import DataConfig, LoopConfig
 from .data import data_manifest, load_split
 from .samples import SampleEncoder, approximate_length
+from .val_split import NO_VAL, HeldOut, hold_out_scenes, scene_keys
 
 
 @dataclass
 class RunData:
-    """The train and (optional) val records, encoded lazily, with the plan that orders them."""
+    """The train and (optional) val records, encoded lazily, with the plan that orders them.
+
+    ``val_source`` says in one line where the val records came from (or that there are none, asked
+    for); ``held_out`` is set when they were carved from train (``finetune.val_split``)."""
 
     train: Any
     val: Any | None
@@ -27,6 +31,8 @@ class RunData:
     plan: BatchPlan
     pad_token_id: int
     manifest: dict
+    val_source: str = ""
+    held_out: HeldOut | None = None
 
     def batches(
         self, epoch: int, batches_done: int, num_workers: int = 0
@@ -92,7 +98,16 @@ def build_run_data(
 ) -> RunData:
     """``pointer`` (a ``PointerConfig``) adds pointer targets to every sample when enabled."""
     train = load_split(data_dir, data_cfg.train_split, data_cfg.max_records)
-    val = load_split(data_dir, data_cfg.val_split, required=False)
+    val, held_out = None, None
+    if data_cfg.val_split == NO_VAL:
+        val_source = f"no evaluation (--val-split {NO_VAL})"
+    else:
+        val = load_split(data_dir, data_cfg.val_split, required=False)
+        if val is None or len(val) == 0:
+            train, val, held_out = hold_out_scenes(train, data_dir, data_cfg.val_split, data_cfg.train_split)
+            val_source = held_out.describe()
+        else:
+            val_source = f"{len(val)} val records from split {data_cfg.val_split!r}"
     encoder = SampleEncoder(
         view, max_length=data_cfg.max_length, pointer=pointer, base_pose_label=data_cfg.base_pose_label
     )
@@ -114,6 +129,15 @@ def build_run_data(
     pad = view.tokenizer.pad_token_id
     if pad is None:
         pad = view.tokenizer.convert_tokens_to_ids("<|endoftext|>")
+    splits = (
+        {data_cfg.train_split: train} if held_out else {data_cfg.train_split: train, data_cfg.val_split: val}
+    )
+    manifest = data_manifest(data_dir, splits)
+    if held_out is not None:
+        manifest["val_held_out"] = {
+            **held_out.to_dict(),
+            "scenes_held_out": [list(key) for key in sorted(set(scene_keys(val)))],
+        }
     return RunData(
         train=train,
         val=val,
@@ -121,5 +145,7 @@ def build_run_data(
         val_samples=EncodedRecords(val, encoder, cache=True) if val is not None else None,
         plan=plan,
         pad_token_id=int(pad),
-        manifest=data_manifest(data_dir, {data_cfg.train_split: train, data_cfg.val_split: val}),
+        manifest=manifest,
+        val_source=val_source,
+        held_out=held_out,
     )

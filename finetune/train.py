@@ -6,6 +6,8 @@ Started plainly it runs on one device; started by ``accelerate launch`` it runs 
 no change. Output folder (``OUT``):
 
 - ``config.json`` (resolved ``TuneConfig``), ``data_manifest.json``, ``metrics.jsonl``, ``loss_curve.png``
+  (raw and smoothed train loss, val loss), ``summary.json`` (``run_summary``), ``tensorboard/`` with
+  ``--report-to tensorboard`` (``trackers``)
 - ``checkpoints/step-N/`` + ``checkpoints/latest`` (see ``checkpointing``, ``resume_state``); ``--resume``
   continues there, loading safetensors and JSON only
 - ``adapter/`` (LoRA) or ``model/`` (full tuning), each with ``tune_config.json`` (see ``export``)
@@ -49,6 +51,7 @@ class TuneResult:
     last_loss: float | None
     evals: list = field(default_factory=list)
     memory: object | None = None  # the run's ``memory_plan.MemoryPlan``
+    summary: object | None = None  # the run's ``run_summary.RunSummary`` (``summary.json``)
 
 
 def _check_inputs(cfg: TuneConfig) -> Path:
@@ -125,50 +128,6 @@ def _check_pointer_layers(cfg: TuneConfig, model) -> None:
         )
 
 
-def _pointer_head_note(cfg, checkpoint) -> dict:
-    """``unilm_nav.json``'s ``pointer_head`` for a full export. Why: the engine's pointer readout
-    reads the head a checkpoint names, and a run without the pointer loss (a base-pose drill, say)
-    would otherwise drop the head its base was trained with, so ``--backend transformers-pointer`` would refuse
-    the result. A run with the loss names its own head; one without it keeps the base's, if any."""
-    from unilm_nav.engine.backends.pointer_readout import pointer_head_in
-
-    if cfg.pointer.weight > 0:
-        return {"pointer_head": {"layer": int(cfg.pointer.layer), "head": int(cfg.pointer.head)}}
-    try:
-        inherited = pointer_head_in(checkpoint.path)
-    except ValueError:  # a base file that is not JSON: the run's export must not be lost over a note
-        inherited = None
-    return {"pointer_head": {"layer": inherited.layer, "head": inherited.head}} if inherited else {}
-
-
-def _export(cfg, accelerator, model, checkpoint, processor, data, progress) -> Path:
-    from .export import save_adapter, write_checkpoint_dir, write_run_files
-
-    state = accelerator.get_state_dict(model)  # every process: gathers FSDP / ZeRO-3 shards
-    folder = Path(cfg.out) / ("adapter" if cfg.adapter.method == "lora" else "model")
-    if accelerator.is_main_process:
-        unwrapped = accelerator.unwrap_model(model)
-        if cfg.adapter.method == "lora":
-            save_adapter(unwrapped, folder, state_dict=state)
-        else:
-            extra = {
-                "tuned_from": {"base": str(checkpoint.path), "method": "full"},
-                **_pointer_head_note(cfg, checkpoint),
-            }
-            write_checkpoint_dir(unwrapped, processor, checkpoint, folder, extra, state_dict=state)
-        record = {
-            "tune": cfg.to_dict(),
-            "base_checkpoint": str(checkpoint.path),
-            "arch": checkpoint.arch,
-            "grammar": checkpoint.grammar,
-            "step": progress.step,
-            "samples_seen": progress.samples_seen,
-        }
-        write_run_files(folder, json.dumps(record, indent=2, sort_keys=True), data.manifest)
-    accelerator.wait_for_everyone()
-    return folder
-
-
 def _prepare(accelerator, model, cfg: TuneConfig):
     """Wrap model and AdamW for the launcher's strategy.
 
@@ -201,6 +160,17 @@ def _pointer_log(losses: list, hits: list) -> dict:
     if hits:
         out["pointer_accuracy"] = sum(hits) / len(hits)
     return out
+
+
+def _local_processes() -> int:
+    """This run's processes on this node (``LOCAL_WORLD_SIZE``, set by torchrun and accelerate launch),
+    which share its CPUs for data workers."""
+    import os
+
+    try:
+        return max(1, int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+    except ValueError:
+        return 1
 
 
 def _on_cpu(device: str) -> bool:
@@ -294,14 +264,20 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
     from transformers import get_scheduler
     from unilm_nav.checkpoints.resolve import resolve_checkpoint
 
+    from .data_workers import data_workers
     from .engine_view import EngineView, load_processor
     from .memory_plan import plan_memory
     from .model import check_language_model_targets, load_base_model, prepare_for_tuning, trainable_summary
     from .plots import write_loss_curve
     from .run_data import build_run_data
+    from .run_export import export_run
+    from .run_summary import summarise, summary_line, write_summary
+    from .trackers import check_tracker, open_tracker
 
+    run_started = time.perf_counter()
     out = _check_inputs(cfg)
     loop = cfg.loop
+    check_tracker(loop.report_to)  # a missing package is refused before anything loads
     # A vision LoRA / merger gets no gradient from a text-only batch; DDP must then look for unused ones.
     unused = DistributedDataParallelKwargs(
         find_unused_parameters=cfg.adapter.tune_vision or cfg.adapter.tune_merger
@@ -339,9 +315,11 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
         ValueError
     ) as error:  # an adapter setting the architecture refuses (a missing layer, a void freeze)
         raise TuneError(str(error)) from None
+    workers = data_workers(cfg.data.num_workers, cfg.data.cache, local_processes=_local_processes())
     if accelerator.is_main_process:
         for line in memory.lines():
             print(f"unilm-nav tune: {line}")
+        print(f"unilm-nav tune: val: {data.val_source}; {workers.reason}")
     if dry_run:
         return TuneResult(
             out=str(out),
@@ -387,11 +365,14 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
             )
         )
     metrics_file = out / "metrics.jsonl"
+    tracker = open_tracker(loop.report_to, out, cfg.to_dict()) if accelerator.is_main_process else None
 
     def log(entry: dict) -> None:
         if accelerator.is_main_process:
             with metrics_file.open("a") as handle:
                 handle.write(json.dumps(entry) + "\n")
+            if tracker is not None:
+                tracker.log(entry)
 
     stop_at = min(total_steps, loop.stop_after_steps or total_steps)
     bar = tqdm(
@@ -406,7 +387,7 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
     micro_losses, started, cpu_started, last_loss = [], time.perf_counter(), time.process_time(), None
     pointer_losses, pointer_hits = [], []
     real_tokens = padded_tokens = 0  # this session's padding overhead (length grouping keeps it low)
-    batches = data.batches(progress.epoch, progress.batches_done, cfg.data.num_workers)
+    batches = data.batches(progress.epoch, progress.batches_done, workers.workers)
     with torch.enable_grad():  # the engine's backend switches autograd off globally when it loads
         while progress.step < stop_at:
             epoch, index, indices, batch = next(batches)
@@ -463,7 +444,8 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
                 )
                 pointer_losses, pointer_hits = [], []
             done = progress.step >= stop_at
-            if (loop.eval_every and progress.step % loop.eval_every == 0) or progress.step >= total_steps:
+            due = (loop.eval_every and progress.step % loop.eval_every == 0) or progress.step >= total_steps
+            if due and data.val is not None:  # no val only with --val-split none, said at the start
                 metrics = _evaluate(cfg, accelerator, model, data, checkpoint, processor)
                 progress.evals.append((progress.step, metrics))
                 log({"step": progress.step, **metrics})
@@ -476,12 +458,37 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
                     accelerator, out, model, optimizer, scheduler, progress, loop.keep_checkpoints
                 )
     bar.close()
+    train_loop_s = time.perf_counter() - started
     finished = progress.step >= total_steps
-    export_dir = _export(cfg, accelerator, model, checkpoint, processor, data, progress) if finished else None
+    export_dir = (
+        export_run(cfg, accelerator, model, checkpoint, processor, data, progress, total_steps)
+        if finished
+        else None
+    )
+    summary = None
     if accelerator.is_main_process:
         write_loss_curve(
-            progress.losses, progress.evals, out / "loss_curve.png", f"{cfg.preset or 'tune'}: {cfg.model}"
+            progress.losses,
+            progress.evals,
+            out / "loss_curve.png",
+            f"{cfg.preset or 'tune'}: {cfg.model}",
+            total_steps,
         )
+        summary = summarise(
+            cfg,
+            progress,
+            base_checkpoint=str(checkpoint.path),
+            total_steps=total_steps,
+            session_samples=progress.samples_seen - first_samples,
+            train_loop_s=train_loop_s,
+            wall_time_s=time.perf_counter() - run_started,
+            val=data.val_source,
+            export_dir=str(export_dir) if export_dir else None,
+        )
+        write_summary(out, summary)
+        print(f"unilm-nav tune: {summary_line(summary)}")
+        if tracker is not None:
+            tracker.close()
     accelerator.end_training()
     return TuneResult(
         out=str(out),
@@ -492,4 +499,5 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
         last_loss=last_loss,
         evals=progress.evals,
         memory=memory,
+        summary=summary,
     )

@@ -21,7 +21,7 @@ def view_records(tmp_path_factory) -> str:
     return str(
         write_synthetic_records(
             tmp_path_factory.mktemp("records") / "views",
-            SyntheticConfig(train=4, val=0, stages=("affordance", "view_selection"), seed=3),
+            SyntheticConfig(train=4, val=2, stages=("affordance", "view_selection"), seed=3),
         )
     )
 
