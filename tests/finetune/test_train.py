@@ -79,6 +79,10 @@ def test_run_outputs_config_manifest_curve_and_checkpoint(full_run, memorise_rec
     assert (out / "checkpoints" / "latest").read_text().strip() == "step-0000100"
     tune = json.loads((Path(full_run.export_dir) / "tune_config.json").read_text())
     assert tune["tune"] == config and tune["arch"] == "qwen3_vl"
+    card = (Path(full_run.export_dir) / "README.md").read_text()  # its own card, not a copy of the base's
+    assert "the base model tuned in full" in card and "| preset | `full-tiny` |" in card
+    assert "registry_name" not in json.loads((Path(full_run.export_dir) / "unilm_nav.json").read_text())
+    assert json.loads((out / "summary.json").read_text())["steps"] == 100
 
 
 def test_lora_adapter_and_its_merge_serve_the_memorised_answers(tiny_qwen3_vl, affordance_records, tmp_path):
