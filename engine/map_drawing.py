@@ -1,5 +1,7 @@
 """The top-down map of ``result.png``: obstacles seen in depth, where the robot stood for each view,
-the target, and the goal pose, with a metric grid and a scale bar.
+the target, and the goal pose, with a metric grid and a scale bar; for a benchmark card
+(``unilm-nav demo``, eval's failure cards) also the label pose and the label target (``LabelPose``),
+over a given occupancy grid (the scene's true one) instead of the one seen in depth.
 
 Why the goal is always drawn: a goal off the map is the one a reader most needs to see (the model
 sent the robot somewhere else), and it used to vanish. Here a goal outside the frame
@@ -19,6 +21,7 @@ import cv2
 import numpy as np
 
 from .episode import Episode
+from .geometry.occupancy import OccupancyGrid
 from .map_frame import MapFrame, border_point, map_frame_for, metres_label, scale_bar_length_m
 from .picture_text import Colour, draw_texts, text_width
 from .pipeline_result import PipelineResult
@@ -34,9 +37,11 @@ TARGET: Colour = (220, 30, 30)
 GOAL: Colour = (25, 90, 225)
 ARM: Colour = (240, 145, 0)
 SCALE: Colour = (0, 0, 0)
+LABEL: Colour = (0, 150, 60)
 OFF_MAP_ARROW_PX = 56  # length of the arrow that points at an off-map goal
 SCALE_BAR_HEIGHT_PX = 6
 SCALE_BAR_INSET_PX = 14  # from the map's left and bottom edges to the bar
+AVOID_PX = 12  # the off-map goal's label keeps this far from its anchor's mark (the target star)
 
 
 @dataclass(frozen=True)
@@ -66,13 +71,24 @@ class GoalMark:
 
 
 @dataclass(frozen=True)
+class LabelPose:
+    """What the benchmark's labels say, drawn beside the method's answer: the label base pose
+    ``(x, y, theta)`` (world, m, rad) and the label target ``(x, y, z)`` (world, m), when known."""
+
+    pose_world: tuple[float, float, float]
+    target_world: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
 class MapPanel:
-    """The map as an H x W x 3 uint8 RGB ``image``, the ``frame`` it was drawn in, and what is where."""
+    """The map as an H x W x 3 uint8 RGB ``image``, the ``frame`` it was drawn in, and what is where:
+    ``label`` is the label pose's base centre pixel (``None`` without a ``LabelPose``)."""
 
     image: np.ndarray
     frame: MapFrame
     scale_bar: ScaleBar
     goal: GoalMark | None
+    label: tuple[int, int] | None = None
 
 
 def _finite(values) -> bool:
@@ -114,11 +130,12 @@ def _dashed(image, start, end, colour: Colour, dash_px: int = 7, gap_px: int = 5
         cv2.line(image, a, b, colour, 1, cv2.LINE_AA)
 
 
-def _obstacles(image: np.ndarray, frame: MapFrame, episode: Episode) -> None:
-    """Paint the cells the K depth images see as obstacles (the grid the pose check uses)."""
+def _obstacles(image: np.ndarray, frame: MapFrame, episode: Episode, grid: OccupancyGrid | None) -> None:
+    """Paint ``grid``'s occupied cells, else those the K depth images see (the grid the pose check uses)."""
     from .pose_check import grid_from_depth
 
-    grid = grid_from_depth([(o.depth, o.intrinsics, o.T_world_cam) for o in episode.observations])
+    if grid is None:
+        grid = grid_from_depth([(o.depth, o.intrinsics, o.T_world_cam) for o in episode.observations])
     columns = frame.x_min + (np.arange(frame.width_px) + 0.5) / frame.px_per_m
     rows = frame.y_max - (np.arange(frame.height_px) + 0.5) / frame.px_per_m
     gc = np.floor((columns - grid.origin[0]) / grid.resolution).astype(np.int64)
@@ -172,14 +189,38 @@ def _views(image: np.ndarray, frame: MapFrame, episode: Episode, chosen: int | N
         texts.append(((round(cx), round(cy)), label, 12, colour, k == chosen))
 
 
-def _goal_on_map(image: np.ndarray, frame: MapFrame, episode: Episode, pose) -> GoalMark:
+def _footprint(
+    image: np.ndarray, frame: MapFrame, episode: Episode, pose, colour: Colour, thickness: int = 2
+) -> None:
+    """The robot's footprint rectangle at base pose ``(x, y, theta)`` (world)."""
     x, y, theta = (float(v) for v in pose)
     robot = episode.robot_config
     c, s = math.cos(theta), math.sin(theta)
     half_l, half_w = robot.footprint_length / 2, robot.footprint_width / 2
     corners = [(half_l, half_w), (-half_l, half_w), (-half_l, -half_w), (half_l, -half_w)]
     polygon = [frame.to_pixel(x + c * a - s * b, y + s * a + c * b) for a, b in corners]
-    cv2.polylines(image, [np.round(polygon).astype(np.int32)], True, GOAL, 2, cv2.LINE_AA)
+    cv2.polylines(image, [np.round(polygon).astype(np.int32)], True, colour, thickness, cv2.LINE_AA)
+
+
+def _label_pose(image: np.ndarray, frame: MapFrame, episode: Episode, label: LabelPose) -> tuple[int, int]:
+    """The label target as a ring and the label pose as footprint and heading, in ``LABEL``; drawn
+    under the method's marks and thicker, so a goal on the label pose shows the label as a rim."""
+    if _finite(label.target_world):
+        cv2.circle(image, _px(frame, *label.target_world[:2]), 11, LABEL, 2, cv2.LINE_AA)
+    x, y, theta = (float(v) for v in label.pose_world)
+    _footprint(image, frame, episode, label.pose_world, LABEL, 4)
+    centre = _px(frame, x, y)
+    heading_px = max(18, round(0.35 * frame.px_per_m))
+    tip = (round(centre[0] + heading_px * math.cos(theta)), round(centre[1] - heading_px * math.sin(theta)))
+    _arrow(image, centre, tip, LABEL, 6, 16)
+    return centre
+
+
+def _goal_on_map(image: np.ndarray, frame: MapFrame, episode: Episode, pose) -> GoalMark:
+    x, y, theta = (float(v) for v in pose)
+    robot = episode.robot_config
+    c, s = math.cos(theta), math.sin(theta)
+    _footprint(image, frame, episode, pose, GOAL)
     centre = _px(frame, x, y)
     arm = theta + robot.arm.mount_angle
     reach = _px(frame, x + robot.arm.max_reach * math.cos(arm), y + robot.arm.max_reach * math.sin(arm))
@@ -201,10 +242,10 @@ def _anchor(frame: MapFrame, episode: Episode, result: PipelineResult) -> tuple[
     return ((frame.x_min + frame.x_max) / 2, (frame.y_min + frame.y_max) / 2), "map centre"
 
 
-def _beside(tail, tip, label: str, frame: MapFrame) -> tuple[int, int]:
+def _beside(tail, tip, label: str, frame: MapFrame, avoid=()) -> tuple[int, int]:
     """Top-left of ``label`` (14 px bold) next to the arrow ``tail`` -> ``tip``, inside the map: beside
-    its middle or its tail, or behind its tail, whichever is clear of the arrow with the least shift
-    to stay inside the map."""
+    its middle or its tail, or behind its tail (or up to 32 px further out), whichever is clear of the
+    arrow (and of the pixels ``avoid``, by ``AVOID_PX``) with the least shift to stay inside the map."""
     width, height = text_width(label, 14, True), 18
     dx, dy = tip[0] - tail[0], tip[1] - tail[1]
     span = max(1e-9, math.hypot(dx, dy))
@@ -218,18 +259,27 @@ def _beside(tail, tip, label: str, frame: MapFrame) -> tuple[int, int]:
         (0.0, uy, -ux),
         (0.0, -ux, -uy),
     ):
-        reach = abs(nx) * width / 2 + abs(ny) * height / 2 + 8
-        x = tail[0] + dx * along + nx * reach - width / 2
-        y = tail[1] + dy * along + ny * reach - height / 2
-        cx = min(max(4.0, x), frame.width_px - width - 4.0)
-        cy = min(max(4.0, y), frame.height_px - height - 4.0)
-        hits = any(cx - 3 <= px <= cx + width + 3 and cy - 3 <= py <= cy + height + 3 for px, py in arrow)
-        candidates.append((hits, abs(cx - x) + abs(cy - y), round(cx), round(cy)))
+        for extra in (0, 16, 32):  # further out, when nearer would cover something
+            reach = abs(nx) * width / 2 + abs(ny) * height / 2 + 8 + extra
+            x = tail[0] + dx * along + nx * reach - width / 2
+            y = tail[1] + dy * along + ny * reach - height / 2
+            cx = min(max(4.0, x), frame.width_px - width - 4.0)
+            cy = min(max(4.0, y), frame.height_px - height - 4.0)
+            hits = any(
+                cx - 3 <= px <= cx + width + 3 and cy - 3 <= py <= cy + height + 3 for px, py in arrow
+            ) or any(
+                cx - AVOID_PX <= px <= cx + width + AVOID_PX and cy - AVOID_PX <= py <= cy + height + AVOID_PX
+                for px, py in avoid
+            )
+            candidates.append((hits, abs(cx - x) + abs(cy - y) + extra, round(cx), round(cy)))
     _, _, x, y = min(candidates)
     return x, y
 
 
-def _goal_off_map(image, frame: MapFrame, episode: Episode, result: PipelineResult, texts: list) -> GoalMark:
+def _goal_off_map(
+    image, frame: MapFrame, episode: Episode, result: PipelineResult, texts: list, avoid=()
+) -> GoalMark:
+    """The arrow towards a goal off the map and its distance; the label clear of the anchor and ``avoid``."""
     anchor, name = _anchor(frame, episode, result)
     x, y = float(result.world_pose[0]), float(result.world_pose[1])
     distance = math.hypot(x - anchor[0], y - anchor[1])
@@ -242,14 +292,19 @@ def _goal_off_map(image, frame: MapFrame, episode: Episode, result: PipelineResu
     tail = (round(tip[0] - ux * length), round(tip[1] - uy * length))
     _dashed(image, (round(start[0]), round(start[1])), tail, GOAL)  # the arrow itself: after the text
     label = f"goal {distance:.1f} m from {name}"
-    texts.append((_beside(tail, tip, label, frame), label, 14, GOAL, True))
+    texts.append(
+        (_beside(tail, tip, label, frame, avoid=[start, *avoid]), label, 14, GOAL, True)
+    )  # not over the anchor
     return GoalMark(False, tip, distance, name, label, tail)
 
 
-def map_regions(episode: Episode, result: PipelineResult) -> list[tuple[float, float, float]]:
+def map_regions(
+    episode: Episode, result: PipelineResult, label: LabelPose | None = None
+) -> list[tuple[float, float, float]]:
     """The world discs ``(x, y, radius_m)`` the map must show: each view's base (``MIN_PADDING_M``
     round it) and the target (when lifted) with every base pose that reaches it round it: the arm's
-    reach from the shoulder, plus the shoulder's offset and the footprint's half diagonal."""
+    reach from the shoulder, plus the shoulder's offset and the footprint's half diagonal; with a
+    ``label``, its pose and its target (``MIN_PADDING_M`` round each)."""
     regions = [(float(o.base_pose[0]), float(o.base_pose[1]), 0.0) for o in episode.observations]
     if _finite(result.target_world):
         robot = episode.robot_config
@@ -257,18 +312,33 @@ def map_regions(episode: Episode, result: PipelineResult) -> list[tuple[float, f
         half_diagonal = math.hypot(robot.footprint_length, robot.footprint_width) / 2
         reach = robot.arm.max_reach + shoulder + half_diagonal
         regions.append((float(result.target_world[0]), float(result.target_world[1]), reach))
+    if label is not None:
+        regions.append((float(label.pose_world[0]), float(label.pose_world[1]), 0.0))
+        if _finite(label.target_world):
+            regions.append((float(label.target_world[0]), float(label.target_world[1]), 0.0))
     return regions
 
 
-def draw_map(episode: Episode, result: PipelineResult, width_px: int, height_px: int) -> MapPanel:
-    """The map of ``result`` on ``episode`` as a ``width_px`` x ``height_px`` RGB image."""
-    frame = map_frame_for(map_regions(episode, result), width_px, height_px)
+def draw_map(
+    episode: Episode,
+    result: PipelineResult,
+    width_px: int,
+    height_px: int,
+    grid: OccupancyGrid | None = None,
+    label: LabelPose | None = None,
+) -> MapPanel:
+    """The map of ``result`` on ``episode`` as a ``width_px`` x ``height_px`` RGB image.
+
+    ``grid``: the obstacles to paint (default: those the episode's depth images see); ``label``:
+    the benchmark's label pose and target, drawn in ``LABEL`` under the method's marks."""
+    frame = map_frame_for(map_regions(episode, result, label), width_px, height_px)
     image = np.full((height_px, width_px, 3), BACKGROUND, dtype=np.uint8)
     texts: list = []
-    _obstacles(image, frame, episode)
+    _obstacles(image, frame, episode, grid)
     _grid_lines(image, frame, scale_bar_length_m(frame), texts)
     scale_bar = _scale_bar(image, frame, texts)
     _views(image, frame, episode, result.selected_view, texts)
+    label_pixel = None if label is None else _label_pose(image, frame, episode, label)
     if _finite(result.target_world):
         target = _px(frame, *result.target_world[:2])
         cv2.drawMarker(image, target, TARGET, cv2.MARKER_STAR, 18, 2, cv2.LINE_AA)
@@ -277,8 +347,10 @@ def draw_map(episode: Episode, result: PipelineResult, width_px: int, height_px:
         goal = _goal_on_map(image, frame, episode, result.world_pose)
     cv2.rectangle(image, (0, 0), (width_px - 1, height_px - 1), BORDER, 1)
     if _finite(result.world_pose) and goal is None:
-        goal = _goal_off_map(image, frame, episode, result, texts)
+        goal = _goal_off_map(
+            image, frame, episode, result, texts, [] if label_pixel is None else [label_pixel]
+        )
     image = draw_texts(image, texts, halo=True)
     if goal is not None and not goal.on_map:  # last, so no label's halo covers its tip on the border
         _arrow(image, goal.arrow_tail, goal.pixel, GOAL, 3, 14)
-    return MapPanel(image, frame, scale_bar, goal)
+    return MapPanel(image, frame, scale_bar, goal, label_pixel)

@@ -5,7 +5,8 @@ Why it is drawn in pixels and not with matplotlib's layout: the boxes are planne
 (``result_layout``: a row for portrait views, a grid for landscape ones, text never over an image),
 the map keeps the goal in sight and carries a scale bar (``map_drawing``), and the returned
 ``ResultPicture`` says what went where, so tests check the picture itself. Same input, same bytes.
-``draw_view_panel`` (matplotlib) stays for ``unilm-nav demo``'s own figure.
+``paste_view``, ``legend_rows`` and ``draw_legend`` also draw ``unilm-nav demo``'s sheet (eval's
+``demo_picture``); ``draw_view_panel`` draws one view on a matplotlib axis.
 """
 
 from __future__ import annotations
@@ -111,7 +112,8 @@ def _legend_entries(result: PipelineResult, goal: GoalMark | None) -> list[tuple
     return entries
 
 
-def _legend_rows(entries, width: int) -> list[list[tuple[str, Colour, str]]]:
+def legend_rows(entries, width: int) -> list[list[tuple[str, Colour, str]]]:
+    """``(glyph, colour, text)`` entries broken into rows that fit ``width`` px."""
     rows: list[list] = [[]]
     used = 0
     for entry in entries:
@@ -125,7 +127,8 @@ def _legend_rows(entries, width: int) -> list[list[tuple[str, Colour, str]]]:
 
 
 def _glyph(image: np.ndarray, kind: str, colour: Colour, x: int, y: int) -> None:
-    """A legend glyph in the ``LEGEND_GLYPH_PX`` x 16 px box at ``(x, y)``."""
+    """A legend glyph in the ``LEGEND_GLYPH_PX`` x 16 px box at ``(x, y)``: arrow, dashed, star, box,
+    line, dot (filled disc, white rim), ring (a circle), else a filled square."""
     right, mid = x + LEGEND_GLYPH_PX - 2, y + 8
     if kind in ("arrow", "dashed"):
         if kind == "dashed":
@@ -140,6 +143,11 @@ def _glyph(image: np.ndarray, kind: str, colour: Colour, x: int, y: int) -> None
         cv2.drawMarker(image, (x + 14, mid), colour, cv2.MARKER_STAR, 16, 2, cv2.LINE_AA)
     elif kind == "box":
         cv2.rectangle(image, (x + 4, y + 1), (right - 4, y + 15), colour, 2)
+    elif kind == "dot":
+        cv2.circle(image, (x + 14, mid), 7, (255, 255, 255), -1, cv2.LINE_AA)
+        cv2.circle(image, (x + 14, mid), 5, colour, -1, cv2.LINE_AA)
+    elif kind == "ring":
+        cv2.circle(image, (x + 14, mid), 7, colour, 2, cv2.LINE_AA)
     elif kind == "line":
         cv2.line(image, (x, mid), (right - 4, mid), colour, 2)
         cv2.circle(image, (right - 4, mid), 3, colour, -1)
@@ -147,7 +155,7 @@ def _glyph(image: np.ndarray, kind: str, colour: Colour, x: int, y: int) -> None
         cv2.rectangle(image, (x + 6, y + 1), (x + 20, y + 15), colour, -1)
 
 
-def _draw_legend(image: np.ndarray, band: Box, rows, texts: list) -> None:
+def draw_legend(image: np.ndarray, band: Box, rows, texts: list) -> None:
     """The legend's glyphs onto ``image`` in ``band``, its words appended to ``texts``."""
     for row, entries in enumerate(rows):
         x, y = band.x, band.y + row * LEGEND_LINE_HEIGHT + 5
@@ -157,7 +165,7 @@ def _draw_legend(image: np.ndarray, band: Box, rows, texts: list) -> None:
             x += LEGEND_GLYPH_PX + 6 + text_width(label, LEGEND_SIZE) + 22
 
 
-def _paste_view(image: np.ndarray, box: Box, view: np.ndarray, chosen: bool) -> None:
+def paste_view(image: np.ndarray, box: Box, view: np.ndarray, chosen: bool) -> None:
     """``view`` fitted into ``box`` (aspect kept, centred), framed red when chosen, else grey."""
     scale = min(box.width / view.shape[1], box.height / view.shape[0])
     w, h = max(1, round(view.shape[1] * scale)), max(1, round(view.shape[0] * scale))
@@ -185,7 +193,7 @@ def render_result(episode: Episode, result: PipelineResult, note: str = "") -> R
     layout = plan_sheet(k, first.shape[1], first.shape[0], caption_lines=len(caption))
     panel = draw_map(episode, result, layout.map.width, layout.map.height)  # band lines leave the map's size
     entries = _legend_entries(result, panel.goal)
-    legend = _legend_rows(entries, width)
+    legend = legend_rows(entries, width)
     layout = plan_sheet(
         k, first.shape[1], first.shape[0], caption_lines=len(caption), legend_lines=len(legend)
     )
@@ -204,7 +212,7 @@ def render_result(episode: Episode, result: PipelineResult, note: str = "") -> R
         )
     for i, (obs, box, label) in enumerate(zip(episode.observations, layout.views, layout.view_labels)):
         chosen = i == result.selected_view
-        _paste_view(image, box, view_with_marks(obs.rgb, i, chosen, result.affordance_pixel), chosen)
+        paste_view(image, box, view_with_marks(obs.rgb, i, chosen, result.affordance_pixel), chosen)
         name = f"view {i} (chosen)" if chosen else f"view {i}"
         texts.append(((label.x + 2, label.y + 3), name, LABEL_SIZE, CHOSEN if chosen else BLACK, chosen))
     box = layout.map
@@ -217,7 +225,7 @@ def render_result(episode: Episode, result: PipelineResult, note: str = "") -> R
         max_lines=1,
     )[0]
     texts.append(((layout.map_label.x + 2, layout.map_label.y + 3), map_name, LABEL_SIZE, BLACK, False))
-    _draw_legend(image, layout.legend, legend, texts)
+    draw_legend(image, layout.legend, legend, texts)
     return ResultPicture(draw_texts(image, texts), layout, panel, tuple(entry[2] for entry in entries))
 
 

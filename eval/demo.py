@@ -6,8 +6,9 @@ one episode of a benchmark split (``splits`` + ``episodes.regenerate``), asks th
 (``methods.create_method``: the pipeline on ``--model`` with ``--preset`` / ``--adapter``, or a
 ``--baseline``), executes and scores it exactly as ``unilm-nav eval`` does (``scoring.score_episode``,
 which runs ``execute`` and ``attribution``), and writes ``OUT/result.json`` (atomically) and
-``OUT/result.png`` (the K views, the chosen one framed with the red dot, and ``gallery``'s card: the
-chosen view against the label and the goal pose on the top-down occupancy map). ``--model`` takes
+``OUT/result.png`` (``demo_picture``: per leg the K views, the chosen one framed with the red dot and
+the label's point ringed green, and the top-down map of the scene's true occupancy grid with the goal
+pose against the label pose, a scale bar, the outcome in its own band). ``--model`` takes
 anything ``unilm-nav eval --model`` does (registry name, cached Hugging Face id, directory): the
 name goes unchanged through ``MethodConfig`` to the backend, which resolves it with
 ``checkpoints.resolve``. The exit status is 0 whenever the demo ran, whatever the episode's outcome.
@@ -268,66 +269,15 @@ def summary_line(record: dict, out: Path) -> str:
     return f"demo {record['episode']} {record['robot']} {record['kind']}: {status} ({chosen}) -> {out}/result.json, result.png"
 
 
-def _views_row(fig, cells, leg, goal) -> None:
-    from unilm_nav.engine.visualize import draw_view_panel
-
-    for i, (cell, obs) in enumerate(zip(cells, leg.episode.observations)):
-        draw_view_panel(fig.add_subplot(cell), obs.rgb, i, i == goal.view, goal.pixel, f"{leg.kind} view {i}")
-
-
 def draw_demo(path: Path, episode, goals, record: dict) -> Path:
-    """``result.png``: per leg, the K views (chosen framed, red dot) over ``gallery``'s card; the
-    outcome in the title. Written to a temporary name, then renamed."""
-    import tempfile
-    import textwrap
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
+    """``result.png``: ``demo_picture.render_demo``'s sheet (per leg the K views, the chosen one framed
+    with the red dot, and the leg's benchmark map), written to a temporary name, then renamed."""
     from PIL import Image
 
-    from .gallery import write_card
+    from .demo_picture import render_demo
 
-    with tempfile.TemporaryDirectory() as tmp:
-        cards = [
-            np.asarray(Image.open(write_card(Path(tmp) / f"leg{i}.png", leg, goal)).convert("RGB"))
-            for i, (leg, goal) in enumerate(zip(episode.legs, goals))
-        ]
-    k = max(leg.episode.num_views for leg in episode.legs)
-    width = 2.3 * k
-    heights = []
-    for leg, card in zip(episode.legs, cards):
-        rgb = leg.episode.observations[0].rgb
-        heights += [
-            width / k * rgb.shape[0] / rgb.shape[1] + 0.4,
-            width * card.shape[0] / card.shape[1] + 0.5,
-        ]
-    total = sum(heights) + 0.7  # inches; the last 0.7 hold the title
-    fig = plt.figure(figsize=(width, total))
-    grid = fig.add_gridspec(len(heights), k, height_ratios=heights)
-    for row, (leg, goal, card, leg_record) in enumerate(zip(episode.legs, goals, cards, record["legs"])):
-        _views_row(fig, [grid[2 * row, i] for i in range(leg.episode.num_views)], leg, goal)
-        ax = fig.add_subplot(grid[2 * row + 1, :])
-        ax.imshow(card)
-        ax.axis("off")
-        status = "success" if leg_record["success"] else f"failed: {leg_record['failure_reason']}"
-        ax.set_title(
-            textwrap.fill(f"{leg.kind} '{leg.object_name}' / '{leg.receptacle_name}': {status}", 110)
-            + "\nleft: chosen view (red: method's point, green: label's) | map (grey: views, red arrow: "
-            "goal pose, green: label pose, blue: target)",
-            fontsize=8,
-        )
-    outcome = (
-        "SUCCESS" if record["success"] else f"FAILED at {record['failed_stage']}: {record['failure_reason']}"
-    )
-    title = f"{record['key']} - {record['model']['method']}: {outcome}"
-    fig.suptitle(textwrap.fill(title, 100), fontsize=10, color="green" if record["success"] else "red")
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / total))  # keep the suptitle clear of the first row
     tmp_path = path.with_name(path.name + ".tmp")
-    fig.savefig(tmp_path, dpi=90, format="png")
-    plt.close(fig)
+    Image.fromarray(render_demo(episode, goals, record).image).save(tmp_path, format="PNG")
     tmp_path.replace(path)
     return path
 
