@@ -19,8 +19,8 @@ def test_counts_of_an_oracle_run_agree_with_its_predictions(tmp_path):
             method=MethodConfig(baseline="oracle"),
             out=str(out),
             split="smoke",
-            episodes=4,
-            batch=2,
+            episodes=None,  # all 8: both robots, every cell
+            batch=4,
             settings=EpisodeSettings(image_scale=0.5),
             progress=False,
         )
@@ -29,13 +29,20 @@ def test_counts_of_an_oracle_run_agree_with_its_predictions(tmp_path):
     per_leg, per_chain = count_legs(out)
     assert sum(c.legs for c in per_leg) == sum(len(r["legs"]) for r in rows)
     assert sum(c.success for c in per_leg) == sum(bool(leg["success"]) for r in rows for leg in r["legs"])
-    assert {(c.robot, c.kind) for c in per_leg} == {("stretch", "pick"), ("stretch", "place")}
+    assert {(c.robot, c.kind) for c in per_leg} == {
+        (robot, kind) for robot in ("stretch", "b2z1") for kind in ("pick", "place")
+    }
     for c in per_leg:  # the oracle answers the labels: every acceptable-view, hit and pose count is full
         assert c.view_ok == c.hit == c.pose_ok == c.legs
     chained = [r for r in rows if r["kind"] == "pick_and_place" and r["legs"]]
-    assert [(c.robot, c.episodes, c.both) for c in per_chain] == (
-        [("stretch", len(chained), sum(r["success"] for r in chained))] if chained else []
-    )
+    expected = {
+        robot: (
+            sum(r["robot"] == robot for r in chained),
+            sum(r["success"] for r in chained if r["robot"] == robot),
+        )
+        for robot in {r["robot"] for r in chained}
+    }
+    assert {c.robot: (c.episodes, c.both) for c in per_chain} == expected and len(expected) == 2
     table = legs_table([out])
     assert "| oracle | stretch | pick |" in table and "pick-and-place episodes" in table
 
