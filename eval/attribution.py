@@ -93,6 +93,7 @@ def affordance_hit(leg, goal) -> bool | None:
 
 def pose_check(leg, goal, drive=None) -> tuple[bool | None, str]:
     """``(feasible, problem)`` of the goal pose; ``drive`` reuses an execution's drive result."""
+    from unilm_nav.data_gen.motion_check import IK_TOLERANCE, hand_point
     from unilm_nav.engine.geometry import world_to_base
     from unilm_nav.engine.geometry.frames import base_pose_to_matrix
     from unilm_nav.engine.geometry.ik import solve_position_ik
@@ -106,8 +107,12 @@ def pose_check(leg, goal, drive=None) -> tuple[bool | None, str]:
         drive = drive_to_goal(leg.rendered.grid, robot, leg.start_pose, goal.pose_world, leg.scene.info.room)
     if not drive.success:
         return False, drive.reason
+    # The scorer's IK (data_gen.motion_check): its tolerance, at the hand point (place: the release point
+    # above the target), so a pose this diagnostic calls feasible is one the execution can reach.
+    half_height = leg.rendered.approach.target.object_half_height if leg.kind == "place" else 0.0
+    hand = hand_point(leg.kind, goal.target_world, half_height)
     ik = solve_position_ik(
-        robot, world_to_base(base_pose_to_matrix(*goal.pose_world), np.asarray(goal.target_world))
+        robot, world_to_base(base_pose_to_matrix(*goal.pose_world), hand), tolerance_m=IK_TOLERANCE
     )
     return (
         (True, "")
