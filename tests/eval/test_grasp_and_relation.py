@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from scene_helpers import object_on_receptacle, stretch_pose_facing
 from unilm_nav.data_gen.grasp_surface import GRASP_SURFACE_TOLERANCE, grasp_on_object
 from unilm_nav.data_gen.scenes import build_scene
 from unilm_nav.engine.robots import get_robot
@@ -20,27 +21,12 @@ def scene():
     return build_scene("room", base_seed=3, index=0)
 
 
-def _object_on_receptacle(scene):
-    for obj in scene.info.objects:
-        if obj.support and obj.support != "floor":
-            return obj, scene.info.entity(obj.support)
-    pytest.skip("scene has no object on a receptacle")
-
-
-def _stretch_pose_facing(target_xyz, away_from_xy, reach):
-    """Stretch's arm extends along base -y from a shoulder at (0, -0.15): stand beside the target."""
-    d = np.asarray(target_xyz[:2]) - np.asarray(away_from_xy)
-    d /= np.linalg.norm(d)
-    base = np.asarray(target_xyz[:2]) + d * (0.15 + reach)
-    return float(base[0]), float(base[1]), math.atan2(-d[0], d[1])
-
-
 def test_a_grasp_point_above_the_object_fails_and_one_on_its_top_succeeds(scene):
     """The issue's case: 2.9 cm above the object passed the old 3 cm rule; a snap grasp there closes on air."""
     robot = get_robot("stretch")
-    obj, receptacle = _object_on_receptacle(scene)
+    obj, receptacle = object_on_receptacle(scene)
     top = np.array([obj.position[0], obj.position[1], obj.position[2] + obj.half_extents[2]])
-    pose = _stretch_pose_facing(top, receptacle.position[:2], 0.75 * robot.arm.max_reach - 0.15)
+    pose = stretch_pose_facing(top, receptacle.position[:2], 0.75 * robot.arm.max_reach - 0.15)
 
     air = top + np.array([0.0, 0.0, 0.029])
     on, off = grasp_on_object(scene, obj.name, air)

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scene_helpers import object_on_receptacle, stretch_pose_facing
 from unilm_nav.data_gen.scenes import build_scene
 from unilm_nav.engine.robots import get_robot
 from unilm_nav.eval.manipulation import check_pick, simulate_place
@@ -14,13 +15,6 @@ from unilm_nav.eval.manipulation import check_pick, simulate_place
 @pytest.fixture(scope="module")
 def scene():
     return build_scene("room", base_seed=3, index=0)
-
-
-def _object_on_receptacle(scene):
-    for obj in scene.info.objects:
-        if obj.support and obj.support != "floor":
-            return obj, scene.info.entity(obj.support)
-    pytest.skip("scene has no object on a receptacle")
 
 
 def _free_surface_point(scene, receptacle, clearance=0.12):
@@ -43,16 +37,8 @@ def _free_surface_point(scene, receptacle, clearance=0.12):
     pytest.skip("no free spot on the receptacle")
 
 
-def _stretch_pose_facing(target_xyz, away_from_xy, reach):
-    """Stretch's arm extends along base -y from a shoulder at (0, -0.15): stand beside the target."""
-    d = np.asarray(target_xyz[:2]) - np.asarray(away_from_xy)
-    d /= np.linalg.norm(d)
-    base = np.asarray(target_xyz[:2]) + d * (0.15 + reach)
-    return float(base[0]), float(base[1]), math.atan2(-d[0], d[1])
-
-
 def test_place_on_free_surface_succeeds_and_off_the_edge_fails(scene):
-    obj, receptacle = _object_on_receptacle(scene)
+    obj, receptacle = object_on_receptacle(scene)
     point, (hx, _, yaw) = _free_surface_point(scene, receptacle)
     ok = simulate_place(scene, obj.name, point, receptacle.name)
     assert ok.success, ok.reason
@@ -64,12 +50,12 @@ def test_place_on_free_surface_succeeds_and_off_the_edge_fails(scene):
 
 def test_pick_reachable_and_bad_poses_fail_with_reasons(scene):
     robot = get_robot("stretch")
-    obj, receptacle = _object_on_receptacle(scene)
+    obj, receptacle = object_on_receptacle(scene)
     target = np.array(obj.position)
-    good = _stretch_pose_facing(target, receptacle.position[:2], 0.75 * robot.arm.max_reach - 0.15)
+    good = stretch_pose_facing(target, receptacle.position[:2], 0.75 * robot.arm.max_reach - 0.15)
     result = check_pick(scene, robot, good, target, obj.name)
     assert result.success, result.reason
-    far = _stretch_pose_facing(target, receptacle.position[:2], robot.arm.max_reach + 0.5)
+    far = stretch_pose_facing(target, receptacle.position[:2], robot.arm.max_reach + 0.5)
     assert "IK cannot reach" in check_pick(scene, robot, far, target, obj.name).reason
     facing_away = (good[0], good[1], good[2] + math.pi)
     assert not check_pick(scene, robot, facing_away, target, obj.name).success
