@@ -10,6 +10,8 @@ tests drive every pipeline stage to exact numbers with it. The file is JSON Line
 A request takes the answer recorded for its ``request_id`` if one is, else the next unused answer
 of its stage. Resized sizes, needed by absolute-pixel grammars, come from the line
 (``"resized_sizes": [[w, h], ...]``) or are recomputed with the recorded architecture's rule.
+A call that fails (a request with no answer left) takes no answer at all, so the server's batcher,
+which retries a failed batch one request at a time, hands every other request its own answer.
 """
 
 from __future__ import annotations
@@ -96,27 +98,39 @@ class ReplayBackend(Backend):
             )
         return queue.popleft()
 
-    def generate(self, requests: Sequence[Request]) -> list[Generation]:
-        results = []
-        for request in requests:
-            self.calls.append(request)
-            answer = self._answer_for(request)
-            original = tuple(ImageSize(int(i.shape[1]), int(i.shape[0])) for i in request.images)
-            if "resized_sizes" in answer:
-                resized = tuple(ImageSize(int(w), int(h)) for w, h in answer["resized_sizes"])
+    def _put_back(self, taken: list[dict]) -> None:
+        """Return answers taken by a call that failed, so they are handed out again, in the same order."""
+        for answer in reversed(taken):
+            if "request_id" in answer:
+                self._by_id[answer["request_id"]] = answer
             else:
-                resized = tuple(resized_size(s.width, s.height, self.arch, self.budget) for s in original)
-            text = answer["text"]
-            results.append(
-                Generation(
-                    text=text,
-                    prompt_tokens=0,
-                    completion_tokens=len(text.split()),
-                    original_sizes=original,
-                    resized_sizes=resized,
-                    reasoning=text.split("</think>")[0].replace("<think>", "").strip()
-                    if "</think>" in text
-                    else "",
-                )
-            )
-        return results
+                self._by_stage[answer["stage"]].appendleft(answer)
+
+    def generate(self, requests: Sequence[Request]) -> list[Generation]:
+        """All of ``requests`` answered or none: a call that raises consumes no answer, so a caller that
+        retries a failed batch one request at a time (the server's batcher) gets the same answers."""
+        self.calls.extend(requests)
+        taken: list[dict] = []
+        try:
+            for request in requests:
+                taken.append(self._answer_for(request))
+            return [self._generation(request, answer) for request, answer in zip(requests, taken)]
+        except BaseException:
+            self._put_back(taken)
+            raise
+
+    def _generation(self, request: Request, answer: dict) -> Generation:
+        original = tuple(ImageSize(int(i.shape[1]), int(i.shape[0])) for i in request.images)
+        if "resized_sizes" in answer:
+            resized = tuple(ImageSize(int(w), int(h)) for w, h in answer["resized_sizes"])
+        else:
+            resized = tuple(resized_size(s.width, s.height, self.arch, self.budget) for s in original)
+        text = answer["text"]
+        return Generation(
+            text=text,
+            prompt_tokens=0,
+            completion_tokens=len(text.split()),
+            original_sizes=original,
+            resized_sizes=resized,
+            reasoning=text.split("</think>")[0].replace("<think>", "").strip() if "</think>" in text else "",
+        )

@@ -11,7 +11,11 @@ What is refused and what is kept apart:
   :class:`QueueFull` (the routes answer 429), never a growing backlog.
 - A request whose client left is cancelled: skipped if not yet started, its slot freed at once.
 - A batch that raises is retried one request at a time, so one bad request (a grammar that does not
-  compile) fails alone and the rest of its batch still get their answers.
+  compile) fails alone and the rest of its batch still get their answers. That assumes a ``generate``
+  that raises has consumed nothing (the replay backend puts back the answers it took).
+- Every admitted request's future ends exactly once (an answer, an error, or cancelled): a backend
+  that returns fewer or more generations than it was asked for fails the whole batch, never leaves a
+  request waiting forever.
 """
 
 from __future__ import annotations
@@ -130,6 +134,11 @@ class Batcher:
         self.metrics.record_batch(len(batch))
         try:
             generations = self.backend.generate([job.request for job in batch])
+            if len(generations) != len(batch):
+                raise BackendError(
+                    f"{type(self.backend).__name__}.generate returned {len(generations)} answers for "
+                    f"{len(batch)} requests"
+                )
         except Exception as error:  # noqa: BLE001 - delivered to the waiting routes, never kills the worker
             if len(batch) == 1:
                 batch[0].future.set_exception(error)
