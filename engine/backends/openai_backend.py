@@ -48,6 +48,9 @@ GUIDED_GRAMMAR = "guided_grammar"
 GRAMMAR_FIELDS = (STRUCTURED_OUTPUTS, GUIDED_GRAMMAR)
 STRUCTURED_OUTPUTS_SINCE = (0, 10, 2)  # vLLM's first release with ``structured_outputs``
 RETRY_STATUSES = frozenset({429, 500, 502, 503, 504})
+# Statuses that judge one request (too long for the context, a body the server cannot read), not the
+# server: that request fails alone, as in the in-process backends; anything else stops the batch.
+REQUEST_STATUSES = frozenset({400, 413, 422})
 MAX_BACKOFF_S = 30.0
 
 
@@ -388,9 +391,22 @@ class OpenAIBackend(Backend):
             **extra,
         )
 
+    def _one_alone(self, request: Request) -> Generation:
+        """``_one``, with a refusal of this request alone (``REQUEST_STATUSES``) as its failed answer."""
+        try:
+            return self._one(request)
+        except ServerRequestError as error:
+            if error.status not in REQUEST_STATUSES:
+                raise
+            from .prompting import failed_generation
+
+            return failed_generation(None, 0, str(error))
+
     def generate(self, requests: Sequence[Request]) -> list[Generation]:
-        """Every request at once, at most ``max_in_flight`` in flight; the first failure is raised."""
-        return list(self.pool.map(self._one, requests))
+        """Every request at once, at most ``max_in_flight`` in flight. A request the server refuses on
+        its own merits (400/413/422: past the context, too large) fails alone with ``error`` set;
+        any other failure (server down, 401, 404, 5xx after the retries) is raised."""
+        return list(self.pool.map(self._one_alone, requests))
 
     def close(self) -> None:
         self.pool.shutdown(wait=False, cancel_futures=True)

@@ -62,13 +62,15 @@ def context_length(model_config) -> int | None:
     return int(value) if value else None
 
 
-def too_long(prompt_tokens: int, new_tokens: int, context: int | None) -> str:
-    """Why a request cannot fit the context ("" when it can)."""
+def too_long(
+    prompt_tokens: int, new_tokens: int, context: int | None, limit: str = "max_position_embeddings"
+) -> str:
+    """Why a request cannot fit the context ("" when it can); ``limit`` names the setting that sets it."""
     if context is None or prompt_tokens + new_tokens <= context:
         return ""
     return (
         f"the prompt is {prompt_tokens} tokens and up to {new_tokens} new ones may follow, more than the "
-        f"model's context of {context} (max_position_embeddings): shorten the text or use fewer or smaller images"
+        f"model's context of {context} ({limit}): shorten the text or use fewer or smaller images"
     )
 
 

@@ -237,7 +237,7 @@ class VLLMBackend(Backend):
             budget = request.sampling.max_new_tokens + (
                 request.sampling.thinking_budget if self.thinking else 0
             )
-            problem = too_long(tokens, budget, context)
+            problem = too_long(tokens, budget, context, "max_model_len")
             if problem:
                 served[index] = failed_generation(encoded[index], tokens, problem)
             else:
