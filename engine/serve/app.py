@@ -8,6 +8,9 @@ under ``unilm_nav``, which the openai backend reads), ``GET /health`` (no token 
 A client that disconnects is noticed while its request waits (the ASGI ``http.disconnect``
 message): its queued request is cancelled and its slot freed, an episode's pipeline stops at its
 next stage; nobody else's request is touched (``batching``).
+
+Every response carries ``X-Request-Id``: the request's own header echoed, or a fresh id when it sent
+none (as vLLM's server does), so a client can match each answer to the request it sent.
 """
 
 from __future__ import annotations
@@ -17,10 +20,12 @@ import json
 import secrets
 import threading
 import time
+import uuid
 from concurrent.futures import ThreadPoolExecutor
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, PlainTextResponse
+from starlette.requests import ClientDisconnect
 
 from ..backends.base import Backend, BackendError
 from .batching import Batcher, QueuedBackend, QueueFull
@@ -53,7 +58,8 @@ def describe_backend(backend: Backend) -> dict | None:
 
 
 class _Guard:
-    """Pure ASGI middleware: bearer token (401), declared body size (413), and per-route metrics."""
+    """Pure ASGI middleware: bearer token (401), declared body size (413), per-route metrics, and the
+    ``X-Request-Id`` echo."""
 
     def __init__(self, app, metrics: Metrics, token: str | None, max_request_bytes: int):
         self.app, self.metrics, self.token, self.max_request_bytes = app, metrics, token, max_request_bytes
@@ -62,13 +68,17 @@ class _Guard:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         start, route, status = time.perf_counter(), scope["path"], [500]
+        raw_headers = scope.get("headers", [])
+        request_id = next((v for k, v in raw_headers if k.lower() == b"x-request-id"), None)
+        request_id = request_id or uuid.uuid4().hex.encode()
 
         async def counted_send(message):
             if message["type"] == "http.response.start":
                 status[0] = message["status"]
+                message = dict(message, headers=[*message.get("headers", []), (b"x-request-id", request_id)])
             await send(message)
 
-        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope.get("headers", [])}
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in raw_headers}
         problem = None
         if self.token and route not in OPEN_ROUTES:
             given = headers.get("authorization", "")
@@ -166,18 +176,25 @@ def create_app(backend: Backend, cfg: ServeConfig, token: str | None = None) -> 
             raise RequestProblem(400, f"the body is not JSON: {error}") from None
 
     async def answer_or_gone(request: Request, future, on_gone) -> object:
-        """``future``'s result, or ``None`` after ``on_gone()`` if the client left first."""
+        """``future``'s result, or ``None`` after ``on_gone()`` if the client left first; ``on_gone``
+        returns whether the request was cancelled before it reached the model."""
         answer = asyncio.wrap_future(future)
         gone = asyncio.ensure_future(_disconnected(request.receive))
         await asyncio.wait({answer, gone}, return_when=asyncio.FIRST_COMPLETED)
         if answer.done():
             gone.cancel()
             return answer.result()
-        on_gone()
-        metrics.record_disconnect(request.url.path)
+        cancelled = bool(on_gone())
+        metrics.record_disconnect(request.url.path, cancelled=cancelled)
         return None
 
-    def failure(error: Exception) -> JSONResponse:
+    def gone() -> JSONResponse:
+        return JSONResponse({"error": {"message": "client disconnected"}}, status_code=DISCONNECTED)
+
+    def failure(error: Exception, route: str) -> JSONResponse:
+        if isinstance(error, ClientDisconnect):  # left while its body was read: it never reached the queue
+            metrics.record_disconnect(route, cancelled=True)
+            return gone()
         if isinstance(error, RequestProblem):
             return problem_response(error)
         if isinstance(error, QueueFull):
@@ -226,9 +243,9 @@ def create_app(backend: Backend, cfg: ServeConfig, token: str | None = None) -> 
             future = batcher.submit([chat_request(body, limits)])[0]
             generation = await answer_or_gone(request, future, future.cancel)
         except Exception as error:  # noqa: BLE001 - every refusal and failure becomes a typed JSON answer
-            return failure(error)
+            return failure(error, request.url.path)
         if generation is None:
-            return JSONResponse({"error": {"message": "client disconnected"}}, status_code=DISCONNECTED)
+            return gone()
         if (
             generation.error
         ):  # the backend failed this request alone (Generation.error): its batch was answered
@@ -257,9 +274,9 @@ def create_app(backend: Backend, cfg: ServeConfig, token: str | None = None) -> 
                 with episodes_lock:
                     episodes_running[0] -= 1
         except Exception as error:  # noqa: BLE001
-            return failure(error)
+            return failure(error, request.url.path)
         if result is None:
-            return JSONResponse({"error": {"message": "client disconnected"}}, status_code=DISCONNECTED)
+            return gone()
         return result.to_dict()
 
     guarded = _Guard(app, metrics, token, cfg.max_request_bytes)

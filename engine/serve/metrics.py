@@ -1,6 +1,7 @@
-"""What ``/metrics`` reports: request counts by route and status, latency histograms, batch sizes.
+"""What ``/metrics`` reports: request counts by route and status, latency histograms, batch sizes,
+clients that left (and how many of their requests were cancelled before the model ran them).
 
-Why written here rather than with ``prometheus_client``: three counters and two histograms are a
+Why written here rather than with ``prometheus_client``: four counters and two histograms are a
 page of code, and the JSON form (``/metrics?format=json``) is what tests and ``serve_bench`` read;
 the text form is Prometheus' exposition format (``# TYPE`` lines, cumulative ``_bucket{le=...}``,
 ``_sum``, ``_count``) so a Prometheus server can scrape it as it is. Thread-safe: the routes (event
@@ -63,6 +64,7 @@ class Metrics:
         self.queue_depth = queue_depth
         self.requests: Counter = Counter()  # (route, status) -> count
         self.disconnected: Counter = Counter()  # route -> clients gone before their answer
+        self.cancelled: Counter = Counter()  # route -> of those, requests cancelled before the model ran them
         self.latency: dict[str, Histogram] = defaultdict(lambda: Histogram(LATENCY_BUCKETS_S))
         self.batch_sizes: Counter = Counter()  # size -> backend calls of that size
         self.batch_histogram = Histogram(BATCH_BUCKETS)
@@ -72,9 +74,11 @@ class Metrics:
             self.requests[(route, int(status))] += 1
             self.latency[route].observe(seconds)
 
-    def record_disconnect(self, route: str) -> None:
+    def record_disconnect(self, route: str, cancelled: bool = False) -> None:
         with self._lock:
             self.disconnected[route] += 1
+            if cancelled:
+                self.cancelled[route] += 1
 
     def record_batch(self, size: int) -> None:
         with self._lock:
@@ -89,6 +93,7 @@ class Metrics:
             return {
                 "requests": dict(requests),
                 "disconnected": dict(self.disconnected),
+                "cancelled": dict(self.cancelled),
                 "latency_seconds": {route: h.to_dict() for route, h in sorted(self.latency.items())},
                 "batch_sizes": {str(size): n for size, n in sorted(self.batch_sizes.items())},
                 "batch_size": self.batch_histogram.to_dict(),
@@ -113,6 +118,13 @@ class Metrics:
             lines += [
                 f'{PREFIX}_disconnected_total{{route="{r}"}} {n}'
                 for r, n in sorted(self.disconnected.items())
+            ]
+            lines += [
+                f"# HELP {PREFIX}_cancelled_total Requests of clients that left, cancelled before the model ran them.",
+                f"# TYPE {PREFIX}_cancelled_total counter",
+            ]
+            lines += [
+                f'{PREFIX}_cancelled_total{{route="{r}"}} {n}' for r, n in sorted(self.cancelled.items())
             ]
             lines += [
                 f"# HELP {PREFIX}_request_latency_seconds Time from request to answer.",
