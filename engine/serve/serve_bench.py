@@ -166,7 +166,7 @@ def _serve(backend, cfg: BenchConfig, model: str, **settings):
     from .config import ServeConfig
     from .server import start_in_thread
 
-    serve = ServeConfig(backend=cfg.backend, model=model, **settings)
+    serve = ServeConfig(backend=cfg.backend, model=model, port=0, **settings)  # a free port
     return start_in_thread(create_app(backend, serve), startup_timeout_s=60), serve
 
 
