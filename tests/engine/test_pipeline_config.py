@@ -15,7 +15,7 @@ from unilm_nav.engine.pose_repair import RepairConfig, RepairConfigError
 from unilm_nav.engine.robots import get_robot
 from unilm_nav.engine.synthetic_episode import make_episode
 
-# the pose-repair leg of tests/eval/test_pose_repair.py: a base pose 1.5 m behind the target, out of reach
+# the pose-repair leg of tests/engine/test_pose_repair.py: a base pose 1.5 m behind the target, out of reach
 _FAR_POSE = {"x": -1.5, "y": 0.0, "theta": 0.0, "arm_reach": 0.4, "arm_lift": 0.9}
 
 

@@ -1,5 +1,5 @@
 """The pose repair (``engine.pose_repair``, preset ``pose_repair``): exact geometry on a known map, the
-benchmark's own feasibility check on real MuJoCo episodes, the pipeline, a fuzz."""
+pipeline, a fuzz. On real MuJoCo episodes, judged by the benchmark: tests/eval/test_pose_repair_on_benchmark.py."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 from unilm_nav.engine.geometry import world_to_base
 from unilm_nav.engine.geometry.frames import base_pose_to_matrix
-from unilm_nav.engine.pose_check import OccupancyGrid, footprint_collides, grid_from_depth, pose_problems
+from unilm_nav.engine.pose_check import OccupancyGrid, footprint_collides, pose_problems
 from unilm_nav.engine.pose_repair import RepairConfig, repair_pose
 from unilm_nav.engine.robots import get_robot
 
@@ -117,35 +117,6 @@ def test_fuzz_the_result_passes_the_checks_or_is_the_models_pose(x, y, theta, ro
     else:
         assert result.pose_world == (x, y, theta)
     json.dumps(result.to_dict())
-
-
-def test_repaired_poses_pass_the_benchmarks_check(smoke_episodes, settings):
-    """On real episodes (every smoke leg, both robots): the label pose pushed 0.6 m back is out of
-    reach; the repair, from the depth views' map only, stands where the benchmark can drive to and
-    reach from. Measured: 9 of the 10 legs; the tenth stands within the planner's 0.30 m of
-    furniture no view showed (the map counts unseen cells as free)."""
-    from unilm_nav.eval.attribution import pose_check
-    from unilm_nav.eval.episodes import regenerate
-    from unilm_nav.eval.goal import Goal
-    from unilm_nav.eval.splits import get_split
-
-    episodes = list(smoke_episodes.values()) + [
-        regenerate(spec, settings) for spec in get_split("smoke") if spec.robot == "b2z1"
-    ]
-    outcomes = []
-    for leg in [leg for episode in episodes for leg in episode.legs]:
-        target = np.asarray(leg.labels.target_world)
-        away = np.asarray(leg.labels.base_pose.pose_world[:2]) - target[:2]
-        far_xy = target[:2] + away / np.linalg.norm(away) * (np.linalg.norm(away) + 0.6)
-        far = (float(far_xy[0]), float(far_xy[1]), 0.0)
-        assert pose_check(leg, Goal(target_world=tuple(target), pose_world=far))[0] is False
-        grid = grid_from_depth([(o.depth, o.intrinsics, o.T_world_cam) for o in leg.episode.observations])
-        result = repair_pose(leg.episode.robot_config, grid, far, target, start_xy=leg.start_pose[:2])
-        assert result.repaired, (leg.leg_id, result.problems)
-        outcomes.append(pose_check(leg, Goal(target_world=tuple(target), pose_world=result.pose_world)))
-    assert len(outcomes) == 10
-    assert sum(feasible for feasible, _ in outcomes) >= 9, outcomes
-    assert all("closer than" in problem for feasible, problem in outcomes if not feasible)
 
 
 def test_pipeline_preset_repairs_a_pose_out_of_reach(tmp_path):
