@@ -30,6 +30,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from unilm_nav.errors import UserError
+
 from .config import DatasetConfig
 from .episodes import RenderConfig
 
@@ -42,6 +44,9 @@ class BenchConfig:
     image_scale: float = 1.0
     point_format: str = "qwen3-vl"
     json_out: str | None = None
+
+    def __post_init__(self) -> None:
+        self.dataset()  # refuses an unknown robot, a bad robot file or format before any worker starts
 
     def dataset(self, seed: int | None = None) -> DatasetConfig:
         return DatasetConfig(
@@ -167,13 +172,15 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--scenes", type=int, default=BenchConfig.scenes)
     parser.add_argument("--seed", type=int, default=BenchConfig.seed)
-    parser.add_argument("--robot", default=BenchConfig.robot, choices=["stretch", "b2z1"])
+    parser.add_argument(
+        "--robot", default=BenchConfig.robot, help="a registered robot or a robot file's path (.toml)"
+    )
     parser.add_argument("--image-scale", type=float, default=BenchConfig.image_scale)
     parser.add_argument("--format", default=BenchConfig.point_format)
     parser.add_argument("--json", default=None, help="also write the figures to this file")
     a = parser.parse_args(argv)
-    run(
-        BenchConfig(
+    try:
+        cfg = BenchConfig(
             scenes=a.scenes,
             seed=a.seed,
             robot=a.robot,
@@ -181,7 +188,9 @@ def main(argv: list[str] | None = None) -> None:
             point_format=a.format,
             json_out=a.json,
         )
-    )
+    except UserError as error:  # a bad robot, robot file or format: one line, as the console script prints
+        parser.exit(2, f"{parser.prog}: {error}\n")
+    run(cfg)
 
 
 if __name__ == "__main__":

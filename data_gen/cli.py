@@ -1,5 +1,11 @@
 """``unilm-nav gen`` and ``unilm-nav episode``: argument parsing only; each handler builds a frozen
-config and calls a ``run(cfg)`` (``gen.run``, ``episode_command.run``). Cheap to import."""
+config and calls a ``run(cfg)`` (``gen.run``, ``episode_command.run``). Cheap to import.
+
+``--robot`` takes a registered name or a robot file's path. It is checked when the handler builds the
+config, before anything is written or built (``dataset_robot.gen_robot``), rather than by an argparse
+``type=``: a refusal is then the loader's or the registry's one line (the console script prints a
+``UserError`` so), not argparse's usage block above it.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +15,10 @@ from unilm_nav.engine.cli_types import non_negative_int, output_folder, positive
 
 from unilm_nav.errors import UserError
 
+ROBOT_HELP = (
+    "a registered robot (stretch, b2z1) or a robot file's path (my_robot.toml, docs/own_robot.md); checked "
+    "before any work: an unknown name, a bad file or an arm kind gen cannot label is one line, exit 2"
+)
 FORMAT_CHOICES = ("qwen3-vl", "robobrain2.5", "pixels", "normalized", "qwen2.5-vl", "robobrain2.0")
 
 
@@ -130,7 +140,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     gen.add_argument("--scenes", type=positive_int, required=True, help="number of scenes (indices 0..N-1)")
     gen.add_argument("--seed", type=non_negative_int, default=0, help="base seed of the scene indices")
-    gen.add_argument("--robot", default="stretch", choices=["stretch", "b2z1"])
+    gen.add_argument("--robot", default="stretch", help=ROBOT_HELP)
     gen.add_argument("--workers", type=positive_int, default=1, help="worker processes on this machine")
     gen.add_argument(
         "--format",
@@ -164,7 +174,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     episode = subparsers.add_parser("episode", help="write one generated episode folder with its labels")
     episode.add_argument("--out", type=output_folder, required=True)
     episode.add_argument("--seed", type=non_negative_int, default=0)
-    episode.add_argument("--robot", default="stretch", choices=["stretch", "b2z1"])
+    episode.add_argument("--robot", default="stretch", help=ROBOT_HELP)
     episode.add_argument("--task", default="pick", choices=["pick", "place"])
     episode.add_argument(
         "--index", type=non_negative_int, default=None, help="scene index (default: first that labels)"

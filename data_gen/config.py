@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from dataclasses import dataclass, field
 
 from unilm_nav.errors import UserError
@@ -32,7 +33,8 @@ class DatasetConfig:
     """What a dataset is: scenes ``0 .. scenes-1`` of shard seed ``seed`` (family of scene ``i`` is
     ``families[i % len(families)]``, all registered families when empty), one episode per task in
     ``tasks`` per scene, affordance answers in ``point_format`` (a CLI name, see ``point_formats``),
-    ``shard_size`` scenes per shard."""
+    ``shard_size`` scenes per shard. ``robot`` is a registered name or a robot file's path
+    (``dataset_robot``: a file is copied into the dataset folder and recorded as ``robot/<name>``)."""
 
     scenes: int
     seed: int = 0
@@ -46,8 +48,7 @@ class DatasetConfig:
     labels: LabelConfig = field(default_factory=LabelConfig)
 
     def __post_init__(self) -> None:
-        from unilm_nav.engine.robots import get_robot
-
+        from .dataset_robot import gen_robot
         from .point_formats import grammar_of
         from .scenes import get_family
 
@@ -55,7 +56,9 @@ class DatasetConfig:
             raise GenConfigError(
                 f"need scenes >= 1, seed >= 0, shard_size >= 1; got {self.scenes}, {self.seed}, {self.shard_size}"
             )
-        get_robot(self.robot)
+        if isinstance(self.robot, os.PathLike):  # a robot file's path, kept as text (config.json)
+            object.__setattr__(self, "robot", os.fspath(self.robot))
+        gen_robot(self.robot)  # a registered name or a robot file, with an arm gen can label
         grammar_of(self.point_format)
         for family in self.families:
             try:

@@ -29,6 +29,11 @@ class EpisodeCommandConfig:
     point_format: str = "qwen3-vl"
     max_search: int = 50  # scene indices tried when ``index`` is None
 
+    def __post_init__(self) -> None:
+        from .dataset_robot import gen_robot
+
+        gen_robot(self.robot)  # a registered name or a robot file, with an arm gen can label
+
 
 def oracle_answers(labelled) -> list[dict]:
     """Replay lines (``engine.backends.replay``) answering each stage with its label."""

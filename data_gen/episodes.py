@@ -63,8 +63,9 @@ class EpisodeView:
 
 @dataclass(frozen=True)
 class RenderedEpisode:
-    """An approach rendered: scene metadata, robot name, approach, occupancy grid (and its clearance
-    map, m), the K views, and seconds spent rendering."""
+    """An approach rendered: scene metadata, the robot (a registered name or a robot file's path, what
+    the episode's ``Episode.robot`` says), approach, occupancy grid (and its clearance map, m), the K
+    views, and seconds spent rendering."""
 
     info: object
     robot: str
@@ -124,9 +125,12 @@ def _unoccluded_pixels(renderer, scene, geom_ids, T_world_cam, intrinsics) -> fl
 
 
 def render_episode(
-    scene, robot, approach: Approach, grid, clearance, renderer, intrinsics
+    scene, robot, approach: Approach, grid, clearance, renderer, intrinsics, robot_ref: str | None = None
 ) -> RenderedEpisode:
-    """Render the K views of ``approach`` in ``scene`` with ``renderer`` (see the module docstring)."""
+    """Render the K views of ``approach`` in ``scene`` with ``renderer`` (see the module docstring).
+
+    ``robot_ref`` is how the episode names ``robot``: the registered name or robot file path it was
+    loaded from (default ``robot.name``, right for a registered robot only)."""
     info = scene.info
     T_base_cam = robot.T_base_cam()
     target = info.entity(approach.target.entity)
@@ -141,4 +145,5 @@ def render_episode(
         observation = Observation(view.rgb, view.depth, intrinsics, T_world_cam, pose)
         views.append(EpisodeView(observation, info.entity_index_image(view.segmentation), unoccluded))
     seconds = time.perf_counter() - start
-    return RenderedEpisode(info, robot.name, approach, grid, clearance, tuple(views), seconds)
+    ref = robot.name if robot_ref is None else str(robot_ref)
+    return RenderedEpisode(info, ref, approach, grid, clearance, tuple(views), seconds)

@@ -46,6 +46,7 @@ class GenReport:
 def provenance(cfg: GenConfig) -> dict:
     from unilm_nav.engine.prompts import PROMPT_VERSION
 
+    from .dataset_robot import robot_reference
     from .supervision import GENERATOR_NAME, generator_version
 
     d = cfg.dataset
@@ -54,22 +55,27 @@ def provenance(cfg: GenConfig) -> dict:
         "generator_version": generator_version(),
         "prompt_version": PROMPT_VERSION,
         "seed": d.seed,
-        "robot": d.robot,
+        "robot": robot_reference(d.robot),  # a robot file: its copy in the folder (dataset_robot)
         "answer_format": d.grammar,
         "scenes_total": d.scenes,
     }
 
 
 def prepare_folder(cfg: GenConfig) -> Path:
-    """Create ``cfg.out`` and write (or check against) its ``config.json``."""
+    """Create ``cfg.out``, copy a robot file into its ``robot/`` and write (or check against) its
+    ``config.json``; on a resumed folder the robot copy must match the file given now."""
     from unilm_nav.engine.robots import get_robot
+
+    from .dataset_robot import copy_robot_into_dataset
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / CONFIG_FILE
-    if path.is_file():
+    resumed = path.is_file()
+    if resumed:
         check_same(_saved_dataset(path), cfg.dataset, str(path))
-    else:
+    copy_robot_into_dataset(cfg.dataset.robot, out)
+    if not resumed:
         atomic_write_json(
             path,
             {

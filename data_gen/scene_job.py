@@ -104,7 +104,9 @@ def labelled_episodes(
                 tic = time.perf_counter()
                 if renderer is None:
                     renderer = make_renderer(scene.model, intrinsics, cfg.render)
-                rendered = render_episode(scene, robot, approach, grid, clearance, renderer, intrinsics)
+                rendered = render_episode(
+                    scene, robot, approach, grid, clearance, renderer, intrinsics, robot_ref=cfg.robot
+                )
                 seconds["render"] = seconds.get("render", 0.0) + time.perf_counter() - tic
                 if render_only:
                     yield task, rendered

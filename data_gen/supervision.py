@@ -43,6 +43,8 @@ def episode_records(labelled: LabelledEpisode, extra: dict | None = None) -> lis
     """The three records of ``labelled`` (module docstring), in pipeline order."""
     from unilm_nav.engine.robots import get_robot
 
+    from .dataset_robot import robot_reference
+
     episode, labels = labelled.episode, labelled.labels
     info = labelled.rendered.info
     task, robot = episode.task, get_robot(episode.robot)
@@ -52,7 +54,7 @@ def episode_records(labelled: LabelledEpisode, extra: dict | None = None) -> lis
     point_format = get_format(labels.point_format)
     common = {
         "episode_id": episode.episode_id,
-        "robot": episode.robot,
+        "robot": robot_reference(episode.robot),  # a robot file: its copy in the dataset folder
         "task_kind": task.kind,
         "scene_family": info.family,
         "scene_seed": info.base_seed,

@@ -227,6 +227,7 @@ _SERIAL_KEYS = (
     "home_q_rad",
     "shoulder_joint",
     "shoulder_m",
+    "joint_limits_rad",
 )
 
 
@@ -254,7 +255,7 @@ def _arm(arm: _Table, path: Path, ArmConfig):
         return ArmConfig(**common, shoulder=shoulder, lift_range=lift, extension_range=extension)
     from .geometry.serial_arm import SerialArm, shoulder_position
 
-    joints = _urdf_joints(arm, path)
+    joints = _joint_limit_overrides(arm, _urdf_joints(arm, path))
     mount = arm.vector("mount_m", 3, "m, base frame", -MAX_LENGTH_M, MAX_LENGTH_M)
     mount_yaw = math.radians(arm.number("mount_yaw_deg", "degrees", -180.0, 180.0))
     tool = arm.vector("tool_offset_m", 3, "m, in the last link's frame", -MAX_LENGTH_M, MAX_LENGTH_M)
@@ -277,6 +278,41 @@ def _arm(arm: _Table, path: Path, ArmConfig):
     arm.done(_TELESCOPING_KEYS)
     _refuse_other_kind(arm, ("lift_range_m", "extension_range_m"), kind)
     return ArmConfig(**common, shoulder=shoulder, serial=serial, home_q=tuple(home or ()))
+
+
+def _joint_limit_overrides(arm: _Table, joints: tuple) -> tuple:
+    """The URDF's joints with ``[arm.joint_limits_rad]`` applied: ``joint = [lower, upper]`` (radians)
+    narrows that joint's range, e.g. to a software range that keeps a cable or the body clear. Each
+    override must lie within the URDF's own limits (the hardware's); joints not named keep theirs.
+    IK, the MuJoCo robot model of ``data_gen`` and the stow pose all read the narrowed limits."""
+    import dataclasses
+
+    if not arm.has("joint_limits_rad"):
+        return joints
+    table = arm.table("joint_limits_rad")
+    names = [j.name for j in joints]
+    for key in table.doc:
+        if key not in names:
+            hint = nearest(key, names)
+            raise table.error(
+                key,
+                f"is not a joint of the arm's URDF; {f'did you mean {hint!r}? ' if hint else ''}"
+                f"its joints: {', '.join(names)}",
+            )
+    narrowed = []
+    for joint in joints:
+        if joint.name in table.doc:
+            lower, upper = table.interval(joint.name, "rad", -4 * math.pi, 4 * math.pi)
+            if lower < joint.lower or upper > joint.upper:
+                raise table.error(
+                    joint.name,
+                    f"[{lower:g}, {upper:g}] rad reaches outside the URDF's limits "
+                    f"[{joint.lower:g}, {joint.upper:g}] rad; an override may only narrow them",
+                )
+            joint = dataclasses.replace(joint, lower=lower, upper=upper)
+        narrowed.append(joint)
+    table.done()
+    return tuple(narrowed)
 
 
 def _refuse_other_kind(arm: _Table, keys: tuple[str, ...], kind: str) -> None:
@@ -347,6 +383,14 @@ def _urdf_of(path: Path) -> str | None:
     return arm.get("urdf") if isinstance(arm, dict) and arm.get("kind") == "serial" else None
 
 
+def robot_file_parts(path: str | Path) -> tuple[str, ...]:
+    """The files a (valid) robot file consists of, relative to its folder: its own name, then its serial
+    arm's URDF if it has one. What a folder that keeps a copy of the robot must copy."""
+    path = Path(path)
+    urdf = _urdf_of(path)
+    return (path.name,) if urdf is None else (path.name, Path(urdf).as_posix())
+
+
 def robot_file_in_episode(reference: str, folder: str | Path) -> str:
     """The robot file an ``episode.json``'s ``robot`` field names, as a path: ``reference`` is relative to
     the episode ``folder`` and must resolve inside it (``RobotFileError`` otherwise)."""
@@ -386,4 +430,5 @@ __all__ = [
     "copy_robot_file_into",
     "load_robot_file",
     "robot_file_in_episode",
+    "robot_file_parts",
 ]

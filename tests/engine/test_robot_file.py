@@ -284,6 +284,36 @@ def test_a_serial_arm_from_the_users_urdf_solves_real_ik(tmp_path):
     assert load_episode(saved).robot_config == robot
 
 
+def test_joint_limit_overrides_narrow_the_urdfs_and_ik_keeps_to_them(tmp_path):
+    """``[arm.joint_limits_rad]``: the two yaw joints (joint1 at the base, joint5 at the wrist) narrowed
+    to [-0.2, 0.2] rad. A point the Z1 reaches with joint1 at 1 rad is then out of reach of the arm
+    alone, the closest solution keeps to the new ranges, and the robot still reaches it by turning its
+    base; a point within the ranges is solved as before; the rest of the robot is unchanged."""
+    full = get_robot("b2z1")
+    path = _serial_folder(tmp_path, joint_limits_rad={"joint1": [-0.2, 0.2], "joint5": [-0.2, 0.2]})
+    robot = load_robot_file(path)
+    serial = robot.arm.serial
+    assert [(j.lower, j.upper) for j in serial.joints] == [
+        (-0.2, 0.2),
+        *Z1_LIMITS[1:4],
+        (-0.2, 0.2),
+        Z1_LIMITS[5],
+    ]
+    assert serial.joint_names == full.arm.serial.joint_names and robot.arm.shoulder == full.arm.shoulder
+    turned = forward_kinematics(full.arm.serial, np.array([1.0, *full.arm.home_q[1:]]))
+    assert solve_position_ik(full, turned).q[1] == pytest.approx(1.0, abs=1e-6)
+    narrowed = solve_position_ik(robot, turned)
+    assert not narrowed.success and narrowed.error_m > 0.05, narrowed
+    q = np.array(narrowed.q[1:])  # narrowed.q[0] is base_yaw
+    assert np.all(q >= serial.lower) and np.all(q <= serial.upper) and abs(q[0]) == pytest.approx(0.2)
+    assert solve_position_ik(robot, turned, rotate_base=True).success
+    ahead = forward_kinematics(full.arm.serial, np.array([0.1, *full.arm.home_q[1:]]))
+    assert solve_position_ik(robot, ahead).success
+    # an override may reach exactly the URDF's own limits: then nothing changes
+    same = load_robot_file(_serial_folder(tmp_path, joint_limits_rad={"joint2": list(Z1_LIMITS[1])}))
+    assert same.arm == full.arm
+
+
 # --- refusals: typed, naming the file and the field ---------------------------------------------------
 
 
@@ -302,6 +332,11 @@ def test_a_serial_arm_from_the_users_urdf_solves_real_ik(tmp_path):
         ({"arm": {"lift_range_m": [1.1, 0.0]}}, "arm.lift_range_m", "lower < upper"),
         ({"arm": {"shoulder_m": [0.0, 0.1]}}, "arm.shoulder_m", "list of 3 numbers"),
         ({"arm": {"urdf": "z1.urdf"}}, "arm.urdf", "is not a key of a telescoping arm"),
+        (
+            {"arm": {"joint_limits_rad": {"lift": [0.0, 1.0]}}},
+            "arm.joint_limits_rad",
+            "is not a key of a telescoping arm",
+        ),
         ({"base": {"agent_radius_m": 0}}, "base.agent_radius_m", "over 0 up to"),
         ({"format_version": 2}, "format_version", "expected 1"),
         ({"name": "my robot!"}, "name", "letters, digits"),
@@ -355,6 +390,41 @@ def _serial_folder(tmp_path, urdf_text=None, **arm) -> Path:
         ({"home_q_rad": [0.0, 0.5]}, None, "list of 6 numbers"),
         ({"shoulder_joint": "joint9"}, None, "is not one of joint1"),
         ({"lift_range_m": [0.0, 1.0]}, None, "is not a key of a serial arm"),
+        (
+            {"joint_limits_rad": {"joint9": [0.0, 1.0]}},
+            None,
+            "arm.joint_limits_rad.joint9: is not a joint of the arm's URDF",
+        ),
+        (
+            {"joint_limits_rad": {"joint2": [-0.5, 1.0]}},
+            None,
+            "arm.joint_limits_rad.joint2: [-0.5, 1] rad reaches outside the URDF's limits [0, 2.96706] rad; "
+            "an override may only narrow them",
+        ),
+        (
+            {"joint_limits_rad": {"joint1": [0.5, -0.5]}},
+            None,
+            "arm.joint_limits_rad.joint1: must be [lower, upper]",
+        ),
+        (
+            {"joint_limits_rad": {"joint1": 0.5}},
+            None,
+            "arm.joint_limits_rad.joint1: must be a list of 2 numbers",
+        ),
+        (
+            {"joint_limits_rad": {"joint1": [-0.5, "1"]}},
+            None,
+            "arm.joint_limits_rad.joint1[1]: must be a number",
+        ),
+        ({"joint_limits_rad": [-1.0, 1.0]}, None, "arm.joint_limits_rad: must be a table"),
+        (
+            {
+                "joint_limits_rad": {"joint1": [-0.1, 0.1]},
+                "home_q_rad": [0.3, 0.785, -0.261, -0.523, 0.0, 0.0],
+            },
+            None,
+            "arm.home_q_rad: joint1 = 0.3 rad is outside its limits [-0.1, 0.1] rad",
+        ),
     ],
 )
 def test_a_bad_serial_arm_is_named(tmp_path, arm, urdf_edit, words):
