@@ -1,4 +1,5 @@
-"""``unilm-nav run EPISODE_DIR``: one episode through the pipeline; writes result.json and result.png.
+"""``unilm-nav run EPISODE_DIR``: one episode through the pipeline; writes result.json and result.png
+(and, with ``--rerun FILE.rrd``, a 3-D recording: ``engine.rerun_log``).
 
 Everything that can be checked without running (the episode folder, the model names and folders,
 preset, backend, stage models) is checked before the model loads, and ``--out`` is written only once
@@ -70,6 +71,7 @@ class RunConfig:
 
     use_recommended: bool = True
     quiet: bool = False
+    rerun: str | None = None  # --rerun FILE.rrd: also write a 3-D recording of the run (engine.rerun_log)
 
     def __post_init__(self) -> None:
         from .recommended import resolve_method_settings
@@ -116,6 +118,10 @@ def run(cfg: RunConfig):
 
     if cfg.print_as not in PRINT_CHOICES:
         raise ValueError(f"RunConfig.print_as must be one of {PRINT_CHOICES}, got {cfg.print_as!r}")
+    if cfg.rerun:  # a missing rerun-sdk is one line now, not after the model ran
+        from .rerun_log import require_rerun
+
+        require_rerun()
     say = progress_printer("run", cfg.quiet)
     settings = cfg.settings()
     episode = load_episode(cfg.episode_dir)
@@ -153,6 +159,11 @@ def run(cfg: RunConfig):
     )
     if cfg.picture:
         draw_result(episode, result, out / "result.png")
+    if cfg.rerun:
+        from .rerun_log import write_rerun_log
+
+        written = write_rerun_log(episode, result, cfg.rerun)
+        say(f"3-D recording -> {written} (open it with: rerun {written})")
     pose = (
         ""
         if result.world_pose is None
@@ -229,6 +240,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-picture", action="store_true")
+    from .rerun_log import rrd_path
+
+    parser.add_argument(
+        "--rerun",
+        type=rrd_path,
+        metavar="FILE.rrd",
+        help="also write a 3-D recording of the run for the rerun viewer: views, depth points, target, "
+        "goal and footprint (needs pip install 'unilm-nav[viz]'; docs/usage.md)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     from .backend_flags import add_backend_flags, client_settings_from_args
 
@@ -260,6 +280,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     use_recommended=a.recommended,
                     quiet=a.quiet,
                     print_as=a.print_as,
+                    rerun=a.rerun,
                     client=client_settings_from_args(a, a.backend, check=False),  # RunConfig checks it
                 )
             ).ok
