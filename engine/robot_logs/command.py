@@ -1,4 +1,5 @@
-"""``unilm-nav bag info BAG`` and ``unilm-nav bag to-episode BAG ...``: a robot's bag to a standard episode.
+"""``unilm-nav bag info BAG`` and ``unilm-nav bag to-episode BAG ...``: a robot's bag to a standard episode
+(and ``unilm-nav lerobot ...``, registered from ``lerobot_command.py``).
 
 Cheap to import (rosbags, cv2 and numpy load inside the handlers), as ``engine/cli.py`` asks.
 """
@@ -136,3 +137,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     to.add_argument("--episode-id", default="")
     to.add_argument("--overwrite", action="store_true", help="replace an episode already in --out")
     to.set_defaults(handler=_to_episode)
+
+    from .lerobot_command import register as register_lerobot
+
+    register_lerobot(subparsers)  # unilm-nav lerobot ...: the other robot-log reader, beside bag
