@@ -218,8 +218,8 @@ def read_lerobot_episode(cfg: LeRobotEpisodeConfig) -> LeRobotEpisodeReport:
     for flag, spec in pose_specs.items():
         ft = pose_features[flag]
         values = spec.select(numeric_values(info, light, ft, rel)[chosen])
-        described = f"{ft.describe()}" + (
-            f", [{spec.start or ''}:{'' if spec.stop is None else spec.stop}]"
+        described = ft.describe() + (
+            f", [{'' if spec.start is None else spec.start}:{'' if spec.stop is None else spec.stop}]"
             if spec.text != spec.key
             else ""
         )

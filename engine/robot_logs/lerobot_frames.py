@@ -126,7 +126,7 @@ def decode_image(info: DatasetInfo, cell, feature: Feature, frame: int, *, depth
     if data.startswith(PNG_SIGNATURE):
         problem, _ = png_header_problem(data[:24])
         if problem:
-            raise FeatureError(info.root, where, f"PNG {problem}")
+            raise FeatureError(info.root, where, problem)
     image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise DatasetFileError(info.root, where, f"{len(data)} bytes do not decode as PNG or JPEG")
@@ -157,6 +157,10 @@ def decode_image(info: DatasetInfo, cell, feature: Feature, frame: int, *, depth
 
 
 def _open_video(info: DatasetInfo, path: Path, feature: Feature):
+    import os
+
+    # FFmpeg's own lines about a broken file would precede the one-line refusal; set the variable to see them.
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # read at the first capture: AV_LOG_QUIET
     import cv2
 
     rel = info.relative(path)

@@ -221,3 +221,26 @@ def test_a_v2_0_dataset_reads_as_v2_1(tmp_path):
     (dataset / "meta" / "info.json").write_text(json.dumps({**info, "codebase_version": "v2.0"}))
     report = read_lerobot_episode(_config(dataset=str(dataset), stride=2))
     assert report.version == "v2.0" and report.frame_indices == (0, 2, 4, 6, 8)
+
+
+@pytest.mark.slow
+def test_the_fixture_is_todays_mujoco_episode(tmp_path):
+    """The fixtures' expected.json against a fresh render of the leg they were written from, and the replay
+    result on it: a failure here means the scene code changed, not the reader; rerun make_fixtures.py."""
+    from unilm_nav.engine.backends import BackendConfig, create_backend
+    from unilm_nav.engine.pipeline import Pipeline
+    from unilm_nav.engine.pipeline_config import get_preset
+    from unilm_nav.eval.episodes import EpisodeSettings, regenerate
+    from unilm_nav.eval.splits import get_split
+
+    spec = next(s for s in get_split("smoke") if s.robot == "stretch" and s.kind == "pick")
+    episode = regenerate(spec, EpisodeSettings(image_scale=0.25)).legs[0].episode
+    for obs, want in zip(episode.observations, EXPECTED["views"], strict=True):
+        assert sha256(obs.rgb) == want["rgb_sha256"]
+        assert sha256(obs.depth.astype(np.float32)) == want["depth_m_float32_sha256"]
+        assert np.abs(obs.T_world_cam - np.asarray(want["T_world_cam"])).max() < 1e-12
+    direct = Pipeline(
+        create_backend("replay", BackendConfig(answers=str(ANSWERS))), get_preset("default")
+    ).run(episode)
+    for name in RESULT_FIELDS:
+        assert getattr(direct, name) == pytest.approx(EXPECTED["result"][name], abs=1e-9), name
