@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from .lerobot_errors import FeatureError, LeRobotError
-from .lerobot_format import NUMERIC_DTYPES, DatasetInfo, Feature, locate_episode, open_dataset
+from .lerobot_format import NUMERIC_DTYPES, DatasetInfo, Feature, open_dataset
 from .lerobot_frames import decode_image, episode_rows, numeric_values, video_frames
+from .lerobot_index import locate_episode
 from .lerobot_poses import base_poses, camera_poses, parse_intrinsics, parse_key
 
 TIMESTAMP_TOLERANCE_S = 1e-4  # LeRobot's own tolerance_s: float32 timestamps of frame k / fps
@@ -151,16 +152,8 @@ def choose_frames(
     return chosen
 
 
-def _pixels(
-    info,
-    entry,
-    ft: Feature,
-    table,
-    chosen_index: list[int],
-    frames: list[int],
-    times: list[float],
-    depth: bool,
-):
+def _pixels(info: DatasetInfo, entry, ft: Feature, table, frames: list[int], times: list[float], depth: bool):
+    """The chosen frames' pixels of an image, video or (depth) array feature; ``table`` holds their rows."""
     if ft.dtype == "video":
         path, start = entry.videos[ft.name]
         return video_frames(info, path, ft, [start + t for t in times], frames)
@@ -231,8 +224,14 @@ def read_lerobot_episode(cfg: LeRobotEpisodeConfig) -> LeRobotEpisodeReport:
     chosen_index = [int(light.column("index")[int(r)].as_py()) for r in chosen]
     inline = [ft.name for ft in (rgb, depth) if ft.dtype != "video"]
     heavy = episode_rows(info, entry, inline, indices=chosen_index) if inline else None
-    rgbs = _pixels(info, entry, rgb, heavy, chosen_index, frames, times, depth=False)
-    depths = _pixels(info, entry, depth, heavy, chosen_index, frames, times, depth=True)
+    if heavy is not None and heavy.column("frame_index").to_pylist() != frames:
+        raise LeRobotError(
+            info.root,
+            rel,
+            f"the rows of index {chosen_index} are frames {heavy.column('frame_index').to_pylist()}, not {frames}",
+        )
+    rgbs = _pixels(info, entry, rgb, heavy, frames, times, depth=False)
+    depths = _pixels(info, entry, depth, heavy, frames, times, depth=True)
 
     warnings = []
     if cfg.camera_from_mount:

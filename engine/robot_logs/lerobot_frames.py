@@ -22,15 +22,8 @@ import numpy as np
 
 from ..input_limits import PNG_SIGNATURE, image_size_problem, png_header_problem
 from .lerobot_errors import DatasetFileError, DatasetFormatError, FeatureError, VideoDecodeError
-from .lerobot_format import (
-    FRAME_COLUMNS,
-    NUMERIC_DTYPES,
-    DatasetInfo,
-    EpisodeEntry,
-    Feature,
-    inside,
-    read_parquet,
-)
+from .lerobot_format import FRAME_COLUMNS, NUMERIC_DTYPES, DatasetInfo, Feature, inside, read_parquet
+from .lerobot_index import EpisodeEntry
 
 RE_ENCODE_HINT = "re-encode it as H.264: ffmpeg -i IN.mp4 -c:v libx264 -pix_fmt yuv420p OUT.mp4"
 

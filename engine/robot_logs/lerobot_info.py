@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .lerobot_format import FRAME_COLUMNS, Feature, list_episodes, open_dataset
+from .lerobot_format import FRAME_COLUMNS, Feature, open_dataset
+from .lerobot_index import list_episodes
 
 MAX_EPISODES_LISTED = 20  # in the text form; --json lists them all
 

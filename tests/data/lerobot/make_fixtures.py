@@ -102,9 +102,9 @@ def expected(leg, answers: Path) -> dict:
     from unilm_nav.engine.pipeline_config import get_preset
 
     episode = leg.episode
-    result = Pipeline(create_backend("replay", BackendConfig(answers=str(answers))), get_preset("default")).run(
-        episode
-    )
+    result = Pipeline(
+        create_backend("replay", BackendConfig(answers=str(answers))), get_preset("default")
+    ).run(episode)
     assert result.ok, result.failure
     views = []
     for obs in episode.observations:
@@ -120,7 +120,11 @@ def expected(leg, answers: Path) -> dict:
             }
         )
     return {
-        "task": {"kind": episode.task.kind, "object": episode.task.object_name, "receptacle": episode.task.receptacle_name},
+        "task": {
+            "kind": episode.task.kind,
+            "object": episode.task.object_name,
+            "receptacle": episode.task.receptacle_name,
+        },
         "robot": episode.robot,
         "views": views,
         "result": {name: _plain(getattr(result, name)) for name in RESULT_FIELDS},
@@ -139,15 +143,33 @@ def write_v21(root: Path, leg) -> None:
     import lerobot.datasets.lerobot_dataset as lerobot_dataset
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    lerobot_dataset.encode_video_frames = functools.partial(lerobot_dataset.encode_video_frames, vcodec="h264")
+    lerobot_dataset.encode_video_frames = functools.partial(
+        lerobot_dataset.encode_video_frames, vcodec="h264"
+    )
     obs = leg.episode.observations
     H, W = obs[0].rgb.shape[:2]
     state_names = ["base_x", "base_y", "base_theta", "lift", "arm", "wrist_yaw", "gripper"]
     features = {
-        "observation.images.head": {"dtype": "image", "shape": (H, W, 3), "names": ["height", "width", "channel"]},
-        "observation.images.head_depth": {"dtype": "image", "shape": (H, W, 1), "names": ["height", "width", "channel"]},
-        "observation.images.head_h264": {"dtype": "video", "shape": (H, W, 3), "names": ["height", "width", "channel"]},
-        "observation.camera_pose": {"dtype": "float32", "shape": (7,), "names": ["x", "y", "z", "qx", "qy", "qz", "qw"]},
+        "observation.images.head": {
+            "dtype": "image",
+            "shape": (H, W, 3),
+            "names": ["height", "width", "channel"],
+        },
+        "observation.images.head_depth": {
+            "dtype": "image",
+            "shape": (H, W, 1),
+            "names": ["height", "width", "channel"],
+        },
+        "observation.images.head_h264": {
+            "dtype": "video",
+            "shape": (H, W, 3),
+            "names": ["height", "width", "channel"],
+        },
+        "observation.camera_pose": {
+            "dtype": "float32",
+            "shape": (7,),
+            "names": ["x", "y", "z", "qx", "qy", "qz", "qw"],
+        },
         "observation.state": {"dtype": "float32", "shape": (7,), "names": state_names},
         "action": {"dtype": "float32", "shape": (7,), "names": state_names},
     }
@@ -184,11 +206,19 @@ def write_v30(root: Path, leg) -> None:
     obs = leg.episode.observations
     H, W = obs[0].rgb.shape[:2]
     features = {
-        "observation.images.head": {"dtype": "video", "shape": (H, W, 3), "names": ["height", "width", "channels"]},
+        "observation.images.head": {
+            "dtype": "video",
+            "shape": (H, W, 3),
+            "names": ["height", "width", "channels"],
+        },
         "observation.depth": {"dtype": "float32", "shape": (H, W), "names": ["height", "width"]},
         "observation.camera_pose": {"dtype": "float64", "shape": (16,), "names": None},
         "observation.base_pose": {"dtype": "float64", "shape": (3,), "names": ["x", "y", "theta"]},
-        "observation.state": {"dtype": "float32", "shape": (4,), "names": ["lift", "arm", "wrist_yaw", "gripper"]},
+        "observation.state": {
+            "dtype": "float32",
+            "shape": (4,),
+            "names": ["lift", "arm", "wrist_yaw", "gripper"],
+        },
         "action": {"dtype": "float32", "shape": (4,), "names": ["lift", "arm", "wrist_yaw", "gripper"]},
     }
     dataset = LeRobotDataset.create("unilm-nav/stretch_v3.0", FPS, features, root=root, robot_type="stretch")
@@ -222,7 +252,8 @@ def main() -> None:
     folder = HERE / f"stretch_{CODEBASE_VERSION}"
     shutil.rmtree(folder, ignore_errors=True)
     {"v2.1": write_v21, "v3.0": write_v30}[CODEBASE_VERSION](folder, leg)
-    shutil.rmtree(folder / "images", ignore_errors=True)  # LeRobot's PNG staging, embedded in the Parquet by now
+    # LeRobot's PNG staging folder: the images are embedded in the Parquet by now
+    shutil.rmtree(folder / "images", ignore_errors=True)
     write_answers(HERE / "answers.jsonl", leg.labels)
     (HERE / "expected.json").write_text(json.dumps(expected(leg, HERE / "answers.jsonl"), indent=1) + "\n")
     print(f"wrote {folder} with lerobot {getattr(lerobot, '__version__', '?')} (codebase {CODEBASE_VERSION})")
