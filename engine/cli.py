@@ -14,6 +14,8 @@ import sys
 
 from unilm_nav.errors import UserError
 
+from .config_files import CommandParser
+
 # Modules exposing ``register(subparsers)``; each adds its subcommands with a ``handler``.
 COMMAND_MODULES = (
     "unilm_nav.checkpoints.cli",
@@ -45,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="--debug (anywhere) or UNILM_NAV_DEBUG=1: show the traceback of an input error",
     )
     parser.add_argument("--version", action="version", version=f"unilm-nav {_installed_version()}")
-    subparsers = parser.add_subparsers(dest="command", required=True)
+    # CommandParser: a plain ArgumentParser that adds a command's config-file flags only when needed
+    subparsers = parser.add_subparsers(dest="command", required=True, parser_class=CommandParser)
     for name in COMMAND_MODULES:
         try:
             module = importlib.import_module(name)

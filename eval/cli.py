@@ -1,10 +1,14 @@
 """``unilm-nav eval``, ``unilm-nav eval compare``, ``unilm-nav eval merge`` and ``unilm-nav eval legs``:
 argument parsing only; the handlers build an ``EvalConfig`` and call ``runner.run``, or call
-``compare.compare_runs``, ``merge.merge_runs`` or ``legs.legs_table``. Cheap to import."""
+``compare.compare_runs``, ``merge.merge_runs`` or ``legs.legs_table``. ``eval``'s options are also
+keys of a ``--config FILE.yaml`` and dotted flags (``--method.preset``), ``engine.config_files``'s
+over ``EvalConfig`` (docs/config.md); a flag left out is ``None`` here and takes the dataclass's
+default, so a file's value is not overridden by a default. Cheap to import."""
 
 from __future__ import annotations
 
 import argparse
+import functools
 
 from unilm_nav.engine.cli_types import positive_int
 
@@ -27,70 +31,135 @@ def _shard(text: str) -> tuple[int, int]:
     return i, n
 
 
-def eval_config(args: argparse.Namespace):
-    from unilm_nav.engine.backend_flags import OPENAI, client_settings_from_args
+# EvalConfig key -> the flag that sets it (its argparse dest: the flag's name with "_" for "-")
+FLAG_NAMES = {
+    "method.baseline": "--baseline",
+    "method.model": "--model",
+    "method.backend": "--backend",
+    "method.answers": "--answers",
+    "method.adapter": "--adapter",
+    "method.preset": "--preset",
+    "method.thinking_model": "--thinking-model",
+    "method.stage_models": "--stage-model",
+    "method.device": "--device",
+    "method.dtype": "--dtype",
+    "method.client.base_url": "--base-url",
+    "method.client.api_key_env": "--api-key-env",
+    "method.client.request_timeout_s": "--request-timeout-s",
+    "method.client.max_retries": "--max-retries",
+    "method.client.max_in_flight": "--max-in-flight",
+    "split": "--split",
+    "episodes": "--episodes",
+    "workers": "--workers",
+    "shard": "--shard",
+    "batch": "--batch",
+    "out": "--out",
+    "settings.image_scale": "--image-scale",
+    "settings.point_format": "--format",
+    "progress": "--no-progress",
+}
 
-    from .episodes import EpisodeSettings
-    from .methods import MethodConfig, MethodConfigError
+
+@functools.cache
+def eval_schema():
+    """``eval``'s config file: ``EvalConfig``'s fields but those a run writes, derives or fixes."""
+    from unilm_nav.engine.config_files import ConfigSchema
+
     from .runner import EvalConfig
 
-    # a baseline's server flags are refused by MethodConfig, which says it runs no model
-    client = client_settings_from_args(args, args.backend, check=not args.baseline)
-    served = args.backend == OPENAI and not args.baseline  # the model is the server's: --model is optional
-    if bool(args.baseline) == bool(args.model or args.answers or served):
-        raise MethodConfigError(
-            "give either --baseline NAME or --model M (or --backend replay --answers FILE, "
-            "or --backend openai --base-url URL)"
-        )
-    if not args.out:
-        raise MethodConfigError("--out DIR is required (the run folder; rerun the same command to resume)")
+    return ConfigSchema(
+        command="eval",
+        root=EvalConfig,
+        skip={
+            "recommended": "the run writes it (which settings the checkpoint recommended)",
+            "method.max_batch_size": "it is the run's batch (the key batch)",
+            "settings.approach": "the benchmark split fixes it (eval/splits.py)",
+            "settings.labels": "the benchmark split fixes it (eval/splits.py)",
+        },
+        flags=FLAG_NAMES,
+    )
+
+
+def _given_flags(args: argparse.Namespace) -> dict:
+    """The flags given in ``args`` (those left out are ``None``) by ``EvalConfig`` key."""
+    given = {}
+    for key, flag in FLAG_NAMES.items():
+        value = getattr(args, flag[2:].replace("-", "_"), None)
+        if key == "progress":
+            value = False if getattr(args, "no_progress", False) else None
+        elif key == "method.stage_models" and value is not None:
+            value = tuple(value)
+        if value is not None:
+            given[key] = value
+    return given
+
+
+def eval_config(args: argparse.Namespace, *, require_out: bool = True):
+    """The resolved ``EvalConfig`` of an ``eval`` command line: the dataclasses' defaults, then the
+    config files (``--config``), then the dotted flags and the flags; preset, backend and stage models
+    left out everywhere take the checkpoint's recommendation (``engine.recommended``)."""
+    from unilm_nav.engine.backend_flags import FLAGS, OPENAI, ClientSettings
+    from unilm_nav.engine.config_files import build_config, config_values
     from unilm_nav.engine.recommended import resolve_method_settings
 
+    from .methods import MethodConfigError
+    from .runner import EvalConfig
+
+    schema = eval_schema()
+    found = config_values(schema, args)
+    found.merge_flags(_given_flags(args), FLAG_NAMES)
+    v = found.values
+    baseline, model, backend = v.get("method.baseline"), v.get("method.model") or "", v.get("method.backend")
+    client = ClientSettings(**{name: v.get(f"method.client.{name}") for name in FLAGS})
+    with found.blaming("method.client.", "method.backend", flags=FLAG_NAMES):
+        if not baseline:  # a baseline's server flags are refused by MethodConfig, which says it runs no model
+            client.check(backend)
+    served = backend == OPENAI and not baseline  # the model is the server's: --model is optional
+    with found.blaming("method.", flags=FLAG_NAMES):
+        if bool(baseline) == bool(model or v.get("method.answers") or served):
+            raise MethodConfigError(
+                "give either --baseline NAME or --model M (or --backend replay --answers FILE, "
+                "or --backend openai --base-url URL)"
+            )
+    if require_out and not v.get("out"):
+        raise MethodConfigError("--out DIR is required (the run folder; rerun the same command to resume)")
     # demo's and run's rule: options given win, options left out take the checkpoint's recommendation
-    chosen = resolve_method_settings(
-        "" if args.baseline else (args.model or ""),
-        args.preset,
-        args.backend,
-        None if args.stage_model is None else tuple(args.stage_model),
-        args.recommended,
-    )
-    method = MethodConfig(
-        baseline=args.baseline,
-        model=args.model or "",
-        backend=chosen.backend,
-        adapter=args.adapter,
-        answers=args.answers,
-        preset=chosen.preset,
-        thinking_model=args.thinking_model,
-        device=args.device,
-        dtype=args.dtype,
-        max_batch_size=max(args.batch, 1),
-        stage_models=chosen.stage_models,
-        client=client,
-    )
-    settings = EpisodeSettings(image_scale=args.image_scale, point_format=args.format)
-    return EvalConfig(
-        method=method,
-        out=args.out,
-        split=args.split,
-        episodes=args.episodes,
-        workers=args.workers,
-        batch=args.batch,
-        settings=settings,
-        progress=not args.no_progress,
-        shard=args.shard,
-        recommended=chosen.record(),
-    )
+    with found.blaming("method.", flags=FLAG_NAMES):
+        chosen = resolve_method_settings(
+            "" if baseline else model,
+            v.get("method.preset"),
+            backend,
+            v.get("method.stage_models"),
+            getattr(args, "recommended", True),
+        )
+    batch = v.get("batch", EvalConfig.__dataclass_fields__["batch"].default)
+    fixed = {
+        "out": v.get("out") or "",
+        "method.model": model,
+        "method.preset": chosen.preset,
+        "method.backend": chosen.backend,
+        "method.stage_models": chosen.stage_models,
+        "method.max_batch_size": max(batch, 1),
+        "method.client": client,
+        "recommended": chosen.record(),
+    }
+    return build_config(schema, found, fixed=fixed)
 
 
 def _eval(args: argparse.Namespace) -> int:
+    from unilm_nav.engine.config_files import config_yaml, run_then_write_config_yaml
+
     from .report import markdown_table
     from .runner import run
 
-    cfg = eval_config(args)
-    metrics = run(cfg)
+    cfg = eval_config(args, require_out=not args.print_config)
+    if args.print_config:
+        print(config_yaml(eval_schema(), cfg), end="")
+        return 0
+    # OUT/config.yaml beside the config.json the run writes (resume reads only config.json)
+    metrics = run_then_write_config_yaml(eval_schema(), cfg, cfg.out, lambda: run(cfg))
     print(markdown_table({cfg.method.name: metrics}), end="")
-    print(f"-> {cfg.out}/report.md, metrics.json, predictions.jsonl")
+    print(f"-> {cfg.out}/report.md, metrics.json, predictions.jsonl, config.yaml")
     return 0
 
 
@@ -166,7 +235,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="STAGE=MODEL",
         help=STAGE_MODEL_HELP,
     )
-    parser.add_argument("--split", default="smoke", choices=["smoke", "val", "test"])
+    parser.add_argument("--split", choices=["smoke", "val", "test"], help="benchmark split (default smoke)")
     parser.add_argument(
         "--episodes",
         type=positive_int,
@@ -175,31 +244,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--workers",
         type=positive_int,
-        default=1,
-        help="worker processes (each loads its own backend; with --backend openai, each a client of the server)",
+        help="worker processes (default 1; each loads its own backend; with --backend openai, each a client "
+        "of the server)",
     )
     parser.add_argument(
         "--shard",
         type=_shard,
-        default=(0, 1),
         metavar="i/n",
         help="i/n: score only episodes k with k %% n == i (of the --episodes subset); join the n run "
         "folders with `unilm-nav eval merge`",
     )
-    parser.add_argument("--batch", type=positive_int, default=4, help="episodes per batched pipeline call")
+    parser.add_argument("--batch", type=positive_int, help="episodes per batched pipeline call (default 4)")
     parser.add_argument("--out", help="run folder (rerun the same command to resume)")
     parser.add_argument(
-        "--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]"
+        "--image-scale", type=_scale, help="render scale of the robot camera (0, 1]; default 1"
     )
     parser.add_argument(
-        "--format", default="qwen3-vl", help="answer format the label pixel is quantised through"
+        "--format", help="answer format the label pixel is quantised through (default qwen3-vl)"
     )
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--dtype", default="auto")
+    parser.add_argument("--device", help="default auto")
+    parser.add_argument("--dtype", help="default auto")
     parser.add_argument("--no-progress", action="store_true")
     from unilm_nav.engine.backend_flags import add_backend_flags
 
     add_backend_flags(parser)
+    from unilm_nav.engine.config_files import add_config_options
+
+    add_config_options(parser, eval_schema)
     parser.set_defaults(handler=_eval)
     commands = parser.add_subparsers(dest="eval_command")
     compare = commands.add_parser("compare", help="put several runs side by side in one table and plot")

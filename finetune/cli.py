@@ -2,13 +2,17 @@
 
 Parsing only; the work is ``train.run(TuneConfig)`` and ``export.run_merge(MergeConfig)``. Options
 left out keep the preset's value (``resolve_config`` skips ``None``); ``--preset`` left out is chosen
-by the model (``preset_choice``), and the choice is printed with its reason. Cheap to import: torch,
-transformers and peft load inside the handlers.
+by the model (``preset_choice``), and the choice is printed with its reason. ``--config FILE.yaml``,
+the dotted flags (``--adapter.r 16``) and ``--print-config`` are ``engine.config_files``'s over
+``TuneConfig`` (docs/config.md): preset < files < flags. Cheap to import: torch, transformers and
+peft load inside the handlers.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import sys
 
 from unilm_nav.engine.cli_types import (
     non_negative_float,
@@ -46,6 +50,66 @@ def parse_layers(text: str) -> tuple[int, ...]:
     return layers
 
 
+# The flags (argparse dests) that set one TuneConfig key each, as given (None: left out).
+FLAG_KEYS = {
+    "model": "model",
+    "data": "data_dir",
+    "out": "out",
+    "method": "adapter.method",
+    "lora_r": "adapter.r",
+    "lora_alpha": "adapter.alpha",
+    "lora_dropout": "adapter.dropout",
+    "language_layers": "adapter.language_layers",
+    "freeze": "adapter.freeze",
+    "lr": "optim.lr",
+    "schedule": "optim.schedule",
+    "warmup_steps": "optim.warmup_steps",
+    "epochs": "loop.epochs",
+    "max_steps": "loop.max_steps",
+    "stop_after_steps": "loop.stop_after_steps",
+    "batch_size": "loop.batch_size",
+    "grad_accum": "loop.grad_accum",
+    "precision": "loop.precision",
+    "gradient_checkpointing": "loop.gradient_checkpointing",
+    "seed": "loop.seed",
+    "device": "loop.device",
+    "eval_every": "loop.eval_every",
+    "save_every": "loop.save_every",
+    "eval_records": "loop.eval_records",
+    "loss_logits": "loop.loss_logits",
+    "memory_budget_gb": "loop.memory_budget_gb",
+    "report_to": "loop.report_to",
+    "max_records": "data.max_records",
+    "num_workers": "data.num_workers",
+    "train_split": "data.train_split",
+    "val_split": "data.val_split",
+    "base_pose_label": "data.base_pose_label",
+    "pointer_weight": "pointer.weight",
+    "pointer_target": "pointer.target",
+}
+# TuneConfig key -> the flag that sets it (errors and --help name it)
+FLAG_NAMES = {
+    **{key: "--" + dest.replace("_", "-") for dest, key in FLAG_KEYS.items()},
+    "preset": "--preset",
+    "resume": "--resume",
+    "allow_partial": "--allow-partial",
+    "adapter.tune_vision": "--tune-vision",
+    "adapter.tune_merger": "--tune-merger",
+    "loop.progress": "--no-progress",
+    "data.stage_weights": "--stage-weight",
+}
+
+
+@functools.cache
+def tune_schema():
+    """``tune``'s config file: every ``TuneConfig`` field (docs/config.md)."""
+    from unilm_nav.engine.config_files import ConfigSchema
+
+    from .config import TuneConfig
+
+    return ConfigSchema(command="tune", root=TuneConfig, flags=FLAG_NAMES)
+
+
 def overrides_from_args(args: argparse.Namespace) -> dict:
     """CLI options → ``resolve_config`` overrides (``None`` = keep the preset's value)."""
     if args.freeze_vision and (args.tune_vision or args.tune_merger):
@@ -57,51 +121,57 @@ def overrides_from_args(args: argparse.Namespace) -> dict:
         raise TuneError(f"--freeze-vision contradicts {given}: give one or the other")
     frozen = False if args.freeze_vision else None
     return {
-        "model": args.model,
-        "data_dir": args.data,
-        "out": args.out,
+        **{key: getattr(args, dest) for dest, key in FLAG_KEYS.items()},
         "resume": args.resume or None,
         "allow_partial": args.allow_partial or None,
-        "adapter.method": args.method,
-        "adapter.r": args.lora_r,
-        "adapter.alpha": args.lora_alpha,
-        "adapter.dropout": args.lora_dropout,
         "adapter.tune_vision": args.tune_vision or frozen,
         "adapter.tune_merger": args.tune_merger or frozen,
-        "adapter.language_layers": args.language_layers,
-        "adapter.freeze": args.freeze,
-        "optim.lr": args.lr,
-        "optim.schedule": args.schedule,
-        "optim.warmup_steps": args.warmup_steps,
-        "loop.epochs": args.epochs,
-        "loop.max_steps": args.max_steps,
-        "loop.stop_after_steps": args.stop_after_steps,
-        "loop.batch_size": args.batch_size,
-        "loop.grad_accum": args.grad_accum,
-        "loop.precision": args.precision,
-        "loop.gradient_checkpointing": args.gradient_checkpointing,
-        "loop.seed": args.seed,
-        "loop.device": args.device,
-        "loop.eval_every": args.eval_every,
-        "loop.save_every": args.save_every,
-        "loop.eval_records": args.eval_records,
         "loop.progress": False if args.no_progress else None,
         "data.stage_weights": tuple(args.stage_weight) if args.stage_weight else None,
-        "data.max_records": args.max_records,
-        "data.num_workers": args.num_workers,
-        "data.train_split": args.train_split,
-        "data.val_split": args.val_split,
-        "data.base_pose_label": args.base_pose_label,
-        "pointer.weight": args.pointer_weight,
-        "pointer.target": args.pointer_target,
-        "loop.loss_logits": args.loss_logits,
-        "loop.memory_budget_gb": args.memory_budget_gb,
-        "loop.report_to": args.report_to,
     }
 
 
+def tune_config(args: argparse.Namespace, *, require_paths: bool = True):
+    """The resolved ``TuneConfig`` of a ``tune`` command line: the preset's values, then the config
+    files' (``--config``, a later one winning), then the dotted flags and the flags. The preset is
+    ``--preset``, else the files' ``preset``, else chosen by the model's size (and printed)."""
+    from unilm_nav.engine.config_files import ConfigFileError, build_config, config_values
+
+    from .presets import get_preset
+    from .train import TuneError
+
+    schema = tune_schema()
+    found = config_values(schema, args)
+    flags = {key: value for key, value in overrides_from_args(args).items() if value is not None}
+    if args.preset:
+        flags["preset"] = args.preset
+    found.merge_flags(flags, FLAG_NAMES)
+    values = found.values
+    if require_paths:
+        missing = [flag for flag, key in (("--data", "data_dir"), ("--out", "out")) if not values.get(key)]
+        if missing:
+            raise TuneError(f"{' and '.join(missing)} required (or --list-presets)")
+    # --print-config's stdout is the YAML alone: the choice goes to stderr there
+    chosen_to = sys.stderr if getattr(args, "print_config", False) else sys.stdout
+    preset = values.get("preset") or _chosen_preset(values.get("model"), chosen_to)
+    try:
+        base = get_preset(preset)
+    except KeyError as error:
+        if "preset" in values and "preset" not in found.from_flags:  # named in a file: say which
+            raise ConfigFileError(f"{found.sources['preset']}: preset: {error.args[0]}") from None
+        raise TuneError(error.args[0] if error.args else str(error)) from None
+    try:
+        return build_config(schema, found, base=base, fixed={"preset": preset})
+    except ConfigFileError:
+        raise
+    except KeyError as error:
+        raise TuneError(error.args[0] if error.args else str(error)) from None
+    except ValueError as error:
+        raise TuneError(str(error)) from None
+
+
 def _run_tune(args: argparse.Namespace) -> int:
-    from .presets import PRESETS, preset_names, resolve_config
+    from .presets import PRESETS, preset_names
 
     if args.list_presets:
         for name in preset_names():
@@ -112,24 +182,22 @@ def _run_tune(args: argparse.Namespace) -> int:
                 f"{preset.loop.precision}"
             )
         return 0
-    from .train import TuneError, run
+    from unilm_nav.engine.config_files import config_yaml, run_then_write_config_yaml
 
-    missing = [flag for flag, value in (("--data", args.data), ("--out", args.out)) if not value]
-    if missing:
-        raise TuneError(f"{' and '.join(missing)} required (or --list-presets)")
-    preset = args.preset or _chosen_preset(args.model)
-    try:
-        cfg = resolve_config(preset, overrides_from_args(args))
-    except KeyError as error:
-        raise TuneError(error.args[0] if error.args else str(error)) from None
-    except ValueError as error:
-        raise TuneError(str(error)) from None
+    from .train import run
+
+    cfg = tune_config(args, require_paths=not args.print_config)
+    if args.print_config:
+        print(config_yaml(tune_schema(), cfg), end="")
+        return 0
     # A TuneError, MemoryBudgetError or CheckpointError is a UserError: the console script
     # (engine.cli.main) prints it as one line with exit status 2.
-    result = run(cfg, dry_run=args.dry_run)
     if args.dry_run:
+        result = run(cfg, dry_run=True)
         print(f"tune --dry-run: {result.total_steps} steps planned; nothing loaded or written")
         return 0
+    # OUT/config.yaml beside the config.json the run writes (none if it refuses to start)
+    result = run_then_write_config_yaml(tune_schema(), cfg, cfg.out, lambda: run(cfg))
     where = (
         result.export_dir or f"{result.out}/checkpoints (stopped at step {result.step}; --resume to continue)"
     )
@@ -137,15 +205,18 @@ def _run_tune(args: argparse.Namespace) -> int:
     return 0
 
 
-def _chosen_preset(model: str | None) -> str:
-    """The preset for ``--model`` when ``--preset`` is left out, printed with why (``preset_choice``)."""
+def _chosen_preset(model: str | None, stream=None) -> str:
+    """The preset for ``--model`` when ``--preset`` is left out, printed with why (``preset_choice``) to
+    ``stream`` (default stdout)."""
     from .preset_choice import choose_preset
     from .train import TuneError
 
     if not model:
         raise TuneError("--model required: without --preset the preset is chosen by the model's size")
     choice = choose_preset(model)
-    print(f"unilm-nav tune: preset {choice.preset}: {choice.reason} (--preset to choose another)")
+    print(
+        f"unilm-nav tune: preset {choice.preset}: {choice.reason} (--preset to choose another)", file=stream
+    )
     return choice.preset
 
 
@@ -301,6 +372,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "tensorboard, the 'tracking' extra, or wandb installed)",
     )
     tune.add_argument("--no-progress", action="store_true")
+    from unilm_nav.engine.config_files import add_config_options
+
+    add_config_options(tune, tune_schema)
     tune.set_defaults(handler=_run_tune)
     actions = tune.add_subparsers(dest="tune_action", metavar="merge")
     merge = actions.add_parser(
