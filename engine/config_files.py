@@ -16,9 +16,9 @@ beyond YAML's plain types is refused naming the file and line, so no config file
 object or run code. Every error is a :class:`ConfigFileError` (a ``UserError``: one line, exit 2)
 naming the file (or flag) and the key.
 
-Cheap to import: jsonargparse and the command's config dataclass load only when a config file, a
-dotted flag, ``--print-config`` or ``--help`` is used (:class:`CommandParser`), so ``unilm-nav parse``
-starts as fast as before.
+Cheap to import: the command's config dataclass loads only when a config file, a dotted flag,
+``--print-config`` or the command's ``--help`` is used (:class:`CommandParser`), jsonargparse only for
+a file or a dotted flag, so ``unilm-nav parse`` starts as fast as before.
 """
 
 from __future__ import annotations
@@ -164,10 +164,8 @@ def add_config_options(parser: argparse.ArgumentParser, schema: SchemaFactory) -
         action="store_true",
         help="print the resolved config as YAML and stop (nothing runs): a config file to start from",
     )
-    if isinstance(parser, CommandParser):
-        parser.config_schema = schema
-    else:  # a plain parser (built by hand): no lazy hook, so the dotted flags now
-        parser.config_schema = schema
+    parser.config_schema = schema
+    if not isinstance(parser, CommandParser):  # a plain parser (built by hand) has no lazy hook: add them now
         add_dotted_flags(parser)
 
 
