@@ -57,9 +57,9 @@ def _delete(relative: str):
     return lambda dataset: (dataset / relative).unlink()
 
 
-def _link_outside(relative: str):
+def _link_outside(relative: str, folder: str = "outside"):
     def edit(dataset: Path) -> None:
-        outside = dataset.parent / "outside" / Path(relative).name
+        outside = dataset.parent / folder / Path(relative).name
         outside.parent.mkdir(exist_ok=True)
         shutil.move(dataset / relative, outside)
         (dataset / relative).symlink_to(outside)
@@ -277,6 +277,17 @@ CASES = {
         {},
         DatasetFileError,
         [V21_DATA, "outside the dataset folder"],
+    ),
+    "a Hugging Face cache snapshot": (
+        V21,
+        _link_outside(V21_DATA, "blobs"),
+        {},
+        DatasetFileError,
+        [
+            V21_DATA,
+            "outside the dataset folder",
+            "links its files into ../../blobs: download with --local-dir",
+        ],
     ),
     "video linked outside": (
         V30,
