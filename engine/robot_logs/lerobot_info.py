@@ -30,6 +30,8 @@ def _notes(ft: Feature) -> str:
     if len([n for n in ft.shape if n > 1]) == 2 and ft.dtype in ("float16", "float32", "float64", "uint16"):
         return "--depth-key (array: float m, uint16 mm)"
     names = ft.names if isinstance(ft.names, list) else []
+    if isinstance(ft.names, dict):  # v2 datasets' {"motors": [...]}
+        names = [n for group in ft.names.values() if isinstance(group, list) for n in group]
     text = ", ".join(map(str, names[:10])) + (", ..." if len(names) > 10 else "")
     return f"values: {text}" if text else ""
 
