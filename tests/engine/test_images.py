@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
@@ -27,6 +28,44 @@ def test_sizes_equal_qwen_vl_utils(width, height):
         )
         assert (ours.width, ours.height) == reference.size
         assert ours.width % factor == 0 and ours.height % factor == 0
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    width=st.integers(1, 5000),
+    height=st.integers(1, 5000),
+    factor=st.sampled_from([28, 32]),
+    lo=st.integers(1, 2000),
+    span=st.integers(0, 20000),
+)
+def test_our_smart_resize_is_qwen_vl_utils_step_for_step(width, height, factor, lo, span):
+    """Our copy of the rule (no torch import) against the installed qwen-vl-utils', values and refusals."""
+    from qwen_vl_utils import smart_resize as reference
+    from unilm_nav.engine.images import smart_resize
+
+    min_pixels, max_pixels = lo * 16, (lo + span) * 16
+    try:
+        expected = reference(height, width, factor=factor, min_pixels=min_pixels, max_pixels=max_pixels)
+    except ValueError as error:
+        with pytest.raises(ValueError, match="aspect ratio"):
+            smart_resize(height, width, factor, min_pixels, max_pixels)
+        assert "aspect ratio" in str(error)
+        return
+    assert smart_resize(height, width, factor, min_pixels, max_pixels) == expected
+
+
+def test_the_image_path_imports_no_torch():
+    """A client that only resizes (the openai backend, a replay run) must not pay torch's import."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from unilm_nav.engine.images import PixelBudget, resized_size; "
+        "resized_size(640, 480, 'qwen3_vl', PixelBudget(1024, 1 << 20)); "
+        "print(sorted(m for m in ('torch', 'torchvision', 'qwen_vl_utils') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
 
 
 def test_prepare_image_resizes_once_and_keeps_both_sizes():
