@@ -38,8 +38,11 @@ class EncodedRecords:
         return sample
 
 
-def collate(samples: Sequence[dict], pad_token_id: int, padding_side: str = "right") -> dict:
-    """Pad token rows to the longest, concatenate image patches in sample order."""
+def collate(
+    samples: Sequence[dict], pad_token_id: int, padding_side: str = "right", aux_losses: Sequence = ()
+) -> dict:
+    """Pad token rows to the longest, concatenate image patches in sample order; each auxiliary
+    loss (``finetune.aux_loss``) collates its own per-sample tensors."""
     import torch
 
     if padding_side not in ("right", "left"):
@@ -58,28 +61,15 @@ def collate(samples: Sequence[dict], pad_token_id: int, padding_side: str = "rig
             else:
                 rows[i, length - n :] = sample[key]
         batch[key] = rows
-    if "pointer_mask" in samples[0]:
-        batch.update(_collate_pointer(samples, length, padding_side))
+    if aux_losses:
+        from .aux_loss import collate_targets
+
+        batch.update(collate_targets(aux_losses, samples, length, padding_side))
     with_images = [s for s in samples if "pixel_values" in s]
     if with_images:
         batch["pixel_values"] = torch.cat([s["pixel_values"] for s in with_images], dim=0)
         batch["image_grid_thw"] = torch.cat([s["image_grid_thw"] for s in with_images], dim=0)
     return batch
-
-
-def _collate_pointer(samples: Sequence[dict], length: int, padding_side: str) -> dict:
-    """Pointer targets padded like the token rows (mask: False; queries: -1, shifted when left-padded)."""
-    import torch
-
-    queries = max(1, max(int(s["pointer_queries"].shape[0]) for s in samples))
-    mask = torch.zeros((len(samples), length), dtype=torch.bool)
-    rows = torch.full((len(samples), queries), -1, dtype=torch.long)
-    for i, sample in enumerate(samples):
-        n, q = sample["pointer_mask"].shape[0], sample["pointer_queries"].shape[0]
-        shift = 0 if padding_side == "right" else length - n
-        mask[i, shift : shift + n] = sample["pointer_mask"]
-        rows[i, :q] = sample["pointer_queries"] + shift
-    return {"pointer_mask": mask, "pointer_queries": rows}
 
 
 class BatchPlan:

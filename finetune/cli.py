@@ -23,7 +23,6 @@ from unilm_nav.engine.cli_types import (
 )
 
 from .config import LOSS_LOGITS, REPORT_TO  # tuples of names: importing config loads no torch
-from .pointer import POINTER_TARGETS  # a tuple of names: importing it loads no torch
 from .pose_labels import POSE_LABELS  # the same: no torch
 
 
@@ -84,8 +83,6 @@ FLAG_KEYS = {
     "train_split": "data.train_split",
     "val_split": "data.val_split",
     "base_pose_label": "data.base_pose_label",
-    "pointer_weight": "pointer.weight",
-    "pointer_target": "pointer.target",
 }
 # TuneConfig key -> the flag that sets it (errors and --help name it)
 FLAG_NAMES = {
@@ -107,7 +104,8 @@ def tune_schema():
 
     from .config import TuneConfig
 
-    return ConfigSchema(command="tune", root=TuneConfig, flags=FLAG_NAMES)
+    skip = {"aux_losses": "a Python plug-in (finetune.aux_loss), set by the code that builds the config"}
+    return ConfigSchema(command="tune", root=TuneConfig, skip=skip, flags=FLAG_NAMES)
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict:
@@ -335,17 +333,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=POSE_LABELS,
         help="which feasible pose a base-pose record teaches: data_gen's label, or the one on its "
         "ring nearest the robot (finetune/pose_labels.py)",
-    )
-    tune.add_argument(
-        "--pointer-weight",
-        type=non_negative_float,
-        help="weight of the pointer-attention loss (finetune/pointer.py; 0 = off)",
-    )
-    tune.add_argument(
-        "--pointer-target",
-        choices=POINTER_TARGETS,
-        help="an affordance answer's target tokens: the labelled pixel's patch, or every patch of "
-        "the label's region box (finetune/pointer.py)",
     )
     tune.add_argument(
         "--loss-logits",

@@ -18,7 +18,7 @@ from typing import Any
 
 from unilm_nav.data_gen.records import RECORD_STAGES
 
-from .pointer import PointerConfig
+from .aux_loss import AuxiliaryLoss, RecordedAuxiliaryLoss, check_aux_losses
 
 LORA_MODULES = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 VISION_LORA_MODULES = ("qkv", "proj", "linear_fc1", "linear_fc2", "gate_proj", "up_proj", "down_proj")
@@ -119,7 +119,7 @@ class AdapterConfig:
     counts from the last): LoRA wraps only their linears; full tuning also freezes the token
     embeddings (and a head tied to them), while the final norm and an untied head still train.
     Why: a lesson taught to the top layers cannot move what the layers under them compute, so a
-    skill read from a lower layer (the pointer head, ``finetune.pointer``) survives it exactly.
+    skill read from a lower layer (the embedded model's pointer head, ``lab/pointer_loss.py``) survives it exactly.
     ``freeze`` (a regular expression, searched in each parameter's name) keeps the parameters it
     matches as they are on top of all that; one that matches no trainable parameter is refused.
     With both, a layer's attention weights can be kept while its values and MLP still train
@@ -292,9 +292,10 @@ RESUMABLE_FIELDS = {
 
 @dataclass(frozen=True)
 class TuneConfig:
-    """One tuning run: base model, records, output folder and the component configs (``pointer``: the
-    auxiliary attention supervision of ``finetune.pointer``, off unless its weight is set). ``allow_partial``
-    loads a base checkpoint with missing or non-finite tensors anyway (``checkpoints.weights_check``)."""
+    """One tuning run: base model, records, output folder and the component configs. ``aux_losses``:
+    auxiliary losses added to the answer's (``finetune.aux_loss``; set by code, never by a flag or a
+    file). ``allow_partial`` loads a base checkpoint with missing or non-finite tensors anyway
+    (``checkpoints.weights_check``)."""
 
     model: str = ""
     data_dir: str = ""
@@ -306,24 +307,33 @@ class TuneConfig:
     adapter: AdapterConfig = field(default_factory=AdapterConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
-    pointer: PointerConfig = field(default_factory=PointerConfig)
+    aux_losses: tuple[AuxiliaryLoss, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "aux_losses", check_aux_losses(self.aux_losses))
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        values = dataclasses.asdict(dataclasses.replace(self, aux_losses=()))
+        values["aux_losses"] = [loss.to_dict() for loss in self.aux_losses]
+        return values
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TuneConfig:
-        parts = {
-            "data": DataConfig,
-            "adapter": AdapterConfig,
-            "optim": OptimConfig,
-            "loop": LoopConfig,
-            "pointer": PointerConfig,
-        }
+        """A recorded config (``to_dict``'s output) read back; its ``aux_losses`` come back as
+        ``RecordedAuxiliaryLoss`` records. A record from before the plug-in (a ``pointer`` section)
+        reads as the pointer loss's record when its weight was above 0 (``lab/pointer_loss.py``
+        writes the same fields), and as no loss otherwise."""
+        parts = {"data": DataConfig, "adapter": AdapterConfig, "optim": OptimConfig, "loop": LoopConfig}
+        values = dict(values)
+        legacy = values.pop("pointer", None)
+        recorded = [dict(r) for r in values.pop("aux_losses", None) or ()]
+        if isinstance(legacy, dict) and float(legacy.get("weight", 0.0) or 0.0) > 0:
+            recorded.append({"name": "pointer", **legacy})
         kwargs = {k: v for k, v in values.items() if k not in parts}
+        kwargs["aux_losses"] = tuple(RecordedAuxiliaryLoss(record) for record in recorded)
         for name, part in parts.items():
             raw = dict(values.get(name, {}))
             for f in dataclasses.fields(part):

@@ -33,7 +33,7 @@ def eval_loss(
     """
     import torch
 
-    from .pointer import POINTER_KEYS
+    from .aux_loss import without_targets
     from .supervised_loss import language_model_loss
 
     if not batches:
@@ -44,7 +44,7 @@ def eval_loss(
     generator = torch.Generator().manual_seed(0)
     with torch.no_grad():
         for batch in batches:
-            batch = {k: v for k, v in batch.items() if k not in POINTER_KEYS}
+            batch = without_targets(batch)
             if shuffle_images and "pixel_values" in batch:
                 order = torch.randperm(batch["pixel_values"].shape[0], generator=generator)
                 batch["pixel_values"] = batch["pixel_values"][order]

@@ -156,12 +156,15 @@ def _check_merge_target(out: Path, checkpoint_path: Path, adapter: Path) -> None
             raise ValueError(f"--out {out} is the {what} folder; merge into a new folder")
 
 
-def _merged_pointer_head(record: dict) -> dict:
-    """The head a merge names: the adapter run's own when its pointer loss was on (else the base's,
-    kept by ``engine_metadata``), as a full export does."""
-    pointer = (record.get("tune") or {}).get("pointer") or {}
-    if float(pointer.get("weight", 0.0) or 0.0) > 0:
-        return {"pointer_head": {"layer": int(pointer.get("layer", -2)), "head": int(pointer.get("head", 0))}}
+def _merged_model_metadata(record: dict) -> dict:
+    """What the adapter run's auxiliary losses asked ``unilm_nav.json`` to hold (the record's
+    ``model_metadata``; the base's ``pointer_head`` is kept by ``engine_metadata``), as a full export
+    does. A record from before the plug-ins names its pointer head in its ``tune.pointer`` section."""
+    if isinstance(record.get("model_metadata"), dict):
+        return dict(record["model_metadata"])
+    legacy = (record.get("tune") or {}).get("pointer") or {}
+    if float(legacy.get("weight", 0.0) or 0.0) > 0:
+        return {"pointer_head": {"layer": int(legacy.get("layer", -2)), "head": int(legacy.get("head", 0))}}
     return {}
 
 
@@ -189,7 +192,7 @@ def run_merge(cfg: MergeConfig) -> Path:
             "dtype": cfg.dtype,
             "step": record.get("step"),
         },
-        **_merged_pointer_head(record),
+        **_merged_model_metadata(record),
     }
     write_checkpoint_dir(merged, load_processor(checkpoint), checkpoint, out, extra)
     for name in (TUNE_CONFIG, DATA_MANIFEST):

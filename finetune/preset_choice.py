@@ -6,8 +6,9 @@ batch. The size comes from the checkpoint's ``config.json`` (widths, depths, voc
 its weights or its name, so a shrunk copy of a real checkpoint (``make-tiny --like``) is tiny and a
 re-saved 8B is 8B. The rules, in order (the first that applies wins):
 
-1. a model trained with this kit's pointer supervision (the embedded models, or a ``unilm_nav.json``
-   naming a ``pointer_head``): ``lora-default``, the adapter step of their own recipe;
+1. the embedded models, or a model whose ``unilm_nav.json`` names a ``pointer_head`` (one made by
+   their recipe, ``lab/default_model.py``): ``lora-default``, the adapter step of that recipe (its
+   pointer-attention loss stays in ``lab/``: ``unilm-nav tune`` trains the answers only);
 2. under ``TINY_BELOW_B`` billion parameters: ``lora-tiny``;
 3. RoboBrain 2.5 (recognised as ``checkpoints.resolve`` does: ``unilm_nav.json``, folder name,
    ``_name_or_path``): ``lora-robobrain25-4b`` or ``-8b``, whichever size is nearer;
@@ -119,10 +120,10 @@ def choose_preset(model: str) -> PresetChoice:
     name = entry.name if entry is not None else Path(path).name
     counted = f"{name}: about {size} parameters (config.json)"
     if entry is not None and entry.embedded:
-        why = "an embedded model: lora-default, its recipe's adapter step, keeps its pointer supervision"
+        why = "an embedded model: lora-default, its recipe's adapter step"
         return PresetChoice("lora-default", params_b, f"{counted}, {why}")
     if "pointer_head" in metadata:
-        why = "with a pointer head (unilm_nav.json): lora-default keeps its pointer supervision"
+        why = "with a pointer head (unilm_nav.json): lora-default, the embedded recipe's adapter step"
         return PresetChoice("lora-default", params_b, f"{counted}, {why}")
     if params_b < TINY_BELOW_B:
         return PresetChoice("lora-tiny", params_b, f"{counted}, below {TINY_BELOW_B:g} B: a tiny model")

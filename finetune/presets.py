@@ -7,10 +7,10 @@ sizes differ only in what memory and model size ask for (each preset's comment s
 default model. ``finetune.preset_choice`` picks one by the model's size when ``--preset`` is left out.
 The tiny presets exist for tests: a random tiny model memorises a handful of answers with a high
 learning rate (full tuning fastest; LoRA needs a high rank on such a small model). ``scratch-tiny``
-trains a small model from random weights, all of it, with pointer supervision; the embedded
-default's recipe runs it (and ``lora-default``) with ``--freeze-vision`` after
-``vision_pretrain --objective code``. Data workers are left to ``finetune.data_workers`` (``None``:
-from the CPU count), never a fixed number.
+trains a small model from random weights, all of it; the embedded default's recipe
+(``lab/default_model.py``) runs it (and ``lora-default``) with the vision side frozen after
+``vision_pretrain --objective code``, adding its pointer-attention loss (``lab/pointer_loss.py``).
+Data workers are left to ``finetune.data_workers`` (``None``: from the CPU count), never a fixed number.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ from typing import Any
 from unilm_nav.registry import lookup
 
 from .config import AdapterConfig, DataConfig, LoopConfig, OptimConfig, TuneConfig
-from .pointer import PointerConfig
 
 
 def _lora(lr: float, batch_size: int, grad_accum: int) -> dict:
@@ -66,8 +65,8 @@ PRESETS: dict[str, TuneConfig] = {
         optim=OptimConfig(lr=2e-3, schedule="cosine", warmup_steps=5, max_grad_norm=1.0),
         loop=_TINY_LOOP,
     ),
-    # From scratch: every weight trains (vision tower and merger too), with pointer supervision so the
-    # image reaches the answer (finetune/pointer.py). The recipe of the embedded default model.
+    # From scratch: every weight trains (vision tower and merger too). The embedded default model's
+    # recipe adds its pointer-attention loss so the image reaches the answer (lab/pointer_loss.py).
     "scratch-tiny": TuneConfig(
         preset="scratch-tiny",
         adapter=AdapterConfig(method="full", tune_vision=True, tune_merger=True),
@@ -82,12 +81,11 @@ PRESETS: dict[str, TuneConfig] = {
             save_every=500,
             log_every=25,
         ),
-        pointer=PointerConfig(weight=1.0, layer=-2, head=0),
         # not cached: the pixel values of the recipe's thousands of multi-view records outgrow memory
         data=DataConfig(cache=False),
     ),
-    # LoRA on language and vision blocks of a scratch-tiny base, the merger in full, pointer
-    # supervision kept; the default model's adapter step runs it with the vision side frozen.
+    # LoRA on language and vision blocks of a scratch-tiny base, the merger in full; the default
+    # model's adapter step runs it with the vision side frozen (and its pointer loss, from lab/).
     "lora-default": TuneConfig(
         preset="lora-default",
         adapter=AdapterConfig(
@@ -104,7 +102,6 @@ PRESETS: dict[str, TuneConfig] = {
             save_every=500,
             log_every=25,
         ),
-        pointer=PointerConfig(weight=1.0, layer=-2, head=0),
         data=DataConfig(cache=False),
     ),
     "lora-tiny": TuneConfig(
@@ -143,9 +140,7 @@ def resolve_config(preset: str, overrides: dict[str, Any] | None = None) -> Tune
     for section, values in sections.items():
         part = getattr(config, section, None)
         if not dataclasses.is_dataclass(part):
-            raise KeyError(
-                f"unknown config section {section!r}; sections: data, adapter, optim, loop, pointer"
-            )
+            raise KeyError(f"unknown config section {section!r}; sections: data, adapter, optim, loop")
         names = {f.name for f in dataclasses.fields(part)}
         unknown = sorted(set(values) - names)
         if unknown:

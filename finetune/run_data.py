@@ -33,6 +33,7 @@ class RunData:
     manifest: dict
     val_source: str = ""
     held_out: HeldOut | None = None
+    aux_losses: tuple = ()  # finetune.aux_loss: collated beside the token rows
 
     def batches(
         self, epoch: int, batches_done: int, num_workers: int = 0
@@ -52,7 +53,9 @@ class RunData:
                     self.train_samples,
                     batch_sampler=[b for _, b in mine],
                     num_workers=num_workers,
-                    collate_fn=functools.partial(collate, pad_token_id=self.pad_token_id),
+                    collate_fn=functools.partial(
+                        collate, pad_token_id=self.pad_token_id, aux_losses=self.aux_losses
+                    ),
                 )
                 for (index, indices), batch in zip(mine, loader):
                     yield epoch, index, indices, batch
@@ -62,7 +65,11 @@ class RunData:
                         epoch,
                         index,
                         indices,
-                        collate([self.train_samples[i] for i in indices], self.pad_token_id),
+                        collate(
+                            [self.train_samples[i] for i in indices],
+                            self.pad_token_id,
+                            aux_losses=self.aux_losses,
+                        ),
                     )
             epoch, batches_done = epoch + 1, 0
 
@@ -75,7 +82,11 @@ class RunData:
         count = len(self.val_samples) if limit is None else min(limit, len(self.val_samples))
         indices = list(range(rank, count, world_size))
         return [
-            collate([self.val_samples[i] for i in indices[s : s + batch_size]], self.pad_token_id)
+            collate(
+                [self.val_samples[i] for i in indices[s : s + batch_size]],
+                self.pad_token_id,
+                aux_losses=self.aux_losses,
+            )
             for s in range(0, len(indices), batch_size)
         ]
 
@@ -94,9 +105,9 @@ def build_run_data(
     view,
     rank: int = 0,
     world_size: int = 1,
-    pointer=None,
+    aux_losses=(),
 ) -> RunData:
-    """``pointer`` (a ``PointerConfig``) adds pointer targets to every sample when enabled."""
+    """``aux_losses`` (``TuneConfig.aux_losses``) add their targets to every sample and batch."""
     train = load_split(data_dir, data_cfg.train_split, data_cfg.max_records)
     val, held_out = None, None
     if data_cfg.val_split == NO_VAL:
@@ -109,7 +120,7 @@ def build_run_data(
         else:
             val_source = f"{len(val)} val records from split {data_cfg.val_split!r}"
     encoder = SampleEncoder(
-        view, max_length=data_cfg.max_length, pointer=pointer, base_pose_label=data_cfg.base_pose_label
+        view, max_length=data_cfg.max_length, aux_losses=aux_losses, base_pose_label=data_cfg.base_pose_label
     )
     merge = getattr(view.processor.image_processor, "merge_size", 2)
     lengths = [
@@ -148,4 +159,5 @@ def build_run_data(
         manifest=manifest,
         val_source=val_source,
         held_out=held_out,
+        aux_losses=tuple(aux_losses),
     )

@@ -10,23 +10,23 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .aux_loss import model_metadata
 from .export import base_facts, save_adapter, write_card, write_checkpoint_dir, write_run_files
 
 
-def _pointer_head_note(cfg, checkpoint) -> dict:
-    """``unilm_nav.json``'s ``pointer_head`` for a full export. Why: the engine's pointer readout
-    reads the head a checkpoint names, and a run without the pointer loss (a base-pose drill, say)
-    would otherwise drop the head its base was trained with, so ``--backend transformers-pointer`` would refuse
-    the result. A run with the loss names its own head; one without it keeps the base's, if any."""
+def _model_metadata(cfg, checkpoint) -> dict:
+    """What the auxiliary losses add to ``unilm_nav.json`` (``AuxiliaryLoss.model_metadata``), over the
+    base's ``pointer_head`` if it names one. Why the base's: the engine's pointer readout reads the head
+    a checkpoint names, and a run without the loss that trained it (a base-pose drill, say) would
+    otherwise drop it, so ``--backend transformers-pointer`` would refuse the result."""
     from unilm_nav.engine.backends.pointer_readout import pointer_head_in
 
-    if cfg.pointer.weight > 0:
-        return {"pointer_head": {"layer": int(cfg.pointer.layer), "head": int(cfg.pointer.head)}}
     try:
         inherited = pointer_head_in(checkpoint.path)
     except ValueError:  # a base file that is not JSON: the run's export must not be lost over a note
         inherited = None
-    return {"pointer_head": {"layer": inherited.layer, "head": inherited.head}} if inherited else {}
+    kept = {"pointer_head": {"layer": inherited.layer, "head": inherited.head}} if inherited else {}
+    return {**kept, **model_metadata(cfg.aux_losses)}
 
 
 def _evaluation_record(evals: list) -> dict:
@@ -60,7 +60,7 @@ def export_run(cfg, accelerator, model, checkpoint, processor, data, progress, t
                     "base_registry_name": checkpoint.entry.name if checkpoint.entry else None,
                     "method": "full",
                 },
-                **_pointer_head_note(cfg, checkpoint),
+                **_model_metadata(cfg, checkpoint),
             }
             write_checkpoint_dir(unwrapped, processor, checkpoint, folder, extra, state_dict=state)
         record = {
@@ -73,6 +73,7 @@ def export_run(cfg, accelerator, model, checkpoint, processor, data, progress, t
             "samples_seen": progress.samples_seen,
             "val": data.val_source,
             "evaluation": _evaluation_record(progress.evals),
+            "model_metadata": model_metadata(cfg.aux_losses),  # a merge writes it into unilm_nav.json
         }
         write_run_files(folder, record, data.manifest)
         write_card(folder)  # replaces peft's unfilled template (finetune.model_cards)

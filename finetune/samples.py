@@ -62,7 +62,7 @@ def record_text(row: dict[str, Any]) -> RecordText:
 class SampleEncoder:
     """Builds samples through ``view`` (an ``EngineView``); ``max_length`` caps tokens per sample."""
 
-    def __init__(self, view, max_length: int = 8192, pointer=None, base_pose_label: str = "labelled"):
+    def __init__(self, view, max_length: int = 8192, aux_losses=(), base_pose_label: str = "labelled"):
         from .pose_labels import POSE_LABELS
 
         if base_pose_label not in POSE_LABELS:
@@ -72,7 +72,7 @@ class SampleEncoder:
         self.tokenizer = view.tokenizer
         self.max_length = max_length
         self.im_end_id = self.tokenizer.convert_tokens_to_ids(IM_END)
-        self.pointer = pointer if pointer is not None and pointer.enabled else None
+        self.aux_losses = tuple(aux_losses)  # finetune.aux_loss: their per-sample targets
 
     def target_text(self, answer: str) -> str:
         """What the model must write after the generation prefix, ending with ``<|im_end|>``."""
@@ -86,6 +86,7 @@ class SampleEncoder:
         """Tensors for one sample (no batch dimension except ``pixel_values`` / ``image_grid_thw``)."""
         from unilm_nav.engine.types import Request
 
+        from .aux_loss import add_sample_targets
         from .pose_labels import relabel_base_pose
 
         record = relabel_base_pose(record, self.base_pose_label)
@@ -125,37 +126,9 @@ class SampleEncoder:
         if "pixel_values" in inputs:
             sample["pixel_values"] = inputs["pixel_values"].cpu()
             sample["image_grid_thw"] = inputs["image_grid_thw"].cpu()
-        if self.pointer is not None:
-            self._add_pointer_targets(sample, record)
+        if self.aux_losses:
+            add_sample_targets(self.aux_losses, sample, record, self)
         return sample
-
-    def _add_pointer_targets(self, sample: dict, record: RecordText) -> None:
-        """``pointer_mask`` / ``pointer_queries`` (``finetune.pointer``); empty when the record has none."""
-        import torch
-
-        from .pointer import pointer_targets
-
-        image = record.images[0] if record.images else None
-        size = (int(image.shape[1]), int(image.shape[0])) if image is not None else None
-        merge = getattr(self.view.processor.image_processor, "merge_size", 2)
-        image_token = self.tokenizer.convert_tokens_to_ids("<|image_pad|>")
-        found = pointer_targets(
-            sample,
-            record.stage,
-            record.label or {},
-            size,
-            self.tokenizer,
-            image_token,
-            merge,
-            self.pointer.max_queries,
-            self.pointer.target,
-        )
-        mask, queries = (
-            found
-            if found
-            else (torch.zeros(len(sample["input_ids"]), dtype=torch.bool), torch.zeros(0, dtype=torch.long))
-        )
-        sample["pointer_mask"], sample["pointer_queries"] = mask, queries
 
 
 def image_size_from_bytes(image: Any) -> tuple[int, int]:

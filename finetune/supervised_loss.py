@@ -16,8 +16,8 @@ gradients equal the full computation's up to float rounding (``tests/finetune/te
 
 It goes through the model's own top-level ``forward`` (not ``model.model`` plus ``lm_head``) so that
 every wrapper keeps working unchanged: peft's ``PeftModel`` forwards ``logits_to_keep``, DDP and
-FSDP unshard and hook the root module's forward as usual, and ``output_attentions`` (the pointer
-loss, ``finetune.pointer``) still returns the attention weights.
+FSDP unshard and hook the root module's forward as usual, and ``output_attentions`` (for an auxiliary
+loss on attention, ``finetune.aux_loss``) still returns the attention weights.
 
 Not chosen: Liger-Kernel's fused linear cross-entropy (chunked head + loss in Triton). It would save
 the ``N x vocab`` logits too, but with ``N`` only the answers' tokens those are small beside the rest

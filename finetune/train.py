@@ -23,6 +23,7 @@ from pathlib import Path
 
 from unilm_nav.errors import UserError
 
+from .aux_loss import pop_targets
 from .checkpointing import (
     TrainingProgress,
     check_resumable,
@@ -31,7 +32,6 @@ from .checkpointing import (
     save_checkpoint,
 )
 from .config import TuneConfig, config_differences
-from .pointer import POINTER_KEYS, pointer_loss
 from .supervised_loss import language_model_loss
 
 
@@ -107,25 +107,17 @@ def _evaluate(cfg, accelerator, model, data, checkpoint, processor) -> dict:
     return metrics
 
 
-def _check_pointer_layers(cfg: TuneConfig, model) -> None:
-    """Refuse a pointer loss that no trained parameter can lower: the supervised head's attention
-    depends only on its own layer and the ones under it, so ``adapter.language_layers`` must reach
-    that low (or ``--pointer-weight 0``)."""
-    from .model import language_layer_count, trained_language_layers
+def _check_layers_and_losses(cfg: TuneConfig, model) -> None:
+    """Refuse ``adapter.language_layers`` that the model lacks, and an auxiliary loss that cannot
+    train this run (each loss's ``check``: one that no trained parameter could lower, say)."""
+    from .model import trained_language_layers
 
     try:
-        layers = trained_language_layers(model, cfg.adapter)
+        trained_language_layers(model, cfg.adapter)
+        for aux in cfg.aux_losses:
+            aux.check(model, cfg)
     except ValueError as error:
         raise TuneError(str(error)) from None
-    if not cfg.pointer.enabled or layers is None:
-        return
-    pointer_layer = cfg.pointer.layer % language_layer_count(model)
-    if min(layers) > pointer_layer:
-        raise TuneError(
-            f"the pointer loss (pointer.weight {cfg.pointer.weight:g}) supervises text layer {pointer_layer}, "
-            f"below every trained layer {list(layers)} (adapter.language_layers): it could not change; "
-            "pass --pointer-weight 0 or train that layer"
-        )
 
 
 def _prepare(accelerator, model, cfg: TuneConfig):
@@ -152,14 +144,13 @@ def _prepare(accelerator, model, cfg: TuneConfig):
     return model, accelerator.prepare(adamw(model.parameters()))
 
 
-def _pointer_log(losses: list, hits: list) -> dict:
-    """Mean pointer loss and head accuracy since the last log line (nothing when pointer is off)."""
-    out = {}
-    if losses:
-        out["pointer_loss"] = sum(losses) / len(losses)
-    if hits:
-        out["pointer_accuracy"] = sum(hits) / len(hits)
-    return out
+def _aux_log(logged: dict[str, list[float]]) -> dict:
+    """Each auxiliary loss's and metric's mean since the last log line (``<name>_loss``, ...)."""
+    return {key: sum(values) / len(values) for key, values in logged.items() if values}
+
+
+def _needs_attentions(cfg: TuneConfig) -> bool:
+    return any(aux.needs_attentions for aux in cfg.aux_losses)
 
 
 def _local_processes() -> int:
@@ -303,7 +294,7 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
         view,
         accelerator.process_index,
         accelerator.num_processes,
-        pointer=cfg.pointer,
+        aux_losses=cfg.aux_losses,
     )
     steps_per_epoch = data.plan.batches_per_epoch() / accelerator.num_processes / loop.grad_accum
     total_steps = loop.max_steps or max(1, math.ceil(loop.epochs * steps_per_epoch))
@@ -330,10 +321,10 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
             last_loss=None,
             memory=memory,
         )
-    # Pointer supervision reads attention weights, which only eager attention returns.
-    attention = "eager" if cfg.pointer.enabled else "sdpa"
+    # A loss on attention weights needs eager attention: the only implementation that returns them.
+    attention = "eager" if _needs_attentions(cfg) else "sdpa"
     base = load_base_model(checkpoint, _base_dtype(cfg), attention, allow_partial=cfg.allow_partial)
-    _check_pointer_layers(cfg, base)
+    _check_layers_and_losses(cfg, base)
     try:
         model = prepare_for_tuning(base, cfg.adapter, loop.gradient_checkpointing)
     except ValueError as error:  # a freeze pattern that matches nothing
@@ -385,7 +376,7 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
     model.train()
     first_samples = progress.samples_seen  # throughput counts this session only (a resume starts anew)
     micro_losses, started, cpu_started, last_loss = [], time.perf_counter(), time.process_time(), None
-    pointer_losses, pointer_hits = [], []
+    aux_logged: dict[str, list[float]] = {}
     real_tokens = padded_tokens = 0  # this session's padding overhead (length grouping keeps it low)
     batches = data.batches(progress.epoch, progress.batches_done, workers.workers)
     with torch.enable_grad():  # the engine's backend switches autograd off globally when it loads
@@ -394,20 +385,19 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
             real_tokens += int(batch["attention_mask"].sum())
             padded_tokens += batch["attention_mask"].numel()
             batch = {k: v.to(accelerator.device) for k, v in batch.items()}
-            targets = {k: batch.pop(k) for k in POINTER_KEYS if k in batch}
+            targets = pop_targets(batch)
             with accelerator.accumulate(model):
                 output, loss = language_model_loss(
-                    model, batch, loop.loss_logits, output_attentions=bool(targets)
+                    model, batch, loop.loss_logits, output_attentions=_needs_attentions(cfg)
                 )
                 objective = loss
-                if targets:
-                    extra, hit = pointer_loss(
-                        output.attentions, targets["pointer_mask"], targets["pointer_queries"], cfg.pointer
-                    )
-                    objective = loss + cfg.pointer.weight * extra
-                    pointer_losses.append(float(extra.detach()))
-                    if hit is not None:
-                        pointer_hits.append(hit)
+                for aux in cfg.aux_losses:
+                    extra, extra_metrics = aux.loss(output, targets.get(aux.name, {}))
+                    objective = objective + aux.weight * extra
+                    aux_logged.setdefault(f"{aux.name}_loss", []).append(float(extra.detach()))
+                    for key, value in (extra_metrics or {}).items():
+                        if value is not None:
+                            aux_logged.setdefault(f"{aux.name}_{key}", []).append(float(value))
                 accelerator.backward(objective)
                 if accelerator.sync_gradients and cfg.optim.max_grad_norm:
                     accelerator.clip_grad_norm_(model.parameters(), cfg.optim.max_grad_norm)
@@ -439,10 +429,10 @@ def _run(cfg: TuneConfig, dry_run: bool = False) -> TuneResult:
                         "elapsed_s": elapsed,
                         "cpu_s": time.process_time() - cpu_started,
                         "pad_fraction": 1.0 - real_tokens / max(1, padded_tokens),
-                        **_pointer_log(pointer_losses, pointer_hits),
+                        **_aux_log(aux_logged),
                     }
                 )
-                pointer_losses, pointer_hits = [], []
+                aux_logged = {}
             done = progress.step >= stop_at
             due = (loop.eval_every and progress.step % loop.eval_every == 0) or progress.step >= total_steps
             if due and data.val is not None:  # no val only with --val-split none, said at the start

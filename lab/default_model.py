@@ -20,7 +20,8 @@ shipped models' recipe; each step names its option:
    ``vision_on_synthetic``; ``lab/LOG.md``, "The palette code" and "Where the readout is
    learned"); the tower and merger stay frozen from here on;
 5. the one-square phase (``readout_steps``; ``--readout-steps 0`` skips it): ``unilm-nav tune
-   --preset scratch-tiny --freeze-vision`` on one-square affordance records (``READOUT_SETS``):
+   --preset scratch-tiny --freeze-vision`` (this and every tuning step below with the pointer loss,
+   ``lab/pointer_loss.py``, unless said) on one-square affordance records (``READOUT_SETS``):
    the language model first learns to read a square's position out of the frozen code, with
    nothing else to find ("A one-square phase first");
 6. ``unilm-nav tune --preset scratch-tiny --freeze-vision`` on the synthetic data, affordance
@@ -121,7 +122,7 @@ class RecipeConfig:
     # (--base-stage-weight / --tune-stage-weight; none for the earlier model)
     base_stage_weights: tuple[tuple[str, float], ...] = (("affordance", 2.0),)
     tune_stage_weights: tuple[tuple[str, float], ...] = (("affordance", 3.0), ("base_pose", 2.0))
-    # the last-mile step's pointer target on affordance answers (finetune.pointer.POINTER_TARGETS):
+    # the last-mile step's pointer target on affordance answers (lab.pointer_loss.POINTER_TARGETS):
     # "region", every token of the label's region box, or "pixel" (the earlier model)
     tune_pointer_target: str = "region"
     # the last-mile step's preset: "scratch-tiny" (the language model in full, vision still frozen;
@@ -223,13 +224,16 @@ def _tune(
     stage_weights=(),
     pointer_target: str = "pixel",
     base_pose_label: str = "labelled",
-    pointer_weight: float | None = None,
+    pointer_weight: float = 1.0,
     language_layers: tuple[int, ...] | None = None,
 ) -> Path:
-    """A tuning run with the vision tower and merger frozen (the module docstring says why);
-    ``pointer_weight`` None keeps the preset's, ``language_layers`` None trains every text layer."""
+    """A tuning run with the vision tower and merger frozen (the module docstring says why), with the
+    pointer-attention loss (``lab.pointer_loss``; ``pointer_weight`` 0 leaves it out);
+    ``language_layers`` None trains every text layer."""
     from unilm_nav.finetune.presets import resolve_config
     from unilm_nav.finetune.train import run
+
+    from lab.pointer_loss import PointerLoss
 
     overrides = {
         "model": model,
@@ -241,12 +245,10 @@ def _tune(
         "adapter.tune_vision": False,
         "adapter.tune_merger": False,
         "data.stage_weights": tuple(stage_weights) or None,
-        "pointer.target": pointer_target,
         "data.base_pose_label": base_pose_label,
         "adapter.language_layers": language_layers,
+        "aux_losses": (PointerLoss(weight=pointer_weight, target=pointer_target),) if pointer_weight else (),
     }
-    if pointer_weight is not None:
-        overrides["pointer.weight"] = pointer_weight
     lora = resolve_config(preset, overrides).adapter.method == "lora"
     export = out / ("adapter" if lora else "model")
     if (export / ("adapter_config.json" if lora else "config.json")).exists():
@@ -547,9 +549,9 @@ def install(model_dir: Path, target: Path, registry_name: str, recommended: dict
 def build_parser() -> argparse.ArgumentParser:
     """The recipe's options; each left out keeps ``RecipeConfig``'s default."""
     from unilm_nav.finetune.cli import parse_layers, parse_stage_weight
-    from unilm_nav.finetune.pointer import POINTER_TARGETS
     from unilm_nav.finetune.pose_labels import POSE_LABELS
 
+    from lab.pointer_loss import POINTER_TARGETS
     from lab.vision_pretrain import CODED_OBJECTIVES
 
     build = argparse.ArgumentParser(

@@ -6,7 +6,7 @@ head's attention, and still answer at chance. Three teacher-forced measurements 
 records locate the break along the path the answer has to take:
 
 1. **attention**: the supervised pointer head's attention mass on the labelled patch's token at the
-   positions that predict coordinate digits (``finetune.pointer``), with the right images and with
+   positions that predict coordinate digits (``lab.pointer_loss``), with the right images and with
    the images rolled by one record (a head that follows the image drops to about 0 then);
 2. **linear probes** for the first x digit (hundreds, in the 0-1000 answer) from (a) the target
    token's normalised hidden state at the pointer layer's input, (b) that token's value for the
@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 
@@ -190,19 +190,18 @@ def run(cfg: ProbeConfig) -> ProbeReport:
     from unilm_nav.checkpoints.resolve import resolve_checkpoint
     from unilm_nav.finetune.engine_view import EngineView, load_processor
     from unilm_nav.finetune.model import load_base_model
-    from unilm_nav.finetune.pointer import PointerConfig
     from unilm_nav.finetune.samples import SampleEncoder, label_of, record_text
+
+    from lab.pointer_loss import MASK_KEY as MASK
+    from lab.pointer_loss import QUERIES_KEY as QUERIES
+    from lab.pointer_loss import PointerLoss
 
     checkpoint = resolve_checkpoint(cfg.model)
     view = EngineView(checkpoint, load_processor(checkpoint))
-    encoder = SampleEncoder(
-        view, pointer=PointerConfig(weight=1.0, layer=cfg.layer, head=cfg.head, max_queries=16)
-    )
-    # the same samples' region-box targets (finetune.pointer, target "region"), for the attention on them
-    region_encoder = SampleEncoder(
-        view,
-        pointer=PointerConfig(weight=1.0, layer=cfg.layer, head=cfg.head, max_queries=16, target="region"),
-    )
+    pointer = PointerLoss(layer=cfg.layer, head=cfg.head, max_queries=16)
+    encoder = SampleEncoder(view, aux_losses=(pointer,))
+    # the same samples' region-box targets (lab.pointer_loss, target "region"), for the attention on them
+    region_encoder = SampleEncoder(view, aux_losses=(replace(pointer, target="region"),))
     model = load_base_model(checkpoint, "float32", "eager").eval()
     text = model.config.text_config
     head_dim, group = int(text.head_dim), text.num_attention_heads // text.num_key_value_heads
@@ -251,7 +250,9 @@ def run(cfg: ProbeConfig) -> ProbeReport:
         "readout_in_region": [],
     }
     for i, sample in enumerate(samples):
-        queries, target = sample["pointer_queries"].tolist(), int(sample["pointer_mask"].nonzero()[0, 0])
+        if MASK not in sample:  # a record the pointer loss has no target for
+            continue
+        queries, target = sample[QUERIES].tolist(), int(sample[MASK].nonzero()[0, 0])
         coordinate = [q for q in queries if _starts_or_continues_a_number(tokenizer, sample["input_ids"], q)]
         if not coordinate:
             continue
@@ -261,7 +262,7 @@ def run(cfg: ProbeConfig) -> ProbeReport:
                 pixels = sample["pixel_values"]
             out = forward(sample, pixels)
             weights = out.attentions[layer_index][0, cfg.head]
-            found["mass" + key].append(float(weights[coordinate][:, sample["pointer_mask"]].sum(-1).mean()))
+            found["mass" + key].append(float(weights[coordinate][:, sample[MASK]].sum(-1).mean()))
             predicted = out.logits[0, coordinate].argmax(-1)
             truth = sample["labels"][[q + 1 for q in coordinate]]
             found["hits" + key] += (predicted == truth).tolist()
@@ -278,7 +279,7 @@ def run(cfg: ProbeConfig) -> ProbeReport:
                     found["colour"].append(float(weights[coordinate][:, positions].sum(-1).mean()))
                     found["colour_share"].append(float(named.mean()))
                 if "region_bbox" in (label_of(rows[i]) or {}):
-                    region = region_encoder.encode(record_text(rows[i]))["pointer_mask"]
+                    region = region_encoder.encode(record_text(rows[i]))[MASK]
                     found["region"].append(float(weights[coordinate][:, region].sum(-1).mean()))
                     found["region_share"].append(
                         float(region.sum()) / max(1, int((sample["input_ids"] == image_token).sum()))

@@ -150,19 +150,14 @@ def test_unilm_nav_tune_runs_from_the_command_line(tiny_qwen3_vl, affordance_rec
     assert "lora-robobrain25-4b" in capsys.readouterr().out
 
 
-def test_pointer_target_option_reaches_the_config_and_a_typo_is_an_argparse_error():
-    args = build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--pointer-target", "region"])
-    cfg = resolve_config("lora-default", overrides_from_args(args))
-    assert cfg.pointer.target == "region" and cfg.pointer.weight == get_preset("lora-default").pointer.weight
-    assert (
-        resolve_config(
-            "lora-default",
-            overrides_from_args(build_parser().parse_args(["tune", "--data", "d", "--out", "o"])),
-        ).pointer.target
-        == "pixel"
-    )
-    with pytest.raises(SystemExit):
-        build_parser().parse_args(["tune", "--data", "d", "--out", "o", "--pointer-target", "mask"])
+def test_the_pointer_flags_left_tune_for_lab_and_no_preset_carries_an_auxiliary_loss(capsys):
+    """``--pointer-weight`` / ``--pointer-target`` moved with the pointer loss to ``lab/pointer_loss.py``:
+    ``unilm-nav tune`` refuses them as unknown options, and every preset trains the answers alone."""
+    for flag in ("--pointer-target=region", "--pointer-weight=1"):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["tune", "--data", "d", "--out", "o", flag])
+        assert f"unrecognized arguments: {flag}" in capsys.readouterr().err
+    assert all(preset.aux_losses == () for preset in PRESETS.values())
 
 
 def test_base_pose_label_option_reaches_the_data_config_and_a_typo_is_an_argparse_error():

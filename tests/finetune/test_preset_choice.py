@@ -86,7 +86,7 @@ def test_tiny_models_get_the_tiny_presets(tiny_qwen3_vl, realistic_checkpoints):
     # a shrunk copy named like the real 4B is tiny: the config counts, not the folder's name
     assert choose_preset(realistic_checkpoints["Qwen3-VL-4B-Instruct"]).preset == "lora-tiny"
     embedded = choose_preset("unilm-nav-tiny")
-    assert embedded.preset == "lora-default" and "pointer supervision" in embedded.reason
+    assert embedded.preset == "lora-default" and "adapter step" in embedded.reason
     assert choose_preset("unilm-nav-tiny-base").preset == "lora-default"
 
 

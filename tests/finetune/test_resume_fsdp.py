@@ -66,7 +66,7 @@ class FsdpRun:
             EngineView(checkpoint, load_processor(checkpoint)),
             rank,
             world,
-            pointer=cfg.pointer,
+            aux_losses=cfg.aux_losses,
         )
         self.model = prepare_for_tuning(load_base_model(checkpoint, "float32", "sdpa"), cfg.adapter)
         _fully_shard(self.model, world)

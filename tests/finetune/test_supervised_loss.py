@@ -1,6 +1,6 @@
 """The loss from the supervised positions only equals transformers' full ``labels=`` loss, in value and
 in every trained parameter's gradient, on checkpoints shaped like the real ones (151,936-token
-vocabulary, real configs shrunk): LoRA with the pointer loss's eager attention, and full tuning."""
+vocabulary, real configs shrunk): LoRA with an attention loss under eager attention, and full tuning."""
 
 from __future__ import annotations
 
@@ -22,12 +22,11 @@ def mixed_large(tmp_path_factory) -> str:
     )
 
 
-def _batch(checkpoint_dir: str, data_dir: str, pointer):
+def _batch(checkpoint_dir: str, data_dir: str):
     from unilm_nav.checkpoints.resolve import resolve_checkpoint
     from unilm_nav.finetune.batches import collate
     from unilm_nav.finetune.config import DataConfig, LoopConfig
     from unilm_nav.finetune.engine_view import EngineView, load_processor
-    from unilm_nav.finetune.pointer import POINTER_KEYS
     from unilm_nav.finetune.run_data import build_run_data
 
     checkpoint = resolve_checkpoint(checkpoint_dir)
@@ -36,13 +35,16 @@ def _batch(checkpoint_dir: str, data_dir: str, pointer):
         DataConfig(),
         LoopConfig(batch_size=3),
         EngineView(checkpoint, load_processor(checkpoint)),
-        pointer=pointer,
     )
     stages = data.train["stage"]
     picked = [stages.index(s) for s in ("affordance", "view_selection", "base_pose")]
-    batch = collate([data.train_samples[i] for i in picked], data.pad_token_id)
-    targets = {k: batch.pop(k) for k in POINTER_KEYS if k in batch}
-    return checkpoint, batch, targets
+    return checkpoint, collate([data.train_samples[i] for i in picked], data.pad_token_id)
+
+
+def _attention_loss(attentions) -> torch.Tensor:
+    """A loss on one head's attention weights, as an auxiliary loss on attention (lab's pointer loss)
+    would be: it reaches the lower layers only through ``output_attentions``."""
+    return attentions[-1][:, 0].float().pow(2).sum(-1).mean()
 
 
 def _gradients(model) -> dict[str, torch.Tensor]:
@@ -63,14 +65,12 @@ def _assert_same(reference: dict, ours: dict) -> None:
         torch.testing.assert_close(ours[name], grad, rtol=1e-4, atol=1e-5 * scale, msg=name)
 
 
-def test_lora_with_pointer_loss_matches_the_full_logits_loss(realistic_checkpoints, mixed_large):
+def test_lora_with_an_attention_loss_matches_the_full_logits_loss(realistic_checkpoints, mixed_large):
     from unilm_nav.finetune.config import AdapterConfig
     from unilm_nav.finetune.model import load_base_model, prepare_for_tuning
-    from unilm_nav.finetune.pointer import PointerConfig, pointer_loss
     from unilm_nav.finetune.supervised_loss import supervised_forward, supervised_positions
 
-    pointer = PointerConfig(weight=1.0, layer=-1)
-    checkpoint, batch, targets = _batch(realistic_checkpoints["Qwen3-VL-4B-Instruct"], mixed_large, pointer)
+    checkpoint, batch = _batch(realistic_checkpoints["Qwen3-VL-4B-Instruct"], mixed_large)
     assert (batch["attention_mask"] == 0).any(), "the batch should be padded"
     torch.manual_seed(0)
     model = prepare_for_tuning(
@@ -83,16 +83,10 @@ def test_lora_with_pointer_loss_matches_the_full_logits_loss(realistic_checkpoin
     assert model.get_output_embeddings().weight.shape[0] == 151936
 
     full = model(**batch, output_attentions=True)
-    (
-        full.loss
-        + pointer_loss(full.attentions, targets["pointer_mask"], targets["pointer_queries"], pointer)[0]
-    ).backward()
+    (full.loss + _attention_loss(full.attentions)).backward()
     reference = _gradients(model)
     output, loss = supervised_forward(model, batch, output_attentions=True)
-    (
-        loss
-        + pointer_loss(output.attentions, targets["pointer_mask"], targets["pointer_queries"], pointer)[0]
-    ).backward()
+    (loss + _attention_loss(output.attentions)).backward()
     ours = _gradients(model)
 
     positions = supervised_positions(batch["labels"])
@@ -108,7 +102,7 @@ def test_full_tuning_with_an_untied_head_matches_the_full_logits_loss(realistic_
     from unilm_nav.finetune.model import load_base_model, prepare_for_tuning
     from unilm_nav.finetune.supervised_loss import supervised_forward
 
-    checkpoint, batch, _ = _batch(realistic_checkpoints["Qwen2.5-VL-7B-Instruct"], mixed_large, None)
+    checkpoint, batch = _batch(realistic_checkpoints["Qwen2.5-VL-7B-Instruct"], mixed_large)
     model = prepare_for_tuning(load_base_model(checkpoint, "float32", "sdpa"), AdapterConfig(method="full"))
     head = model.get_output_embeddings().weight
     assert head.requires_grad and head is not model.get_input_embeddings().weight
@@ -137,7 +131,7 @@ def test_eval_loss_is_the_same_on_both_paths(realistic_checkpoints, mixed_large)
     from unilm_nav.finetune.evaluate import eval_loss
     from unilm_nav.finetune.model import load_base_model
 
-    checkpoint, batch, _ = _batch(realistic_checkpoints["Qwen3-VL-4B-Thinking"], mixed_large, None)
+    checkpoint, batch = _batch(realistic_checkpoints["Qwen3-VL-4B-Thinking"], mixed_large)
     model = load_base_model(checkpoint)
     accelerator = Accelerator(cpu=True)
     try:

@@ -210,50 +210,6 @@ def test_bf16_lora_on_qwen2_5_vl_trains_and_serves(tiny_qwen2_5_vl, tmp_path):
     assert backend.coordinate_format == "qwen2.5-vl"
 
 
-def test_a_full_run_without_the_pointer_loss_keeps_its_bases_pointer_head(tmp_path, memorise_records):
-    """A drill with ``--pointer-weight 0`` from the embedded model (trained with a pointer head): the
-    export still names that head, so ``--backend transformers-pointer`` reads it; a run with the loss names its own."""
-    import shutil
-
-    from unilm_nav.checkpoints.resolve import resolve_checkpoint
-    from unilm_nav.engine.backends.pointer_readout import PointerHead, pointer_head_in
-
-    base = tmp_path / "base"
-    shutil.copytree(resolve_checkpoint("unilm-nav-tiny").path, base)
-    assert pointer_head_in(base) == PointerHead(-2, 0)
-    off = run(
-        _config(
-            "scratch-tiny",
-            str(base),
-            memorise_records,
-            tmp_path / "off",
-            **{"loop.max_steps": 1, "pointer.weight": 0.0},
-        )
-    )
-    assert pointer_head_in(off.export_dir) == PointerHead(-2, 0)
-    create_backend("transformers-pointer", BackendConfig(model=off.export_dir, device="cpu")).close()
-    own = run(
-        _config(
-            "scratch-tiny",
-            str(base),
-            memorise_records,
-            tmp_path / "own",
-            **{"loop.max_steps": 1, "pointer.weight": 1.0, "pointer.head": 1},
-        )
-    )
-    assert pointer_head_in(own.export_dir) == PointerHead(-2, 1)
-    plain = run(
-        _config(
-            "full-tiny",
-            str(tmp_path / "off" / "model"),
-            memorise_records,
-            tmp_path / "plain",
-            **{"loop.max_steps": 1, "pointer.weight": 0.0},
-        )
-    )
-    assert pointer_head_in(plain.export_dir) == PointerHead(-2, 0)
-
-
 def _text_weights(model_dir) -> dict:
     return {
         k: v
@@ -304,7 +260,7 @@ def test_language_layers_train_the_top_layer_only_and_lower_layers_stay_bit_for_
     assert keys and all(f"layers.{last}." in k for k in keys), sorted(keys)[:3]
 
 
-def test_language_layers_refuse_a_layer_that_does_not_exist_and_a_pointer_loss_they_cannot_lower(
+def test_language_layers_refuse_a_layer_that_does_not_exist_and_an_empty_list(
     tiny_qwen3_vl, memorise_records, tmp_path
 ):
     with pytest.raises(TuneError, match="layer 9 does not exist"):
@@ -315,21 +271,6 @@ def test_language_layers_refuse_a_layer_that_does_not_exist_and_a_pointer_loss_t
                 memorise_records,
                 tmp_path / "nine",
                 **{"loop.max_steps": 1, "adapter.language_layers": (9,)},
-            )
-        )
-    with pytest.raises(TuneError, match="pointer loss .* supervises text layer 0"):
-        run(
-            _config(
-                "full-tiny",
-                tiny_qwen3_vl,
-                memorise_records,
-                tmp_path / "pointer",
-                **{
-                    "loop.max_steps": 1,
-                    "adapter.language_layers": (-1,),
-                    "pointer.weight": 1.0,
-                    "pointer.layer": 0,
-                },
             )
         )
     with pytest.raises(ValueError, match="language_layers is empty"):

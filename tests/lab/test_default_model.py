@@ -123,11 +123,11 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
     base_config = json.loads((tmp_path / "recipe" / "base" / "config.json").read_text())
     assert base_config["data"]["stage_weights"] == [["affordance", 2.0]]
     tuned_config = json.loads((tmp_path / "recipe" / "tuned" / "config.json").read_text())
-    assert (
-        tuned_config["data"]["stage_weights"] == [["affordance", 3.0]]
-        and tuned_config["pointer"]["target"] == "region"
-    )
-    assert json.loads((work / "base" / "config.json").read_text())["pointer"]["target"] == "pixel"
+    assert tuned_config["data"]["stage_weights"] == [["affordance", 3.0]] and [
+        (a["name"], a["target"]) for a in tuned_config["aux_losses"]
+    ] == [("pointer", "region")]
+    base_losses = json.loads((work / "base" / "config.json").read_text())["aux_losses"]
+    assert [(a["name"], a["target"], a["weight"]) for a in base_losses] == [("pointer", "pixel", 1.0)]
     from unilm_nav.finetune.data import load_split
     from unilm_nav.finetune.synthetic import SHAPES
 
@@ -277,7 +277,7 @@ def test_recipe_pose_drill_continues_the_tuned_model_on_arm_rule_records(tmp_pat
     drilled = json.loads((work / "drilled" / "config.json").read_text())
     assert drilled["model"] == str(work / "tuned" / "model") and drilled["data_dir"] == str(work / "drill")
     assert drilled["loop"]["max_steps"] == 2 and drilled["adapter"]["method"] == "full"
-    assert drilled["pointer"]["weight"] == 0.0
+    assert drilled["aux_losses"] == [], "the drill runs without the pointer loss"
     assert pointer_head_in(report["merged"]) == pointer_head_in(report["drilled_from"]) is not None
     drill = load_split(str(work / "drill"), "train")
     assert (
@@ -354,10 +354,7 @@ def test_recipe_drill_and_format_step_on_the_top_layer_with_last_mile_records_mi
     )
     assert formatted["adapter"]["language_layers"] == [-1] and formatted["loop"]["max_steps"] == 3
     assert formatted["data"]["stage_weights"] == [["affordance", 1.0], ["base_pose", 0.5]]
-    assert (
-        formatted["data"]["base_pose_label"] == cfg.tune_base_pose_label
-        and formatted["pointer"]["weight"] == 0.0
-    )
+    assert formatted["data"]["base_pose_label"] == cfg.tune_base_pose_label and formatted["aux_losses"] == []
     mixed = load_split(str(work / "drill-mix"), "train")
     last_mile = load_split(str(work / "data"), "train")
     assert {row["stage"] for row in mixed} == {"base_pose", "view_selection", "affordance"}

@@ -1,5 +1,9 @@
 """Pointer supervision: an auxiliary loss on one attention head that says *where* the answer is.
 
+The embedded demo model's recipe (``lab/default_model.py``) trains with it; the tuning kit knows it
+only as one ``AuxiliaryLoss`` plug-in (``finetune/aux_loss.py``) in ``TuneConfig.aux_losses``:
+``dataclasses.replace(cfg, aux_losses=(PointerLoss(target="region"),))``.
+
 Why: a small Qwen-VL architecture trained from scratch learns the answer format within a few hundred
 steps but keeps giving one point for every image, because the only signal that reaches the image is
 the cross-entropy of coordinate digits, a weak, indirect one (the loss on shuffled images stays equal
@@ -17,54 +21,120 @@ The recipe's way round it is a vision code written into the tokens and then froz
 the point from the head itself (``engine/backends/pointer_readout.py``; lab/LOG.md, "Reading the
 pointer head: `--backend transformers-pointer`").
 
-What counts as the target of an affordance answer (``PointerConfig.target``): ``"pixel"``, the one
+What counts as the target of an affordance answer (``PointerLoss.target``): ``"pixel"``, the one
 merged patch under the labelled pixel, or ``"region"``, every patch that the label's region box
 (``region_bbox``: the visible target for a pick, the free part of the receptacle's top for a place)
 overlaps, and the pixel's patch. Why the region: in MuJoCo scenes an object covers several tokens and
 the benchmark counts any point on it as a hit, while the pixel target calls all but one of them
 wrong; the head then spread over the named colour's tokens anyway (lab/LOG.md, "The pointer on the
-whole target: `--pointer-target region`"). Records
+whole target: `--pointer-target region`", the flag the tuning kit had then). Records
 without a region box (``finetune.synthetic``'s) keep the pixel target.
 
 The head is an ordinary head of the model: at inference nothing changes and nothing extra runs.
-Targets are computed from the record's label by the sample encoder (``pointer_targets``); the loss
-needs attention weights, so runs with ``PointerConfig.weight > 0`` load the model with eager attention.
+Targets are computed from the record's label for each encoded sample (``pointer_targets``); the
+loss needs attention weights (``needs_attentions``), so a run with it loads the model with eager
+attention. ``metrics.jsonl`` logs ``pointer_loss`` and ``pointer_accuracy`` (how often the head's
+most-attended token is a target); ``python -m lab.grounding_curves`` draws the accuracy. An export
+names the head in ``unilm_nav.json`` (``pointer_head``), which the engine's pointer readout reads.
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 
-POINTER_KEYS = ("pointer_mask", "pointer_queries")
+from unilm_nav.finetune.aux_loss import AUX_PREFIX, AuxiliaryLoss
+
 _DIGIT = re.compile(r"\d")
 POINTER_STAGES = ("affordance", "view_selection")
 POINTER_TARGETS = ("pixel", "region")
+# where an encoded sample keeps PointerLoss's targets (finetune.aux_loss.add_sample_targets)
+MASK_KEY, QUERIES_KEY = f"{AUX_PREFIX}pointer:mask", f"{AUX_PREFIX}pointer:queries"
 
 
 @dataclass(frozen=True)
-class PointerConfig:
-    """``weight`` of the auxiliary loss (0 = off); the supervised ``head`` of text layer ``layer``
-    (negative counts from the last layer); ``max_queries`` supervised answer positions per sample;
-    ``target`` the affordance answer's target (``POINTER_TARGETS``, module docstring)."""
+class PointerLoss(AuxiliaryLoss):
+    """``weight`` of the auxiliary loss; the supervised ``head`` of text layer ``layer`` (negative
+    counts from the last layer); ``max_queries`` supervised answer positions per sample; ``target``
+    the affordance answer's target (``POINTER_TARGETS``, module docstring). ``to_dict`` writes the
+    fields the tuning kit's ``pointer`` section had, so a run recorded before the plug-in resumes."""
 
-    weight: float = 0.0
+    name = "pointer"
+    needs_attentions = True
+
+    weight: float = 1.0
     layer: int = -2
     head: int = 0
     max_queries: int = 8
     target: str = "pixel"
 
     def __post_init__(self) -> None:
-        if self.weight < 0:
-            raise ValueError(f"PointerConfig.weight must be >= 0, got {self.weight}")
+        if not self.weight >= 0:
+            raise ValueError(f"PointerLoss.weight must be >= 0, got {self.weight}")
         if self.max_queries < 1:
-            raise ValueError(f"PointerConfig.max_queries must be >= 1, got {self.max_queries}")
+            raise ValueError(f"PointerLoss.max_queries must be >= 1, got {self.max_queries}")
         if self.target not in POINTER_TARGETS:
-            raise ValueError(f"PointerConfig.target must be one of {POINTER_TARGETS}, got {self.target!r}")
+            raise ValueError(f"PointerLoss.target must be one of {POINTER_TARGETS}, got {self.target!r}")
 
-    @property
-    def enabled(self) -> bool:
-        return self.weight > 0
+    def check(self, model, cfg) -> None:
+        """Refuse a loss that no trained parameter can lower: the supervised head's attention depends
+        only on its own layer and the ones under it, so ``adapter.language_layers`` must reach it."""
+        from unilm_nav.finetune.model import language_layer_count, trained_language_layers
+
+        layers = trained_language_layers(model, cfg.adapter)
+        if layers is None:
+            return
+        pointer_layer = self.layer % language_layer_count(model)
+        if min(layers) > pointer_layer:
+            raise ValueError(
+                f"the pointer loss (weight {self.weight:g}) supervises text layer {pointer_layer}, below "
+                f"every trained layer {list(layers)} (adapter.language_layers): it could not change; "
+                "leave the pointer loss out or train that layer"
+            )
+
+    def sample_targets(self, sample: dict, record, encoder) -> dict | None:
+        """``mask`` (the target tokens) and ``queries`` (the supervised positions), or ``None``."""
+        image = record.images[0] if record.images else None
+        size = (int(image.shape[1]), int(image.shape[0])) if image is not None else None
+        merge = getattr(encoder.view.processor.image_processor, "merge_size", 2)
+        found = pointer_targets(
+            sample,
+            record.stage,
+            record.label or {},
+            size,
+            encoder.tokenizer,
+            encoder.tokenizer.convert_tokens_to_ids("<|image_pad|>"),
+            merge,
+            self.max_queries,
+            self.target,
+        )
+        return {"mask": found[0], "queries": found[1]} if found else None
+
+    def collate(self, targets: Sequence[dict | None], length: int, padding_side: str) -> dict:
+        """Padded like the token rows (mask: False; queries: -1, shifted when left-padded); a sample
+        without targets gets an all-False mask and no queries."""
+        import torch
+
+        queries = max([1] + [int(t["queries"].shape[0]) for t in targets if t])
+        mask = torch.zeros((len(targets), length), dtype=torch.bool)
+        rows = torch.full((len(targets), queries), -1, dtype=torch.long)
+        for i, found in enumerate(targets):
+            if not found:
+                continue
+            n, q = found["mask"].shape[0], found["queries"].shape[0]
+            shift = 0 if padding_side == "right" else length - n
+            mask[i, shift : shift + n] = found["mask"]
+            rows[i, :q] = found["queries"] + shift
+        return {"mask": mask, "queries": rows}
+
+    def loss(self, output, batch: dict):
+        loss, accuracy = pointer_loss(output.attentions, batch["mask"], batch["queries"], self)
+        return loss, ({} if accuracy is None else {"accuracy": accuracy})
+
+    def model_metadata(self) -> dict:
+        """The head an export names, for the engine's pointer readout (``--backend transformers-pointer``)."""
+        return {"pointer_head": {"layer": int(self.layer), "head": int(self.head)}} if self.weight > 0 else {}
 
 
 def _image_spans(input_ids, image_token_id: int, grid_thw, merge: int) -> list[tuple[int, int, int, int]]:
@@ -148,7 +218,7 @@ def pointer_targets(
     return mask, torch.tensor(queries, dtype=torch.long)
 
 
-def pointer_loss(attentions, mask, queries, cfg: PointerConfig):
+def pointer_loss(attentions, mask, queries, cfg: PointerLoss):
     """``(loss, accuracy)``: mean ``-log`` attention mass on the targets at the query positions of the
     supervised head, and how often the token that head attends to most is a target.
 
