@@ -114,7 +114,7 @@ def test_the_repair_settings_of_the_config_are_the_ones_the_pipeline_uses(tmp_pa
 
 
 def test_the_snap_settings_of_the_config_reach_snap_point(tmp_path, monkeypatch):
-    import unilm_nav.engine.pipeline as pipeline_module
+    import unilm_nav.engine.pipeline_steps.affordance_snap as pipeline_module
 
     seen = []
     real = pipeline_module.snap_point
