@@ -1,8 +1,9 @@
 """Reading the embedded model's pointer head: where one supervised attention head looks.
 
-``finetune.pointer`` trains one text-attention head to look at the target's image tokens at the
-positions that predict an answer's first coordinate digit (and, for view selection, at the chosen
-view's tokens where the view ID is predicted). These functions read that head after a batch has been
+lab's pointer loss (``lab/pointer_loss.py``, an auxiliary loss of the tuning kit) trains one
+text-attention head to look at the target's image tokens at the positions that predict an answer's
+first coordinate digit (and, for view selection, at the chosen view's tokens where the view ID is
+predicted). These functions read that head after a batch has been
 generated: one forward pass over prompt and answer with attention weights, then the
 attention-weighted centre of the 3 x 3 cells around the most-attended image token (a point in the
 resized image), or the image holding the most attention mass (a view). The backends that use them
@@ -32,10 +33,13 @@ class PointerHead:
 
 def pointer_head_of(metadata: dict, tune_record: dict | None) -> PointerHead | None:
     """The checkpoint's pointer head: ``unilm_nav.json``'s ``pointer_head``, else the tune run's
-    ``pointer`` section when its loss was on (``weight > 0``), else ``None``."""
-    named = metadata.get("pointer_head")
-    if isinstance(named, dict) and "layer" in named and "head" in named:
-        return PointerHead(int(named["layer"]), int(named["head"]))
+    ``model_metadata`` (what its auxiliary losses name for the exported model: lab's pointer loss names
+    its head there), else an older run's ``pointer`` section when its loss was on (``weight > 0``),
+    else ``None``."""
+    recorded = (tune_record or {}).get("model_metadata") or {}
+    for named in (metadata.get("pointer_head"), recorded.get("pointer_head")):
+        if isinstance(named, dict) and "layer" in named and "head" in named:
+            return PointerHead(int(named["layer"]), int(named["head"]))
     pointer = ((tune_record or {}).get("tune") or {}).get("pointer") or {}
     if float(pointer.get("weight", 0.0) or 0.0) > 0:
         return PointerHead(int(pointer.get("layer", -2)), int(pointer.get("head", 0)))
@@ -167,7 +171,7 @@ def read_heads(
 def view_choice(masses) -> int:
     """The index of the image holding the most attention mass (the first of equals).
 
-    Why: ``finetune.pointer`` supervises the same head to put its attention on every token of the
+    Why: lab's pointer loss supervises the same head to put its attention on every token of the
     labelled view where the view ID is predicted; on held-out last-mile records the view it attends
     most was acceptable more often than the model's own digit, though on the benchmark the legs
     behind those views did worse (module docstring).

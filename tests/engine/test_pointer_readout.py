@@ -96,6 +96,10 @@ def test_the_pointer_head_comes_from_unilm_nav_json_or_the_tune_record(tmp_path)
     assert pointer_head_of({}, record) == PointerHead(-2, 3)
     assert pointer_head_of({}, {"tune": {"pointer": {"weight": 0.0, "layer": -2, "head": 3}}}) is None
     assert pointer_head_of({}, None) is None
+    # a run of today's kit names the head in its record's model_metadata (lab's PointerLoss)
+    assert pointer_head_of({}, {"model_metadata": {"pointer_head": {"layer": -1, "head": 2}}}) == PointerHead(
+        -1, 2
+    )
     assert pointer_head_of({"pointer_head": {"layer": 1, "head": 0}}, record) == PointerHead(1, 0)
     (tmp_path / "tune_config.json").write_text(json.dumps(record))
     assert pointer_head_in(tmp_path) == PointerHead(-2, 3)
