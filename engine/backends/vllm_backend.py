@@ -59,13 +59,8 @@ class VLLMBackend(Backend):
         path = str(self.checkpoint.path)
         check_preprocessor(self.checkpoint.path)
         check_grammar(self.checkpoint)
-        from unilm_nav.checkpoints.weights_check import check_weight_headers
-
-        # a truncated download is named before vLLM's loader fails on it (reading every tensor for
-        # NaN, as the transformers backend checks its loaded model, would double an 8B model's start)
-        check_weight_headers(
-            self.checkpoint.path, [f for f in self.checkpoint.weight_files if f.endswith(".safetensors")]
-        )
+        own, overrides = backend_options(config)
+        self._check_weights(own["weights_check"])
         self.processor = AutoProcessor.from_pretrained(
             path, local_files_only=True, trust_remote_code=config.trust_remote_code
         )
@@ -74,7 +69,6 @@ class VLLMBackend(Backend):
         self.stop_token_ids = self._stop_token_ids(path)
         self.think_close_id = self.tokenizer.convert_tokens_to_ids(THINK_CLOSE)
         self.device, torch_dtype = pick_device_and_dtype(config.device, config.dtype)
-        own, overrides = backend_options(config)
         self.max_images = int(own["max_images"])
         kwargs = default_llm_kwargs(self.device.startswith("cuda"), config.max_batch_size)
         kwargs.update(
@@ -105,6 +99,28 @@ class VLLMBackend(Backend):
         self.model_time_s = 0.0
 
     # -- set-up ---------------------------------------------------------------------------------
+    def _check_weights(self, mode: str) -> None:
+        """Refuse a broken checkpoint by name before vLLM's engine starts (vLLM's loader would load a
+        file of NaNs, or a model missing tensors, and answer garbage). ``"full"`` (the default) reads
+        every tensor once, as ``unilm-nav tune`` does: missing tensors (against the index) and
+        non-finite values are named, ``allow_partial`` lets them through with a warning; it costs one
+        read of the weights, which also warms the page cache vLLM's own load then reads from.
+        ``"headers"`` (``extra weights_check=headers``, for a large model on a trusted disk) opens
+        each file's header only: a truncated download is still named."""
+        import warnings
+
+        from unilm_nav.checkpoints.weights_check import check_weight_files, check_weight_headers
+
+        files = [f for f in self.checkpoint.weight_files if f.endswith(".safetensors")]
+        if not files:  # pickle weights the user allowed (--allow-pickle-weights): nothing to open safely
+            return
+        if mode == "headers":
+            check_weight_headers(self.checkpoint.path, files)
+            return
+        report = check_weight_files(self.checkpoint.path, files, allow_partial=self.config.allow_partial)
+        if report.missing or report.non_finite:
+            warnings.warn(f"allow_partial: {report.describe()}", stacklevel=3)
+
     @property
     def coordinate_format(self) -> str:
         return self.checkpoint.grammar

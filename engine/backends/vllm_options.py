@@ -1,10 +1,12 @@
 """The vLLM backend's settings: our defaults for a small in-process engine, overridable by ``extra``.
 
-``BackendConfig.extra`` carries ``(key, value)`` pairs. ``max_images`` is ours (images per prompt,
-vLLM's ``limit_mm_per_prompt``); every other key is passed to ``vllm.LLM`` verbatim, so large models
-get ``tensor_parallel_size``, ``gpu_memory_utilization``, ``max_model_len``, ``quantization`` and the
-rest without a code change. Keys ``LLM`` would not accept are rejected here with the nearest name,
-before a multi-minute start-up fails on them.
+``BackendConfig.extra`` carries ``(key, value)`` pairs. ``max_images`` (images per prompt, vLLM's
+``limit_mm_per_prompt``) and ``weights_check`` (``full`` or ``headers``: how the checkpoint's files
+are checked before the engine starts, ``VLLMBackend._check_weights``) are ours; every other key is
+passed to ``vllm.LLM`` verbatim, so large models get ``tensor_parallel_size``,
+``gpu_memory_utilization``, ``max_model_len``, ``quantization`` and the rest without a code change.
+Keys ``LLM`` would not accept are rejected here with the nearest name, before a multi-minute
+start-up fails on them.
 
 Defaults, and why: ``max_model_len`` 4096 holds five 640x480 views of Qwen3-VL (300 tokens each)
 and the prompt, and keeps the KV cache small; on a CPU ``gpu_memory_utilization`` is the share of
@@ -21,7 +23,8 @@ from unilm_nav.registry import nearest
 
 from .base import BackendConfig, BackendError
 
-OWN_KEYS = {"max_images": 8}
+OWN_KEYS = {"max_images": 8, "weights_check": "full"}
+WEIGHTS_CHECKS = ("full", "headers")  # VLLMBackend._check_weights
 # Settings this backend derives itself; overriding them through ``extra`` would break its contract.
 RESERVED_KEYS = ("model", "tokenizer", "dtype", "mm_processor_kwargs", "enable_lora", "max_lora_rank")
 
@@ -40,6 +43,10 @@ def backend_options(config: BackendConfig) -> tuple[dict[str, Any], dict[str, An
             )
         else:
             llm[key] = value
+    if own["weights_check"] not in WEIGHTS_CHECKS:
+        raise BackendError(
+            f"BackendConfig.extra['weights_check'] = {own['weights_check']!r}; one of {WEIGHTS_CHECKS}"
+        )
     if int(own["max_images"]) < 1:
         raise BackendError(f"BackendConfig.extra['max_images'] = {own['max_images']!r}; need at least 1")
     return own, llm

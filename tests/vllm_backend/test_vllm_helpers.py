@@ -74,9 +74,14 @@ def test_lora_rank_beyond_vllm_is_refused():
 
 def test_extra_splits_into_own_options_and_llm_kwargs():
     own, llm = backend_options(BackendConfig(extra=(("max_images", 3), ("tensor_parallel_size", 2))))
-    assert own == {"max_images": 3} and llm == {"tensor_parallel_size": 2}
+    assert own == {"max_images": 3, "weights_check": "full"} and llm == {"tensor_parallel_size": 2}
     with pytest.raises(BackendError, match="sets dtype itself"):
         backend_options(BackendConfig(extra=(("dtype", "half"),)))
+    assert (
+        backend_options(BackendConfig(extra=(("weights_check", "headers"),)))[0]["weights_check"] == "headers"
+    )
+    with pytest.raises(BackendError, match=r"weights_check.*'full', 'headers'"):
+        backend_options(BackendConfig(extra=(("weights_check", "none"),)))
 
 
 def test_unknown_llm_kwarg_suggests_the_closest():
