@@ -10,6 +10,7 @@ config, before anything is written or built (``dataset_robot.gen_robot``), rathe
 from __future__ import annotations
 
 import argparse
+import functools
 
 from unilm_nav.engine.cli_types import non_negative_int, output_folder, positive_int
 
@@ -59,45 +60,113 @@ def _scale(text: str) -> float:
     return value
 
 
-def gen_config(args: argparse.Namespace):
-    from .config import DatasetConfig, GenConfig
-    from .episodes import RenderConfig
-    from .labelling import LabelConfig
+# GenConfig key -> the flag that sets it (its argparse dest: the flag's name with "_" for "-")
+FLAG_NAMES = {
+    "out": "--out",
+    "dataset.scenes": "--scenes",
+    "dataset.seed": "--seed",
+    "dataset.robot": "--robot",
+    "workers": "--workers",
+    "dataset.point_format": "--format",
+    "dataset.tasks": "--tasks",
+    "dataset.families": "--families",
+    "shard": "--shard",
+    "dataset.shard_size": "--shard-size",
+    "dataset.render.image_scale": "--image-scale",
+    "preview": "--preview",
+    "progress": "--no-progress",
+}
 
-    dataset = DatasetConfig(
-        scenes=args.scenes,
-        seed=args.seed,
-        robot=args.robot,
-        point_format=args.format,
-        tasks=args.tasks,
-        families=tuple(args.families.split(",")) if args.families else (),
-        shard_size=args.shard_size,
-        render=RenderConfig(image_scale=args.image_scale),
-        labels=LabelConfig(arm_clearance=None) if args.no_arm_check else LabelConfig(),
+
+@functools.cache
+def gen_schema():
+    """``gen``'s config file: every ``GenConfig`` field but the arm-check switch (docs/config.md)."""
+    from unilm_nav.engine.config_files import ConfigSchema
+
+    from .config import GenConfig
+
+    skip = {
+        "dataset.labels.arm_clearance": "a switch with no keys: --no-arm-check turns the check off",
+    }
+    return ConfigSchema(command="gen", root=GenConfig, skip=skip, flags=FLAG_NAMES)
+
+
+def _given_flags(args: argparse.Namespace) -> dict:
+    """The flags given in ``args`` (those left out are ``None``) by ``GenConfig`` key."""
+    given = {}
+    for key, flag in FLAG_NAMES.items():
+        value = getattr(args, flag[2:].replace("-", "_"), None)
+        if key == "progress":
+            value = False if args.no_progress else None
+        elif key == "preview":
+            value = True if args.preview else None
+        elif key == "dataset.families" and value is not None:
+            value = tuple(f for f in value.split(",") if f) if value else ()
+        if value is not None:
+            given[key] = value
+    return given
+
+
+def gen_config(args: argparse.Namespace, *, require: bool = True):
+    """The resolved ``GenConfig`` of a ``gen`` command line: the dataclasses' defaults, then the config
+    files (``--config``, a later one winning), then the dotted flags and the flags."""
+    from unilm_nav.engine.config_files import ConfigFileError, build_config, config_values
+
+    from .config import GenConfigError
+
+    schema = gen_schema()
+    found = config_values(schema, args)
+    found.merge_flags(_given_flags(args), FLAG_NAMES)
+    values = found.values
+    wanted = (
+        (("--out", "out"), ("--scenes", "dataset.scenes")) if require else (("--scenes", "dataset.scenes"),)
     )
-    return GenConfig(
-        dataset=dataset,
-        out=args.out,
-        shard=args.shard,
-        workers=args.workers,
-        preview=args.preview,
-        progress=not args.no_progress,
-    )
+    missing = [flag for flag, key in wanted if not values.get(key)]  # scenes has no default
+    if missing:
+        raise GenConfigError(f"{' and '.join(missing)} required (as a flag or a key of --config)")
+    for key, check in (("out", output_folder), ("dataset.render.image_scale", _scale)):
+        if key in values and key not in found.from_flags:  # the flag's own check, for a file's value
+            try:
+                check(str(values[key]))
+            except argparse.ArgumentTypeError as error:
+                raise ConfigFileError(f"{found.sources[key]}: {key}: {error}") from None
+    fixed = {"out": values.get("out") or ""}
+    if args.no_arm_check:
+        fixed["dataset.labels.arm_clearance"] = None
+    return build_config(schema, found, fixed=fixed)
 
 
 def _gen(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from unilm_nav.engine.config_files import (
+        CONFIG_YAML,
+        config_yaml,
+        run_then_write_config_yaml,
+        write_text_atomic,
+    )
+
     from .gen import run
 
-    report = run(gen_config(args))
-    if args.preview:
-        print(f"preview -> {args.out}/preview.png")
+    cfg = gen_config(args, require=not args.print_config)
+    if args.print_config:
+        print(config_yaml(gen_schema(), cfg), end="")
+        return 0
+    # OUT/config.yaml beside the config.json the run writes (a preview writes neither); a resume that
+    # completes writes it where an older run left none
+    report = run_then_write_config_yaml(gen_schema(), cfg, cfg.out, lambda: run(cfg))
+    out = Path(cfg.out)
+    if not cfg.preview and (out / "config.json").is_file() and not (out / CONFIG_YAML).exists():
+        write_text_atomic(out / CONFIG_YAML, config_yaml(gen_schema(), cfg))
+    if cfg.preview:
+        print(f"preview -> {cfg.out}/preview.png")
         return 0
     summary = report.summary
     if not report.records and not sum(summary.get("records_per_split", {}).values()):
         raise NothingLabelledError(
-            f"--out {args.out}: the dataset has no records: no episode of its {args.scenes} scenes labelled "
-            f"(rejected {report.rejected or 'in an earlier run'}); at --image-scale {args.image_scale}, are the "
-            "targets too small?"
+            f"--out {cfg.out}: the dataset has no records: no episode of its {cfg.dataset.scenes} scenes "
+            f"labelled (rejected {report.rejected or 'in an earlier run'}); at --image-scale "
+            f"{cfg.dataset.render.image_scale}, are the targets too small?"
         )
     print(
         f"{report.shards_written} shards written, {report.shards_skipped} already complete; "
@@ -135,30 +204,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     gen.add_argument(
         "--out",
         type=output_folder,
-        required=True,
-        help="dataset folder (created; rerun the same command to resume)",
+        help="dataset folder (created; rerun the same command to resume); required, here or in --config",
     )
-    gen.add_argument("--scenes", type=positive_int, required=True, help="number of scenes (indices 0..N-1)")
-    gen.add_argument("--seed", type=non_negative_int, default=0, help="base seed of the scene indices")
-    gen.add_argument("--robot", default="stretch", help=ROBOT_HELP)
-    gen.add_argument("--workers", type=positive_int, default=1, help="worker processes on this machine")
+    gen.add_argument(
+        "--scenes", type=positive_int, help="number of scenes (indices 0..N-1); required, here or in --config"
+    )
+    gen.add_argument("--seed", type=non_negative_int, help="base seed of the scene indices (default 0)")
+    gen.add_argument("--robot", help=ROBOT_HELP + " (default stretch)")
+    gen.add_argument("--workers", type=positive_int, help="worker processes on this machine (default 1)")
     gen.add_argument(
         "--format",
-        default="qwen3-vl",
         choices=FORMAT_CHOICES,
-        help="affordance answer format (pixels = absolute pixels of the resized image, Qwen2.5-VL)",
+        help="affordance answer format (default qwen3-vl; pixels = absolute pixels of the resized image, "
+        "Qwen2.5-VL)",
     )
-    gen.add_argument("--tasks", type=_tasks, default=("pick", "place"), help="pick,place (default both)")
-    gen.add_argument("--families", default="", help="scene families, comma separated (default all)")
-    gen.add_argument(
-        "--shard", type=_shard, default=(0, 1), help="i/n: write only shards numbered i modulo n"
-    )
-    gen.add_argument("--shard-size", type=positive_int, default=16, help="scenes per shard")
+    gen.add_argument("--tasks", type=_tasks, help="pick,place (default both)")
+    gen.add_argument("--families", help="scene families, comma separated (default all)")
+    gen.add_argument("--shard", type=_shard, help="i/n: write only shards numbered i modulo n (default 0/1)")
+    gen.add_argument("--shard-size", type=positive_int, help="scenes per shard (default 16)")
     gen.add_argument(
         "--image-scale",
         type=_scale,
-        default=1.0,
-        help=f"render images this much smaller, {MIN_IMAGE_SCALE} to 1 (tests)",
+        help=f"render images this much smaller, {MIN_IMAGE_SCALE} to 1 (tests; default 1)",
     )
     gen.add_argument(
         "--preview", action="store_true", help="write OUT/preview.png of the first scenes and stop"
@@ -169,6 +236,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="label base poses without the arm-scene collision check (label version 1 behaviour)",
     )
     gen.add_argument("--no-progress", action="store_true")
+    from unilm_nav.engine.config_files import add_config_options
+
+    add_config_options(gen, gen_schema)
     gen.set_defaults(handler=_gen)
 
     episode = subparsers.add_parser("episode", help="write one generated episode folder with its labels")
