@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import sys
 import time
@@ -18,6 +19,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from unilm_nav.errors import UserError
+
+from .backend_flags import FLAGS as CLIENT_FLAGS
 from .backend_flags import OPENAI, ClientSettings
 
 
@@ -186,6 +190,89 @@ def run(cfg: RunConfig):
     return result
 
 
+# RunConfig key -> the flag that sets it (its argparse dest: the flag's name with "_" for "-")
+FLAG_NAMES = {
+    "episode_dir": "EPISODE_DIR",
+    "model": "--model",
+    "backend": "--backend",
+    "answers": "--answers",
+    "preset": "--preset",
+    "use_recommended": "--recommended",
+    "out": "--out",
+    "adapter": "--adapter",
+    "thinking_model": "--thinking-model",
+    "stage_models": "--stage-model",
+    "device": "--device",
+    "picture": "--no-picture",
+    "rerun": "--rerun",
+    "quiet": "--quiet",
+    "print_as": "--print",
+    **{f"client.{name}": flag for name, flag in CLIENT_FLAGS.items()},
+}
+DESTS = {"episode_dir": "episode_dir", "use_recommended": "recommended", "print_as": "print_as"}
+
+
+class RunCommandError(UserError, ValueError):
+    """A ``run`` command line without its episode folder (one line, exit status 2)."""
+
+
+@functools.cache
+def run_schema():
+    """``run``'s config file: every ``RunConfig`` field (docs/config.md)."""
+    from .config_files import ConfigSchema
+
+    return ConfigSchema(command="run", root=RunConfig, flags=FLAG_NAMES)
+
+
+def _given_flags(args: argparse.Namespace) -> dict:
+    """The flags given in ``args`` (those left out are ``None``) by ``RunConfig`` key."""
+    given = {}
+    for key, flag in FLAG_NAMES.items():
+        dest = DESTS.get(key) or flag[2:].replace("-", "_")
+        value = getattr(args, dest, None)
+        if key == "picture":
+            value = False if args.no_picture else None
+        elif key == "quiet":
+            value = True if args.quiet else None
+        elif key == "stage_models" and value is not None:
+            value = tuple(value)
+        if value is not None:
+            given[key] = value
+    return given
+
+
+def run_config(args: argparse.Namespace) -> RunConfig:
+    """The ``RunConfig`` of a ``run`` command line: the dataclass's defaults, then the config files
+    (``--config``), then the dotted flags and the flags; ``model`` left out everywhere is the embedded
+    model (none with ``--backend openai``: the server's)."""
+    from unilm_nav.checkpoints.registry import DEFAULT_MODEL
+
+    from .config_files import build_config, config_values
+
+    schema = run_schema()
+    found = config_values(schema, args)
+    found.merge_flags(_given_flags(args), FLAG_NAMES)
+    values = found.values
+    if not values.get("episode_dir"):
+        raise RunCommandError("EPISODE_DIR required (the episode folder; or episode_dir in --config)")
+    fixed = {}
+    if "model" not in values:
+        fixed["model"] = "" if values.get("backend") == OPENAI else DEFAULT_MODEL
+    return build_config(schema, found, fixed=fixed)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .config_files import config_yaml, run_then_write_config_yaml
+
+    cfg = run_config(args)
+    if args.print_config:
+        print(config_yaml(run_schema(), cfg), end="")
+        return 0
+    # OUT/config.yaml beside the config.json the run writes once the episode ran
+    result = run_then_write_config_yaml(run_schema(), cfg, cfg.out, lambda: run(cfg))
+    return 0 if result.ok else 3
+
+
 def add_recommended_flag(parser: argparse.ArgumentParser) -> None:
     """``--recommended/--no-recommended``, the same flag for ``run``, ``eval`` and ``demo``."""
     parser.add_argument(
@@ -200,7 +287,9 @@ def add_recommended_flag(parser: argparse.ArgumentParser) -> None:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("run", help="run the pipeline on one episode folder")
-    parser.add_argument("episode_dir")
+    parser.add_argument(
+        "episode_dir", nargs="?", help="the episode folder (required, here or as episode_dir in --config)"
+    )
     from unilm_nav.checkpoints.registry import DEFAULT_MODEL
 
     parser.add_argument(
@@ -224,7 +313,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "recommended one, else default",
     )
     add_recommended_flag(parser)
-    parser.add_argument("--out", default="runs/latest")
+    parser.add_argument(
+        "--out", help="where result.json, result.png, config.json and config.yaml go (default runs/latest)"
+    )
     parser.add_argument("--adapter", help="LoRA adapter directory")
     parser.add_argument(
         "--thinking-model", help="checkpoint for stages assigned to 'thinking' (thinking_base_pose)"
@@ -238,7 +329,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="STAGE=MODEL",
         help=STAGE_MODEL_HELP,
     )
-    parser.add_argument("--device", default="auto")
+    parser.add_argument("--device", help="default auto")
     parser.add_argument("--no-picture", action="store_true")
     from .rerun_log import rrd_path
 
@@ -250,40 +341,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "goal and footprint (needs pip install 'unilm-nav[viz]'; docs/usage.md)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
-    from .backend_flags import add_backend_flags, client_settings_from_args
+    from .backend_flags import add_backend_flags
 
     add_backend_flags(parser)
     parser.add_argument(
         "--print",
         dest="print_as",
-        default="summary",
         choices=PRINT_CHOICES,
         help="summary: one line; ros: the goal as geometry_msgs/PoseStamped YAML for `ros2 topic pub` "
         "(the summary goes to stderr; nothing on stdout if the run failed)",
     )
-    parser.set_defaults(
-        handler=lambda a: (
-            0
-            if run(
-                RunConfig(
-                    episode_dir=a.episode_dir,
-                    model=a.model or ("" if a.backend == OPENAI else DEFAULT_MODEL),
-                    backend=a.backend,
-                    answers=a.answers,
-                    preset=a.preset,
-                    out=a.out,
-                    adapter=a.adapter,
-                    thinking_model=a.thinking_model,
-                    device=a.device,
-                    picture=not a.no_picture,
-                    stage_models=None if a.stage_model is None else tuple(a.stage_model),
-                    use_recommended=a.recommended,
-                    quiet=a.quiet,
-                    print_as=a.print_as,
-                    rerun=a.rerun,
-                    client=client_settings_from_args(a, a.backend, check=False),  # RunConfig checks it
-                )
-            ).ok
-            else 3
-        )
-    )
+    from .config_files import add_config_options
+
+    add_config_options(parser, run_schema)
+    parser.set_defaults(handler=_run, recommended=None)  # None: not given (a file's key is not overridden)
