@@ -18,12 +18,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from unilm_nav.checkpoints.registry import DEFAULT_MODEL  # the embedded default model (registry name)
+from unilm_nav.engine.backend_flags import FLAGS as CLIENT_FLAGS
 from unilm_nav.engine.backend_flags import OPENAI, ClientSettings
 
 from unilm_nav.errors import UserError
@@ -348,42 +350,94 @@ def run(cfg: DemoConfig) -> DemoResult:
     return DemoResult(record, summary_line(record, out), out / "result.json", out / "result.png")
 
 
+# DemoConfig key -> the flag that sets it (its argparse dest: the flag's name with "_" for "-")
+FLAG_NAMES = {
+    "model": "--model",
+    "baseline": "--baseline",
+    "preset": "--preset",
+    "adapter": "--adapter",
+    "split": "--split",
+    "episode": "--episode",
+    "out": "--out",
+    "image_scale": "--image-scale",
+    "device": "--device",
+    "backend": "--backend",
+    "stage_models": "--stage-model",
+    "use_recommended": "--recommended",
+    "quiet": "--quiet",
+    **{f"client.{name}": flag for name, flag in CLIENT_FLAGS.items()},
+}
+DESTS = {"use_recommended": "recommended", "stage_models": "stage_model"}
+
+
+@functools.cache
+def demo_schema():
+    """``demo``'s config file: every ``DemoConfig`` field (docs/config.md)."""
+    from unilm_nav.engine.config_files import ConfigSchema
+
+    return ConfigSchema(command="demo", root=DemoConfig, flags=FLAG_NAMES)
+
+
+def _given_flags(args: argparse.Namespace) -> dict:
+    """The flags given in ``args`` (those left out are ``None``) by ``DemoConfig`` key."""
+    given = {}
+    for key, flag in FLAG_NAMES.items():
+        value = getattr(args, DESTS.get(key) or flag[2:].replace("-", "_"), None)
+        if key == "quiet":
+            value = True if args.quiet else None
+        elif key == "stage_models" and value is not None:
+            value = tuple(value)
+        if value is not None:
+            given[key] = value
+    return given
+
+
+def demo_config(args: argparse.Namespace) -> DemoConfig:
+    """The ``DemoConfig`` of a ``demo`` command line: the dataclass's defaults, then the config files
+    (``--config``), then the dotted flags and the flags; ``model`` left out everywhere is the embedded
+    model (none with ``--backend openai``: the server's)."""
+    from unilm_nav.engine.config_files import build_config, config_values
+
+    schema = demo_schema()
+    found = config_values(schema, args)
+    found.merge_flags(_given_flags(args), FLAG_NAMES)
+    v = found.values
+    with found.blaming("model", "baseline", flags=FLAG_NAMES):
+        if v.get("baseline") and v.get("model"):
+            raise DemoError("give --model or --baseline, not both")
+    client = ClientSettings(**{name: v.get(f"client.{name}") for name in CLIENT_FLAGS})
+    # a server flag that does not fit the backend: BackendFlagError, one line and exit 2
+    with found.blaming("client.", "backend", flags=FLAG_NAMES):
+        if not v.get("baseline"):
+            client.check(v.get("backend"))
+    fixed = {"client": client}
+    if "model" not in v:
+        fixed["model"] = "" if v.get("backend") == OPENAI else DEFAULT_MODEL
+    return build_config(schema, found, fixed=fixed)
+
+
 def _demo(args: argparse.Namespace) -> int:
+    from unilm_nav.engine.config_files import CONFIG_YAML, config_yaml, write_text_atomic
+
     from unilm_nav.errors import UserError
 
     from .episodes import EpisodeUnavailable
 
-    if args.baseline and args.model:
-        raise DemoError("give --model or --baseline, not both")
     # The demo's terminal output is its one summary line: no weight-loading progress bars (read by
     # huggingface_hub when first imported, which transformers follows).
     os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")
-    from unilm_nav.engine.backend_flags import client_settings_from_args
-
-    # a server flag that does not fit the backend: BackendFlagError, one line and exit 2 from the console script
-    client = client_settings_from_args(args, args.backend, check=not args.baseline)
     try:  # the errors a user can cause (a name, an index, a missing checkpoint); anything else is a bug
-        cfg = DemoConfig(
-            model=args.model or ("" if args.backend == OPENAI else DEFAULT_MODEL),
-            baseline=args.baseline,
-            preset=args.preset,
-            client=client,
-            use_recommended=args.recommended,
-            adapter=args.adapter,
-            split=args.split,
-            episode=args.episode,
-            out=args.out,
-            image_scale=args.image_scale,
-            device=args.device,
-            backend=args.backend,
-            stage_models=None if args.stage_model is None else tuple(args.stage_model),
-            quiet=args.quiet,
-        )
+        cfg = demo_config(args)
+        if args.print_config:
+            print(config_yaml(demo_schema(), cfg), end="")
+            return 0
         result = run(cfg)
     except UserError:
         raise  # the console script prints it as one line, exit status 2
     except (KeyError, EpisodeUnavailable) as error:  # a name the demo looked up, an episode it cannot build
         raise DemoError(str(error.args[0] if error.args else error)) from None
+    # OUT/config.yaml beside result.json, once the demo ran: --config OUT/config.yaml runs it again
+    write_text_atomic(Path(cfg.out) / CONFIG_YAML, config_yaml(demo_schema(), cfg))
     print(result.summary)
     return 0
 
@@ -418,13 +472,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="STAGE=MODEL",
         help=STAGE_MODEL_HELP,
     )
-    parser.add_argument("--split", default="smoke", help="benchmark split: smoke | val | test")
-    parser.add_argument("--episode", type=int, default=0, help="episode index in the split")
-    parser.add_argument("--out", default="runs/demo")
+    parser.add_argument("--split", help="benchmark split: smoke | val | test (default smoke)")
+    parser.add_argument("--episode", type=int, help="episode index in the split (default 0)")
+    parser.add_argument("--out", help="where result.json, result.png and config.yaml go (default runs/demo)")
     parser.add_argument(
-        "--image-scale", type=_scale, default=1.0, help="render scale of the robot camera (0, 1]"
+        "--image-scale", type=_scale, help="render scale of the robot camera (0, 1]; default 1"
     )
-    parser.add_argument("--device", default="auto")
+    parser.add_argument("--device", help="default auto")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     from unilm_nav.engine.backends.base import BACKENDS
 
@@ -437,7 +491,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     from unilm_nav.engine.backend_flags import add_backend_flags
 
     add_backend_flags(parser)
-    parser.set_defaults(handler=_demo)
+    from unilm_nav.engine.config_files import add_config_options
+
+    add_config_options(parser, demo_schema)
+    parser.set_defaults(handler=_demo, recommended=None)  # None: not given (a file's key is not overridden)
 
 
 __all__ = ["DEFAULT_MODEL", "DemoConfig", "DemoError", "DemoResult", "draw_demo", "run", "summary_line"]
