@@ -647,8 +647,10 @@ def config_yaml(schema: ConfigSchema, config: Any) -> str:
         f"# unilm-nav {schema.command}: the resolved config (docs/config.md).\n"
         f"# Run it again with: unilm-nav {schema.command} --config THIS_FILE (flags win over it)\n"
     )
+    values = config_dict(schema, config)
+    flat = not any(isinstance(value, (dict, list)) for value in values.values())  # one key a line, then
     body = yaml.safe_dump(
-        config_dict(schema, config), sort_keys=False, allow_unicode=True, width=110, default_flow_style=None
+        values, sort_keys=False, allow_unicode=True, width=110, default_flow_style=False if flat else None
     )
     return header + body
 
