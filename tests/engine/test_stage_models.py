@@ -73,6 +73,7 @@ def _stage_records(out) -> dict:
     }
 
 
+@pytest.mark.slow
 def test_the_affordance_stage_runs_on_the_other_checkpoint(tmp_path):
     """The drilled default with the base answering the grounding calls (its zoom too); then the same
     stage-to-model map with the other model as default: every answer is the same, so each stage

@@ -165,6 +165,7 @@ def test_tiny_checkpoint_runs_through_the_benchmark(tmp_path, tiny_qwen3_vl):
     )
 
 
+@pytest.mark.slow
 def test_the_pointer_readout_runs_through_the_benchmark_and_is_named_in_the_method(tmp_path):
     """The embedded default (trained with a pointer head) on ``--backend transformers-pointer``: the
     run's method name says so, the leg keeps the model's own answer and notes the head's reading."""
@@ -203,6 +204,7 @@ def test_the_pointer_readout_runs_through_the_benchmark_and_is_named_in_the_meth
     assert "point read by pointer-head" in leg["notes"]["affordance"]
 
 
+@pytest.mark.slow
 def test_pointer_views_reach_the_benchmark_and_are_named_in_the_method(tmp_path):
     """``--backend transformers-pointer-views``: the leg's view is the head's reading (noted beside the
     model's own answer), and the method name says so."""

@@ -11,6 +11,7 @@ import pytest
 from unilm_nav.finetune.synthetic import write_synthetic_records
 
 
+@pytest.mark.slow
 def test_tune_runs_as_two_processes_under_torchrun(tmp_path, tiny_qwen3_vl):
     data = write_synthetic_records(tmp_path / "data")
     torchrun = shutil.which("torchrun", path=os.path.dirname(sys.executable))

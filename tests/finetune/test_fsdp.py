@@ -34,6 +34,7 @@ def _tool(name: str) -> str:
     return path
 
 
+@pytest.mark.slow
 def test_an_fsdp_config_that_accelerate_cannot_apply_is_refused(tmp_path, tiny_qwen3_vl):
     data = write_synthetic_records(tmp_path / "data")
     config = tmp_path / "fsdp_cpu.yaml"

@@ -328,6 +328,7 @@ def test_fsdp_stop_and_resume_equals_training_straight_through(tiny_qwen3_vl, mi
     assert json.loads((tmp_path / "stopped" / "losses.json").read_text()) == losses
 
 
+@pytest.mark.slow
 def test_fsdp_state_round_trips_exactly_and_a_tampered_checkpoint_is_refused_on_every_rank(
     tiny_qwen3_vl, mixed_records, tmp_path
 ):

@@ -96,6 +96,7 @@ def test_lora_with_an_attention_loss_matches_the_full_logits_loss(realistic_chec
     _assert_same(reference, ours)
 
 
+@pytest.mark.slow
 def test_full_tuning_with_an_untied_head_matches_the_full_logits_loss(realistic_checkpoints, mixed_large):
     """Qwen2.5-VL-7B's head is its own parameter (not tied): its gradient rows must match too."""
     from unilm_nav.finetune.config import AdapterConfig

@@ -49,6 +49,7 @@ def test_centre_in_box_is_the_cell_centre():
     assert centre_in_box((99.9, 59.9), (100, 60), (2, 2), (75, 45, 75, 45))  # the last cell, a 1-px box
 
 
+@pytest.mark.slow
 def test_a_palette_model_reports_its_vision_tower_and_it_learns_the_lookup(tmp_path):
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint
 

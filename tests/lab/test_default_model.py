@@ -79,6 +79,7 @@ def test_default_model_answers_every_stage_through_the_pipelines_grammar_and_sto
     assert pose.parse(answers[2].text).x is not None and pose.parse(answers[3].text).x is not None
 
 
+@pytest.mark.slow
 def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
     """``build-default``'s code path end to end, tiny: data for both seeds, random init, vision
     pretraining, the one-square phase, the scratch-tiny base and the LoRA step with the vision tower
@@ -166,6 +167,7 @@ def test_recipe_runs_every_step_at_toy_size_and_resumes(tmp_path):
     assert other["first_run_timings_s"] == other["timings_s"]
 
 
+@pytest.mark.slow
 def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
     """``tune_preset="scratch-tiny"``: the last-mile step tunes the language model in full (vision
     still frozen) and its export is the tuned model, with no merge; an unknown preset is refused
@@ -242,6 +244,7 @@ def test_recipe_with_a_full_last_mile_step_ships_its_model_unmerged(tmp_path):
     assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())  # refused before any step
 
 
+@pytest.mark.slow
 def test_recipe_pose_drill_continues_the_tuned_model_on_arm_rule_records(tmp_path):
     """``drill_steps``: after the last-mile step, the tuned model trains on, in full, on synthetic
     arm-rule base-pose records alone, without the pointer loss; its export is the default model,
@@ -300,6 +303,7 @@ def test_recipe_pose_drill_continues_the_tuned_model_on_arm_rule_records(tmp_pat
     assert again["merged"] == report["merged"] and again["timings_s"]["train_drill"] < 1.0
 
 
+@pytest.mark.slow
 def test_recipe_drill_and_format_step_on_the_top_layer_with_last_mile_records_mixed_in(tmp_path):
     """``drill_layers`` / ``drill_mix_weights`` and the format step (``format_*``): both train the
     last text layer alone, so every lower layer (where the pointer head reads) and the embeddings

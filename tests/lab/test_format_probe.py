@@ -6,9 +6,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from lab.format_probe import STAGES, lines, main, run
 
 
+@pytest.mark.slow
 def test_the_default_model_writes_the_pose_format_only_and_the_probe_exits_one(tmp_path):
     out = tmp_path / "formats.json"
     assert main(["--model", "unilm-nav-tiny", "--out", str(out)]) == 1

@@ -133,6 +133,7 @@ def test_config_refuses_a_negative_weight_or_no_queries(weight, queries):
         PointerLoss(weight=1.0, max_queries=queries)
 
 
+@pytest.mark.slow
 def test_a_run_with_pointer_supervision_logs_and_lowers_the_pointer_loss(
     tiny_qwen3_vl, mixed_records, tmp_path
 ):
@@ -253,6 +254,7 @@ def _config(preset, model, data, out, **overrides):
     return resolve_config(preset, values)
 
 
+@pytest.mark.slow
 def test_a_full_run_without_the_pointer_loss_keeps_its_bases_pointer_head(tmp_path, memorise_records):
     """A drill without the pointer loss from the embedded model (trained with a pointer head): the
     export still names that head, so ``--backend transformers-pointer`` reads it; a run with the loss

@@ -58,6 +58,7 @@ def test_probe_of_the_tiny_checkpoint(tiny_qwen3_vl, tmp_path):
     assert report.region_records == 0  # synthetic labels have no region box
 
 
+@pytest.mark.slow
 def test_probe_measures_the_attention_on_the_label_region(tiny_qwen3_vl, tmp_path, region_boxed):
     """On records with region boxes, the probe reports the head's attention on the box's tokens: at
     least its attention on the pixel's token (a subset), and a larger box a larger share of the image."""

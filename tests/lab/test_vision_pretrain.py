@@ -163,6 +163,7 @@ def test_code_objective_refuses_tokens_too_narrow_for_the_code(tmp_path, objecti
         )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("objective", ["code", "palette", "digits"])
 def test_code_objective_writes_the_code_into_the_tokens(tiny_qwen3_vl, tmp_path, objective):
     from unilm_nav.checkpoints.tiny import TinyConfig, make_tiny_checkpoint

@@ -20,14 +20,15 @@ def test_a_prompt_past_the_context_fails_alone_and_the_rest_answer(client, refer
     assert "HTTP 400" in failed.error and "8192" in failed.error, failed.error
 
 
-def test_a_server_refusal_of_everyone_is_still_raised(served, stage_requests):
+def test_a_server_refusal_of_everyone_is_still_raised(served, client, stage_requests):
     """Only a refusal of the one request is isolated: a wrong token (401) stops the batch."""
     import pytest
-    from conftest import TOKEN_ENV
     from unilm_nav.engine.backends import BackendConfig, create_backend
     from unilm_nav.engine.backends.openai_backend import ServerRequestError
 
-    backend = create_backend("openai", BackendConfig(base_url=served.url, api_key_env=TOKEN_ENV))
+    backend = create_backend(
+        "openai", BackendConfig(base_url=served.url, api_key_env=client.config.api_key_env)
+    )
     try:
         backend.http.headers["Authorization"] = "Bearer wrong"
         with pytest.raises(ServerRequestError) as caught:
