@@ -11,10 +11,10 @@ import shutil
 import pytest
 from unilm_nav.engine.cli import build_parser, main
 from unilm_nav.engine.episode import save_episode
-from unilm_nav.engine.run_command import RunConfig
+from unilm_nav.engine.run_command import run_config
 from unilm_nav.engine.synthetic_episode import make_episode
 from unilm_nav.eval.cli import eval_config
-from unilm_nav.eval.demo import DemoConfig
+from unilm_nav.eval.demo import demo_config
 
 EVAL = ["--split", "smoke", "--episodes", "1", "--image-scale", "0.5", "--no-progress", "--device", "cpu"]
 
@@ -27,30 +27,13 @@ def _recommending(tmp_path, source: str, block: dict) -> str:
     return str(copy)
 
 
-def _stage_models(args):
-    return None if args.stage_model is None else tuple(args.stage_model)
-
-
 def _three_commands(model: str, flags: list[str], tmp_path) -> dict:
     """(preset, backend, stage models, recommended fields) as each command resolves them from its flags."""
     parse = build_parser().parse_args
-    a = parse(["demo", "--model", model, *flags])
-    demo = DemoConfig(
-        model=model,
-        preset=a.preset,
-        backend=a.backend,
-        stage_models=_stage_models(a),
-        use_recommended=a.recommended,
-    )
-    a = parse(["run", str(tmp_path), "--model", model, *flags])
-    run = RunConfig(
-        episode_dir=str(tmp_path),
-        model=model,
-        preset=a.preset,
-        backend=a.backend,
-        stage_models=_stage_models(a),
-        use_recommended=a.recommended,
-    )
+    # each command's own config builder, as its handler calls it (flags left out are None there, so a
+    # --config file can set them; the builders apply the defaults)
+    demo = demo_config(parse(["demo", "--model", model, *flags]))
+    run = run_config(parse(["run", str(tmp_path), "--model", model, *flags]))
     cfg = eval_config(parse(["eval", "--model", model, "--out", str(tmp_path / "e"), *flags]))
     ran = {
         "demo": (demo.method_config(), demo.settings().taken),
