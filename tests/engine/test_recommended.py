@@ -105,7 +105,9 @@ def test_the_demo_takes_the_recommendation_only_where_the_user_gave_none(tmp_pat
     assert method.preset == "default" and method.stage_models == ()
     assert DemoConfig(model=tiny_qwen3_vl).method_config().preset == "default"  # recommends nothing
     parse = build_parser().parse_args
-    assert (
-        parse(["demo"]).preset is None and parse(["demo"]).stage_model is None and parse(["demo"]).recommended
-    )
-    assert parse(["demo", "--no-recommended"]).recommended is False
+    from unilm_nav.eval.demo import demo_config
+
+    assert parse(["demo"]).preset is None and parse(["demo"]).stage_model is None
+    left_out = demo_config(parse(["demo"]))  # a flag left out is None, so a --config file can set it
+    assert left_out.use_recommended is True and left_out.preset is None and left_out.stage_models is None
+    assert demo_config(parse(["demo", "--no-recommended"])).use_recommended is False
