@@ -91,20 +91,17 @@ def gen_schema():
     return ConfigSchema(command="gen", root=GenConfig, skip=skip, flags=FLAG_NAMES)
 
 
+def _families(value: str | None) -> tuple | None:
+    """``--families a,b`` as the config's tuple (``None`` when left out)."""
+    return None if value is None else tuple(f for f in value.split(",") if f)
+
+
 def _given_flags(args: argparse.Namespace) -> dict:
-    """The flags given in ``args`` (those left out are ``None``) by ``GenConfig`` key."""
-    given = {}
-    for key, flag in FLAG_NAMES.items():
-        value = getattr(args, flag[2:].replace("-", "_"), None)
-        if key == "progress":
-            value = False if args.no_progress else None
-        elif key == "preview":
-            value = True if args.preview else None
-        elif key == "dataset.families" and value is not None:
-            value = tuple(f for f in value.split(",") if f) if value else ()
-        if value is not None:
-            given[key] = value
-    return given
+    """The flags given in ``args`` by ``GenConfig`` key."""
+    from unilm_nav.engine.config_files import given_flags, switch_off, switch_on
+
+    convert = {"progress": switch_off, "preview": switch_on, "dataset.families": _families}
+    return given_flags(args, FLAG_NAMES, convert=convert)
 
 
 def gen_config(args: argparse.Namespace, *, require: bool = True):

@@ -354,6 +354,40 @@ class ConfigValues:
             self.from_flags.add(key)
 
 
+def switch_off(given: bool) -> bool | None:
+    """A ``--no-X`` switch's value for its key: ``False`` when given, ``None`` (left out) otherwise."""
+    return False if given else None
+
+
+def switch_on(given: bool) -> bool | None:
+    """A ``--X`` switch's value for its key: ``True`` when given, ``None`` (left out) otherwise."""
+    return True if given else None
+
+
+def as_tuple(value) -> tuple | None:
+    """A repeatable flag's list as the config's tuple (``None`` when left out)."""
+    return None if value is None else tuple(value)
+
+
+def given_flags(
+    args,
+    flags: Mapping[str, str],
+    dests: Mapping[str, str] | None = None,
+    convert: Mapping[str, Any] | None = None,
+) -> dict:
+    """The command's older flags that were given, by config key (those left out are ``None`` in ``args``):
+    a key's argparse dest is ``dests[key]`` or its flag's name, and ``convert[key]`` turns the parsed
+    value into the config's (``switch_on``, ``switch_off``, ``as_tuple``, or the command's own)."""
+    given = {}
+    for key, flag in flags.items():
+        value = getattr(args, (dests or {}).get(key) or flag[2:].replace("-", "_"), None)
+        if convert and key in convert:
+            value = convert[key](value)
+        if value is not None:
+            given[key] = value
+    return given
+
+
 def _mentions(message: str, key: str, flag: str | None) -> bool:
     name = key.rpartition(".")[2]
     return (

@@ -225,20 +225,11 @@ def run_schema():
 
 
 def _given_flags(args: argparse.Namespace) -> dict:
-    """The flags given in ``args`` (those left out are ``None``) by ``RunConfig`` key."""
-    given = {}
-    for key, flag in FLAG_NAMES.items():
-        dest = DESTS.get(key) or flag[2:].replace("-", "_")
-        value = getattr(args, dest, None)
-        if key == "picture":
-            value = False if args.no_picture else None
-        elif key == "quiet":
-            value = True if args.quiet else None
-        elif key == "stage_models" and value is not None:
-            value = tuple(value)
-        if value is not None:
-            given[key] = value
-    return given
+    """The flags given in ``args`` by ``RunConfig`` key."""
+    from .config_files import as_tuple, given_flags, switch_off, switch_on
+
+    convert = {"picture": switch_off, "quiet": switch_on, "stage_models": as_tuple}
+    return given_flags(args, FLAG_NAMES, DESTS, convert)
 
 
 def run_config(args: argparse.Namespace) -> RunConfig:

@@ -81,17 +81,10 @@ def eval_schema():
 
 
 def _given_flags(args: argparse.Namespace) -> dict:
-    """The flags given in ``args`` (those left out are ``None``) by ``EvalConfig`` key."""
-    given = {}
-    for key, flag in FLAG_NAMES.items():
-        value = getattr(args, flag[2:].replace("-", "_"), None)
-        if key == "progress":
-            value = False if getattr(args, "no_progress", False) else None
-        elif key == "method.stage_models" and value is not None:
-            value = tuple(value)
-        if value is not None:
-            given[key] = value
-    return given
+    """The flags given in ``args`` by ``EvalConfig`` key."""
+    from unilm_nav.engine.config_files import as_tuple, given_flags, switch_off
+
+    return given_flags(args, FLAG_NAMES, convert={"progress": switch_off, "method.stage_models": as_tuple})
 
 
 def eval_config(args: argparse.Namespace, *, require_out: bool = True):

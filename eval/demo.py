@@ -379,17 +379,10 @@ def demo_schema():
 
 
 def _given_flags(args: argparse.Namespace) -> dict:
-    """The flags given in ``args`` (those left out are ``None``) by ``DemoConfig`` key."""
-    given = {}
-    for key, flag in FLAG_NAMES.items():
-        value = getattr(args, DESTS.get(key) or flag[2:].replace("-", "_"), None)
-        if key == "quiet":
-            value = True if args.quiet else None
-        elif key == "stage_models" and value is not None:
-            value = tuple(value)
-        if value is not None:
-            given[key] = value
-    return given
+    """The flags given in ``args`` by ``DemoConfig`` key."""
+    from unilm_nav.engine.config_files import as_tuple, given_flags, switch_on
+
+    return given_flags(args, FLAG_NAMES, DESTS, {"quiet": switch_on, "stage_models": as_tuple})
 
 
 def demo_config(args: argparse.Namespace) -> DemoConfig:

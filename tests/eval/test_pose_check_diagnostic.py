@@ -75,8 +75,7 @@ def test_a_place_is_judged_at_the_release_point_not_the_target(smoke_episodes):
     lowered[2] = top_of_lift - (release[2] - goal.target_world[2]) / 2  # target reachable, release not
     lowered_goal = dataclasses.replace(goal, target_world=tuple(lowered))
     target_base = world_to_base(base_pose_to_matrix(*goal.pose_world), lowered)
-    if not solve_position_ik(robot, target_base, tolerance_m=0.01).success:
-        pytest.skip("the lifted target is out of the arm's horizontal reach from this pose")
+    assert solve_position_ik(robot, target_base, tolerance_m=0.01).success  # the target itself is reachable
     feasible, problem = pose_check(leg, lowered_goal, drive=DRIVEN)
     checks = LegChecks.of_target(leg.scene, robot, target)
     assert feasible is False and "IK cannot reach" in problem
